@@ -1,0 +1,80 @@
+//! The CPU backend: the CPU twin of every kernel, parallel over instances with rayon (the
+//! algorithm per instance is exactly the one the GPU runs).
+
+use rayon::prelude::*;
+
+use super::{Backend, BackendKind};
+use crate::batch::{CertificateBatch, CorrectionBatch};
+use crate::certificate::{certify, Certificate, CertificateParams};
+use crate::corrector::{correct, Correction, CorrectorParams};
+use crate::error::Result;
+use crate::model::ModelLibrary;
+
+/// Runs on all cores with rayon.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct CpuBackend;
+
+/// The CPU model name from /proc/cpuinfo (or "unknown CPU").
+pub fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
+impl Backend for CpuBackend {
+    fn name(&self) -> String {
+        format!("{} ({} threads)", cpu_model(), rayon::current_num_threads())
+    }
+
+    fn kind(&self) -> BackendKind {
+        BackendKind::Cpu
+    }
+
+    fn correct(
+        &self,
+        library: &ModelLibrary,
+        params: &[CorrectorParams],
+        batch: &CorrectionBatch,
+    ) -> Result<Vec<Correction>> {
+        (0..batch.len())
+            .into_par_iter()
+            .map(|i| {
+                let m = batch.model[i] as usize;
+                correct(
+                    &library.models[m],
+                    batch.points_of(i),
+                    batch.keypoints_of(i),
+                    &params[m],
+                )
+            })
+            .collect()
+    }
+
+    fn certify(
+        &self,
+        library: &ModelLibrary,
+        params: &[CertificateParams],
+        batch: &CertificateBatch,
+    ) -> Result<Vec<Certificate>> {
+        Ok((0..batch.len())
+            .into_par_iter()
+            .map(|i| {
+                let m = batch.model[i] as usize;
+                certify(
+                    &library.models[m],
+                    &batch.cameras[i],
+                    &batch.masks[i],
+                    batch.points_of(i),
+                    &batch.poses[i],
+                    &params[m],
+                )
+            })
+            .collect())
+    }
+}

@@ -1,0 +1,47 @@
+//! One interface over the two ways certipose computes: the GPU engine and its CPU twin. The
+//! command line and the benchmarks pick one with `--backend gpu|cpu`.
+
+pub mod cpu;
+
+pub use cpu::CpuBackend;
+
+use crate::batch::{CertificateBatch, CorrectionBatch};
+use crate::certificate::{Certificate, CertificateParams};
+use crate::corrector::{Correction, CorrectorParams};
+use crate::error::Result;
+use crate::model::ModelLibrary;
+
+/// Which backend to run on.
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum BackendKind {
+    Gpu,
+    Cpu,
+}
+
+/// Batched correction and certification. Results come back in input order and never depend
+/// on what else is in the batch.
+pub trait Backend: Send + Sync {
+    /// A human-readable name: the adapter for the GPU, the CPU model for the CPU.
+    fn name(&self) -> String;
+
+    fn kind(&self) -> BackendKind;
+
+    /// Runs the corrector on every instance; `params[m]` applies to model `m` of `library`.
+    fn correct(
+        &self,
+        library: &ModelLibrary,
+        params: &[CorrectorParams],
+        batch: &CorrectionBatch,
+    ) -> Result<Vec<Correction>>;
+
+    /// Scores every pose with both certificates; `params[m]` applies to model `m`.
+    fn certify(
+        &self,
+        library: &ModelLibrary,
+        params: &[CertificateParams],
+        batch: &CertificateBatch,
+    ) -> Result<Vec<Certificate>>;
+}

@@ -1,0 +1,50 @@
+//! 3D certificate: `frac3d = #{i : s_i ≤ ε3D·D} / n`, `oc3d = frac3d ≥ p` (n = 0 → not
+//! certified). Since ε3D < c̄, the candidate grid decides every point exactly. CPU twin of
+//! `shaders/certificate_3d.wgsl`.
+
+use glam::Vec3;
+
+use super::CertificateParams;
+use crate::math::Pose;
+use crate::model::CadModel;
+
+/// Number of `points` (camera frame, mm) within `eps_3d·D` of the posed dense samples.
+pub fn explained_points(
+    model: &CadModel,
+    points: &[Vec3],
+    pose: &Pose,
+    eps_3d: f32,
+    pairs: &mut u64,
+) -> u32 {
+    let inv_d = 1.0 / model.diameter;
+    let rt = pose.rotation.transpose();
+    let t = pose.translation * inv_d;
+    let index = model.sample_index();
+    let e2 = eps_3d * eps_3d;
+    points
+        .iter()
+        .filter(|x| {
+            let q = rt * (**x * inv_d - t);
+            index
+                .nearest_one_with_max_dist(q, eps_3d, pairs)
+                .distance_sq
+                <= e2
+        })
+        .count() as u32
+}
+
+/// `(frac3d, oc3d)`.
+pub fn certificate_3d(
+    model: &CadModel,
+    points: &[Vec3],
+    pose: &Pose,
+    params: &CertificateParams,
+) -> (f32, bool) {
+    if points.is_empty() {
+        return (0.0, false);
+    }
+    let mut pairs = 0;
+    let frac = explained_points(model, points, pose, params.eps_3d, &mut pairs) as f32
+        / points.len() as f32;
+    (frac, frac >= params.p_3d)
+}

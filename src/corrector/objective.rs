@@ -1,0 +1,126 @@
+//! The corrector's objective and its analytic gradient (DESIGN §5), in coordinates divided by D.
+//! CPU twin of the evaluation step of `shaders/corrector.wgsl`.
+//!
+//! `F(Δ) = κ/n Σ ρ(d_i) + θ/N Σ ‖y_k − (R b_k + t)‖²` with `y = ỹ + Δ`, `(R, t) = Kabsch(b → y)`
+//! and `d_i` the distance from `x_i` to the nearest posed dense sample. With the NN assignment
+//! fixed at the current pose, `r_i = R c_j(i) + t − x_i` and inliers `‖r_i‖ < c̄`:
+//!
+//! ```text
+//! g_t = 2κ/n Σ_I r_i,   G_R = 2κ/n Σ_I r_i c_jᵀ,   S' = diag(s1, s2, d·s3)
+//! Z = Rᵀ (G_R − g_t b̄ᵀ),   K_ab = (Vᵀ Z V)_ab / (S'_a + S'_b),   Q = V K Vᵀ
+//! ∂F/∂y_k = R (Q − Qᵀ)(b_k − b̄) + g_t / N + 2θ/N (y_k − R b_k − t)
+//! ```
+//!
+//! Where `S'_a + S'_b` vanishes (degenerate keypoints) the rotation is not differentiable
+//! about that axis; the term is set to zero instead of dividing by a tiny number, which keeps
+//! the step finite.
+
+use glam::{Mat3, Vec3};
+
+use super::params::CorrectorParams;
+use crate::math::kabsch::outer;
+use crate::math::{kabsch, Kabsch};
+use crate::nn::SampleIndex;
+
+/// Below this `|S'_a + S'_b|` (in units of D²) the gradient's rotation term is dropped.
+pub const SINGULAR_EPS: f32 = 1e-6;
+
+/// The objective, its gradient and by-products at one Δ.
+#[derive(Clone, Debug)]
+pub struct Evaluation {
+    pub objective: f32,
+    /// ∂F/∂Δ_k = ∂F/∂y_k.
+    pub gradient: Vec<Vec3>,
+    pub registration: Kabsch,
+    /// Points with `d_i < c̄`.
+    pub inliers: u32,
+}
+
+/// Evaluates F and ∇F at `y = y_tilde + delta` (all normalized by D). `points` are the observed
+/// points / D; `samples` the model's normalized dense samples (with their grid); `b` its
+/// normalized keypoints.
+pub fn evaluate(
+    b: &[Vec3],
+    samples: SampleIndex<'_>,
+    points: &[Vec3],
+    y: &[Vec3],
+    params: &CorrectorParams,
+    pairs: &mut u64,
+) -> Evaluation {
+    let reg = kabsch(b, y);
+    let (r, t) = (reg.rotation, reg.translation);
+    let rt = r.transpose();
+    let c2 = params.c_bar * params.c_bar;
+    let truncate = params.robust && params.nn == crate::nn::NnMethod::Auto;
+    let max_dist = if truncate {
+        params.c_bar
+    } else {
+        f32::INFINITY
+    };
+
+    let mut point_sum = 0.0f32;
+    let mut g_t = Vec3::ZERO;
+    let mut g_r = Mat3::ZERO;
+    let mut inliers = 0u32;
+    for x in points {
+        let q = rt * (*x - t);
+        let nn = samples.nearest_one_with_max_dist(q, max_dist, pairs);
+        let inlier = !params.robust || nn.distance_sq < c2;
+        if inlier {
+            let c = samples.samples[nn.item as usize];
+            let res = r * (c - q);
+            point_sum += nn.distance_sq;
+            g_t += res;
+            g_r += outer(res, c);
+        } else {
+            point_sum += c2;
+        }
+        if nn.distance_sq < c2 {
+            inliers += 1;
+        }
+    }
+    let n = points.len().max(1) as f32;
+    let big_n = b.len() as f32;
+    let mut kp_sum = 0.0f32;
+    for (bk, yk) in b.iter().zip(y) {
+        kp_sum += (*yk - (r * *bk + t)).length_squared();
+    }
+    let objective = params.kappa / n * point_sum + params.theta / big_n * kp_sum;
+
+    let w = 2.0 * params.kappa / n;
+    g_t *= w;
+    g_r *= w;
+    let z = rt * (g_r - outer(g_t, reg.b_mean));
+    let v = reg.v;
+    let vzv = v.transpose() * z * v;
+    let s = reg.s_signed.to_array();
+    let mut k = Mat3::ZERO;
+    for a in 0..3 {
+        for bb in 0..3 {
+            let denom = s[a] + s[bb];
+            let val = if denom.abs() < SINGULAR_EPS {
+                0.0
+            } else {
+                vzv.col(bb)[a] / denom
+            };
+            k.col_mut(bb)[a] = val;
+        }
+    }
+    let q = v * k * v.transpose();
+    let skew = q - q.transpose();
+    let gradient = b
+        .iter()
+        .zip(y)
+        .map(|(bk, yk)| {
+            r * (skew * (*bk - reg.b_mean))
+                + g_t / big_n
+                + (2.0 * params.theta / big_n) * (*yk - r * *bk - t)
+        })
+        .collect();
+    Evaluation {
+        objective,
+        gradient,
+        registration: reg,
+        inliers,
+    }
+}

@@ -1,0 +1,144 @@
+//! The corrector's accelerated gradient descent (DESIGN §5). CPU twin of the iteration loop of
+//! `shaders/corrector.wgsl`: same update, same stopping rule, same outputs.
+//!
+//! ```text
+//! Δ = 0, y_prev = 0, F_prev = ∞
+//! loop: evaluate F, ∇F at Δ
+//!       stop if |F − F_prev| ≤ tol (stopping rule) or `max_iterations` updates were made
+//!       y_new = Δ − lr ∇F;  Δ = y_new + γ (y_new − y_prev);  y_prev = y_new;  F_prev = F
+//! ```
+//!
+//! An instance that stops keeps its Δ (deliberate deviation from the authors' batch loop, where
+//! converged instances drift with momentum until the whole batch stops): a result never depends
+//! on what else is in the batch. The reported objective is F at the returned Δ.
+
+use glam::Vec3;
+
+use super::objective::evaluate;
+use super::params::CorrectorParams;
+use crate::error::{Error, Result};
+use crate::math::{kabsch, Pose};
+use crate::model::CadModel;
+
+/// Output of the corrector for one (observation, estimate).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Correction {
+    /// Corrected keypoints ŷ = ỹ + Δ (camera frame, mm).
+    pub keypoints: Vec<Vec3>,
+    /// T̂ = Kabsch(b → ŷ), mm.
+    pub pose: Pose,
+    /// F at the returned Δ.
+    pub objective: f32,
+    /// Gradient steps taken.
+    pub iterations: u32,
+    /// Whether the stopping rule fired before `max_iterations`.
+    pub converged: bool,
+    /// Fraction of observed points within c̄ of the posed samples at T̂.
+    pub inlier_fraction: f32,
+    /// Distance evaluations spent.
+    pub pairs: u64,
+}
+
+/// Checks the inputs the corrector cannot work without.
+pub fn check_problem(model: &CadModel, points: &[Vec3], keypoints: &[Vec3]) -> Result<()> {
+    let what = format!("obj_id {}", model.id);
+    if points.is_empty() {
+        return Err(Error::invalid(
+            what,
+            "points",
+            "the observation has no points with depth",
+        ));
+    }
+    if keypoints.len() != model.keypoints.len() {
+        return Err(Error::invalid(
+            what,
+            "keypoints",
+            format!(
+                "estimate has {} keypoints, the model has {}",
+                keypoints.len(),
+                model.keypoints.len()
+            ),
+        ));
+    }
+    if keypoints.iter().any(|k| !k.is_finite()) {
+        return Err(Error::invalid(
+            what,
+            "keypoints",
+            "contains NaN or infinity",
+        ));
+    }
+    Ok(())
+}
+
+/// Corrects the detected keypoints `y_tilde` (camera frame, mm) of one instance of `model`
+/// against the observed `points` (camera frame, mm).
+pub fn correct(
+    model: &CadModel,
+    points: &[Vec3],
+    y_tilde: &[Vec3],
+    params: &CorrectorParams,
+) -> Result<Correction> {
+    check_problem(model, points, y_tilde)?;
+    let inv_d = 1.0 / model.diameter;
+    let x: Vec<Vec3> = points.iter().map(|p| *p * inv_d).collect();
+    let y0: Vec<Vec3> = y_tilde.iter().map(|p| *p * inv_d).collect();
+    let b = &model.keypoints_normalized;
+    let samples = model.sample_index();
+    let big_n = b.len();
+
+    let mut delta = vec![Vec3::ZERO; big_n];
+    let mut y_prev = vec![Vec3::ZERO; big_n];
+    let mut y = y0.clone();
+    let mut f_prev = f32::INFINITY;
+    let mut pairs = 0u64;
+    let mut iterations = 0u32;
+    let (eval, converged) = loop {
+        let eval = evaluate(b, samples, &x, &y, params, &mut pairs);
+        if params.converged(eval.objective, f_prev) {
+            break (eval, true);
+        }
+        if iterations == params.max_iterations {
+            break (eval, false);
+        }
+        for k in 0..big_n {
+            let y_new = delta[k] - params.lr * eval.gradient[k];
+            delta[k] = y_new + params.momentum * (y_new - y_prev[k]);
+            y_prev[k] = y_new;
+            y[k] = y0[k] + delta[k];
+        }
+        f_prev = eval.objective;
+        iterations += 1;
+    };
+    let reg = eval.registration;
+    Ok(Correction {
+        keypoints: y.iter().map(|p| *p * model.diameter).collect(),
+        pose: Pose::new(reg.rotation, reg.translation * model.diameter),
+        objective: eval.objective,
+        iterations,
+        converged,
+        inlier_fraction: eval.inliers as f32 / x.len() as f32,
+        pairs,
+    })
+}
+
+/// The Naive baseline: `T = Kabsch(b → ỹ)` (mm).
+pub fn naive_pose(model: &CadModel, y_tilde: &[Vec3]) -> Pose {
+    let k = kabsch(&model.keypoints, y_tilde);
+    Pose::new(k.rotation, k.translation)
+}
+
+/// Hallucinated keypoints of a pose-only estimator: `ỹ = T̃·b` (paper eq. kp-from-pose).
+pub fn keypoints_from_pose(model: &CadModel, pose: &Pose) -> Vec<Vec3> {
+    model
+        .keypoints
+        .iter()
+        .map(|b| pose.transform_point(*b))
+        .collect()
+}
+
+/// Paper Prop. 1: the corrector's solution satisfies `∂Δ*/∂ỹ = −I`, so the gradient of a loss
+/// with respect to the detected keypoints through the corrected keypoints `ŷ = ỹ + Δ*` is zero,
+/// and through Δ* alone it is the negated incoming gradient. Returns `∂L/∂ỹ` given `∂L/∂Δ*`.
+pub fn backward_delta(grad_delta: &[Vec3]) -> Vec<Vec3> {
+    grad_delta.iter().map(|g| -*g).collect()
+}

@@ -1,0 +1,93 @@
+//! The crate's one error type. Every variant that comes from user input names the file (or
+//! the object) and the field, so a one-line message tells the user what to fix.
+
+use std::path::PathBuf;
+
+/// Everything certipose can fail with.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A file could not be opened, read, written or renamed.
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file was read but its content is malformed: `field` says where.
+    #[error("{path}: {field}: {message}")]
+    Parse {
+        path: PathBuf,
+        field: String,
+        message: String,
+    },
+    /// A PNG could not be decoded.
+    #[error("{path}: cannot decode image: {source}")]
+    Image {
+        path: PathBuf,
+        #[source]
+        source: image::ImageError,
+    },
+    /// A value that parsed fine is unusable (NaN, out of range, inconsistent sizes, ...).
+    /// `what` names the object (a file, a model, an instance) and `field` the value.
+    #[error("{what}: {field}: {message}")]
+    Invalid {
+        what: String,
+        field: String,
+        message: String,
+    },
+    /// No GPU adapter matched the request.
+    #[error("no GPU adapter: {0}")]
+    NoAdapter(String),
+    /// A request exceeds what the adapter allows.
+    #[error("{what}: requested {requested}, the adapter allows at most {max}")]
+    Limit {
+        what: &'static str,
+        requested: u64,
+        max: u64,
+    },
+    /// The GPU reported an error (device lost, validation, out of memory, ...).
+    #[error("GPU: {0}")]
+    Gpu(String),
+    /// A shader failed to parse or validate.
+    #[error("shader {name}: {message}")]
+    Shader { name: String, message: String },
+}
+
+/// Shorthand used throughout the crate.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    /// An [`Error::Invalid`] with owned strings.
+    pub fn invalid(
+        what: impl Into<String>,
+        field: impl Into<String>,
+        message: impl Into<String>,
+    ) -> Self {
+        Error::Invalid {
+            what: what.into(),
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    /// An [`Error::Parse`] with owned strings.
+    pub fn parse(
+        path: impl Into<PathBuf>,
+        field: impl Into<String>,
+        message: impl Into<String>,
+    ) -> Self {
+        Error::Parse {
+            path: path.into(),
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    /// An [`Error::Io`] for `path`.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}

@@ -1,0 +1,26 @@
+//! certipose: correct object pose estimates against depth and certify which corrected
+//! estimates are observably correct (Talak et al., RSS 2023), on the GPU with wgpu and with a
+//! CPU twin of every kernel.
+//!
+//! Stages, in the order data flows through them:
+//! - [`model`]: CAD models (mesh, keypoints, dense samples, diameter, acceleration structures);
+//! - [`math`]: Kabsch registration on a fixed-sweep Jacobi SVD;
+//! - [`nn`]: brute-force and candidate-grid nearest neighbours in the model frame;
+//! - [`corrector`]: the robust corrector and the baselines;
+//! - [`certificate`]: 3D and 2D certificates of observable correctness;
+//! - [`metrics`]: ADD, ADD-S, accuracy and AUC.
+
+pub mod backend;
+pub mod batch;
+pub mod centroid;
+pub mod certificate;
+pub mod corrector;
+pub mod error;
+pub mod io;
+pub mod math;
+pub mod metrics;
+pub mod model;
+pub mod nn;
+pub mod scene;
+
+pub use error::{Error, Result};

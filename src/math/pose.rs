@@ -1,0 +1,115 @@
+//! Rigid poses `x_cam = R x_model + t` (DESIGN §1) and pose checks on user input.
+
+use glam::{Mat3, Vec3};
+
+use crate::error::{Error, Result};
+
+/// A rigid transform from the model frame to the camera frame, in millimetres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pose {
+    pub rotation: Mat3,
+    pub translation: Vec3,
+}
+
+impl Default for Pose {
+    fn default() -> Self {
+        Pose::IDENTITY
+    }
+}
+
+impl Pose {
+    pub const IDENTITY: Pose = Pose {
+        rotation: Mat3::IDENTITY,
+        translation: Vec3::ZERO,
+    };
+
+    pub fn new(rotation: Mat3, translation: Vec3) -> Self {
+        Pose {
+            rotation,
+            translation,
+        }
+    }
+
+    /// Model frame → camera frame.
+    #[inline]
+    pub fn transform_point(&self, p: Vec3) -> Vec3 {
+        self.rotation * p + self.translation
+    }
+
+    /// Camera frame → model frame: `Rᵀ (x − t)`. This is how every pose-dependent query is
+    /// answered against structures built once in the model frame.
+    #[inline]
+    pub fn inverse_transform_point(&self, x: Vec3) -> Vec3 {
+        self.rotation.transpose() * (x - self.translation)
+    }
+
+    /// `self ∘ other`.
+    pub fn compose(&self, other: &Pose) -> Pose {
+        Pose::new(
+            self.rotation * other.rotation,
+            self.rotation * other.translation + self.translation,
+        )
+    }
+
+    /// A pose from a row-major 3×3 rotation (BOP files) and a translation in mm.
+    pub fn from_row_major(r: [f32; 9], t: [f32; 3]) -> Pose {
+        Pose::new(Mat3::from_cols_array(&r).transpose(), Vec3::from_array(t))
+    }
+
+    /// The rotation as 9 row-major values (BOP files).
+    pub fn rotation_row_major(&self) -> [f32; 9] {
+        self.rotation.transpose().to_cols_array()
+    }
+
+    /// Rejects NaN/∞ entries and rotations that are not orthonormal with det +1
+    /// (tolerance 1e-3, enough for rotations printed with 6+ digits). `what` names the source.
+    pub fn validate(&self, what: &str) -> Result<()> {
+        if !self.rotation.is_finite() {
+            return Err(Error::invalid(what, "R", "contains NaN or infinity"));
+        }
+        if !self.translation.is_finite() {
+            return Err(Error::invalid(what, "t", "contains NaN or infinity"));
+        }
+        let e = self.rotation.transpose() * self.rotation - Mat3::IDENTITY;
+        let err = e.to_cols_array().iter().fold(0.0f32, |a, x| a.max(x.abs()));
+        if err > 1e-3 {
+            return Err(Error::invalid(
+                what,
+                "R",
+                format!("not orthonormal (|RᵀR − I| = {err:.3e})"),
+            ));
+        }
+        if self.rotation.determinant() < 0.0 {
+            return Err(Error::invalid(what, "R", "is a reflection (det < 0)"));
+        }
+        Ok(())
+    }
+
+    /// Geodesic angle between two rotations, radians.
+    pub fn rotation_angle_to(&self, other: &Pose) -> f32 {
+        let r = self.rotation.transpose() * other.rotation;
+        let c = ((r.x_axis.x + r.y_axis.y + r.z_axis.z - 1.0) * 0.5).clamp(-1.0, 1.0);
+        c.acos()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn row_major_round_trip_and_validation() {
+        let r = [0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0];
+        let p = Pose::from_row_major(r, [1.0, 2.0, 3.0]);
+        assert_eq!(p.rotation_row_major(), r);
+        // Row-major: the first row (0, −1, 0) sends the model y axis to camera −x.
+        assert_eq!(p.transform_point(Vec3::Y), Vec3::new(0.0, 2.0, 3.0));
+        assert!(p.validate("x").is_ok());
+        let x = Vec3::new(5.0, -2.0, 7.0);
+        assert!((p.inverse_transform_point(p.transform_point(x)) - x).length() < 1e-6);
+        let bad = Pose::from_row_major([1.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 1.0], [0.0; 3]);
+        assert!(bad.validate("x").is_err());
+        let nan = Pose::from_row_major([f32::NAN; 9], [0.0; 3]);
+        assert!(nan.validate("x").unwrap_err().to_string().contains("NaN"));
+    }
+}

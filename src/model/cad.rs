@@ -1,0 +1,136 @@
+//! The CAD model the corrector and certificates work with (DESIGN §2): mesh, keypoints, dense
+//! samples, diameter, and the model-frame acceleration structures (candidate grid, BVH) built
+//! once per model.
+
+use glam::Vec3;
+
+use super::keypoints::{farthest_point_keypoints, DEFAULT_KEYPOINTS};
+use super::mesh::Mesh;
+use crate::error::{Error, Result};
+use crate::nn::{CandidateGrid, SampleIndex};
+use crate::scene::raycast::MeshBvh;
+
+/// Number of dense surface samples C per model (authors' code).
+pub const DEFAULT_DENSE_SAMPLES: usize = 1000;
+/// Truncation radius of the default candidate grid, as a fraction of D (the corrector's c̄).
+pub const DEFAULT_GRID_RADIUS: f32 = 0.1;
+
+/// How to assemble a [`CadModel`].
+#[derive(Clone, Debug)]
+pub struct CadModelOptions {
+    /// Keypoints in mm; `None` → farthest-point sampling of [`DEFAULT_KEYPOINTS`] vertices.
+    pub keypoints: Option<Vec<Vec3>>,
+    /// Diameter in mm (BOP `models_info.json`); `None` → maximum vertex distance.
+    pub diameter: Option<f32>,
+    pub dense_samples: usize,
+    pub sample_seed: u64,
+    /// Candidate-grid radius as a fraction of D; must be ≥ every c̄ that will be used.
+    pub grid_radius: f32,
+}
+
+impl Default for CadModelOptions {
+    fn default() -> Self {
+        CadModelOptions {
+            keypoints: None,
+            diameter: None,
+            dense_samples: DEFAULT_DENSE_SAMPLES,
+            sample_seed: 0,
+            grid_radius: DEFAULT_GRID_RADIUS,
+        }
+    }
+}
+
+/// A CAD model with everything pose-independent precomputed.
+pub struct CadModel {
+    /// BOP object id.
+    pub id: u32,
+    pub mesh: Mesh,
+    /// Semantic keypoints `b`, mm, model frame.
+    pub keypoints: Vec<Vec3>,
+    /// Dense surface samples C, mm, model frame.
+    pub dense_samples: Vec<Vec3>,
+    /// Diameter D, mm.
+    pub diameter: f32,
+    /// `dense_samples / D`: the coordinates the corrector and certificates compute in.
+    pub samples_normalized: Vec<Vec3>,
+    /// `keypoints / D`.
+    pub keypoints_normalized: Vec<Vec3>,
+    /// Candidate grid over `samples_normalized`, exact within `grid.radius` (units of D).
+    pub grid: Option<CandidateGrid>,
+    /// BVH over the triangles, for CPU ray casting.
+    pub bvh: MeshBvh,
+}
+
+impl std::fmt::Debug for CadModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CadModel")
+            .field("id", &self.id)
+            .field("vertices", &self.mesh.vertices.len())
+            .field("triangles", &self.mesh.triangles.len())
+            .field("keypoints", &self.keypoints.len())
+            .field("diameter", &self.diameter)
+            .finish()
+    }
+}
+
+impl CadModel {
+    /// Assembles a model; `what` names it in errors (usually the mesh file).
+    pub fn new(id: u32, mesh: Mesh, options: CadModelOptions, what: &str) -> Result<Self> {
+        mesh.validate(what)?;
+        let diameter = match options.diameter {
+            Some(d) if d.is_finite() && d > 0.0 => d,
+            Some(d) => {
+                return Err(Error::invalid(
+                    what,
+                    "diameter",
+                    format!("must be a positive number, got {d}"),
+                ))
+            }
+            None => mesh.vertex_diameter(),
+        };
+        if !(diameter > 0.0) {
+            return Err(Error::invalid(what, "diameter", "all vertices coincide"));
+        }
+        let keypoints = options
+            .keypoints
+            .unwrap_or_else(|| farthest_point_keypoints(&mesh.vertices, DEFAULT_KEYPOINTS));
+        if keypoints.len() < 3 {
+            return Err(Error::invalid(
+                what,
+                "keypoints",
+                "need at least 3 keypoints",
+            ));
+        }
+        if mesh.area() <= 0.0 {
+            return Err(Error::invalid(what, "face", "every triangle has zero area"));
+        }
+        let dense_samples = mesh.sample_surface(
+            options.dense_samples.max(1),
+            options.sample_seed ^ id as u64,
+        );
+        let inv = 1.0 / diameter;
+        let samples_normalized: Vec<Vec3> = dense_samples.iter().map(|p| *p * inv).collect();
+        let keypoints_normalized = keypoints.iter().map(|p| *p * inv).collect();
+        let grid = CandidateGrid::build(&samples_normalized, options.grid_radius);
+        let bvh = MeshBvh::new(&mesh);
+        Ok(CadModel {
+            id,
+            mesh,
+            keypoints,
+            dense_samples,
+            diameter,
+            samples_normalized,
+            keypoints_normalized,
+            grid,
+            bvh,
+        })
+    }
+
+    /// The normalized samples with their grid, for NN queries.
+    pub fn sample_index(&self) -> SampleIndex<'_> {
+        SampleIndex {
+            samples: &self.samples_normalized,
+            grid: self.grid.as_ref(),
+        }
+    }
+}

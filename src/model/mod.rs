@@ -1,0 +1,13 @@
+//! CAD models: meshes from PLY/OBJ, keypoints, dense samples, diameter, and the BOP `models/`
+//! folder loader.
+
+pub mod cad;
+pub mod keypoints;
+pub mod library;
+pub mod mesh;
+pub mod obj;
+pub mod ply;
+
+pub use cad::{CadModel, CadModelOptions};
+pub use library::{load_mesh, load_models_dir, ModelLibrary};
+pub use mesh::Mesh;

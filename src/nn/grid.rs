@@ -1,0 +1,226 @@
+//! The model-frame candidate grid of DESIGN §4: exact nearest neighbours within a truncation
+//! radius `r`, with short candidate lists.
+//!
+//! A uniform grid covers the samples' bounds grown by `r`. For a cell `c`, `u(c)` is an upper
+//! bound on the NN distance of any query inside it (the smallest `maxdist(p, box(c))` over the
+//! samples near it), and the cell's list holds every sample with `dist(p, box(c)) ≤ min(r, u(c))`.
+//! If a query's true nearest sample `p*` is within `r`, then `dist(p*, box) ≤ ‖q − p*‖ ≤ u(c)`,
+//! so `p*` is in the list: the grid returns exactly what brute force returns. A query outside
+//! the grid, or whose best candidate is farther than `r`, is farther than `r` from every sample,
+//! which is all a truncated loss needs.
+//!
+//! Lists are built in sample order, so ties resolve to the lowest index, as in brute force.
+
+use glam::{UVec3, Vec3};
+
+use super::Nearest;
+
+/// Cells along the longest axis at most (64³ cells × 4 B = 1 MiB of offsets).
+pub const MAX_CELLS_PER_AXIS: u32 = 64;
+/// Above this mean list length (in samples) the grid is not worth it and brute force is used.
+pub const MAX_MEAN_LIST_FRACTION: f32 = 0.125;
+
+/// A candidate grid over one model's samples.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CandidateGrid {
+    pub origin: Vec3,
+    pub cell_size: f32,
+    pub dims: UVec3,
+    /// The truncation radius the grid is exact within.
+    pub radius: f32,
+    /// CSR offsets into `candidates`, one per cell plus one, cells in x-fastest order.
+    pub cell_start: Vec<u32>,
+    pub candidates: Vec<u32>,
+}
+
+fn box_dist_sq(p: Vec3, lo: Vec3, hi: Vec3) -> f32 {
+    (lo - p).max(p - hi).max(Vec3::ZERO).length_squared()
+}
+
+fn box_maxdist_sq(p: Vec3, lo: Vec3, hi: Vec3) -> f32 {
+    (p - lo).abs().max((p - hi).abs()).length_squared()
+}
+
+impl CandidateGrid {
+    /// Builds the grid for `samples` and radius `r`, or `None` when the candidate lists would be
+    /// too long to beat brute force (then callers use brute force).
+    pub fn build(samples: &[Vec3], radius: f32) -> Option<Self> {
+        if samples.is_empty() || !(radius > 0.0) {
+            return None;
+        }
+        let (lo, hi) = samples.iter().fold(
+            (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+            |(a, b), p| (a.min(*p), b.max(*p)),
+        );
+        let origin = lo - Vec3::splat(radius);
+        let extent = hi + Vec3::splat(radius) - origin;
+        let cell_size = (extent.max_element() / MAX_CELLS_PER_AXIS as f32).max(radius / 8.0);
+        let dims = (extent / cell_size).ceil().as_uvec3().max(UVec3::ONE);
+        let n_cells = (dims.x * dims.y * dims.z) as usize;
+        // Slack for queries that rounding puts a hair outside their cell.
+        let slack = 1e-4 * cell_size;
+        let cell_box = |c: UVec3| {
+            let lo = origin + c.as_vec3() * cell_size;
+            (lo, lo + Vec3::splat(cell_size))
+        };
+        let cell_range = |p: Vec3, reach: f32| {
+            let a = ((p - Vec3::splat(reach) - origin) / cell_size)
+                .floor()
+                .max(Vec3::ZERO)
+                .as_uvec3();
+            let b = ((p + Vec3::splat(reach) - origin) / cell_size)
+                .floor()
+                .as_uvec3()
+                .min(dims - UVec3::ONE);
+            (a, b)
+        };
+        let index = |c: UVec3| (c.x + dims.x * (c.y + dims.y * c.z)) as usize;
+
+        // Pass 1: u(c). Only samples within r + diagonal of a cell can give the minimum for a
+        // cell whose list is non-empty.
+        let diag = cell_size * 3f32.sqrt();
+        let mut upper = vec![f32::INFINITY; n_cells];
+        for p in samples {
+            let (a, b) = cell_range(*p, radius + diag);
+            for z in a.z..=b.z {
+                for y in a.y..=b.y {
+                    for x in a.x..=b.x {
+                        let c = UVec3::new(x, y, z);
+                        let (blo, bhi) = cell_box(c);
+                        let u = &mut upper[index(c)];
+                        *u = u.min(box_maxdist_sq(*p, blo, bhi));
+                    }
+                }
+            }
+        }
+        // Pass 2: the lists, in sample order.
+        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); n_cells];
+        for (j, p) in samples.iter().enumerate() {
+            let (a, b) = cell_range(*p, radius + slack);
+            for z in a.z..=b.z {
+                for y in a.y..=b.y {
+                    for x in a.x..=b.x {
+                        let c = UVec3::new(x, y, z);
+                        let (blo, bhi) = cell_box(c);
+                        let limit = (upper[index(c)].sqrt().min(radius) + slack).powi(2);
+                        if box_dist_sq(*p, blo, bhi) <= limit {
+                            lists[index(c)].push(j as u32);
+                        }
+                    }
+                }
+            }
+        }
+        let non_empty = lists.iter().filter(|l| !l.is_empty()).count().max(1);
+        let total: usize = lists.iter().map(Vec::len).sum();
+        if total as f32 / non_empty as f32 > MAX_MEAN_LIST_FRACTION * samples.len() as f32
+            && samples.len() > 64
+        {
+            return None;
+        }
+        let mut cell_start = Vec::with_capacity(n_cells + 1);
+        let mut candidates = Vec::with_capacity(total);
+        cell_start.push(0);
+        for l in &lists {
+            candidates.extend_from_slice(l);
+            cell_start.push(candidates.len() as u32);
+        }
+        Some(CandidateGrid {
+            origin,
+            cell_size,
+            dims,
+            radius,
+            cell_start,
+            candidates,
+        })
+    }
+
+    /// The cell holding `q`, or `None` outside the grid.
+    #[inline]
+    pub fn cell_of(&self, q: Vec3) -> Option<usize> {
+        let f = ((q - self.origin) / self.cell_size).floor();
+        if f.cmplt(Vec3::ZERO).any() || f.cmpge(self.dims.as_vec3()).any() {
+            return None;
+        }
+        let c = f.as_uvec3();
+        Some((c.x + self.dims.x * (c.y + self.dims.y * c.z)) as usize)
+    }
+
+    /// The candidate list of the cell holding `q` (empty outside the grid).
+    #[inline]
+    pub fn candidates_of(&self, q: Vec3) -> &[u32] {
+        match self.cell_of(q) {
+            Some(c) => {
+                &self.candidates[self.cell_start[c] as usize..self.cell_start[c + 1] as usize]
+            }
+            None => &[],
+        }
+    }
+
+    /// The nearest sample to `q`, exact whenever it lies within `self.radius`.
+    #[inline]
+    pub fn nearest_one(&self, samples: &[Vec3], q: Vec3, pairs: &mut u64) -> Nearest {
+        let mut best = Nearest::NONE;
+        let list = self.candidates_of(q);
+        for &j in list {
+            let d = samples[j as usize].distance_squared(q);
+            if d < best.distance_sq || (d == best.distance_sq && j < best.item) {
+                best = Nearest {
+                    distance_sq: d,
+                    item: j,
+                };
+            }
+        }
+        *pairs += list.len() as u64;
+        best
+    }
+
+    /// Bytes the grid occupies (offsets + candidates).
+    pub fn size_bytes(&self) -> usize {
+        4 * (self.cell_start.len() + self.candidates.len())
+    }
+
+    /// Mean list length over cells that have candidates.
+    pub fn mean_list_len(&self) -> f32 {
+        let non_empty = self
+            .cell_start
+            .windows(2)
+            .filter(|w| w[1] > w[0])
+            .count()
+            .max(1);
+        self.candidates.len() as f32 / non_empty as f32
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::Rng;
+    use crate::nn::nearest_one_brute;
+
+    #[test]
+    fn equals_brute_force_within_the_radius() {
+        let mut rng = Rng::new(5);
+        // A thin shell: the hard case, queries inside and outside the surface.
+        let samples: Vec<Vec3> = (0..800).map(|_| rng.unit_vector() * 0.5).collect();
+        let r = 0.1;
+        let grid = CandidateGrid::build(&samples, r).expect("grid");
+        let (mut pg, mut pb) = (0, 0);
+        let mut within = 0;
+        for _ in 0..20_000 {
+            let q = rng.in_cube(0.9);
+            let g = grid.nearest_one(&samples, q, &mut pg);
+            let b = nearest_one_brute(&samples, q, &mut pb);
+            if b.distance_sq <= r * r {
+                within += 1;
+                assert_eq!(g, b, "query {q}");
+            } else {
+                assert!(
+                    g.distance_sq > r * r,
+                    "grid found a closer point than brute force at {q}"
+                );
+            }
+        }
+        assert!(within > 2000, "{within}");
+        assert!(pg * 20 < pb, "grid evaluated {pg} pairs, brute {pb}");
+    }
+}

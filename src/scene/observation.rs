@@ -1,0 +1,144 @@
+//! One object instance in one image (DESIGN §2): camera, the detected mask (cropped to its
+//! bounding box) and the observed points back-projected from the depth under the mask.
+
+use glam::Vec3;
+
+use super::camera::Camera;
+
+/// A rectangle of pixels `[u0, u0+width) × [v0, v0+height)` with one coverage bit per pixel,
+/// row-major. Masks and rendered silhouettes are both stored this way.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct MaskRegion {
+    pub u0: u32,
+    pub v0: u32,
+    pub width: u32,
+    pub height: u32,
+    /// One bit per pixel, 32 pixels per word, row-major within the region.
+    pub bits: Vec<u32>,
+}
+
+impl MaskRegion {
+    /// An all-clear region.
+    pub fn empty(u0: u32, v0: u32, width: u32, height: u32) -> Self {
+        let n = (width as usize * height as usize).div_ceil(32);
+        MaskRegion {
+            u0,
+            v0,
+            width,
+            height,
+            bits: vec![0; n],
+        }
+    }
+
+    /// The region of a full-image boolean mask cropped to its bounding box (a 0×0 region when
+    /// the mask is empty).
+    pub fn from_full(mask: &[bool], image_width: u32, image_height: u32) -> Self {
+        let (mut u_lo, mut v_lo, mut u_hi, mut v_hi) = (u32::MAX, u32::MAX, 0, 0);
+        for v in 0..image_height {
+            for u in 0..image_width {
+                if mask[(v * image_width + u) as usize] {
+                    u_lo = u_lo.min(u);
+                    v_lo = v_lo.min(v);
+                    u_hi = u_hi.max(u + 1);
+                    v_hi = v_hi.max(v + 1);
+                }
+            }
+        }
+        if u_lo == u32::MAX {
+            return MaskRegion::empty(0, 0, 0, 0);
+        }
+        let mut r = MaskRegion::empty(u_lo, v_lo, u_hi - u_lo, v_hi - v_lo);
+        for v in v_lo..v_hi {
+            for u in u_lo..u_hi {
+                if mask[(v * image_width + u) as usize] {
+                    r.set(u, v);
+                }
+            }
+        }
+        r
+    }
+
+    #[inline]
+    fn bit_index(&self, u: u32, v: u32) -> Option<usize> {
+        if u < self.u0 || v < self.v0 || u >= self.u0 + self.width || v >= self.v0 + self.height {
+            return None;
+        }
+        Some(((v - self.v0) * self.width + (u - self.u0)) as usize)
+    }
+
+    /// Whether image pixel (u, v) is set (false outside the region).
+    #[inline]
+    pub fn get(&self, u: u32, v: u32) -> bool {
+        self.bit_index(u, v)
+            .is_some_and(|i| self.bits[i / 32] >> (i % 32) & 1 == 1)
+    }
+
+    /// Sets image pixel (u, v); ignored outside the region.
+    #[inline]
+    pub fn set(&mut self, u: u32, v: u32) {
+        if let Some(i) = self.bit_index(u, v) {
+            self.bits[i / 32] |= 1 << (i % 32);
+        }
+    }
+
+    /// Number of set pixels.
+    pub fn count(&self) -> u32 {
+        self.bits.iter().map(|w| w.count_ones()).sum()
+    }
+
+    /// Number of pixels set in both (the regions must have the same placement).
+    pub fn intersection_count(&self, other: &MaskRegion) -> u32 {
+        debug_assert_eq!(
+            (self.u0, self.v0, self.width, self.height),
+            (other.u0, other.v0, other.width, other.height)
+        );
+        self.bits
+            .iter()
+            .zip(&other.bits)
+            .map(|(a, b)| (a & b).count_ones())
+            .sum()
+    }
+
+    /// Pixels set in the region, row-major.
+    pub fn pixels(&self) -> impl Iterator<Item = (u32, u32)> + '_ {
+        (self.v0..self.v0 + self.height)
+            .flat_map(move |v| (self.u0..self.u0 + self.width).map(move |u| (u, v)))
+            .filter(move |&(u, v)| self.get(u, v))
+    }
+}
+
+/// One object instance to correct and certify.
+#[derive(Clone, Debug)]
+pub struct Observation {
+    pub camera: Camera,
+    /// Detected mask M, cropped to its bounding box.
+    pub mask: MaskRegion,
+    /// Observed points X (camera frame, mm): every mask pixel with depth > 0, row-major.
+    pub points: Vec<Vec3>,
+    /// Index of the CAD model in the library.
+    pub model: usize,
+}
+
+impl Observation {
+    /// Back-projects every pixel of `mask` with a positive depth (`depth_mm(u, v)`).
+    pub fn from_depth(
+        camera: Camera,
+        mask: MaskRegion,
+        model: usize,
+        depth_mm: impl Fn(u32, u32) -> f32,
+    ) -> Self {
+        let points = mask
+            .pixels()
+            .filter_map(|(u, v)| {
+                let z = depth_mm(u, v);
+                (z > 0.0 && z.is_finite()).then(|| camera.back_project(u as f32, v as f32, z))
+            })
+            .collect();
+        Observation {
+            camera,
+            mask,
+            points,
+            model,
+        }
+    }
+}
