@@ -3,6 +3,7 @@
 pub mod camera;
 pub mod observation;
 pub mod raycast;
+pub mod simulate;
 
 pub use camera::Camera;
 pub use observation::{MaskRegion, Observation};

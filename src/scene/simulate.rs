@@ -1,0 +1,167 @@
+//! Single-instance simulation for experiments and tests: one posed model seen by a pinhole
+//! camera, its visible surface back-projected from ray-cast depth, sensor noise, outliers spread
+//! around the object, and the paper's keypoint noise model (§VI-A).
+
+use glam::Vec3;
+
+use super::camera::Camera;
+use super::observation::{MaskRegion, Observation};
+use crate::math::{Pose, Rng};
+use crate::model::CadModel;
+
+/// How to simulate an instance.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SimulationParams {
+    /// Keypoint noise level σ: perturbed keypoints get uniform noise in [−σD/2, σD/2]³.
+    pub sigma: f32,
+    /// Probability that a keypoint is perturbed (paper: 0.8).
+    pub perturb_probability: f32,
+    /// Fraction of observed points replaced by outliers.
+    pub outlier_rate: f32,
+    /// Gaussian depth-sensor noise per coordinate, mm.
+    pub point_noise_mm: f32,
+    /// Observed points kept at most (seeded subsample of the visible surface).
+    pub max_points: usize,
+    /// Distance of the object from the camera, in diameters.
+    pub distance_in_diameters: f32,
+}
+
+impl Default for SimulationParams {
+    fn default() -> Self {
+        SimulationParams {
+            sigma: 0.3,
+            perturb_probability: 0.8,
+            outlier_rate: 0.2,
+            point_noise_mm: 1.0,
+            max_points: 1000,
+            distance_in_diameters: 4.0,
+        }
+    }
+}
+
+/// A simulated instance with its ground truth.
+#[derive(Clone, Debug)]
+pub struct SimulatedInstance {
+    pub observation: Observation,
+    pub truth: Pose,
+    /// Detected keypoints ỹ (camera frame, mm) after the noise model.
+    pub keypoints: Vec<Vec3>,
+}
+
+/// The camera the simulations use: 640×480, f = 600 px.
+pub fn default_camera() -> Camera {
+    Camera {
+        fx: 600.0,
+        fy: 600.0,
+        cx: 319.5,
+        cy: 239.5,
+        width: 640,
+        height: 480,
+    }
+}
+
+/// The paper's keypoint noise model: each keypoint, with probability `f`, gets uniform noise in
+/// `[−σD/2, σD/2]` per coordinate.
+pub fn perturb_keypoints(
+    keypoints: &[Vec3],
+    sigma: f32,
+    f: f32,
+    diameter: f32,
+    rng: &mut Rng,
+) -> Vec<Vec3> {
+    let h = 0.5 * sigma * diameter;
+    keypoints
+        .iter()
+        .map(|k| {
+            if rng.f32() < f {
+                *k + rng.in_cube(h)
+            } else {
+                *k
+            }
+        })
+        .collect()
+}
+
+/// Simulates instance `seed` of `model` (model index `model_index` in its library).
+pub fn simulate_instance(
+    model: &CadModel,
+    model_index: usize,
+    params: &SimulationParams,
+    seed: u64,
+) -> SimulatedInstance {
+    let mut rng = Rng::new(seed);
+    let camera = default_camera();
+    let d = model.diameter;
+    let z = params.distance_in_diameters * d;
+    let truth = Pose::new(
+        rng.rotation(),
+        Vec3::new(
+            rng.range(-0.3, 0.3) * d,
+            rng.range(-0.3, 0.3) * d,
+            z * rng.range(0.9, 1.1),
+        ),
+    );
+    // The image rectangle that can contain the object: project its bounding sphere.
+    let c = camera.project(truth.translation);
+    let rad = camera.fx * 0.6 * d / (truth.translation.z - 0.6 * d);
+    let u0 = (c.x - rad).floor().max(0.0) as u32;
+    let v0 = (c.y - rad).floor().max(0.0) as u32;
+    let u1 = ((c.x + rad).ceil() as u32).min(camera.width - 1);
+    let v1 = ((c.y + rad).ceil() as u32).min(camera.height - 1);
+    let mut full = vec![false; (camera.width * camera.height) as usize];
+    let mut depth = vec![0.0f32; full.len()];
+    for v in v0..=v1 {
+        for u in u0..=u1 {
+            if let Some(z) = model.bvh.depth_at(&truth, &camera, u as f32, v as f32) {
+                let i = (v * camera.width + u) as usize;
+                full[i] = true;
+                depth[i] = z;
+            }
+        }
+    }
+    let mask = MaskRegion::from_full(&full, camera.width, camera.height);
+    let mut obs = Observation::from_depth(camera, mask, model_index, |u, v| {
+        depth[(v * camera.width + u) as usize]
+    });
+    // Seeded subsample to at most max_points, keeping row-major order.
+    if obs.points.len() > params.max_points {
+        let mut keep: Vec<usize> = (0..obs.points.len()).collect();
+        for i in 0..params.max_points {
+            let j = i + rng.below(keep.len() - i);
+            keep.swap(i, j);
+        }
+        keep.truncate(params.max_points);
+        keep.sort_unstable();
+        obs.points = keep.iter().map(|&i| obs.points[i]).collect();
+    }
+    for p in &mut obs.points {
+        *p += Vec3::new(rng.normal(), rng.normal(), rng.normal()) * params.point_noise_mm;
+    }
+    // Outliers: replace a fraction of the points by points spread in a box of side 2D around
+    // the object, in front of the camera.
+    let n = obs.points.len();
+    let n_out = ((params.outlier_rate * n as f32).round() as usize).min(n);
+    let mut order: Vec<usize> = (0..n).collect();
+    for k in 0..n_out {
+        let j = k + rng.below(n - k);
+        order.swap(k, j);
+        obs.points[order[k]] = truth.translation + rng.in_cube(d);
+    }
+    let clean: Vec<Vec3> = model
+        .keypoints
+        .iter()
+        .map(|b| truth.transform_point(*b))
+        .collect();
+    let keypoints = perturb_keypoints(
+        &clean,
+        params.sigma,
+        params.perturb_probability,
+        d,
+        &mut rng,
+    );
+    SimulatedInstance {
+        observation: obs,
+        truth,
+        keypoints,
+    }
+}

@@ -1,0 +1,178 @@
+//! The corrector's claims on simulated instances (paper §VI-A noise model): the robust
+//! corrector beats Naive and the non-robust corrector under 20% outliers, certified instances
+//! are accurate, and the candidate grid gives the brute-force result at a fraction of the cost.
+
+mod common;
+
+use certipose::certificate::{certify, CertificateParams};
+use certipose::corrector::{correct, naive_pose, CorrectorParams};
+use certipose::metrics::add_s;
+use certipose::nn::NnMethod;
+use certipose::scene::simulate::{simulate_instance, SimulationParams};
+
+/// Outcome of one method over a set of instances.
+#[derive(Default)]
+struct Tally {
+    accurate: u32,
+    sum_normalized: f32,
+}
+
+impl Tally {
+    fn add(&mut self, adds: f32, diameter: f32) {
+        self.accurate += (adds < 0.05 * diameter) as u32;
+        self.sum_normalized += adds / diameter;
+    }
+}
+
+struct Outcome {
+    total: u32,
+    naive: Tally,
+    non_robust: Tally,
+    robust: Tally,
+    certified: u32,
+    certified_accurate: u32,
+}
+
+fn run(sim: &SimulationParams, cert: &CertificateParams, per_model: u64, seed: u64) -> Outcome {
+    let lib = common::bundled_models();
+    let robust = CorrectorParams::default();
+    let non_robust = CorrectorParams::non_robust();
+    let mut o = Outcome {
+        total: 0,
+        naive: Tally::default(),
+        non_robust: Tally::default(),
+        robust: Tally::default(),
+        certified: 0,
+        certified_accurate: 0,
+    };
+    for (mi, model) in lib.models.iter().enumerate() {
+        let verts = &model.mesh.vertices;
+        for s in 0..per_model {
+            let inst = simulate_instance(model, mi, sim, seed + 1000 * mi as u64 + s);
+            let obs = &inst.observation;
+            let r = correct(model, &obs.points, &inst.keypoints, &robust).unwrap();
+            let nr = correct(model, &obs.points, &inst.keypoints, &non_robust).unwrap();
+            let e_robust = add_s(verts, &r.pose, &inst.truth);
+            o.robust.add(e_robust, model.diameter);
+            o.naive.add(
+                add_s(verts, &naive_pose(model, &inst.keypoints), &inst.truth),
+                model.diameter,
+            );
+            o.non_robust
+                .add(add_s(verts, &nr.pose, &inst.truth), model.diameter);
+            if certify(model, &obs.camera, &obs.mask, &obs.points, &r.pose, cert).oc {
+                o.certified += 1;
+                o.certified_accurate += (e_robust < 0.05 * model.diameter) as u32;
+            }
+            o.total += 1;
+        }
+    }
+    let t = o.total as f32;
+    let pct = |k: u32| 100.0 * k as f32 / t;
+    println!(
+        "σ = {}, outliers {:.0}%, {} instances: ADD-S accuracy@0.05D naive {:.1}%, non-robust {:.1}%, robust {:.1}%; \
+         mean ADD-S/D naive {:.4}, non-robust {:.4}, robust {:.4}; certified {:.1}%, of which {:.1}% accurate",
+        sim.sigma,
+        100.0 * sim.outlier_rate,
+        o.total,
+        pct(o.naive.accurate),
+        pct(o.non_robust.accurate),
+        pct(o.robust.accurate),
+        o.naive.sum_normalized / t,
+        o.non_robust.sum_normalized / t,
+        o.robust.sum_normalized / t,
+        pct(o.certified),
+        100.0 * o.certified_accurate as f32 / o.certified.max(1) as f32
+    );
+    o
+}
+
+#[test]
+fn robust_corrector_beats_naive_and_non_robust_under_outliers() {
+    // σ = 0.3, f = 0.8, 20% outliers, 1 mm noise. With 20% outliers at most 80% of the points
+    // can be explained, so the default p = 0.9 cannot certify anything (by design: p = 0.9
+    // assumes ≤ 10% outliers); p is a per-object setting, here 0.75 for the known rate.
+    let sim = SimulationParams::default();
+    let cert = CertificateParams {
+        p_3d: 0.75,
+        ..Default::default()
+    };
+    let o = run(&sim, &cert, 30, 0);
+    assert!(o.total >= 100);
+    assert!(
+        o.robust.accurate >= o.naive.accurate,
+        "robust {} vs naive {}",
+        o.robust.accurate,
+        o.naive.accurate
+    );
+    assert!(
+        o.robust.sum_normalized < 0.8 * o.naive.sum_normalized,
+        "mean ADD-S robust {} vs naive {}",
+        o.robust.sum_normalized,
+        o.naive.sum_normalized
+    );
+    assert!(o.robust.accurate >= o.non_robust.accurate + o.total / 10);
+    assert!(o.certified >= 10, "only {} certified", o.certified);
+    assert!(o.certified_accurate as f32 >= 0.9 * o.certified as f32);
+
+    // At σ = 0.6 Naive fails often and the robust corrector does not.
+    let o = run(&SimulationParams { sigma: 0.6, ..sim }, &cert, 15, 50_000);
+    assert!(
+        o.robust.accurate >= o.naive.accurate + o.total / 5,
+        "robust {} vs naive {}",
+        o.robust.accurate,
+        o.naive.accurate
+    );
+}
+
+#[test]
+fn certified_estimates_are_accurate_with_default_thresholds() {
+    let sim = SimulationParams {
+        sigma: 0.4,
+        outlier_rate: 0.05,
+        ..Default::default()
+    };
+    let o = run(&sim, &CertificateParams::default(), 15, 90_000);
+    assert!(o.certified >= 10, "only {} certified", o.certified);
+    assert!(o.certified_accurate as f32 >= 0.95 * o.certified as f32);
+}
+
+#[test]
+fn candidate_grid_gives_the_brute_force_correction() {
+    let lib = common::bundled_models();
+    let sim = SimulationParams::default();
+    // Setting S1: n = 1000, m = 1000, exactly 100 iterations.
+    let grid = CorrectorParams {
+        tolerance: 0.0,
+        ..Default::default()
+    };
+    let brute = CorrectorParams {
+        nn: NnMethod::Brute,
+        ..grid
+    };
+    let (mut pairs_grid, mut pairs_brute, mut n) = (0u64, 0u64, 0u64);
+    for (mi, model) in lib.models.iter().enumerate() {
+        assert!(model.grid.is_some(), "model {} has no grid", model.id);
+        for s in 0..3 {
+            let inst = simulate_instance(model, mi, &sim, 77 + s);
+            let a = correct(model, &inst.observation.points, &inst.keypoints, &grid).unwrap();
+            let b = correct(model, &inst.observation.points, &inst.keypoints, &brute).unwrap();
+            assert_eq!(a.iterations, 100);
+            assert_eq!(a.keypoints, b.keypoints, "model {} seed {s}", model.id);
+            assert_eq!(a.objective, b.objective);
+            pairs_grid += a.pairs;
+            pairs_brute += b.pairs;
+            n += 1;
+        }
+    }
+    println!(
+        "distance evaluations per instance (n ≈ 1000, m = 1000, 100 iterations): grid {}, brute force {}",
+        pairs_grid / n,
+        pairs_brute / n
+    );
+    assert!(
+        pairs_grid / n <= 1_000_000,
+        "grid used {} pairs per instance",
+        pairs_grid / n
+    );
+}
