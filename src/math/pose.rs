@@ -85,11 +85,17 @@ impl Pose {
         Ok(())
     }
 
-    /// Geodesic angle between two rotations, radians.
+    /// Geodesic angle between two rotations, radians. Uses both the sine (skew part) and the
+    /// cosine (trace) so that small angles are not drowned by f32 round-off, as `acos` alone is.
     pub fn rotation_angle_to(&self, other: &Pose) -> f32 {
         let r = self.rotation.transpose() * other.rotation;
-        let c = ((r.x_axis.x + r.y_axis.y + r.z_axis.z - 1.0) * 0.5).clamp(-1.0, 1.0);
-        c.acos()
+        let skew = Vec3::new(
+            r.y_axis.z - r.z_axis.y,
+            r.z_axis.x - r.x_axis.z,
+            r.x_axis.y - r.y_axis.x,
+        );
+        let c = (r.x_axis.x + r.y_axis.y + r.z_axis.z - 1.0) * 0.5;
+        (0.5 * skew.length()).atan2(c)
     }
 }
 

@@ -1,8 +1,13 @@
-//! 3×3 SVD by a fixed number of cyclic Jacobi sweeps on MᵀM.
+//! 3×3 SVD by a fixed number of one-sided (Hestenes) Jacobi sweeps.
 //!
 //! Keep in sync with `shaders/shared/svd3.wgsl`: same sweep count, same rotation formula, same
 //! sorting network and the same completion of U for rank-deficient input, so that the GPU and
 //! the CPU twin give the same factors up to rounding.
+//!
+//! The columns of `B = M V` are orthogonalised pairwise by plane rotations accumulated in V
+//! (the rotation that diagonalises the 2×2 block of `BᵀB`, as cyclic Jacobi on `MᵀM` would, but
+//! applied to M itself, so small singular values keep their relative accuracy). Then the
+//! singular values are the column norms of B and U its normalised columns.
 //!
 //! The factorisation is returned in *signed* form: U and V are both proper rotations and the
 //! third singular value carries the sign of det M. That is exactly what Kabsch needs
@@ -11,8 +16,8 @@
 
 use glam::{Mat3, Vec3};
 
-/// Jacobi sweeps over the three off-diagonal pairs. Six sweeps converge a 3×3 symmetric
-/// matrix to f32 round-off on every input we test (random, repeated, rank-deficient).
+/// Jacobi sweeps over the three column pairs. Six sweeps orthogonalise a 3×3 matrix to f32
+/// round-off on every input we test (random, repeated, rank-deficient, reflections).
 pub const JACOBI_SWEEPS: u32 = 6;
 
 /// A signed SVD `M = U diag(s) Vᵀ` with U, V rotations and `s.x ≥ s.y ≥ |s.z|`.
@@ -35,43 +40,30 @@ impl Svd3 {
     }
 }
 
-/// One Jacobi rotation zeroing `a[p][q]` of the symmetric matrix `a`, accumulated into `v`
-/// (whose columns are the eigenvector estimates). `a` and `v` are indexed `[column][row]`,
-/// like WGSL matrices.
-fn jacobi_rotate(a: &mut [[f32; 3]; 3], v: &mut [[f32; 3]; 3], p: usize, q: usize) {
-    let apq = a[q][p];
-    if apq == 0.0 {
+/// One Jacobi rotation orthogonalising columns `p` and `q` of `b`, accumulated into `v`.
+fn jacobi_rotate(b: &mut [Vec3; 3], v: &mut [Vec3; 3], p: usize, q: usize) {
+    let alpha = b[p].length_squared();
+    let beta = b[q].length_squared();
+    let gamma = b[p].dot(b[q]);
+    if gamma == 0.0 {
         return;
     }
-    let theta = (a[q][q] - a[p][p]) / (2.0 * apq);
-    let sgn = if theta >= 0.0 { 1.0 } else { -1.0 };
-    // For huge theta, theta² would overflow f32: t → 1/(2θ).
-    let t = if theta.abs() > 1.0e15 {
-        0.5 / theta
+    let zeta = (beta - alpha) / (2.0 * gamma);
+    let sgn = if zeta >= 0.0 { 1.0 } else { -1.0 };
+    // For huge zeta, zeta² would overflow f32: t → 1/(2ζ).
+    let t = if zeta.abs() > 1.0e15 {
+        0.5 / zeta
     } else {
-        sgn / (theta.abs() + (theta * theta + 1.0).sqrt())
+        sgn / (zeta.abs() + (zeta * zeta + 1.0).sqrt())
     };
     let c = 1.0 / (t * t + 1.0).sqrt();
     let s = t * c;
-    let r = 3 - p - q;
-    let arp = a[p][r];
-    let arq = a[q][r];
-    a[p][p] -= t * apq;
-    a[q][q] += t * apq;
-    a[q][p] = 0.0;
-    a[p][q] = 0.0;
-    let nrp = c * arp - s * arq;
-    let nrq = s * arp + c * arq;
-    a[p][r] = nrp;
-    a[r][p] = nrp;
-    a[q][r] = nrq;
-    a[r][q] = nrq;
-    for k in 0..3 {
-        let vkp = v[p][k];
-        let vkq = v[q][k];
-        v[p][k] = c * vkp - s * vkq;
-        v[q][k] = s * vkp + c * vkq;
-    }
+    let (bp, bq) = (b[p], b[q]);
+    b[p] = bp * c - bq * s;
+    b[q] = bp * s + bq * c;
+    let (vp, vq) = (v[p], v[q]);
+    v[p] = vp * c - vq * s;
+    v[q] = vp * s + vq * c;
 }
 
 /// A unit vector orthogonal to the unit vector `u`.
@@ -87,9 +79,10 @@ pub fn any_orthogonal(u: Vec3) -> Vec3 {
     u.cross(axis).normalize()
 }
 
-fn swap_cols(lam: &mut [f32; 3], v: &mut [[f32; 3]; 3], i: usize, j: usize) {
-    if lam[i] < lam[j] {
-        lam.swap(i, j);
+/// Orders columns `i`, `j` of `b` (and `v`) by decreasing norm.
+fn sort_pair(b: &mut [Vec3; 3], v: &mut [Vec3; 3], i: usize, j: usize) {
+    if b[i].length_squared() < b[j].length_squared() {
+        b.swap(i, j);
         v.swap(i, j);
     }
 }
@@ -108,46 +101,36 @@ pub fn svd3(m: Mat3) -> Svd3 {
         };
     }
     let mn = m * (1.0 / scale);
-    let ata = mn.transpose() * mn;
-    let mut a = [
-        ata.x_axis.to_array(),
-        ata.y_axis.to_array(),
-        ata.z_axis.to_array(),
-    ];
-    let mut v = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let mut b = [mn.x_axis, mn.y_axis, mn.z_axis];
+    let mut v = [Vec3::X, Vec3::Y, Vec3::Z];
     for _ in 0..JACOBI_SWEEPS {
-        jacobi_rotate(&mut a, &mut v, 0, 1);
-        jacobi_rotate(&mut a, &mut v, 0, 2);
-        jacobi_rotate(&mut a, &mut v, 1, 2);
+        jacobi_rotate(&mut b, &mut v, 0, 1);
+        jacobi_rotate(&mut b, &mut v, 0, 2);
+        jacobi_rotate(&mut b, &mut v, 1, 2);
     }
-    let mut lam = [a[0][0], a[1][1], a[2][2]];
-    swap_cols(&mut lam, &mut v, 0, 1);
-    swap_cols(&mut lam, &mut v, 0, 2);
-    swap_cols(&mut lam, &mut v, 1, 2);
-
-    let v1 = Vec3::from_array(v[0]);
-    let v2 = Vec3::from_array(v[1]);
-    // A proper rotation V: the sign of an eigenvector is free.
-    let v3 = v1.cross(v2);
-
-    let mv1 = mn * v1;
-    let mv2 = mn * v2;
-    let mv3 = mn * v3;
-    let l1 = mv1.length();
-    let u1 = if l1 > 1e-12 { mv1 / l1 } else { Vec3::X };
-    let w2 = mv2 - u1 * u1.dot(mv2);
+    sort_pair(&mut b, &mut v, 0, 1);
+    sort_pair(&mut b, &mut v, 0, 2);
+    sort_pair(&mut b, &mut v, 1, 2);
+    // A proper rotation V: the sign of a singular vector pair is free.
+    if v[0].cross(v[1]).dot(v[2]) < 0.0 {
+        v[2] = -v[2];
+        b[2] = -b[2];
+    }
+    let l1 = b[0].length();
+    let u1 = if l1 > 1e-30 { b[0] / l1 } else { Vec3::X };
+    let w2 = b[1] - u1 * u1.dot(b[1]);
     let l2 = w2.length();
-    let u2 = if l2 > 1e-12 {
+    let u2 = if l2 > 1e-30 {
         w2 / l2
     } else {
         any_orthogonal(u1)
     };
     let u3 = u1.cross(u2);
-    let s = Vec3::new(u1.dot(mv1), u2.dot(mv2), u3.dot(mv3)) * scale;
+    let s = Vec3::new(u1.dot(b[0]), u2.dot(b[1]), u3.dot(b[2])) * scale;
     Svd3 {
         u: Mat3::from_cols(u1, u2, u3),
         s,
-        v: Mat3::from_cols(v1, v2, v3),
+        v: Mat3::from_cols(v[0], v[1], v[2]),
     }
 }
 
