@@ -93,7 +93,7 @@ pub fn svd3(m: Mat3) -> Svd3 {
         .to_cols_array()
         .iter()
         .fold(0.0f32, |acc, x| acc.max(x.abs()));
-    if !(scale > 0.0) || !scale.is_finite() {
+    if scale <= 0.0 || !scale.is_finite() {
         return Svd3 {
             u: Mat3::IDENTITY,
             s: Vec3::ZERO,

@@ -88,7 +88,7 @@ impl CadModel {
             }
             None => mesh.vertex_diameter(),
         };
-        if !(diameter > 0.0) {
+        if diameter.is_nan() || diameter <= 0.0 {
             return Err(Error::invalid(what, "diameter", "all vertices coincide"));
         }
         let keypoints = options

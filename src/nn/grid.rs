@@ -45,7 +45,7 @@ impl CandidateGrid {
     /// Builds the grid for `samples` and radius `r`, or `None` when the candidate lists would be
     /// too long to beat brute force (then callers use brute force).
     pub fn build(samples: &[Vec3], radius: f32) -> Option<Self> {
-        if samples.is_empty() || !(radius > 0.0) {
+        if samples.is_empty() || radius.is_nan() || radius <= 0.0 {
             return None;
         }
         let (lo, hi) = samples.iter().fold(
