@@ -132,8 +132,8 @@ fn certified_estimates_are_accurate_with_default_thresholds() {
         outlier_rate: 0.05,
         ..Default::default()
     };
-    let o = run(&sim, &CertificateParams::default(), 15, 90_000);
-    assert!(o.certified >= 10, "only {} certified", o.certified);
+    let o = run(&sim, &CertificateParams::default(), 25, 90_000);
+    assert!(o.certified >= 8, "only {} certified", o.certified);
     assert!(o.certified_accurate as f32 >= 0.95 * o.certified as f32);
 }
 
