@@ -5,6 +5,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use crate::math::Pose;
+use crate::nn::KdTree;
 
 /// ADD: mean distance between corresponding model points under the two poses.
 pub fn add(points: &[Vec3], estimate: &Pose, truth: &Pose) -> f32 {
@@ -20,20 +21,20 @@ pub fn add(points: &[Vec3], estimate: &Pose, truth: &Pose) -> f32 {
 }
 
 /// ADD-S: mean over `x` of the distance from the truth-posed `x` to the nearest estimate-posed
-/// point (`points` are the model's vertices V).
+/// point (`points` are the model's vertices V). Builds a k-d tree; use [`add_s_with_tree`]
+/// (or [`crate::model::CadModel::add_s`]) to reuse one.
 pub fn add_s(points: &[Vec3], estimate: &Pose, truth: &Pose) -> f32 {
-    let est: Vec<Vec3> = points
-        .iter()
-        .map(|y| estimate.transform_point(*y))
-        .collect();
+    add_s_with_tree(points, &KdTree::new(points), estimate, truth)
+}
+
+/// ADD-S with a k-d tree over `points` (model frame): the nearest estimate-posed point to
+/// `R_g x + t_g` is the nearest model point to `R_eᵀ(R_g x + t_g − t_e)`.
+pub fn add_s_with_tree(points: &[Vec3], tree: &KdTree, estimate: &Pose, truth: &Pose) -> f32 {
     let sum: f64 = points
         .par_iter()
         .map(|x| {
-            let g = truth.transform_point(*x);
-            est.iter()
-                .map(|e| e.distance_squared(g))
-                .fold(f32::INFINITY, f32::min)
-                .sqrt() as f64
+            let q = estimate.inverse_transform_point(truth.transform_point(*x));
+            tree.nearest_one(q).distance_sq.sqrt() as f64
         })
         .sum();
     (sum / points.len().max(1) as f64) as f32

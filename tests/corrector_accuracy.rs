@@ -6,7 +6,6 @@ mod common;
 
 use certipose::certificate::{certify, CertificateParams};
 use certipose::corrector::{correct, naive_pose, CorrectorParams};
-use certipose::metrics::add_s;
 use certipose::nn::NnMethod;
 use certipose::scene::simulate::{simulate_instance, SimulationParams};
 
@@ -46,20 +45,19 @@ fn run(sim: &SimulationParams, cert: &CertificateParams, per_model: u64, seed: u
         certified_accurate: 0,
     };
     for (mi, model) in lib.models.iter().enumerate() {
-        let verts = &model.mesh.vertices;
         for s in 0..per_model {
             let inst = simulate_instance(model, mi, sim, seed + 1000 * mi as u64 + s);
             let obs = &inst.observation;
             let r = correct(model, &obs.points, &inst.keypoints, &robust).unwrap();
             let nr = correct(model, &obs.points, &inst.keypoints, &non_robust).unwrap();
-            let e_robust = add_s(verts, &r.pose, &inst.truth);
+            let e_robust = model.add_s(&r.pose, &inst.truth);
             o.robust.add(e_robust, model.diameter);
             o.naive.add(
-                add_s(verts, &naive_pose(model, &inst.keypoints), &inst.truth),
+                model.add_s(&naive_pose(model, &inst.keypoints), &inst.truth),
                 model.diameter,
             );
             o.non_robust
-                .add(add_s(verts, &nr.pose, &inst.truth), model.diameter);
+                .add(model.add_s(&nr.pose, &inst.truth), model.diameter);
             if certify(model, &obs.camera, &obs.mask, &obs.points, &r.pose, cert).oc {
                 o.certified += 1;
                 o.certified_accurate += (e_robust < 0.05 * model.diameter) as u32;

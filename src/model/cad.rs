@@ -7,7 +7,7 @@ use glam::Vec3;
 use super::keypoints::{farthest_point_keypoints, DEFAULT_KEYPOINTS};
 use super::mesh::Mesh;
 use crate::error::{Error, Result};
-use crate::nn::{CandidateGrid, SampleIndex};
+use crate::nn::{CandidateGrid, KdTree, SampleIndex};
 use crate::scene::raycast::MeshBvh;
 
 /// Number of dense surface samples C per model (authors' code).
@@ -59,6 +59,8 @@ pub struct CadModel {
     pub grid: Option<CandidateGrid>,
     /// BVH over the triangles, for CPU ray casting.
     pub bvh: MeshBvh,
+    /// k-d tree over the mesh vertices (model frame), for ADD-S.
+    pub vertex_tree: KdTree,
 }
 
 impl std::fmt::Debug for CadModel {
@@ -113,6 +115,7 @@ impl CadModel {
         let keypoints_normalized = keypoints.iter().map(|p| *p * inv).collect();
         let grid = CandidateGrid::build(&samples_normalized, options.grid_radius);
         let bvh = MeshBvh::new(&mesh);
+        let vertex_tree = KdTree::new(&mesh.vertices);
         Ok(CadModel {
             id,
             mesh,
@@ -123,7 +126,13 @@ impl CadModel {
             keypoints_normalized,
             grid,
             bvh,
+            vertex_tree,
         })
+    }
+
+    /// ADD-S of `estimate` against `truth` over the mesh vertices (mm).
+    pub fn add_s(&self, estimate: &crate::math::Pose, truth: &crate::math::Pose) -> f32 {
+        crate::metrics::add_s_with_tree(&self.mesh.vertices, &self.vertex_tree, estimate, truth)
     }
 
     /// The normalized samples with their grid, for NN queries.

@@ -94,14 +94,23 @@ pub struct View {
 /// Renders view `seed` of `model`: a random pose `distance_in_diameters` in front of the
 /// camera, depth ray-cast with the model's BVH, every hit pixel back-projected, then a seeded
 /// subsample to at most `max_points` (row-major order kept).
-pub fn render_view(model: &CadModel, model_index: usize, params: &SimulationParams, seed: u64) -> View {
+pub fn render_view(
+    model: &CadModel,
+    model_index: usize,
+    params: &SimulationParams,
+    seed: u64,
+) -> View {
     let mut rng = Rng::new(seed);
     let camera = default_camera();
     let d = model.diameter;
     let z = params.distance_in_diameters * d;
     let truth = Pose::new(
         rng.rotation(),
-        Vec3::new(rng.range(-0.3, 0.3) * d, rng.range(-0.3, 0.3) * d, z * rng.range(0.9, 1.1)),
+        Vec3::new(
+            rng.range(-0.3, 0.3) * d,
+            rng.range(-0.3, 0.3) * d,
+            z * rng.range(0.9, 1.1),
+        ),
     );
     // The image rectangle that can contain the object: project its bounding sphere.
     let c = camera.project(truth.translation);
@@ -122,7 +131,9 @@ pub fn render_view(model: &CadModel, model_index: usize, params: &SimulationPara
         }
     }
     let mask = MaskRegion::from_full(&full, camera.width, camera.height);
-    let mut obs = Observation::from_depth(camera, mask, model_index, |u, v| depth[(v * camera.width + u) as usize]);
+    let mut obs = Observation::from_depth(camera, mask, model_index, |u, v| {
+        depth[(v * camera.width + u) as usize]
+    });
     if obs.points.len() > params.max_points {
         let mut keep: Vec<usize> = (0..obs.points.len()).collect();
         for i in 0..params.max_points {
@@ -133,12 +144,20 @@ pub fn render_view(model: &CadModel, model_index: usize, params: &SimulationPara
         keep.sort_unstable();
         obs.points = keep.iter().map(|&i| obs.points[i]).collect();
     }
-    View { truth, observation: obs }
+    View {
+        truth,
+        observation: obs,
+    }
 }
 
 /// Applies sensor noise, outliers and the keypoint noise model to a view. `seed` picks the
 /// noise, independently of the view, so one view can be corrupted at many settings.
-pub fn corrupt_view(view: &View, model: &CadModel, params: &SimulationParams, seed: u64) -> SimulatedInstance {
+pub fn corrupt_view(
+    view: &View,
+    model: &CadModel,
+    params: &SimulationParams,
+    seed: u64,
+) -> SimulatedInstance {
     let mut rng = Rng::derive(seed, 1);
     let mut obs = view.observation.clone();
     let d = model.diameter;
@@ -155,8 +174,18 @@ pub fn corrupt_view(view: &View, model: &CadModel, params: &SimulationParams, se
         order.swap(k, j);
         obs.points[order[k]] = view.truth.translation + rng.in_cube(d);
     }
-    let clean: Vec<Vec3> = model.keypoints.iter().map(|b| view.truth.transform_point(*b)).collect();
-    let keypoints = perturb_keypoints(&clean, params.sigma, params.perturb_probability, d, &mut rng);
+    let clean: Vec<Vec3> = model
+        .keypoints
+        .iter()
+        .map(|b| view.truth.transform_point(*b))
+        .collect();
+    let keypoints = perturb_keypoints(
+        &clean,
+        params.sigma,
+        params.perturb_probability,
+        d,
+        &mut rng,
+    );
     SimulatedInstance {
         observation: obs,
         truth: view.truth,
@@ -166,6 +195,16 @@ pub fn corrupt_view(view: &View, model: &CadModel, params: &SimulationParams, se
 
 /// Simulates instance `seed` of `model` (model index `model_index` in its library):
 /// [`render_view`] then [`corrupt_view`].
-pub fn simulate_instance(model: &CadModel, model_index: usize, params: &SimulationParams, seed: u64) -> SimulatedInstance {
-    corrupt_view(&render_view(model, model_index, params, seed), model, params, seed)
+pub fn simulate_instance(
+    model: &CadModel,
+    model_index: usize,
+    params: &SimulationParams,
+    seed: u64,
+) -> SimulatedInstance {
+    corrupt_view(
+        &render_view(model, model_index, params, seed),
+        model,
+        params,
+        seed,
+    )
 }
