@@ -16,6 +16,7 @@ pub mod centroid;
 pub mod certificate;
 pub mod corrector;
 pub mod error;
+pub mod experiment;
 pub mod io;
 pub mod math;
 pub mod metrics;

@@ -174,3 +174,31 @@ fn candidate_grid_gives_the_brute_force_correction() {
         pairs_grid / n
     );
 }
+
+#[test]
+fn true_poses_of_clean_clouds_are_certified() {
+    let lib = common::bundled_models();
+    let sim = SimulationParams {
+        outlier_rate: 0.0,
+        ..Default::default()
+    };
+    for (mi, model) in lib.models.iter().enumerate() {
+        for s in 0..5 {
+            let inst = simulate_instance(model, mi, &sim, 300 + s);
+            let o = &inst.observation;
+            let c = certify(
+                model,
+                &o.camera,
+                &o.mask,
+                &o.points,
+                &inst.truth,
+                &CertificateParams::default(),
+            );
+            assert!(
+                c.oc,
+                "model {} view {s}: true pose not certified: {c:?}",
+                model.id
+            );
+        }
+    }
+}

@@ -1,5 +1,7 @@
 //! 3D certificate: `frac3d = #{i : s_i ≤ ε3D·D} / n`, `oc3d = frac3d ≥ p` (n = 0 → not
-//! certified). Since ε3D < c̄, the candidate grid decides every point exactly. CPU twin of
+//! certified). Distances are to the model's certificate samples (denser than the corrector's,
+//! see `DEFAULT_CERTIFICATE_SAMPLES`); since ε3D < the grid radius, the candidate grid decides
+//! every point exactly. CPU twin of
 //! `shaders/certificate_3d.wgsl`.
 
 use glam::Vec3;
@@ -19,7 +21,7 @@ pub fn explained_points(
     let inv_d = 1.0 / model.diameter;
     let rt = pose.rotation.transpose();
     let t = pose.translation * inv_d;
-    let index = model.sample_index();
+    let index = model.certificate_index();
     let e2 = eps_3d * eps_3d;
     points
         .iter()

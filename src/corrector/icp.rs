@@ -1,11 +1,17 @@
-//! The Naive + ICP baseline: point-to-point ICP from the naive pose, dense samples → observed
-//! points, correspondences within 0.05·D (authors' code), 30 iterations.
+//! The Naive + ICP baseline: point-to-point ICP from the naive pose, correspondences within
+//! 0.05·D (authors' code), 30 iterations.
+//!
+//! Deviation from DESIGN §5 ("dense samples → observed points"): each *observed point* is
+//! paired with its nearest model sample, not each model sample with its nearest observed point.
+//! A depth image sees one side of the object: pairing every model sample, including the
+//! self-occluded back side, with a visible point pulls the model toward the camera (measured on
+//! our simulated views: at σ = 0.2 that direction made ADD-S 3× worse than Naive). The
+//! objective is the same point-to-point one in the direction a partial view supports.
 
 use glam::Vec3;
 
 use crate::math::{kabsch, Pose};
 use crate::model::CadModel;
-use crate::nn::PointHash;
 
 /// ICP settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -24,23 +30,26 @@ impl Default for IcpParams {
     }
 }
 
-/// Refines `init` by point-to-point ICP of the model's dense samples onto `points` (camera
-/// frame, mm). Stops early when fewer than 3 correspondences remain or the pose stops moving.
+/// Refines `init` by point-to-point ICP of the observed `points` (camera frame, mm) onto the
+/// model's dense samples. Stops early when fewer than 3 correspondences remain or the pose
+/// stops moving.
 pub fn icp(model: &CadModel, points: &[Vec3], init: Pose, params: &IcpParams) -> Pose {
-    let radius = params.max_correspondence * model.diameter;
-    let hash = PointHash::new(points, radius);
+    let r = params.max_correspondence;
+    let index = model.sample_index();
+    let inv_d = 1.0 / model.diameter;
     let mut pose = init;
     let mut pairs = 0u64;
-    let mut src = Vec::with_capacity(model.dense_samples.len());
-    let mut dst = Vec::with_capacity(model.dense_samples.len());
+    let mut src = Vec::with_capacity(points.len());
+    let mut dst = Vec::with_capacity(points.len());
     for _ in 0..params.iterations {
         src.clear();
         dst.clear();
-        for c in &model.dense_samples {
-            let nn = hash.nearest_one_with_max_dist(pose.transform_point(*c), &mut pairs);
-            if nn.item != u32::MAX {
-                src.push(*c);
-                dst.push(points[nn.item as usize]);
+        for x in points {
+            let q = pose.inverse_transform_point(*x) * inv_d;
+            let nn = index.nearest_one_with_max_dist(q, r, &mut pairs);
+            if nn.distance_sq < r * r {
+                src.push(model.dense_samples[nn.item as usize]);
+                dst.push(*x);
             }
         }
         if src.len() < 3 {

@@ -12,6 +12,10 @@ use crate::scene::raycast::MeshBvh;
 
 /// Number of dense surface samples C per model (authors' code).
 pub const DEFAULT_DENSE_SAMPLES: usize = 1000;
+/// Surface samples the 3D certificate measures distances to. Denser than the corrector's:
+/// 1000 samples lie ~8 mm apart on the bundled mug, more than ε3D·D = 5 mm, so with them even
+/// the true pose explains only ~80% of a clean cloud and is never certified.
+pub const DEFAULT_CERTIFICATE_SAMPLES: usize = 4000;
 /// Truncation radius of the default candidate grid, as a fraction of D (the corrector's c̄).
 pub const DEFAULT_GRID_RADIUS: f32 = 0.1;
 
@@ -23,6 +27,8 @@ pub struct CadModelOptions {
     /// Diameter in mm (BOP `models_info.json`); `None` → maximum vertex distance.
     pub diameter: Option<f32>,
     pub dense_samples: usize,
+    /// Samples for the 3D certificate (see [`DEFAULT_CERTIFICATE_SAMPLES`]).
+    pub certificate_samples: usize,
     pub sample_seed: u64,
     /// Candidate-grid radius as a fraction of D; must be ≥ every c̄ that will be used.
     pub grid_radius: f32,
@@ -34,6 +40,7 @@ impl Default for CadModelOptions {
             keypoints: None,
             diameter: None,
             dense_samples: DEFAULT_DENSE_SAMPLES,
+            certificate_samples: DEFAULT_CERTIFICATE_SAMPLES,
             sample_seed: 0,
             grid_radius: DEFAULT_GRID_RADIUS,
         }
@@ -57,6 +64,9 @@ pub struct CadModel {
     pub keypoints_normalized: Vec<Vec3>,
     /// Candidate grid over `samples_normalized`, exact within `grid.radius` (units of D).
     pub grid: Option<CandidateGrid>,
+    /// The 3D certificate's denser samples / D, and their grid.
+    pub certificate_samples_normalized: Vec<Vec3>,
+    pub certificate_grid: Option<CandidateGrid>,
     /// BVH over the triangles, for CPU ray casting.
     pub bvh: MeshBvh,
     /// k-d tree over the mesh vertices (model frame), for ADD-S.
@@ -114,6 +124,16 @@ impl CadModel {
         let samples_normalized: Vec<Vec3> = dense_samples.iter().map(|p| *p * inv).collect();
         let keypoints_normalized = keypoints.iter().map(|p| *p * inv).collect();
         let grid = CandidateGrid::build(&samples_normalized, options.grid_radius);
+        let certificate_samples_normalized: Vec<Vec3> = mesh
+            .sample_surface(
+                options.certificate_samples.max(1),
+                !(options.sample_seed ^ id as u64),
+            )
+            .iter()
+            .map(|p| *p * inv)
+            .collect();
+        let certificate_grid =
+            CandidateGrid::build(&certificate_samples_normalized, options.grid_radius);
         let bvh = MeshBvh::new(&mesh);
         let vertex_tree = KdTree::new(&mesh.vertices);
         Ok(CadModel {
@@ -125,6 +145,8 @@ impl CadModel {
             samples_normalized,
             keypoints_normalized,
             grid,
+            certificate_samples_normalized,
+            certificate_grid,
             bvh,
             vertex_tree,
         })
@@ -133,6 +155,14 @@ impl CadModel {
     /// ADD-S of `estimate` against `truth` over the mesh vertices (mm).
     pub fn add_s(&self, estimate: &crate::math::Pose, truth: &crate::math::Pose) -> f32 {
         crate::metrics::add_s_with_tree(&self.mesh.vertices, &self.vertex_tree, estimate, truth)
+    }
+
+    /// The 3D certificate's normalized samples with their grid.
+    pub fn certificate_index(&self) -> SampleIndex<'_> {
+        SampleIndex {
+            samples: &self.certificate_samples_normalized,
+            grid: self.certificate_grid.as_ref(),
+        }
     }
 
     /// The normalized samples with their grid, for NN queries.

@@ -82,6 +82,31 @@ pub fn perturb_keypoints(
         .collect()
 }
 
+/// Ray-cast depth (mm, 0 where the model is not hit) of `model` at `pose`, full image,
+/// row-major. Only the projection of the model's bounding sphere is cast.
+pub fn render_depth(model: &CadModel, pose: &Pose, camera: &Camera) -> Vec<f32> {
+    let mut depth = vec![0.0f32; (camera.width * camera.height) as usize];
+    let r = 0.6 * model.diameter;
+    let z = pose.translation.z;
+    if z <= r {
+        return depth;
+    }
+    let c = camera.project(pose.translation);
+    let rad = camera.fx.max(camera.fy) * r / (z - r);
+    let u0 = (c.x - rad).floor().max(0.0) as u32;
+    let v0 = (c.y - rad).floor().max(0.0) as u32;
+    let u1 = ((c.x + rad).ceil().max(0.0) as u32).min(camera.width - 1);
+    let v1 = ((c.y + rad).ceil().max(0.0) as u32).min(camera.height - 1);
+    for v in v0..=v1 {
+        for u in u0..=u1 {
+            if let Some(z) = model.bvh.depth_at(pose, camera, u as f32, v as f32) {
+                depth[(v * camera.width + u) as usize] = z;
+            }
+        }
+    }
+    depth
+}
+
 /// A posed model's visible surface, before any noise: what a perfect depth sensor and a
 /// perfect segmentation would give.
 #[derive(Clone, Debug)]
@@ -112,24 +137,8 @@ pub fn render_view(
             z * rng.range(0.9, 1.1),
         ),
     );
-    // The image rectangle that can contain the object: project its bounding sphere.
-    let c = camera.project(truth.translation);
-    let rad = camera.fx * 0.6 * d / (truth.translation.z - 0.6 * d);
-    let u0 = (c.x - rad).floor().max(0.0) as u32;
-    let v0 = (c.y - rad).floor().max(0.0) as u32;
-    let u1 = ((c.x + rad).ceil() as u32).min(camera.width - 1);
-    let v1 = ((c.y + rad).ceil() as u32).min(camera.height - 1);
-    let mut full = vec![false; (camera.width * camera.height) as usize];
-    let mut depth = vec![0.0f32; full.len()];
-    for v in v0..=v1 {
-        for u in u0..=u1 {
-            if let Some(z) = model.bvh.depth_at(&truth, &camera, u as f32, v as f32) {
-                let i = (v * camera.width + u) as usize;
-                full[i] = true;
-                depth[i] = z;
-            }
-        }
-    }
+    let depth = render_depth(model, &truth, &camera);
+    let full: Vec<bool> = depth.iter().map(|z| *z > 0.0).collect();
     let mask = MaskRegion::from_full(&full, camera.width, camera.height);
     let mut obs = Observation::from_depth(camera, mask, model_index, |u, v| {
         depth[(v * camera.width + u) as usize]
