@@ -15,6 +15,7 @@ pub mod batch;
 pub mod centroid;
 pub mod certificate;
 pub mod corrector;
+pub mod ensemble;
 pub mod error;
 pub mod experiment;
 pub mod io;

@@ -202,3 +202,51 @@ fn true_poses_of_clean_clouds_are_certified() {
         }
     }
 }
+
+#[test]
+fn ensemble_losses_vanish_at_the_truth_and_grow_with_error() {
+    use certipose::ensemble::{ensemble_loss, loss_self, loss_sup};
+    use certipose::math::Pose;
+    let lib = common::bundled_models();
+    let model = &lib.models[3];
+    let sim = SimulationParams {
+        outlier_rate: 0.0,
+        point_noise_mm: 0.0,
+        ..Default::default()
+    };
+    let inst = simulate_instance(model, 3, &sim, 5);
+    let t = inst.truth;
+    let off = Pose::new(
+        t.rotation,
+        t.translation + glam::Vec3::ONE.normalize() * 0.1 * model.diameter,
+    );
+    assert!(loss_sup(model, &t, &t) < 1e-10);
+    let sup = loss_sup(model, &off, &t);
+    // Shifting by 0.1·D moves every sample by 0.1 (normalized): the chamfer is at most 2·0.1².
+    assert!(sup > 0.0 && sup <= 2.0 * 0.1f32.powi(2) + 1e-6, "{sup}");
+    let at_truth = loss_self(model, &inst.observation.points, &t, 0.1);
+    // Not 0: the 1000 dense samples are ~0.02·D apart, so even exact points sit between them.
+    assert!(at_truth < 1e-3, "{at_truth}");
+    let shifted = loss_self(model, &inst.observation.points, &off, 0.1);
+    assert!(shifted > 3.0 * at_truth, "{shifted} vs {at_truth}");
+    // Only certified estimates supervise: estimator 1 (uncertified) is trained by 0's pose.
+    let l = ensemble_loss(
+        model,
+        &inst.observation.points,
+        &[t, off],
+        &[true, false],
+        &[],
+        0.1,
+    );
+    assert_eq!(l.per_estimator[0], at_truth);
+    assert_eq!(l.per_estimator[1], loss_sup(model, &off, &t));
+    let none = ensemble_loss(
+        model,
+        &inst.observation.points,
+        &[t, off],
+        &[false, false],
+        &[],
+        0.1,
+    );
+    assert_eq!(none.total, 0.0);
+}

@@ -1,0 +1,11 @@
+//! The ensemble of estimators (paper §IV, DESIGN §7): selection of the output among K corrected
+//! estimates, the self-training losses, pseudo-labels, and the outlier-robust point-cloud
+//! processing (robust pooling) of §V.
+
+pub mod losses;
+pub mod pooling;
+pub mod select;
+
+pub use losses::{ensemble_loss, loss_self, loss_sup, EnsembleLoss};
+pub use pooling::RobustPooling;
+pub use select::select_output;
