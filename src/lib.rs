@@ -12,17 +12,21 @@
 
 pub mod backend;
 pub mod batch;
+pub mod bop;
 pub mod centroid;
 pub mod certificate;
 pub mod corrector;
 pub mod ensemble;
 pub mod error;
+pub mod evaluation;
 pub mod experiment;
 pub mod io;
 pub mod math;
 pub mod metrics;
 pub mod model;
 pub mod nn;
+pub mod pipeline;
 pub mod scene;
+pub mod synth;
 
 pub use error::{Error, Result};

@@ -1,0 +1,91 @@
+//! `scene_camera.json`: per image `cam_K` (row-major 3×3, pixels) and `depth_scale` (depth PNG
+//! value × depth_scale = mm). A missing `depth_scale` means 1.0, as bop_toolkit assumes; a
+//! missing or malformed `cam_K` is an error naming the image key and the field.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde_json::Value;
+
+use super::layout::parse_im_key;
+use crate::error::{Error, Result};
+
+/// Intrinsics of one image.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImageCamera {
+    /// `cam_K`, row-major.
+    pub k: [f32; 9],
+    /// mm per depth unit.
+    pub depth_scale: f32,
+}
+
+fn numbers(path: &Path, field: &str, v: &Value, n: usize) -> Result<Vec<f32>> {
+    let arr = v
+        .as_array()
+        .ok_or_else(|| Error::parse(path, field, format!("expected a list of {n} numbers")))?;
+    if arr.len() != n {
+        return Err(Error::parse(
+            path,
+            field,
+            format!("expected {n} numbers, found {}", arr.len()),
+        ));
+    }
+    arr.iter()
+        .map(|x| {
+            x.as_f64()
+                .map(|f| f as f32)
+                .filter(|f| f.is_finite())
+                .ok_or_else(|| Error::parse(path, field, "expected finite numbers"))
+        })
+        .collect()
+}
+
+/// Reads `scene_camera.json` into a map from image id.
+pub fn read_scene_camera(path: &Path) -> Result<BTreeMap<u32, ImageCamera>> {
+    let raw: BTreeMap<String, Value> = crate::io::read_json(path)?;
+    let mut out = BTreeMap::new();
+    for (key, entry) in raw {
+        let im = parse_im_key(path, &key)?;
+        let k_field = format!("{key}.cam_K");
+        let k = entry
+            .get("cam_K")
+            .ok_or_else(|| Error::parse(path, &k_field, "missing"))?;
+        let k: [f32; 9] = numbers(path, &k_field, k, 9)?
+            .try_into()
+            .expect("9 numbers");
+        if !(k[0] > 0.0 && k[4] > 0.0) {
+            return Err(Error::parse(path, &k_field, "fx and fy must be positive"));
+        }
+        let depth_scale = match entry.get("depth_scale") {
+            None => 1.0,
+            Some(v) => v
+                .as_f64()
+                .map(|f| f as f32)
+                .filter(|f| f.is_finite() && *f > 0.0)
+                .ok_or_else(|| {
+                    Error::parse(
+                        path,
+                        format!("{key}.depth_scale"),
+                        "expected a positive number",
+                    )
+                })?,
+        };
+        out.insert(im, ImageCamera { k, depth_scale });
+    }
+    Ok(out)
+}
+
+/// Writes `scene_camera.json` atomically.
+pub fn write_scene_camera(path: &Path, cameras: &BTreeMap<u32, ImageCamera>) -> Result<()> {
+    let map: serde_json::Map<String, Value> = cameras
+        .iter()
+        .map(|(im, c)| {
+            (
+                im.to_string(),
+                serde_json::json!({"cam_K": c.k, "depth_scale": c.depth_scale}),
+            )
+        })
+        .collect();
+    let text = serde_json::to_string_pretty(&Value::Object(map)).expect("serialisable");
+    crate::io::write_atomic(path, text.as_bytes())
+}

@@ -1,0 +1,70 @@
+//! Depth PNGs: single-channel 16-bit (BOP); value × `depth_scale` = mm, 0 = missing. Anything
+//! else (8-bit, colour, undecodable) is rejected with the file and the reason.
+
+use std::io::Cursor;
+use std::path::Path;
+
+use image::{ColorType, ImageBuffer, ImageFormat, Luma};
+
+use crate::error::{Error, Result};
+
+/// A decoded depth image, row-major raw values.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DepthImage {
+    pub width: u32,
+    pub height: u32,
+    pub values: Vec<u16>,
+}
+
+impl DepthImage {
+    /// Depth at (u, v) in mm (0 = missing; (u, v) must be inside the image).
+    #[inline]
+    pub fn mm(&self, u: u32, v: u32, depth_scale: f32) -> f32 {
+        self.values[(v * self.width + u) as usize] as f32 * depth_scale
+    }
+}
+
+/// Decodes a PNG file, naming the file on failure.
+pub(crate) fn decode_png(path: &Path) -> Result<image::DynamicImage> {
+    let bytes = crate::io::read(path)?;
+    image::load_from_memory_with_format(&bytes, ImageFormat::Png)
+        .map_err(|e| Error::parse(path, "png", format!("cannot decode image: {e}")))
+}
+
+/// Reads a uint16 depth PNG.
+pub fn read_depth(path: &Path) -> Result<DepthImage> {
+    let img = decode_png(path)?;
+    if img.color() != ColorType::L16 {
+        return Err(Error::parse(
+            path,
+            "bit depth",
+            format!(
+                "depth must be a 16-bit single-channel PNG, found {:?} ({} bits per pixel)",
+                img.color(),
+                img.color().bits_per_pixel()
+            ),
+        ));
+    }
+    let (width, height) = (img.width(), img.height());
+    Ok(DepthImage {
+        width,
+        height,
+        values: img.into_luma16().into_raw(),
+    })
+}
+
+/// Encodes a 16-bit grayscale PNG.
+pub(crate) fn encode_png16(width: u32, height: u32, values: Vec<u16>) -> Vec<u8> {
+    let img: ImageBuffer<Luma<u16>, Vec<u16>> =
+        ImageBuffer::from_raw(width, height, values).expect("buffer matches size");
+    let mut out = Cursor::new(Vec::new());
+    img.write_to(&mut out, ImageFormat::Png)
+        .expect("PNG encoding to memory cannot fail");
+    out.into_inner()
+}
+
+/// Writes a depth PNG atomically.
+pub fn write_depth(path: &Path, depth: &DepthImage) -> Result<()> {
+    let bytes = encode_png16(depth.width, depth.height, depth.values.clone());
+    crate::io::write_atomic(path, &bytes)
+}

@@ -1,0 +1,116 @@
+//! `certipose correct`: correct, certify, ensemble.
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+use certipose::backend::BackendKind;
+use certipose::corrector::Method;
+use certipose::pipeline::{reporter, run as run_pipeline, Mode, ParamsConfig, RunOptions, Shard};
+use certipose::Result;
+
+use super::backend::choose_backend;
+use super::common::{load_library, optional_path, DatasetArgs};
+
+/// Options shared by `correct` and `certify`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub dataset: DatasetArgs,
+    /// Mask folder in each scene: mask_visib (visible parts), mask (full silhouettes), or a
+    /// detector's folder with the same file names (<im_id:06>_<gt_index:06>.png).
+    #[arg(long, default_value = "mask_visib")]
+    pub masks: String,
+    /// An estimator's BOP results CSV; repeat for an ensemble (preference order).
+    #[arg(long, value_name = "CSV", required = true)]
+    pub predictions: Vec<PathBuf>,
+    /// gpu or cpu; default: the GPU when available, else the CPU.
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendKind>,
+    /// Process only shard i of N (0-based), a deterministic subset of the images; merge the
+    /// shards' outputs with `certipose merge`.
+    #[arg(long, value_name = "i/N")]
+    pub shard: Option<Shard>,
+    /// JSON file with per-object corrector and certificate parameters
+    /// ({"default": {"corrector": {...}, "certificate": {...}}, "objects": {"<obj_id>": {...}}}).
+    #[arg(long, value_name = "JSON")]
+    pub config: Option<PathBuf>,
+    /// Keep at most N observed points per instance (seeded subsample); default: all.
+    #[arg(long, value_name = "N")]
+    pub max_points: Option<usize>,
+    /// Seed of the point subsample.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Images per backend batch.
+    #[arg(long, default_value_t = 16)]
+    pub batch_images: usize,
+    /// Output folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct CorrectArgs {
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// Detected keypoints of the estimators, in --predictions order ("none" for a pose-only
+    /// estimator; missing trailing ones are pose-only: keypoints = pose · model keypoints).
+    #[arg(long, value_name = "JSON", value_parser = optional_path)]
+    pub keypoints: Vec<Option<PathBuf>>,
+    /// robust (TLS corrector), nonrobust (ρ = z²), naive (Kabsch of the keypoints) or icp
+    /// (naive + point-to-point ICP).
+    #[arg(long, value_enum, default_value_t = Method::Robust)]
+    pub method: Method,
+}
+
+/// Builds the pipeline options of a `correct`/`certify` command line.
+pub fn options(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Result<RunOptions> {
+    let config = match &run.config {
+        Some(p) => ParamsConfig::load(p)?,
+        None => ParamsConfig::default(),
+    };
+    Ok(RunOptions {
+        dataset: run.dataset.dataset.clone(),
+        split: run.dataset.split.clone(),
+        masks: run.masks.clone(),
+        predictions: run.predictions.clone(),
+        keypoints,
+        mode,
+        shard: run.shard,
+        config,
+        out: run.out.clone(),
+        max_points: run.max_points,
+        seed: run.seed,
+        images_per_batch: run.batch_images,
+    })
+}
+
+/// Runs `correct` or `certify` and prints the summary.
+pub fn execute(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Result<()> {
+    let opts = options(run, keypoints, mode)?;
+    let library = load_library(&run.dataset.models_dir())?;
+    let backend = choose_backend(run.backend)?;
+    let mut progress = reporter(run.quiet);
+    let s = run_pipeline(&opts, &library, backend.as_ref(), progress.as_mut())?;
+    println!(
+        "{}: {} estimates from {} estimator(s) in {} images on {}: {} certified, {} skipped; {:.2} s compute, {:.2} s total",
+        s.mode, s.estimates, s.estimators, s.images, s.backend, s.certified, s.skipped, s.compute_s, s.total_s
+    );
+    if matches!(mode, Mode::Correct(_)) {
+        println!(
+            "ensemble: {} observations, {} certified",
+            s.ensemble, s.ensemble_certified
+        );
+    }
+    for p in &s.outputs {
+        println!("  {}", p.display());
+    }
+    Ok(())
+}
+
+pub fn run(args: CorrectArgs) -> Result<()> {
+    execute(&args.run, args.keypoints, Mode::Correct(args.method))
+}

@@ -1,0 +1,212 @@
+//! `certipose demo`: synth → correct (every method) → certify → eval on the bundled models,
+//! printed as one comparison table. Runs the GPU and the CPU backend where a GPU adapter
+//! exists, the CPU alone (saying so) otherwise.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::Args;
+
+use certipose::backend::{Backend, BackendKind};
+use certipose::corrector::Method;
+use certipose::evaluation::{evaluate, EvalOptions, Metrics};
+use certipose::pipeline::{run as run_pipeline, Mode, ParamsConfig, RunOptions, Silent};
+use certipose::synth::{
+    keypoint_estimator_stem, pose_estimator_stem, synthesize, SynthOptions, DETECTED_MASKS,
+};
+use certipose::Result;
+
+use super::backend::make_backend;
+use super::common::{bundled_models, load_library};
+
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Folder for the dataset and outputs (kept); default: a temporary folder, removed after.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Scenes to synthesize.
+    #[arg(long, default_value_t = 4)]
+    pub scenes: u32,
+    /// Images per scene.
+    #[arg(long, default_value_t = 4)]
+    pub images: u32,
+    /// Keypoint noise σ of the estimators (fraction of the diameter).
+    #[arg(long, default_value_t = 0.3)]
+    pub sigma: f32,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Mask folder to correct against: mask_detected (segmentation errors, outliers),
+    /// mask_visib or mask.
+    #[arg(long, default_value = DETECTED_MASKS)]
+    pub masks: String,
+}
+
+fn pct(x: f32) -> String {
+    format!("{:.1}", 100.0 * x)
+}
+
+fn opt_pct(x: Option<Option<f32>>) -> String {
+    x.flatten().map(pct).unwrap_or_else(|| "-".into())
+}
+
+pub fn run(args: DemoArgs) -> Result<()> {
+    let t0 = Instant::now();
+    let (root, temporary) = match &args.out {
+        Some(p) => (p.clone(), false),
+        None => (
+            std::env::temp_dir().join(format!("certipose-demo-{}", std::process::id())),
+            true,
+        ),
+    };
+    let result = demo(&args, &root);
+    if temporary {
+        let _ = std::fs::remove_dir_all(&root);
+    }
+    result?;
+    println!("demo finished in {:.1} s", t0.elapsed().as_secs_f32());
+    Ok(())
+}
+
+fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
+    let models_dir = bundled_models();
+    let library = load_library(&models_dir)?;
+    let dataset = root.join("dataset");
+    let synth = SynthOptions {
+        scenes: args.scenes,
+        images: args.images,
+        seed: args.seed,
+        sigmas: vec![args.sigma],
+        ..SynthOptions::default()
+    };
+    let t = Instant::now();
+    let s = synthesize(&library, &models_dir, &dataset, &synth)?;
+    println!(
+        "synthesized {} images ({}×{}), {} instances, {} with predictions, σ = {} ({:.1} s): {}",
+        s.images,
+        synth.width,
+        synth.height,
+        s.instances,
+        s.predicted,
+        args.sigma,
+        t.elapsed().as_secs_f32(),
+        dataset.display()
+    );
+    let pred = dataset.join("predictions");
+    let kp_csv = pred.join(format!("{}.csv", keypoint_estimator_stem(args.sigma)));
+    let kp_json = pred.join(format!(
+        "{}.keypoints.json",
+        keypoint_estimator_stem(args.sigma)
+    ));
+    let pose_csv = pred.join(format!("{}.csv", pose_estimator_stem(args.sigma)));
+
+    let mut backends: Vec<Box<dyn Backend>> = Vec::new();
+    match make_backend(BackendKind::Gpu) {
+        Ok(b) => backends.push(b),
+        Err(e) => println!("{e}: comparing on the CPU only"),
+    }
+    backends.push(make_backend(BackendKind::Cpu)?);
+    println!("CPU: {}", backends.last().expect("cpu").name());
+    println!("masks: {}; estimators: keypoints (σ = {}) and biased pose-only; ADD-S of the keypoint estimator unless noted\n", args.masks, args.sigma);
+
+    let eval = |results: PathBuf, certificates: Option<PathBuf>| -> Result<Metrics> {
+        let opts = EvalOptions {
+            dataset: dataset.clone(),
+            split: synth.split.clone(),
+            results,
+            certificates,
+        };
+        Ok(evaluate(&opts, &library)?.overall)
+    };
+    println!(
+        "{:<28} {:<4} {:>6} {:>11} {:>8} {:>10} {:>9} {:>11} {:>8}",
+        "method",
+        "on",
+        "n",
+        "ADD-S<.05D",
+        "AUC@.1D",
+        "certified",
+        "acc|cert",
+        "acc|uncert",
+        "time s"
+    );
+    let line = |name: &str, on: &str, m: &Metrics, time: f64| {
+        println!(
+            "{:<28} {:<4} {:>6} {:>11} {:>8} {:>10} {:>9} {:>11} {:>8.2}",
+            name,
+            on,
+            m.n,
+            pct(m.adds_acc_005d),
+            pct(m.auc_01d),
+            m.certified_fraction.map(pct).unwrap_or_else(|| "-".into()),
+            opt_pct(m.adds_acc_005d_certified),
+            opt_pct(m.adds_acc_005d_uncertified),
+            time
+        );
+    };
+    for backend in &backends {
+        let on = match backend.kind() {
+            BackendKind::Gpu => "gpu",
+            BackendKind::Cpu => "cpu",
+        };
+        let base = |mode: Mode, name: &str| RunOptions {
+            dataset: dataset.clone(),
+            split: synth.split.clone(),
+            masks: args.masks.clone(),
+            predictions: vec![kp_csv.clone(), pose_csv.clone()],
+            keypoints: vec![Some(kp_json.clone()), None],
+            mode,
+            shard: None,
+            config: ParamsConfig::default(),
+            out: root.join(format!("{on}_{name}")),
+            max_points: None,
+            seed: 0,
+            images_per_batch: 16,
+        };
+        let raw = run_pipeline(
+            &base(Mode::Certify, "raw"),
+            &library,
+            backend.as_ref(),
+            &mut Silent,
+        )?;
+        let raw_out = root.join(format!("{on}_raw"));
+        line(
+            "raw keypoint estimator",
+            on,
+            &eval(kp_csv.clone(), Some(raw_out.join("certificates.jsonl")))?,
+            raw.compute_s,
+        );
+        line(
+            "raw pose-only estimator",
+            on,
+            &eval(pose_csv.clone(), Some(raw_out.join("certificates.jsonl")))?,
+            0.0,
+        );
+        for (method, name) in [
+            (Method::Naive, "naive"),
+            (Method::Icp, "naive + ICP"),
+            (Method::Nonrobust, "non-robust corrector"),
+            (Method::Robust, "robust corrector"),
+        ] {
+            let opts = base(Mode::Correct(method), Mode::Correct(method).name());
+            let s = run_pipeline(&opts, &library, backend.as_ref(), &mut Silent)?;
+            let certs = Some(opts.out.join("certificates.jsonl"));
+            line(
+                name,
+                on,
+                &eval(opts.out.join("corrected_0.csv"), certs.clone())?,
+                s.compute_s,
+            );
+            if method == Method::Robust {
+                line(
+                    "robust, ensemble of 2",
+                    on,
+                    &eval(opts.out.join("ensemble.csv"), certs)?,
+                    s.compute_s,
+                );
+            }
+        }
+    }
+    println!("\ntime: correction + certification of both estimators (the ensemble row shares the robust run); ICP and Naive run on the CPU in every row");
+    Ok(())
+}

@@ -1,0 +1,122 @@
+//! Per-object corrector and certificate parameters from a JSON config file:
+//!
+//! ```json
+//! { "default": { "corrector": { "max_iterations": 200 }, "certificate": { "eps_3d": 0.03 } },
+//!   "objects": { "3": { "certificate": { "tau_2d": 0.8 } } } }
+//! ```
+//!
+//! Every key is optional. An object's values override `default`, which overrides the built-in
+//! defaults (the authors' code, DESIGN §5–6). Unknown keys and unknown obj_ids are errors, so
+//! a typo never silently falls back to a default.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use serde_json::{Map, Value};
+
+use crate::certificate::CertificateParams;
+use crate::corrector::CorrectorParams;
+use crate::error::{Error, Result};
+use crate::model::ModelLibrary;
+
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Section {
+    #[serde(default)]
+    corrector: Map<String, Value>,
+    #[serde(default)]
+    certificate: Map<String, Value>,
+}
+
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    #[serde(default)]
+    default: Section,
+    #[serde(default)]
+    objects: BTreeMap<String, Section>,
+}
+
+/// A parsed config (empty: built-in defaults for every object).
+#[derive(Clone, Debug, Default)]
+pub struct ParamsConfig {
+    path: Option<PathBuf>,
+    file: File,
+}
+
+fn overlay<T: serde::Serialize + serde::de::DeserializeOwned>(
+    path: &Path,
+    field: &str,
+    base: T,
+    layers: &[&Map<String, Value>],
+) -> Result<T> {
+    let Value::Object(mut obj) = serde_json::to_value(base).expect("serialisable") else {
+        unreachable!("parameters serialize to objects")
+    };
+    for layer in layers {
+        for (k, v) in *layer {
+            if !obj.contains_key(k) {
+                let known: Vec<&String> = obj.keys().collect();
+                return Err(Error::parse(
+                    path,
+                    format!("{field}.{k}"),
+                    format!("unknown parameter (known: {known:?})"),
+                ));
+            }
+            obj.insert(k.clone(), v.clone());
+        }
+    }
+    serde_json::from_value(Value::Object(obj)).map_err(|e| Error::parse(path, field, e.to_string()))
+}
+
+impl ParamsConfig {
+    /// Reads a config file.
+    pub fn load(path: &Path) -> Result<Self> {
+        Ok(ParamsConfig {
+            path: Some(path.to_path_buf()),
+            file: crate::io::read_json(path)?,
+        })
+    }
+
+    /// Parameters per model of `library` (same indices).
+    pub fn resolve(
+        &self,
+        library: &ModelLibrary,
+    ) -> Result<(Vec<CorrectorParams>, Vec<CertificateParams>)> {
+        let path = self
+            .path
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("<config>"));
+        for key in self.file.objects.keys() {
+            let known = key.parse::<u32>().ok().and_then(|id| library.index_of(id));
+            if known.is_none() {
+                return Err(Error::parse(
+                    &path,
+                    format!("objects.{key}"),
+                    "unknown obj_id (not in the models folder)",
+                ));
+            }
+        }
+        let empty = Section::default();
+        let mut corr = Vec::new();
+        let mut cert = Vec::new();
+        for m in &library.models {
+            let obj = self.file.objects.get(&m.id.to_string()).unwrap_or(&empty);
+            let d = &self.file.default;
+            corr.push(overlay(
+                &path,
+                &format!("objects.{}.corrector", m.id),
+                CorrectorParams::default(),
+                &[&d.corrector, &obj.corrector],
+            )?);
+            cert.push(overlay(
+                &path,
+                &format!("objects.{}.certificate", m.id),
+                CertificateParams::default(),
+                &[&d.certificate, &obj.certificate],
+            )?);
+        }
+        Ok((corr, cert))
+    }
+}

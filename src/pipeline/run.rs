@@ -1,0 +1,440 @@
+//! One `correct` or `certify` run over a BOP split (DESIGN §7, §11).
+//!
+//! Images are processed in order of `(scene_id, im_id)`, a few at a time: each estimate is
+//! matched to its mask, its observed points are back-projected, and the batch is corrected
+//! (robust / non-robust through the backend; Naive and Naive + ICP on the CPU) and certified
+//! through the backend. An estimate that cannot be processed (invalid pose, no mask of its
+//! object, empty mask, no depth, wrong keypoint count) becomes a `skipped` record and keeps its
+//! input pose in `corrected_<k>.csv`; anything wrong with a whole file stops the run with an
+//! error. Outputs are written only at the end, each atomically.
+
+use std::collections::{BTreeMap, HashSet};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use glam::Vec3;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::config::ParamsConfig;
+use super::images::{load_image, ImageData, SceneFiles};
+use super::inputs::{load_estimators, EstimatorInput};
+use super::progress::Progress;
+use super::records::{write_records, CertificateRecord};
+use super::shard::Shard;
+use crate::backend::Backend;
+use crate::batch::{CertificateBatch, CorrectionBatch};
+use crate::bop::{match_mask, observed_points, write_results, ResultRow};
+use crate::corrector::solve::check_problem;
+use crate::corrector::{icp, keypoints_from_pose, naive_pose, IcpParams, Method};
+use crate::error::Result;
+use crate::math::Pose;
+use crate::model::ModelLibrary;
+use crate::scene::{Camera, MaskRegion};
+
+/// What a run does to the estimates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// Correct with a method, then certify; writes corrected CSVs, the ensemble and certificates.
+    Correct(Method),
+    /// Certify the given poses as they are; writes certificates only.
+    Certify,
+}
+
+impl Mode {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Mode::Correct(Method::Robust) => "robust",
+            Mode::Correct(Method::Nonrobust) => "nonrobust",
+            Mode::Correct(Method::Naive) => "naive",
+            Mode::Correct(Method::Icp) => "icp",
+            Mode::Certify => "certify",
+        }
+    }
+}
+
+/// Everything a run needs besides the models and the backend.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    pub dataset: PathBuf,
+    pub split: String,
+    /// Mask folder inside each scene (`mask_visib`, `mask`, a detector's folder).
+    pub masks: String,
+    pub predictions: Vec<PathBuf>,
+    /// Keypoints per estimator (`None`: pose-only).
+    pub keypoints: Vec<Option<PathBuf>>,
+    pub mode: Mode,
+    pub shard: Option<Shard>,
+    pub config: ParamsConfig,
+    pub out: PathBuf,
+    /// Seeded subsample of the observed points (off: `None`).
+    pub max_points: Option<usize>,
+    pub seed: u64,
+    /// Images gathered into one backend batch.
+    pub images_per_batch: usize,
+}
+
+/// Counts and timings of a run (also written as `summary.json`).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct RunSummary {
+    pub mode: String,
+    pub backend: String,
+    pub estimators: usize,
+    pub images: usize,
+    pub estimates: usize,
+    pub skipped: usize,
+    pub certified: usize,
+    /// Observations in `ensemble.csv`, and how many of them are certified.
+    pub ensemble: usize,
+    pub ensemble_certified: usize,
+    /// Seconds in correction and certification (backend and baselines), without file I/O.
+    pub compute_s: f64,
+    /// Seconds for the whole run.
+    pub total_s: f64,
+    pub shard: Option<String>,
+    pub outputs: Vec<PathBuf>,
+}
+
+struct Pending {
+    est: usize,
+    row: usize,
+    model: usize,
+    gt_index: usize,
+    points: Vec<Vec3>,
+    keypoints: Vec<Vec3>,
+    mask: MaskRegion,
+    camera: Camera,
+    input_pose: Pose,
+}
+
+fn mix(a: u64, b: u64, c: u64) -> u64 {
+    a.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ b.wrapping_mul(0xC2B2_AE3D_27D4_EB4F).rotate_left(23)
+        ^ c.rotate_left(47)
+}
+
+/// Matches and back-projects one estimate, or says why it cannot be processed.
+fn prepare(
+    input: &EstimatorInput,
+    est: usize,
+    row: usize,
+    image: &ImageData,
+    library: &ModelLibrary,
+    opts: &RunOptions,
+) -> std::result::Result<Pending, (Option<usize>, String)> {
+    let r = &input.rows[row];
+    let model_index = library.index_of(r.obj_id).expect("obj_ids checked on load");
+    let model = &library.models[model_index];
+    let pose = r.pose();
+    pose.validate(&format!("{}: row {row}", input.path.display()))
+        .map_err(|e| (None, e.to_string()))?;
+    let candidates: Vec<(usize, &MaskRegion)> = image
+        .instances
+        .iter()
+        .enumerate()
+        .filter(|(_, g)| g.obj_id == r.obj_id)
+        .filter_map(|(g, _)| image.masks[g].as_ref().map(|m| (g, m)))
+        .collect();
+    let Some(c) = match_mask(&image.camera, pose.translation, &candidates) else {
+        return Err((
+            None,
+            format!(
+                "no instance of obj_id {} in scene_gt.json for this image",
+                r.obj_id
+            ),
+        ));
+    };
+    let (gt_index, mask) = candidates[c];
+    if mask.count() == 0 {
+        return Err((
+            Some(gt_index),
+            format!(
+                "mask {}/{:06}_{gt_index:06}.png is empty",
+                opts.masks, r.im_id
+            ),
+        ));
+    }
+    let seed = opts.seed ^ mix(r.scene_id as u64, r.im_id as u64, gt_index as u64);
+    let points = observed_points(
+        &image.camera,
+        mask,
+        &image.depth,
+        image.depth_scale,
+        opts.max_points,
+        seed,
+    );
+    let keypoints: Vec<Vec3> = match &input.keypoints {
+        Some(entries) => entries[row]
+            .keypoints
+            .iter()
+            .map(|k| Vec3::from_array(*k))
+            .collect(),
+        None => keypoints_from_pose(model, &pose),
+    };
+    check_problem(model, &points, &keypoints).map_err(|e| (Some(gt_index), e.to_string()))?;
+    Ok(Pending {
+        est,
+        row,
+        model: model_index,
+        gt_index,
+        points,
+        keypoints,
+        mask: mask.clone(),
+        camera: image.camera,
+        input_pose: pose,
+    })
+}
+
+fn skipped_record(
+    r: &ResultRow,
+    est: usize,
+    row: usize,
+    gt_index: Option<usize>,
+    reason: String,
+) -> CertificateRecord {
+    CertificateRecord {
+        scene_id: r.scene_id,
+        im_id: r.im_id,
+        obj_id: r.obj_id,
+        estimator: est,
+        row,
+        gt_index,
+        frac3d: None,
+        oc3d: false,
+        ratio2d: None,
+        oc2d: false,
+        oc: false,
+        objective: None,
+        iterations: 0,
+        points: 0,
+        mask_pixels: 0,
+        r: None,
+        t: None,
+        skipped: Some(reason),
+    }
+}
+
+/// Corrects (per `opts.mode`) and certifies a batch: `(pose, objective, iterations)` per item.
+fn compute(
+    pending: &[Pending],
+    mode: Mode,
+    library: &ModelLibrary,
+    backend: &dyn Backend,
+    corrector: &[crate::corrector::CorrectorParams],
+) -> Result<Vec<(Pose, Option<f32>, u32)>> {
+    Ok(match mode {
+        Mode::Certify => pending.iter().map(|p| (p.input_pose, None, 0)).collect(),
+        Mode::Correct(Method::Naive) => pending
+            .iter()
+            .map(|p| (naive_pose(&library.models[p.model], &p.keypoints), None, 0))
+            .collect(),
+        Mode::Correct(Method::Icp) => pending
+            .par_iter()
+            .map(|p| {
+                let m = &library.models[p.model];
+                let init = naive_pose(m, &p.keypoints);
+                (icp(m, &p.points, init, &IcpParams::default()), None, 0)
+            })
+            .collect(),
+        Mode::Correct(Method::Robust | Method::Nonrobust) => {
+            let mut batch = CorrectionBatch::new();
+            for p in pending {
+                batch.push(library, p.model, &p.points, &p.keypoints)?;
+            }
+            backend
+                .correct(library, corrector, &batch)?
+                .into_iter()
+                .map(|c| (c.pose, Some(c.objective), c.iterations))
+                .collect()
+        }
+    })
+}
+
+/// Runs `opts` with `library` on `backend`, reporting per image to `progress`.
+pub fn run(
+    opts: &RunOptions,
+    library: &ModelLibrary,
+    backend: &dyn Backend,
+    progress: &mut dyn Progress,
+) -> Result<RunSummary> {
+    let start = Instant::now();
+    let estimators = load_estimators(&opts.predictions, &opts.keypoints, library)?;
+    let (mut corrector, certificate) = opts.config.resolve(library)?;
+    if let Mode::Correct(m) = opts.mode {
+        for c in &mut corrector {
+            c.robust = m != Method::Nonrobust;
+        }
+    }
+    let mut by_image: BTreeMap<(u32, u32), Vec<(usize, usize)>> = BTreeMap::new();
+    for (k, e) in estimators.iter().enumerate() {
+        for (i, r) in e.rows.iter().enumerate() {
+            if opts.shard.is_none_or(|s| s.contains(r.scene_id, r.im_id)) {
+                by_image
+                    .entry((r.scene_id, r.im_id))
+                    .or_default()
+                    .push((k, i));
+            }
+        }
+    }
+    let mut records: Vec<Vec<Option<CertificateRecord>>> = estimators
+        .iter()
+        .map(|e| vec![None; e.rows.len()])
+        .collect();
+    let images: Vec<_> = by_image.into_iter().collect();
+    progress.start(opts.mode.name(), images.len() as u64);
+    let mut scene: Option<SceneFiles> = None;
+    let mut compute_s = 0.0;
+    for chunk in images.chunks(opts.images_per_batch.max(1)) {
+        let mut pending = Vec::new();
+        for ((scene_id, im_id), ests) in chunk {
+            if scene.as_ref().map(|s| s.dir.scene_id) != Some(*scene_id) {
+                scene = Some(SceneFiles::load(
+                    &opts.dataset,
+                    &opts.split,
+                    *scene_id,
+                    false,
+                )?);
+            }
+            let files = scene.as_ref().expect("loaded above");
+            let wanted: HashSet<u32> = ests
+                .iter()
+                .map(|&(k, i)| estimators[k].rows[i].obj_id)
+                .collect();
+            let image = load_image(files, *im_id, &opts.masks, &wanted)?;
+            for &(k, i) in ests {
+                match prepare(&estimators[k], k, i, &image, library, opts) {
+                    Ok(p) => pending.push(p),
+                    Err((g, reason)) => {
+                        records[k][i] =
+                            Some(skipped_record(&estimators[k].rows[i], k, i, g, reason));
+                    }
+                }
+            }
+        }
+        let t = Instant::now();
+        let poses = compute(&pending, opts.mode, library, backend, &corrector)?;
+        let mut cert_batch = CertificateBatch::new();
+        for (p, (pose, _, _)) in pending.iter().zip(&poses) {
+            cert_batch.push(p.model, *pose, p.camera, p.mask.clone(), &p.points);
+        }
+        let certs = backend.certify(library, &certificate, &cert_batch)?;
+        compute_s += t.elapsed().as_secs_f64();
+        for ((p, (pose, objective, iterations)), c) in pending.iter().zip(poses).zip(certs) {
+            let r = &estimators[p.est].rows[p.row];
+            records[p.est][p.row] = Some(CertificateRecord {
+                scene_id: r.scene_id,
+                im_id: r.im_id,
+                obj_id: r.obj_id,
+                estimator: p.est,
+                row: p.row,
+                gt_index: Some(p.gt_index),
+                frac3d: Some(c.frac3d),
+                oc3d: c.oc3d,
+                ratio2d: Some(c.ratio2d),
+                oc2d: c.oc2d,
+                oc: c.oc,
+                objective,
+                iterations,
+                points: c.points,
+                mask_pixels: c.mask_pixels,
+                r: Some(pose.rotation_row_major()),
+                t: Some(pose.translation.to_array()),
+                skipped: None,
+            });
+        }
+        progress.advance(chunk.len() as u64);
+    }
+    progress.finish();
+
+    let all: Vec<CertificateRecord> = records.iter().flatten().flatten().cloned().collect();
+    let mut summary = RunSummary {
+        mode: opts.mode.name().into(),
+        backend: backend.name(),
+        estimators: estimators.len(),
+        images: images.len(),
+        estimates: all.len(),
+        skipped: all.iter().filter(|r| r.skipped.is_some()).count(),
+        certified: all.iter().filter(|r| r.oc).count(),
+        compute_s,
+        shard: opts.shard.map(|s| format!("{}/{}", s.index, s.count)),
+        ..Default::default()
+    };
+    let out = &opts.out;
+    if let Mode::Correct(_) = opts.mode {
+        for (k, e) in estimators.iter().enumerate() {
+            let rows: Vec<ResultRow> = records[k]
+                .iter()
+                .zip(&e.rows)
+                .filter_map(|(rec, row)| rec.as_ref().map(|rec| corrected_row(row, rec)))
+                .collect();
+            let path = out.join(format!("corrected_{k}.csv"));
+            write_results(&path, &rows)?;
+            summary.outputs.push(path);
+        }
+        let ensemble = select_ensemble(&records, &estimators);
+        summary.ensemble = ensemble.len();
+        summary.ensemble_certified = ensemble.iter().filter(|(_, oc)| *oc).count();
+        let rows: Vec<ResultRow> = ensemble.into_iter().map(|(r, _)| r).collect();
+        let path = out.join("ensemble.csv");
+        write_results(&path, &rows)?;
+        summary.outputs.push(path);
+    }
+    let path = out.join("certificates.jsonl");
+    write_records(&path, &all)?;
+    summary.outputs.push(path);
+    summary.total_s = start.elapsed().as_secs_f64();
+    write_summary(out, &summary)?;
+    Ok(summary)
+}
+
+/// The output row of an estimate: its corrected pose, or the input row when it was skipped.
+fn corrected_row(row: &ResultRow, rec: &CertificateRecord) -> ResultRow {
+    match (rec.r, rec.t) {
+        (Some(r), Some(t)) => ResultRow { r, t, ..*row },
+        _ => *row,
+    }
+}
+
+/// DESIGN §7: per observation (image, matched instance), the first certified estimate in
+/// estimator order, else the first estimator's (or, when it has none, the first available).
+/// Ordered by `(scene_id, im_id, gt_index)`; within an estimator only its first estimate of
+/// an observation takes part.
+pub fn select_ensemble(
+    records: &[Vec<Option<CertificateRecord>>],
+    estimators: &[EstimatorInput],
+) -> Vec<(ResultRow, bool)> {
+    let mut obs: BTreeMap<(u32, u32, usize), Vec<Option<usize>>> = BTreeMap::new();
+    for (k, recs) in records.iter().enumerate() {
+        for (i, rec) in recs.iter().enumerate() {
+            let Some(rec) = rec else { continue };
+            let (Some(g), None) = (rec.gt_index, &rec.skipped) else {
+                continue;
+            };
+            let slot = obs
+                .entry((rec.scene_id, rec.im_id, g))
+                .or_insert_with(|| vec![None; records.len()]);
+            if slot[k].is_none() {
+                slot[k] = Some(i);
+            }
+        }
+    }
+    obs.values()
+        .map(|slot| {
+            let certified = slot
+                .iter()
+                .enumerate()
+                .find(|(k, i)| i.is_some_and(|i| records[*k][i].as_ref().is_some_and(|r| r.oc)));
+            let (k, i) = certified
+                .or_else(|| slot.iter().enumerate().find(|(_, i)| i.is_some()))
+                .map(|(k, i)| (k, i.expect("present")))
+                .expect("every observation has an estimate");
+            let rec = records[k][i].as_ref().expect("present");
+            (corrected_row(&estimators[k].rows[i], rec), rec.oc)
+        })
+        .collect()
+}
+
+fn write_summary(out: &Path, summary: &RunSummary) -> Result<()> {
+    let text = serde_json::to_string_pretty(summary).expect("serialisable");
+    crate::io::write_atomic(&out.join("summary.json"), text.as_bytes())
+}

@@ -1,0 +1,51 @@
+//! The synthetic detector's masks: the visible mask dilated by 0–2 pixels (so background and
+//! occluder pixels leak in) plus up to two stray blobs of 2–5 pixels radius near the object —
+//! the segmentation errors that make back-projected clouds contain real outliers. An empty
+//! visible mask stays empty (the detector sees nothing).
+
+use crate::math::Rng;
+
+fn disk(mask: &mut [bool], w: usize, h: usize, cu: i64, cv: i64, r: i64) {
+    for dv in -r..=r {
+        for du in -r..=r {
+            if du * du + dv * dv > r * r {
+                continue;
+            }
+            let (u, v) = (cu + du, cv + dv);
+            if u >= 0 && v >= 0 && (u as usize) < w && (v as usize) < h {
+                mask[v as usize * w + u as usize] = true;
+            }
+        }
+    }
+}
+
+/// The detected mask for a visible mask.
+pub fn detected_mask(visible: &[bool], width: u32, height: u32, rng: &mut Rng) -> Vec<bool> {
+    let (w, h) = (width as usize, height as usize);
+    let radius = rng.below(3) as i64;
+    let blobs = rng.below(3);
+    let mut out = visible.to_vec();
+    let (mut u_lo, mut v_lo, mut u_hi, mut v_hi) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
+    for v in 0..h {
+        for u in 0..w {
+            if visible[v * w + u] {
+                disk(&mut out, w, h, u as i64, v as i64, radius);
+                u_lo = u_lo.min(u as i64);
+                v_lo = v_lo.min(v as i64);
+                u_hi = u_hi.max(u as i64);
+                v_hi = v_hi.max(v as i64);
+            }
+        }
+    }
+    if u_lo == i64::MAX {
+        return out;
+    }
+    for _ in 0..blobs {
+        let m = 20;
+        let cu = u_lo - m + rng.below((u_hi - u_lo + 2 * m + 1) as usize) as i64;
+        let cv = v_lo - m + rng.below((v_hi - v_lo + 2 * m + 1) as usize) as i64;
+        let r = 2 + rng.below(4) as i64;
+        disk(&mut out, w, h, cu, cv, r);
+    }
+    out
+}

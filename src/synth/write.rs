@@ -1,0 +1,226 @@
+//! Writes a synthetic dataset in BOP layout (see the module docs of [`crate::synth`]):
+//!
+//! ```text
+//! OUT/models/                       copy of the input models folder
+//! OUT/<split>/<scene:06>/           scene_camera.json, scene_gt.json, scene_gt_info.json,
+//!                                   depth/, mask/, mask_visib/, mask_detected/
+//! OUT/predictions/kp_s<σ>.csv       keypoint estimator (+ kp_s<σ>.keypoints.json)
+//! OUT/predictions/pose_s<σ>.csv     biased pose-only estimator
+//! ```
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde_json::json;
+
+use super::detect::detected_mask;
+use super::estimators::{biased_pose_estimate, keypoint_estimate};
+use super::layout::{place_objects, random_camera};
+use super::render::render_view;
+use super::sensor::sense_depth;
+use super::{keypoint_estimator_stem, pose_estimator_stem, SynthOptions, DETECTED_MASKS};
+use crate::bop::{
+    write_depth, write_keypoint_entries, write_mask, write_results, write_scene_camera,
+    write_scene_gt, DepthImage, GtInstance, ImageCamera, KeypointEntry, ResultRow, SceneDir,
+};
+use crate::error::{Error, Result};
+use crate::math::Rng;
+use crate::model::ModelLibrary;
+use crate::scene::Camera;
+
+/// What was written.
+#[derive(Clone, Debug, Default)]
+pub struct SynthSummary {
+    pub images: usize,
+    pub instances: usize,
+    /// Instances with predictions (visible enough).
+    pub predicted: usize,
+    /// Prediction files written: (keypoint CSV, keypoint JSON, pose CSV) per σ.
+    pub predictions: Vec<(PathBuf, PathBuf, PathBuf)>,
+}
+
+fn stream(tag: u64, a: u64, b: u64, c: u64) -> u64 {
+    tag.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ a.wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+        ^ b.wrapping_mul(0x1656_67B1_9E37_79F9).rotate_left(21)
+        ^ c.wrapping_mul(0x27D4_EB2F_1656_67C5).rotate_left(42)
+}
+
+fn copy_models(from: &Path, to: &Path) -> Result<()> {
+    std::fs::create_dir_all(to).map_err(|e| Error::io(to, e))?;
+    let entries = std::fs::read_dir(from).map_err(|e| Error::io(from, e))?;
+    for entry in entries {
+        let entry = entry.map_err(|e| Error::io(from, e))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if entry.path().is_file() && (name.starts_with("obj_") || name == "models_info.json") {
+            let bytes = crate::io::read(&entry.path())?;
+            crate::io::write_atomic(&to.join(&name), &bytes)?;
+        }
+    }
+    Ok(())
+}
+
+/// Synthesizes a dataset from `library` (loaded from `models_dir`) into `out`.
+pub fn synthesize(
+    library: &ModelLibrary,
+    models_dir: &Path,
+    out: &Path,
+    opts: &SynthOptions,
+) -> Result<SynthSummary> {
+    if opts.width == 0
+        || opts.height == 0
+        || opts.scenes == 0
+        || opts.images == 0
+        || opts.objects == 0
+    {
+        return Err(Error::invalid(
+            "synth",
+            "options",
+            "scenes, images, objects and the image size must be positive",
+        ));
+    }
+    if opts.objects as usize >= super::render::BACKGROUND as usize {
+        return Err(Error::invalid(
+            "synth",
+            "objects",
+            "too many objects per scene",
+        ));
+    }
+    copy_models(models_dir, &out.join("models"))?;
+    let models = &library.models;
+    let (w, h) = (opts.width, opts.height);
+    let k = [
+        opts.focal,
+        0.0,
+        (w as f32 - 1.0) * 0.5,
+        0.0,
+        opts.focal,
+        (h as f32 - 1.0) * 0.5,
+        0.0,
+        0.0,
+        1.0,
+    ];
+    let camera = Camera::from_k(k, w, h);
+    let mut summary = SynthSummary::default();
+    let mut kp_rows: Vec<Vec<(ResultRow, KeypointEntry)>> = vec![Vec::new(); opts.sigmas.len()];
+    let mut pose_rows: Vec<Vec<ResultRow>> = vec![Vec::new(); opts.sigmas.len()];
+    for scene_id in 1..=opts.scenes {
+        let scene = SceneDir::new(out, &opts.split, scene_id);
+        let mut layout_rng = Rng::derive(opts.seed, stream(1, scene_id as u64, 0, 0));
+        let objects = place_objects(models, opts.objects, &mut layout_rng);
+        let mut cameras = BTreeMap::new();
+        let mut gts = BTreeMap::new();
+        let mut infos = serde_json::Map::new();
+        for im_id in 0..opts.images {
+            let mut cam_rng = Rng::derive(opts.seed, stream(2, scene_id as u64, im_id as u64, 0));
+            let world_to_cam = random_camera(&mut cam_rng);
+            let poses: Vec<_> = objects
+                .iter()
+                .map(|o| world_to_cam.compose(&o.world))
+                .collect();
+            let view = render_view(models, &objects, &poses, &world_to_cam, &camera);
+            let mut sensor_rng =
+                Rng::derive(opts.seed, stream(3, scene_id as u64, im_id as u64, 0));
+            let values = sense_depth(&view.depth, w, h, opts.depth_scale, &mut sensor_rng);
+            write_depth(
+                &scene.depth(im_id),
+                &DepthImage {
+                    width: w,
+                    height: h,
+                    values,
+                },
+            )?;
+            cameras.insert(
+                im_id,
+                ImageCamera {
+                    k,
+                    depth_scale: opts.depth_scale,
+                },
+            );
+            let mut gt = Vec::new();
+            let mut info = Vec::new();
+            for (g, (o, pose)) in objects.iter().zip(&poses).enumerate() {
+                let visible: Vec<bool> = view.visible.iter().map(|&v| v as usize == g).collect();
+                let full = &view.full[g];
+                write_mask(&scene.mask("mask", im_id, g), w, h, full)?;
+                write_mask(&scene.mask("mask_visib", im_id, g), w, h, &visible)?;
+                let mut det_rng = Rng::derive(
+                    opts.seed,
+                    stream(4, scene_id as u64, im_id as u64, g as u64),
+                );
+                let detected = detected_mask(&visible, w, h, &mut det_rng);
+                write_mask(&scene.mask(DETECTED_MASKS, im_id, g), w, h, &detected)?;
+                let n_all = full.iter().filter(|x| **x).count();
+                let n_vis = visible.iter().filter(|x| **x).count();
+                let fract = if n_all == 0 {
+                    0.0
+                } else {
+                    n_vis as f32 / n_all as f32
+                };
+                info.push(
+                    json!({"px_count_all": n_all, "px_count_visib": n_vis, "visib_fract": fract}),
+                );
+                let model = &models[o.model];
+                gt.push(GtInstance {
+                    obj_id: model.id,
+                    pose: Some(*pose),
+                });
+                summary.instances += 1;
+                if fract < opts.min_visib_fract || n_vis < 30 {
+                    continue;
+                }
+                summary.predicted += 1;
+                for (s, &sigma) in opts.sigmas.iter().enumerate() {
+                    let base = ResultRow {
+                        scene_id,
+                        im_id,
+                        obj_id: model.id,
+                        score: 1.0,
+                        r: [0.0; 9],
+                        t: [0.0; 3],
+                        time: -1.0,
+                    };
+                    let mut kp_rng = Rng::derive(
+                        opts.seed,
+                        stream(5 + 2 * s as u64, scene_id as u64, im_id as u64, g as u64),
+                    );
+                    let (y, kp_pose) = keypoint_estimate(model, pose, sigma, &mut kp_rng);
+                    let entry = KeypointEntry {
+                        scene_id,
+                        im_id,
+                        obj_id: model.id,
+                        keypoints: y.iter().map(|p| p.to_array()).collect(),
+                    };
+                    kp_rows[s].push((base.with_pose(&kp_pose), entry));
+                    let mut pose_rng = Rng::derive(
+                        opts.seed,
+                        stream(6 + 2 * s as u64, scene_id as u64, im_id as u64, g as u64),
+                    );
+                    let biased = biased_pose_estimate(model, pose, sigma, &mut pose_rng);
+                    pose_rows[s].push(base.with_pose(&biased));
+                }
+            }
+            gts.insert(im_id, gt);
+            infos.insert(im_id.to_string(), serde_json::Value::Array(info));
+            summary.images += 1;
+        }
+        write_scene_camera(&scene.scene_camera(), &cameras)?;
+        write_scene_gt(&scene.scene_gt(), &gts)?;
+        let info_text =
+            serde_json::to_string_pretty(&serde_json::Value::Object(infos)).expect("serialisable");
+        crate::io::write_atomic(&scene.scene_gt_info(), info_text.as_bytes())?;
+    }
+    let pred_dir = out.join("predictions");
+    for (s, &sigma) in opts.sigmas.iter().enumerate() {
+        let kp_csv = pred_dir.join(format!("{}.csv", keypoint_estimator_stem(sigma)));
+        let kp_json = pred_dir.join(format!("{}.keypoints.json", keypoint_estimator_stem(sigma)));
+        let pose_csv = pred_dir.join(format!("{}.csv", pose_estimator_stem(sigma)));
+        let (rows, entries): (Vec<ResultRow>, Vec<KeypointEntry>) =
+            kp_rows[s].iter().cloned().unzip();
+        write_results(&kp_csv, &rows)?;
+        write_keypoint_entries(&kp_json, &entries)?;
+        write_results(&pose_csv, &pose_rows[s])?;
+        summary.predictions.push((kp_csv, kp_json, pose_csv));
+    }
+    Ok(summary)
+}
