@@ -8,7 +8,14 @@ use clap::Parser;
 fn main() {
     let args = cli::Cli::parse();
     if let Err(e) = cli::run(args) {
-        eprintln!("error: {e}");
+        // One line, whatever the underlying parser's message looks like.
+        let message = e.to_string();
+        let parts: Vec<&str> = message
+            .lines()
+            .map(str::trim)
+            .filter(|l| !l.is_empty())
+            .collect();
+        eprintln!("error: {}", parts.join("; "));
         std::process::exit(1);
     }
 }

@@ -10,13 +10,17 @@ use std::path::PathBuf;
 
 use serde::Serialize;
 
-use super::adds::AddsIndex;
 use crate::bop::read_results;
 use crate::error::Result;
 use crate::metrics::{accuracy, auc_vocap};
 use crate::model::ModelLibrary;
 use crate::pipeline::images::SceneFiles;
 use crate::pipeline::records::read_records;
+
+/// A certified record's pose: R row-major, t, oc.
+type CertifiedPose = ([f32; 9], [f32; 3], bool);
+/// Per object: ADD-S (mm), diameter, certified — one entry per result row.
+type Scored = (Vec<f32>, Vec<f32>, Vec<bool>);
 
 /// What to evaluate.
 #[derive(Clone, Debug)]
@@ -91,14 +95,9 @@ fn metrics(err_mm: &[f32], diam: &[f32], certified: Option<&[bool]>) -> Metrics 
 /// Evaluates `opts.results` with the models of `library`.
 pub fn evaluate(opts: &EvalOptions, library: &ModelLibrary) -> Result<EvalReport> {
     let rows = read_results(&opts.results)?;
-    let indices: Vec<AddsIndex> = library
-        .models
-        .iter()
-        .map(|m| AddsIndex::new(&m.mesh.vertices))
-        .collect();
     let certs = match &opts.certificates {
         Some(p) => {
-            let mut map: HashMap<(u32, u32, u32), Vec<([f32; 9], [f32; 3], bool)>> = HashMap::new();
+            let mut map: HashMap<(u32, u32, u32), Vec<CertifiedPose>> = HashMap::new();
             for r in read_records(p)? {
                 if let (Some(rr), Some(t)) = (r.r, r.t) {
                     map.entry((r.scene_id, r.im_id, r.obj_id))
@@ -111,7 +110,7 @@ pub fn evaluate(opts: &EvalOptions, library: &ModelLibrary) -> Result<EvalReport
         None => None,
     };
     let mut scenes: HashMap<u32, SceneFiles> = HashMap::new();
-    let mut per_obj: BTreeMap<u32, (Vec<f32>, Vec<f32>, Vec<bool>)> = BTreeMap::new();
+    let mut per_obj: BTreeMap<u32, Scored> = BTreeMap::new();
     for (i, row) in rows.iter().enumerate() {
         let model_index = library.index_of(row.obj_id).ok_or_else(|| {
             crate::Error::parse(
@@ -121,11 +120,15 @@ pub fn evaluate(opts: &EvalOptions, library: &ModelLibrary) -> Result<EvalReport
             )
         })?;
         let model = &library.models[model_index];
-        if !scenes.contains_key(&row.scene_id) {
-            let files = SceneFiles::load(&opts.dataset, &opts.split, row.scene_id, true)?;
-            scenes.insert(row.scene_id, files);
-        }
-        let scene = &scenes[&row.scene_id];
+        let scene = match scenes.entry(row.scene_id) {
+            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::hash_map::Entry::Vacant(e) => e.insert(SceneFiles::load(
+                &opts.dataset,
+                &opts.split,
+                row.scene_id,
+                true,
+            )?),
+        };
         let pose = row.pose();
         let valid = pose.validate("").is_ok();
         let truth = scene
@@ -139,7 +142,7 @@ pub fn evaluate(opts: &EvalOptions, library: &ModelLibrary) -> Result<EvalReport
                     .total_cmp(&b.translation.distance(pose.translation))
             });
         let err = match (valid, truth) {
-            (true, Some(t)) => indices[model_index].add_s(&pose, &t),
+            (true, Some(t)) => model.add_s(&pose, &t),
             _ => f32::INFINITY,
         };
         let certified = certs.as_ref().is_some_and(|m| {

@@ -14,6 +14,9 @@ use crate::scene::Camera;
 /// What a pixel sees.
 pub const BACKGROUND: u16 = u16::MAX;
 
+/// One image row: depth, visible instance, full silhouettes.
+type RowHits = (Vec<f32>, Vec<u16>, Vec<Vec<bool>>);
+
 /// A rendered view.
 pub struct View {
     /// True depth in mm (0 where nothing is hit).
@@ -70,7 +73,7 @@ pub fn render_view(
         world_to_cam.rotation.transpose(),
         -(world_to_cam.rotation.transpose() * world_to_cam.translation),
     );
-    let rows: Vec<(Vec<f32>, Vec<u16>, Vec<Vec<bool>>)> = (0..h)
+    let rows: Vec<RowHits> = (0..h)
         .into_par_iter()
         .map(|v| {
             let mut depth = vec![0.0f32; w];

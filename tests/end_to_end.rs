@@ -1,0 +1,236 @@
+//! synth → correct → eval through the binary on a small dataset: the robust corrector must
+//! beat the raw keypoint estimator on ADD-S accuracy, and certified estimates must be more
+//! accurate than uncertified ones. Also: sharded runs merged equal one unsharded run, and
+//! synth is deterministic.
+
+mod cli;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use cli::{certipose_ok, s, synth, TempDir};
+
+fn overall(json: &Path) -> serde_json::Value {
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    v["overall"].clone()
+}
+
+fn eval(ds: &Path, results: &Path, certificates: Option<&Path>, json: &Path) -> serde_json::Value {
+    let mut args = vec![
+        "eval",
+        "--dataset",
+        s(ds),
+        "--results",
+        s(results),
+        "--json",
+        s(json),
+    ];
+    if let Some(c) = certificates {
+        args.extend(["--certificates", s(c)]);
+    }
+    certipose_ok(&args);
+    overall(json)
+}
+
+fn correct(ds: &Path, out: &Path, extra: &[&str]) {
+    let kp = ds.join("predictions/kp_s0.80.csv");
+    let pose = ds.join("predictions/pose_s0.80.csv");
+    let kp_json = ds.join("predictions/kp_s0.80.keypoints.json");
+    let mut args = vec![
+        "correct",
+        "--dataset",
+        s(ds),
+        "--masks",
+        "mask_detected",
+        "--predictions",
+        s(&kp),
+        "--predictions",
+        s(&pose),
+        "--keypoints",
+        s(&kp_json),
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--out",
+        s(out),
+    ];
+    args.extend_from_slice(extra);
+    certipose_ok(&args);
+}
+
+#[test]
+fn robust_corrector_improves_accuracy_and_certificates_select_accurate_estimates() {
+    let dir = TempDir::new("e2e");
+    let ds = synth(
+        dir.path(),
+        &[
+            "--scenes", "2", "--images", "4", "--sigmas", "0.8", "--seed", "3",
+        ],
+    );
+    let out = dir.path().join("out");
+    correct(&ds, &out, &[]);
+    let certs = out.join("certificates.jsonl");
+    let raw = eval(
+        &ds,
+        &ds.join("predictions/kp_s0.80.csv"),
+        None,
+        &dir.path().join("raw.json"),
+    );
+    let robust = eval(
+        &ds,
+        &out.join("corrected_0.csv"),
+        Some(&certs),
+        &dir.path().join("robust.json"),
+    );
+    let n = robust["n"].as_u64().unwrap();
+    assert!(n >= 30, "{robust}");
+    assert_eq!(raw["n"], robust["n"]);
+    let raw_acc = raw["adds_acc_005d"].as_f64().unwrap();
+    let acc = robust["adds_acc_005d"].as_f64().unwrap();
+    assert!(acc > raw_acc + 0.2, "robust {acc} vs raw {raw_acc}");
+    assert!(robust["auc_01d"].as_f64().unwrap() > raw["auc_01d"].as_f64().unwrap());
+    let certified = robust["certified_fraction"].as_f64().unwrap() * n as f64;
+    assert!(certified >= 2.0, "{robust}");
+    let acc_cert = robust["adds_acc_005d_certified"].as_f64().unwrap();
+    let acc_uncert = robust["adds_acc_005d_uncertified"].as_f64().unwrap();
+    assert!(
+        acc_cert > acc_uncert,
+        "certified {acc_cert} vs uncertified {acc_uncert}"
+    );
+    // The ensemble has one row per observation and is at least as accurate as estimator 0.
+    let ens = eval(
+        &ds,
+        &out.join("ensemble.csv"),
+        Some(&certs),
+        &dir.path().join("ens.json"),
+    );
+    assert_eq!(ens["n"], robust["n"]);
+    assert!(
+        ens["adds_acc_005d"].as_f64().unwrap() >= acc - 1e-6,
+        "{ens}"
+    );
+    // Every estimate of both estimators has a certificate record with the required keys.
+    let text = std::fs::read_to_string(&certs).unwrap();
+    let records: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(records.len() as u64, 2 * n);
+    for key in [
+        "scene_id",
+        "im_id",
+        "obj_id",
+        "estimator",
+        "frac3d",
+        "oc3d",
+        "ratio2d",
+        "oc2d",
+        "oc",
+        "objective",
+        "iterations",
+        "skipped",
+    ] {
+        assert!(records.iter().all(|r| r.get(key).is_some()), "{key}");
+    }
+}
+
+fn files(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.insert(
+                    p.strip_prefix(dir).unwrap().to_path_buf(),
+                    std::fs::read(&p).unwrap(),
+                );
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn merged_shards_equal_an_unsharded_run() {
+    let dir = TempDir::new("shards");
+    let ds = synth(
+        dir.path(),
+        &[
+            "--scenes", "2", "--images", "3", "--sigmas", "0.8", "--seed", "4",
+        ],
+    );
+    let whole = dir.path().join("whole");
+    correct(&ds, &whole, &[]);
+    let mut shard_dirs = Vec::new();
+    for i in 0..3 {
+        let d = dir.path().join(format!("shard{i}"));
+        correct(&ds, &d, &["--shard", &format!("{i}/3")]);
+        shard_dirs.push(d);
+    }
+    let merged = dir.path().join("merged");
+    let mut args = vec!["merge", "--out", s(&merged)];
+    args.extend(shard_dirs.iter().map(|d| s(d)));
+    certipose_ok(&args);
+    let (a, b) = (files(&whole), files(&merged));
+    for name in [
+        "corrected_0.csv",
+        "corrected_1.csv",
+        "ensemble.csv",
+        "certificates.jsonl",
+    ] {
+        let name = PathBuf::from(name);
+        assert_eq!(
+            String::from_utf8_lossy(&a[&name]),
+            String::from_utf8_lossy(&b[&name]),
+            "{}",
+            name.display()
+        );
+    }
+    // Overlapping shards are refused.
+    let twice = certipose_ok_or_err(&[
+        "merge",
+        "--out",
+        s(&dir.path().join("bad")),
+        s(&shard_dirs[0]),
+        s(&shard_dirs[0]),
+    ]);
+    assert!(twice.contains("two shards"), "{twice}");
+}
+
+fn certipose_ok_or_err(args: &[&str]) -> String {
+    let out = cli::certipose(args);
+    assert!(!out.status.success());
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn synth_is_deterministic() {
+    let a = TempDir::new("det-a");
+    let b = TempDir::new("det-b");
+    let args = [
+        "--scenes", "1", "--images", "2", "--width", "128", "--height", "96", "--focal", "120",
+        "--seed", "7",
+    ];
+    let fa = files(&synth(a.path(), &args));
+    let fb = files(&synth(b.path(), &args));
+    assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>());
+    for (k, v) in &fa {
+        assert!(v == &fb[k], "{} differs", k.display());
+    }
+    let c = TempDir::new("det-c");
+    let fc = files(&synth(
+        c.path(),
+        &[
+            "--scenes", "1", "--images", "2", "--width", "128", "--height", "96", "--focal", "120",
+            "--seed", "8",
+        ],
+    ));
+    assert_ne!(
+        fa[Path::new("predictions/kp_s0.30.csv")],
+        fc[Path::new("predictions/kp_s0.30.csv")]
+    );
+}
