@@ -19,6 +19,6 @@ pub use gt::{read_scene_gt, write_scene_gt, GtInstance};
 pub use keypoints::{read_keypoint_entries, write_keypoint_entries, KeypointEntry};
 pub use layout::SceneDir;
 pub use mask::{read_mask, write_mask};
-pub use matching::match_mask;
+pub use matching::{assign_masks, match_mask};
 pub use points::observed_points;
 pub use results::{read_results, write_results, ResultRow};

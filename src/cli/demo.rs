@@ -31,7 +31,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 4)]
     pub images: u32,
     /// Keypoint noise σ of the estimators (fraction of the diameter).
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = 0.6)]
     pub sigma: f32,
     /// Random seed.
     #[arg(long, default_value_t = 1)]
@@ -130,9 +130,9 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
         "acc|uncert",
         "time s"
     );
-    let line = |name: &str, on: &str, m: &Metrics, time: f64| {
+    let line = |name: &str, on: &str, m: &Metrics, time: Option<f64>| {
         println!(
-            "{:<28} {:<4} {:>6} {:>11} {:>8} {:>10} {:>9} {:>11} {:>8.2}",
+            "{:<28} {:<4} {:>6} {:>11} {:>8} {:>10} {:>9} {:>11} {:>8}",
             name,
             on,
             m.n,
@@ -141,7 +141,8 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
             m.certified_fraction.map(pct).unwrap_or_else(|| "-".into()),
             opt_pct(m.adds_acc_005d_certified),
             opt_pct(m.adds_acc_005d_uncertified),
-            time
+            time.map(|t| format!("{t:.2}"))
+                .unwrap_or_else(|| "-".into())
         );
     };
     for backend in &backends {
@@ -174,13 +175,13 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
             "raw keypoint estimator",
             on,
             &eval(kp_csv.clone(), Some(raw_out.join("certificates.jsonl")))?,
-            raw.compute_s,
+            Some(raw.compute_s),
         );
         line(
             "raw pose-only estimator",
             on,
             &eval(pose_csv.clone(), Some(raw_out.join("certificates.jsonl")))?,
-            0.0,
+            None,
         );
         for (method, name) in [
             (Method::Naive, "naive"),
@@ -195,18 +196,18 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
                 name,
                 on,
                 &eval(opts.out.join("corrected_0.csv"), certs.clone())?,
-                s.compute_s,
+                Some(s.compute_s),
             );
             if method == Method::Robust {
                 line(
                     "robust, ensemble of 2",
                     on,
                     &eval(opts.out.join("ensemble.csv"), certs)?,
-                    s.compute_s,
+                    Some(s.compute_s),
                 );
             }
         }
     }
-    println!("\ntime: correction + certification of both estimators (the ensemble row shares the robust run); ICP and Naive run on the CPU in every row");
+    println!("\ntime: correction + certification of both estimators, file I/O excluded (raw rows: certification only, shared by the two estimators; the ensemble shares the robust run); Naive and ICP run on the CPU in every row");
     Ok(())
 }

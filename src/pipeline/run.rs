@@ -24,7 +24,7 @@ use super::records::{write_records, CertificateRecord};
 use super::shard::Shard;
 use crate::backend::Backend;
 use crate::batch::{CertificateBatch, CorrectionBatch};
-use crate::bop::{match_mask, observed_points, write_results, ResultRow};
+use crate::bop::{assign_masks, observed_points, write_results, ResultRow};
 use crate::corrector::solve::check_problem;
 use crate::corrector::{icp, keypoints_from_pose, naive_pose, IcpParams, Method};
 use crate::error::Result;
@@ -119,6 +119,7 @@ fn prepare(
     est: usize,
     row: usize,
     image: &ImageData,
+    assigned: Option<usize>,
     library: &ModelLibrary,
     opts: &RunOptions,
 ) -> std::result::Result<Pending, (Option<usize>, String)> {
@@ -128,14 +129,8 @@ fn prepare(
     let pose = r.pose();
     pose.validate(&format!("{}: row {row}", input.path.display()))
         .map_err(|e| (None, e.to_string()))?;
-    let candidates: Vec<(usize, &MaskRegion)> = image
-        .instances
-        .iter()
-        .enumerate()
-        .filter(|(_, g)| g.obj_id == r.obj_id)
-        .filter_map(|(g, _)| image.masks[g].as_ref().map(|m| (g, m)))
-        .collect();
-    let Some(c) = match_mask(&image.camera, pose.translation, &candidates) else {
+    let candidates = candidates_of(image, r.obj_id);
+    let Some(c) = assigned else {
         return Err((
             None,
             format!(
@@ -183,6 +178,48 @@ fn prepare(
         camera: image.camera,
         input_pose: pose,
     })
+}
+
+/// The instances of `obj_id` in the image with their masks.
+fn candidates_of(image: &ImageData, obj_id: u32) -> Vec<(usize, &MaskRegion)> {
+    image
+        .instances
+        .iter()
+        .enumerate()
+        .filter(|(_, g)| g.obj_id == obj_id)
+        .filter_map(|(g, _)| image.masks[g].as_ref().map(|m| (g, m)))
+        .collect()
+}
+
+/// Mask assignment (index into [`candidates_of`]) of every estimate of one image, per
+/// estimator and object ([`assign_masks`]); estimates with an invalid pose take no part.
+fn assign_image(
+    image: &ImageData,
+    ests: &[(usize, usize)],
+    estimators: &[EstimatorInput],
+) -> Vec<Option<usize>> {
+    let mut out = vec![None; ests.len()];
+    let mut groups: BTreeMap<(usize, u32), Vec<usize>> = BTreeMap::new();
+    for (j, &(k, i)) in ests.iter().enumerate() {
+        let r = &estimators[k].rows[i];
+        if r.pose().validate("").is_ok() {
+            groups.entry((k, r.obj_id)).or_default().push(j);
+        }
+    }
+    for ((k, obj_id), js) in groups {
+        let candidates = candidates_of(image, obj_id);
+        let translations: Vec<Vec3> = js
+            .iter()
+            .map(|&j| estimators[k].rows[ests[j].1].pose().translation)
+            .collect();
+        for (j, a) in js
+            .into_iter()
+            .zip(assign_masks(&image.camera, &translations, &candidates))
+        {
+            out[j] = a;
+        }
+    }
+    out
 }
 
 fn skipped_record(
@@ -301,8 +338,9 @@ pub fn run(
                 .map(|&(k, i)| estimators[k].rows[i].obj_id)
                 .collect();
             let image = load_image(files, *im_id, &opts.masks, &wanted)?;
-            for &(k, i) in ests {
-                match prepare(&estimators[k], k, i, &image, library, opts) {
+            let assigned = assign_image(&image, ests, &estimators);
+            for (&(k, i), a) in ests.iter().zip(assigned) {
+                match prepare(&estimators[k], k, i, &image, a, library, opts) {
                     Ok(p) => pending.push(p),
                     Err((g, reason)) => {
                         records[k][i] =
