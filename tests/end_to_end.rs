@@ -234,3 +234,94 @@ fn synth_is_deterministic() {
         fc[Path::new("predictions/kp_s0.30.csv")]
     );
 }
+
+/// Ground-truth poses written as a results file, rows in instance order.
+fn ground_truth_csv(ds: &Path, out: &Path) -> Vec<(u32, u32, usize)> {
+    let mut rows = vec!["scene_id,im_id,obj_id,score,R,t,time".to_string()];
+    let mut keys = Vec::new();
+    let mut scenes: Vec<PathBuf> = std::fs::read_dir(ds.join("test"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    scenes.sort();
+    for sc in scenes {
+        let scene_id: u32 = sc.file_name().unwrap().to_str().unwrap().parse().unwrap();
+        let gt: BTreeMap<u32, Vec<serde_json::Value>> =
+            serde_json::from_str(&std::fs::read_to_string(sc.join("scene_gt.json")).unwrap())
+                .unwrap();
+        for (im, list) in gt {
+            for (g, e) in list.iter().enumerate() {
+                let join = |v: &serde_json::Value| {
+                    v.as_array()
+                        .unwrap()
+                        .iter()
+                        .map(|x| x.to_string())
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                };
+                rows.push(format!(
+                    "{scene_id},{im},{},1,{},{},-1",
+                    e["obj_id"],
+                    join(&e["cam_R_m2c"]),
+                    join(&e["cam_t_m2c"])
+                ));
+                keys.push((scene_id, im, g));
+            }
+        }
+    }
+    std::fs::write(out, rows.join("\n") + "\n").unwrap();
+    keys
+}
+
+#[test]
+fn ground_truth_poses_match_their_own_instances_and_cover_their_masks() {
+    // Scenes 1 and 3 of seed 1 hold a duplicated object that occludes its twin, where the
+    // projected translation alone swaps the two instances.
+    let dir = TempDir::new("gt-match");
+    let ds = synth(
+        dir.path(),
+        &["--scenes", "3", "--images", "4", "--seed", "1"],
+    );
+    let csv = dir.path().join("gt.csv");
+    let keys = ground_truth_csv(&ds, &csv);
+    let out = dir.path().join("out");
+    certipose_ok(&[
+        "certify",
+        "--dataset",
+        s(&ds),
+        "--predictions",
+        s(&csv),
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--out",
+        s(&out),
+    ]);
+    let text = std::fs::read_to_string(out.join("certificates.jsonl")).unwrap();
+    let records: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(records.len(), keys.len());
+    for (rec, (scene, im, g)) in records.iter().zip(&keys) {
+        assert_eq!(
+            (
+                rec["scene_id"].as_u64().unwrap() as u32,
+                rec["im_id"].as_u64().unwrap() as u32
+            ),
+            (*scene, *im)
+        );
+        if rec["skipped"].is_null() {
+            assert_eq!(rec["gt_index"].as_u64().unwrap() as usize, *g, "{rec}");
+            // A visible mask lies inside the full silhouette at the true pose.
+            assert!(rec["ratio2d"].as_f64().unwrap() > 0.97, "{rec}");
+        } else {
+            // Only fully occluded instances are skipped (empty visible mask).
+            assert!(
+                rec["skipped"].as_str().unwrap().contains("is empty"),
+                "{rec}"
+            );
+        }
+    }
+}

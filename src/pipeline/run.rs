@@ -197,6 +197,7 @@ fn assign_image(
     image: &ImageData,
     ests: &[(usize, usize)],
     estimators: &[EstimatorInput],
+    library: &ModelLibrary,
 ) -> Vec<Option<usize>> {
     let mut out = vec![None; ests.len()];
     let mut groups: BTreeMap<(usize, u32), Vec<usize>> = BTreeMap::new();
@@ -208,13 +209,14 @@ fn assign_image(
     }
     for ((k, obj_id), js) in groups {
         let candidates = candidates_of(image, obj_id);
-        let translations: Vec<Vec3> = js
+        let poses: Vec<Pose> = js
             .iter()
-            .map(|&j| estimators[k].rows[ests[j].1].pose().translation)
+            .map(|&j| estimators[k].rows[ests[j].1].pose())
             .collect();
+        let model = library.get(obj_id).expect("obj_ids checked on load");
         for (j, a) in js
             .into_iter()
-            .zip(assign_masks(&image.camera, &translations, &candidates))
+            .zip(assign_masks(model, &image.camera, &poses, &candidates))
         {
             out[j] = a;
         }
@@ -338,7 +340,7 @@ pub fn run(
                 .map(|&(k, i)| estimators[k].rows[i].obj_id)
                 .collect();
             let image = load_image(files, *im_id, &opts.masks, &wanted)?;
-            let assigned = assign_image(&image, ests, &estimators);
+            let assigned = assign_image(&image, ests, &estimators, library);
             for (&(k, i), a) in ests.iter().zip(assigned) {
                 match prepare(&estimators[k], k, i, &image, a, library, opts) {
                     Ok(p) => pending.push(p),

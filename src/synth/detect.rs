@@ -1,5 +1,5 @@
-//! The synthetic detector's masks: the visible mask dilated by 0–2 pixels (so background and
-//! occluder pixels leak in) plus up to two stray blobs of 2–5 pixels radius near the object —
+//! The synthetic detector's masks: the visible mask dilated by 0, 1 or 2 pixels (p = 0.4, 0.4, 0.2: background and
+//! occluder pixels leak in) plus 0, 1 or 2 stray blobs (p = 0.5, 0.35, 0.15) of 2–5 pixels radius near the object —
 //! the segmentation errors that make back-projected clouds contain real outliers. An empty
 //! visible mask stays empty (the detector sees nothing).
 
@@ -22,8 +22,22 @@ fn disk(mask: &mut [bool], w: usize, h: usize, cu: i64, cv: i64, r: i64) {
 /// The detected mask for a visible mask.
 pub fn detected_mask(visible: &[bool], width: u32, height: u32, rng: &mut Rng) -> Vec<bool> {
     let (w, h) = (width as usize, height as usize);
-    let radius = rng.below(3) as i64;
-    let blobs = rng.below(3);
+    // Dilation 0 / 1 / 2 px with probability 0.4 / 0.4 / 0.2; 0 / 1 / 2 blobs with 0.5 / 0.35 / 0.15.
+    let (a, b) = (rng.f32(), rng.f32());
+    let radius = if a < 0.4 {
+        0
+    } else if a < 0.8 {
+        1
+    } else {
+        2
+    };
+    let blobs = if b < 0.5 {
+        0
+    } else if b < 0.85 {
+        1
+    } else {
+        2
+    };
     let mut out = visible.to_vec();
     let (mut u_lo, mut v_lo, mut u_hi, mut v_hi) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
     for v in 0..h {
