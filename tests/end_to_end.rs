@@ -85,6 +85,26 @@ fn robust_corrector_improves_accuracy_and_certificates_select_accurate_estimates
     );
     let n = robust["n"].as_u64().unwrap();
     assert!(n >= 30, "{robust}");
+    // The JSON shape of DESIGN §11: overall and per object, the same keys.
+    let full: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("robust.json")).unwrap())
+            .unwrap();
+    let per_object = full["per_object"].as_object().unwrap();
+    assert_eq!(per_object.len(), 4, "{full}");
+    for m in per_object.values().chain([&full["overall"]]) {
+        for key in [
+            "n",
+            "adds_acc_005d",
+            "auc_01d",
+            "auc_100mm",
+            "certified_fraction",
+            "adds_acc_005d_certified",
+        ] {
+            assert!(m.get(key).is_some(), "{key} missing: {m}");
+        }
+    }
+    let per_object_n: u64 = per_object.values().map(|m| m["n"].as_u64().unwrap()).sum();
+    assert_eq!(per_object_n, n);
     assert_eq!(raw["n"], robust["n"]);
     let raw_acc = raw["adds_acc_005d"].as_f64().unwrap();
     let acc = robust["adds_acc_005d"].as_f64().unwrap();

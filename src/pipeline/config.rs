@@ -120,3 +120,67 @@ impl ParamsConfig {
         Ok((corr, cert))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn library() -> ModelLibrary {
+        crate::model::load_models_dir(
+            &Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models"),
+            &crate::model::CadModelOptions::default(),
+        )
+        .unwrap()
+    }
+
+    fn config(text: &str) -> ParamsConfig {
+        ParamsConfig {
+            path: Some(PathBuf::from("params.json")),
+            file: serde_json::from_str(text).unwrap(),
+        }
+    }
+
+    #[test]
+    fn objects_override_default_which_overrides_built_ins() {
+        let lib = library();
+        let c = config(
+            r#"{"default": {"corrector": {"max_iterations": 7}, "certificate": {"eps_3d": 0.05}},
+                "objects": {"3": {"corrector": {"max_iterations": 9, "stop": "relative"}}}}"#,
+        );
+        let (corr, cert) = c.resolve(&lib).unwrap();
+        let mug = lib.index_of(3).unwrap();
+        let can = lib.index_of(1).unwrap();
+        assert_eq!(corr[can].max_iterations, 7);
+        assert_eq!(corr[mug].max_iterations, 9);
+        assert_eq!(corr[mug].stop, crate::corrector::StopRule::Relative);
+        assert_eq!(corr[can].kappa, CorrectorParams::default().kappa);
+        assert!(cert.iter().all(|c| c.eps_3d == 0.05 && c.p_3d == 0.9));
+    }
+
+    #[test]
+    fn unknown_keys_and_objects_are_errors() {
+        let lib = library();
+        let e = config(r#"{"default": {"corrector": {"kapa": 1}}}"#)
+            .resolve(&lib)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("params.json") && e.contains("corrector.kapa"),
+            "{e}"
+        );
+        let e = config(r#"{"objects": {"42": {}}}"#)
+            .resolve(&lib)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("objects.42") && e.contains("unknown obj_id"),
+            "{e}"
+        );
+        let e = config(r#"{"objects": {"1": {"certificate": {"tau_2d": "high"}}}}"#)
+            .resolve(&lib)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("objects.1.certificate"), "{e}");
+        assert!(serde_json::from_str::<File>(r#"{"defaults": {}}"#).is_err());
+    }
+}
