@@ -27,6 +27,7 @@ use crate::batch::{CertificateBatch, CorrectionBatch};
 use crate::bop::{assign_masks, observed_points, write_results, ResultRow};
 use crate::corrector::solve::check_problem;
 use crate::corrector::{icp, keypoints_from_pose, naive_pose, IcpParams, Method};
+use crate::ensemble::select_output;
 use crate::error::Result;
 use crate::math::Pose;
 use crate::model::ModelLibrary;
@@ -460,14 +461,18 @@ pub fn select_ensemble(
     }
     obs.values()
         .map(|slot| {
-            let certified = slot
+            // The estimators that have an estimate of this observation, in preference order.
+            let present: Vec<(usize, usize)> = slot
                 .iter()
                 .enumerate()
-                .find(|(k, i)| i.is_some_and(|i| records[*k][i].as_ref().is_some_and(|r| r.oc)));
-            let (k, i) = certified
-                .or_else(|| slot.iter().enumerate().find(|(_, i)| i.is_some()))
-                .map(|(k, i)| (k, i.expect("present")))
-                .expect("every observation has an estimate");
+                .filter_map(|(k, i)| i.map(|i| (k, i)))
+                .collect();
+            let certified: Vec<bool> = present
+                .iter()
+                .map(|&(k, i)| records[k][i].as_ref().is_some_and(|r| r.oc))
+                .collect();
+            let chosen = select_output(&certified).expect("every observation has an estimate");
+            let (k, i) = present[chosen];
             let rec = records[k][i].as_ref().expect("present");
             (corrected_row(&estimators[k].rows[i], rec), rec.oc)
         })
