@@ -7,7 +7,8 @@
 //!
 //! Every key is optional. An object's values override `default`, which overrides the built-in
 //! defaults (the authors' code, DESIGN §5–6). Unknown keys and unknown obj_ids are errors, so
-//! a typo never silently falls back to a default.
+//! a typo never silently falls back to a default. The corrector's `robust` flag is set by
+//! `--method` (robust / nonrobust), whatever the file says.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -6,7 +6,8 @@
 //! through the backend. An estimate that cannot be processed (invalid pose, no mask of its
 //! object, empty mask, no depth, wrong keypoint count) becomes a `skipped` record and keeps its
 //! input pose in `corrected_<k>.csv`; anything wrong with a whole file stops the run with an
-//! error. Outputs are written only at the end, each atomically.
+//! error. Outputs are written only at the end, each atomically. Output rows keep the input's
+//! `score` and `time` (the estimator's own); correction time is in `summary.json`.
 
 use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};

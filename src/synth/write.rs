@@ -86,6 +86,13 @@ pub fn synthesize(
             "too many objects per scene",
         ));
     }
+    if let Some(s) = opts.sigmas.iter().find(|s| !(s.is_finite() && **s >= 0.0)) {
+        return Err(Error::invalid(
+            "synth",
+            "sigmas",
+            format!("noise levels must be finite and non-negative, got {s}"),
+        ));
+    }
     copy_models(models_dir, &out.join("models"))?;
     let models = &library.models;
     let (w, h) = (opts.width, opts.height);
