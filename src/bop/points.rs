@@ -35,3 +35,35 @@ pub fn observed_points(
     }
     points
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_masked_pixel_with_depth_in_row_major_order_and_seeded_subsample() {
+        let cam = Camera::from_k([50.0, 0.0, 4.0, 0.0, 50.0, 3.0, 0.0, 0.0, 1.0], 8, 6);
+        let mut full = vec![false; 48];
+        for i in [9, 10, 11, 17, 18, 19, 25, 26] {
+            full[i] = true;
+        }
+        let mask = MaskRegion::from_full(&full, 8, 6);
+        let mut values = vec![1000u16; 48];
+        values[18] = 0; // missing depth
+        let depth = DepthImage {
+            width: 8,
+            height: 6,
+            values,
+        };
+        let all = observed_points(&cam, &mask, &depth, 0.5, None, 0);
+        assert_eq!(all.len(), 7);
+        assert_eq!(all[0], cam.back_project(1.0, 1.0, 500.0));
+        assert!(all.windows(2).all(|w| (w[0].y, w[0].x) < (w[1].y, w[1].x)));
+        let sub = observed_points(&cam, &mask, &depth, 0.5, Some(4), 3);
+        assert_eq!(sub.len(), 4);
+        assert!(sub.iter().all(|p| all.contains(p)));
+        assert!(sub.windows(2).all(|w| (w[0].y, w[0].x) < (w[1].y, w[1].x)));
+        assert_eq!(sub, observed_points(&cam, &mask, &depth, 0.5, Some(4), 3));
+        assert_eq!(observed_points(&cam, &mask, &depth, 0.5, Some(100), 3), all);
+    }
+}
