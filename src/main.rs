@@ -1,5 +1,6 @@
-//! The `certipose` command line: `demo`, `synth`, `correct`, `certify`, `eval`, `merge`. Every
-//! failure prints one line `error: …` naming the file and field and exits with status 1.
+//! The `certipose` command line: `demo`, `synth`, `correct`, `certify`, `eval`, `merge`,
+//! `experiment`, `bench`, `render`. Every failure prints one line `error: …` naming the file and
+//! field and exits with status 1.
 
 mod cli;
 

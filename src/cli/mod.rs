@@ -7,7 +7,9 @@ mod common;
 mod correct;
 mod demo;
 mod eval;
+mod experiment;
 mod merge;
+mod render;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -47,6 +49,12 @@ pub enum Command {
     /// Merge the output folders of `correct --shard i/N` (or `certify --shard`) runs into
     /// the output one unsharded run would have written.
     Merge(merge::MergeArgs),
+    /// Overlay pictures of chosen estimates of a `correct` run (depth, mask, silhouettes
+    /// before and after correction, inlier and outlier points) as PNG.
+    Render(render::RenderArgs),
+    /// Re-measure the paper's experiments on simulated data, with plots.
+    #[command(subcommand)]
+    Experiment(experiment::ExperimentArgs),
     // `bench` (GPU vs CPU throughput, `certipose::bench::BenchOptions`) joins here.
 }
 
@@ -59,5 +67,7 @@ pub fn run(cli: Cli) -> certipose::Result<()> {
         Command::Certify(a) => certify::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Merge(a) => merge::run(a),
+        Command::Experiment(a) => experiment::run(a),
+        Command::Render(a) => render::run(a),
     }
 }
