@@ -95,6 +95,7 @@ pub fn merge_shards(shards: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
         let path = out.join("ensemble.csv");
         write_results(&path, &ensemble)?;
         written.push(path);
+        written.extend(super::pseudo_labels::write_pseudo_labels(out, &records)?);
     }
     let path = out.join("certificates.jsonl");
     write_records(&path, &records)?;

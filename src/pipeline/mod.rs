@@ -8,6 +8,7 @@ pub mod images;
 pub mod inputs;
 pub mod merge;
 pub mod progress;
+pub mod pseudo_labels;
 pub mod records;
 pub mod run;
 pub mod shard;

@@ -420,6 +420,9 @@ pub fn run(
         let path = out.join("ensemble.csv");
         write_results(&path, &rows)?;
         summary.outputs.push(path);
+        summary
+            .outputs
+            .extend(super::pseudo_labels::write_pseudo_labels(out, &all)?);
     }
     let path = out.join("certificates.jsonl");
     write_records(&path, &all)?;
