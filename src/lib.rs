@@ -12,6 +12,7 @@
 
 pub mod backend;
 pub mod batch;
+pub mod bench;
 pub mod bop;
 pub mod centroid;
 pub mod certificate;
@@ -20,6 +21,7 @@ pub mod ensemble;
 pub mod error;
 pub mod evaluation;
 pub mod experiment;
+pub mod gpu;
 pub mod io;
 pub mod math;
 pub mod metrics;

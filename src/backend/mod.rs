@@ -2,8 +2,10 @@
 //! command line and the benchmarks pick one with `--backend gpu|cpu`.
 
 pub mod cpu;
+pub mod gpu;
 
 pub use cpu::CpuBackend;
+pub use gpu::GpuBackend;
 
 use crate::batch::{CertificateBatch, CorrectionBatch};
 use crate::certificate::{Certificate, CertificateParams};
@@ -44,4 +46,12 @@ pub trait Backend: Send + Sync {
         params: &[CertificateParams],
         batch: &CertificateBatch,
     ) -> Result<Vec<Certificate>>;
+}
+
+/// The backend `kind` names: the GPU from the environment, or the CPU twin.
+pub fn make_backend(kind: BackendKind) -> Result<Box<dyn Backend>> {
+    Ok(match kind {
+        BackendKind::Gpu => Box::new(GpuBackend::new()?),
+        BackendKind::Cpu => Box::new(CpuBackend),
+    })
 }

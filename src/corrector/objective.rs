@@ -25,6 +25,30 @@ use crate::nn::SampleIndex;
 /// Below this `|S'_a + S'_b|` (in units of D²) the gradient's rotation term is dropped.
 pub const SINGULAR_EPS: f32 = 1e-6;
 
+/// Lanes of the point-sum reduction: the corrector's workgroup size in
+/// `shaders/corrector.wgsl` (`WG`). Keep in sync.
+pub const REDUCTION_LANES: usize = 64;
+
+#[derive(Clone, Copy)]
+struct Partial {
+    point_sum: f32,
+    g_t: Vec3,
+    g_r: Mat3,
+    inliers: u32,
+}
+
+impl Default for Partial {
+    /// All zero (`Mat3::default()` is the identity, not zero).
+    fn default() -> Self {
+        Partial {
+            point_sum: 0.0,
+            g_t: Vec3::ZERO,
+            g_r: Mat3::ZERO,
+            inliers: 0,
+        }
+    }
+}
+
 /// The objective, its gradient and by-products at one Δ.
 #[derive(Clone, Debug)]
 pub struct Evaluation {
@@ -58,27 +82,45 @@ pub fn evaluate(
         f32::INFINITY
     };
 
-    let mut point_sum = 0.0f32;
-    let mut g_t = Vec3::ZERO;
-    let mut g_r = Mat3::ZERO;
-    let mut inliers = 0u32;
-    for x in points {
+    // Per-lane partial sums over points `i ≡ lane (mod LANES)`, then a fixed-order tree
+    // reduction: exactly the order of the GPU workgroup (one lane per invocation).
+    let mut lanes = [Partial::default(); REDUCTION_LANES];
+    for (i, x) in points.iter().enumerate() {
+        let p = &mut lanes[i % REDUCTION_LANES];
         let q = rt * (*x - t);
         let nn = samples.nearest_one_with_max_dist(q, max_dist, pairs);
         let inlier = !params.robust || nn.distance_sq < c2;
         if inlier {
             let c = samples.samples[nn.item as usize];
             let res = r * (c - q);
-            point_sum += nn.distance_sq;
-            g_t += res;
-            g_r += outer(res, c);
+            p.point_sum += nn.distance_sq;
+            p.g_t += res;
+            p.g_r += outer(res, c);
         } else {
-            point_sum += c2;
+            p.point_sum += c2;
         }
         if nn.distance_sq < c2 {
-            inliers += 1;
+            p.inliers += 1;
         }
     }
+    let mut stride = REDUCTION_LANES / 2;
+    while stride > 0 {
+        for l in 0..stride {
+            let o = lanes[l + stride];
+            let p = &mut lanes[l];
+            p.point_sum += o.point_sum;
+            p.g_t += o.g_t;
+            p.g_r += o.g_r;
+            p.inliers += o.inliers;
+        }
+        stride /= 2;
+    }
+    let Partial {
+        point_sum,
+        mut g_t,
+        mut g_r,
+        inliers,
+    } = lanes[0];
     let n = points.len().max(1) as f32;
     let big_n = b.len() as f32;
     let mut kp_sum = 0.0f32;

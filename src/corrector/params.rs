@@ -64,9 +64,13 @@ impl CorrectorParams {
         }
     }
 
-    /// Whether the stopping rule is met.
+    /// Whether the stopping rule is met. Never before a first step (`f_prev` infinite): with
+    /// the relative rule `tol·|∞| = ∞` would otherwise stop every instance at once.
     #[inline]
     pub fn converged(&self, f: f32, f_prev: f32) -> bool {
+        if !f_prev.is_finite() {
+            return false;
+        }
         let change = (f - f_prev).abs();
         match self.stop {
             StopRule::Absolute => change <= self.tolerance,

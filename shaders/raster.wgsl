@@ -1,0 +1,103 @@
+// Posed-mesh silhouettes for many instances per dispatch (DESIGN §6, 2D certificate), one
+// workgroup per instance, its invocations sharing the triangles. Coverage is written into a
+// bitset restricted to the instance's mask region with atomicOr (OR is order-independent, so
+// the result is deterministic); then the workgroup counts |M ∩ M̂|. CPU twin:
+// src/certificate/raster.rs + cert2d.rs: same projection, edge functions, coverage rule, and
+// triangles with a vertex at z ≤ NEAR_PLANE_MM skipped.
+
+#import structs
+#import pose
+
+const WG: u32 = 256u;
+// Keep in sync with NEAR_PLANE_MM (src/certificate/raster.rs).
+const NEAR_PLANE_MM: f32 = 1.0;
+
+@group(0) @binding(0) var<storage, read> models: array<ModelDesc>;
+@group(0) @binding(1) var<storage, read> vertices: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> triangles: array<u32>;
+@group(0) @binding(3) var<storage, read> instances: array<CertInstance>;
+@group(0) @binding(4) var<storage, read> mask_bits: array<u32>;
+@group(0) @binding(5) var<storage, read_write> silhouette_bits: array<atomic<u32>>;
+// Per instance: |M ∩ M̂|.
+@group(0) @binding(6) var<storage, read_write> intersections: array<u32>;
+
+var<workgroup> wg_count: atomic<u32>;
+
+fn edge(a: vec2<f32>, b: vec2<f32>, p: vec2<f32>) -> f32 {
+    return (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x);
+}
+
+fn project(inst: CertInstance, p: vec3<f32>) -> vec2<f32> {
+    return vec2<f32>(inst.fx * p.x / p.z + inst.cx, inst.fy * p.y / p.z + inst.cy);
+}
+
+@compute @workgroup_size(256)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
+        @builtin(num_workgroups) nwg: vec3<u32>) {
+    let index = wid.x + wid.y * nwg.x;
+    if index >= arrayLength(&instances) {
+        return;
+    }
+    let inst = instances[index];
+    let model = models[inst.model];
+    if lid == 0u {
+        atomicStore(&wg_count, 0u);
+    }
+    let has_region = inst.width > 0u && inst.height > 0u;
+    let lo = vec2<f32>(f32(inst.u0), f32(inst.v0));
+    let hi = vec2<f32>(f32(inst.u0 + inst.width - 1u), f32(inst.v0 + inst.height - 1u));
+    for (var tri = lid; has_region && tri < model.triangle_count; tri += WG) {
+        let base = 3u * (model.triangle_offset + tri);
+        let pa = transform_point(inst.rotation, inst.translation,
+                                 vertices[model.vertex_offset + triangles[base]].xyz);
+        let pb = transform_point(inst.rotation, inst.translation,
+                                 vertices[model.vertex_offset + triangles[base + 1u]].xyz);
+        let pc = transform_point(inst.rotation, inst.translation,
+                                 vertices[model.vertex_offset + triangles[base + 2u]].xyz);
+        if pa.z <= NEAR_PLANE_MM || pb.z <= NEAR_PLANE_MM || pc.z <= NEAR_PLANE_MM {
+            continue;
+        }
+        let t0 = project(inst, pa);
+        let t1 = project(inst, pb);
+        let t2 = project(inst, pc);
+        let area = edge(t0, t1, t2);
+        if area == 0.0 {
+            continue;
+        }
+        let bmin = min(min(t0, t1), t2);
+        let bmax = max(max(t0, t1), t2);
+        let u0 = max(ceil(bmin.x), lo.x);
+        let v0 = max(ceil(bmin.y), lo.y);
+        let u1 = min(floor(bmax.x), hi.x);
+        let v1 = min(floor(bmax.y), hi.y);
+        if u0 > u1 || v0 > v1 {
+            continue;
+        }
+        for (var v = u32(v0); v <= u32(v1); v++) {
+            for (var u = u32(u0); u <= u32(u1); u++) {
+                let p = vec2<f32>(f32(u), f32(v));
+                let w0 = edge(t1, t2, p);
+                let w1 = edge(t2, t0, p);
+                let w2 = edge(t0, t1, p);
+                if (w0 >= 0.0 && w1 >= 0.0 && w2 >= 0.0) || (w0 <= 0.0 && w1 <= 0.0 && w2 <= 0.0) {
+                    let bit = (v - inst.v0) * inst.width + (u - inst.u0);
+                    atomicOr(&silhouette_bits[inst.word_offset + bit / 32u], 1u << (bit % 32u));
+                }
+            }
+        }
+    }
+    // Makes every invocation's atomicOr visible to the whole workgroup.
+    storageBarrier();
+    workgroupBarrier();
+    let words = (inst.width * inst.height + 31u) / 32u;
+    var count = 0u;
+    for (var w = lid; w < words; w += WG) {
+        let word = inst.word_offset + w;
+        count += countOneBits(mask_bits[word] & atomicLoad(&silhouette_bits[word]));
+    }
+    atomicAdd(&wg_count, count);
+    workgroupBarrier();
+    if lid == 0u {
+        intersections[index] = atomicLoad(&wg_count);
+    }
+}

@@ -1,0 +1,85 @@
+//! The GPU backend: the wgpu engine of [`crate::gpu`]. Model buffers are uploaded on first use
+//! of a library and reused while the same library is passed again.
+
+use std::sync::{Arc, Mutex};
+
+use super::{Backend, BackendKind};
+use crate::batch::{CertificateBatch, CorrectionBatch};
+use crate::certificate::{Certificate, CertificateParams};
+use crate::corrector::{Correction, CorrectorParams};
+use crate::error::Result;
+use crate::gpu::models::GpuModels;
+use crate::gpu::{certificate, corrector, GpuContext};
+use crate::model::ModelLibrary;
+
+/// Identifies a library by address and shape, to reuse its uploaded buffers.
+type LibraryKey = (usize, usize, usize);
+
+fn key(library: &ModelLibrary) -> LibraryKey {
+    let samples = library.models.iter().map(|m| m.dense_samples.len()).sum();
+    (library as *const _ as usize, library.models.len(), samples)
+}
+
+/// Runs on one wgpu device.
+pub struct GpuBackend {
+    pub ctx: GpuContext,
+    models: Mutex<Option<(LibraryKey, Arc<GpuModels>)>>,
+}
+
+impl GpuBackend {
+    /// The device from the environment (`WGPU_BACKEND`, `WGPU_ADAPTER_NAME`).
+    pub fn new() -> Result<Self> {
+        Ok(Self::from_context(GpuContext::new()?))
+    }
+
+    pub fn from_context(ctx: GpuContext) -> Self {
+        GpuBackend {
+            ctx,
+            models: Mutex::new(None),
+        }
+    }
+
+    /// The uploaded buffers of `library` (uploading them if needed).
+    pub fn models(&self, library: &ModelLibrary) -> Result<Arc<GpuModels>> {
+        let k = key(library);
+        let mut cache = self.models.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((ck, m)) = cache.as_ref() {
+            if *ck == k {
+                return Ok(m.clone());
+            }
+        }
+        let m = Arc::new(GpuModels::new(&self.ctx.device, library)?);
+        *cache = Some((k, m.clone()));
+        Ok(m)
+    }
+}
+
+impl Backend for GpuBackend {
+    fn name(&self) -> String {
+        self.ctx.name()
+    }
+
+    fn kind(&self) -> BackendKind {
+        BackendKind::Gpu
+    }
+
+    fn correct(
+        &self,
+        library: &ModelLibrary,
+        params: &[CorrectorParams],
+        batch: &CorrectionBatch,
+    ) -> Result<Vec<Correction>> {
+        let models = self.models(library)?;
+        corrector::correct(&self.ctx, &models, library, params, batch)
+    }
+
+    fn certify(
+        &self,
+        library: &ModelLibrary,
+        params: &[CertificateParams],
+        batch: &CertificateBatch,
+    ) -> Result<Vec<Certificate>> {
+        let models = self.models(library)?;
+        Ok(certificate::certify(&self.ctx, &models, library, params, batch, false)?.certificates)
+    }
+}

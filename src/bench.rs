@@ -1,0 +1,324 @@
+//! The engine benchmark behind `certipose bench` (DESIGN §11, issue 3): times the corrector
+//! and the certificates on the chosen backends for setting S1 — n = 1000 observed points (20%
+//! outliers), m = 1000 dense samples, N = 12 keypoints, exactly 100 iterations (tolerance 0),
+//! c̄ = 0.1 — at the chosen batch sizes, and the 2D + 3D certificates at 640×480 on the bundled
+//! mug (obj_000003, 13,312 triangles). The mug is loaded with N = 12 farthest-point keypoints
+//! (its keypoints file has 11) so S1 runs on one mesh. Benchmarks report; they assert nothing.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use glam::Vec3;
+use serde::Serialize;
+
+use crate::backend::{make_backend, Backend, BackendKind};
+use crate::batch::{CertificateBatch, CorrectionBatch};
+use crate::certificate::cert3d::explained_points;
+use crate::certificate::{rasterize_silhouette, CertificateParams};
+use crate::corrector::{keypoints_from_pose, CorrectorParams};
+use crate::error::{Error, Result};
+use crate::math::{Pose, Rng};
+use crate::model::{load_mesh, load_models_dir, CadModel, CadModelOptions, ModelLibrary};
+use crate::scene::{Camera, MaskRegion};
+
+/// Options of `certipose bench`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct BenchOptions {
+    /// Backends to time, comma separated.
+    #[arg(long, value_delimiter = ',', default_value = "gpu,cpu")]
+    pub backend: Vec<BackendKind>,
+    /// Batch sizes (instances per call), comma separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,64,1024")]
+    pub batches: Vec<usize>,
+    /// Write the rows as JSON to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Fewer repetitions and at most 64 instances per batch (smoke test).
+    #[arg(long)]
+    pub quick: bool,
+    /// Folder with the bundled models.
+    #[arg(long, default_value = "assets/models")]
+    pub models: PathBuf,
+    /// Seed of the synthetic instances.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// One timed configuration (DESIGN §11 field names; extra keys are welcome).
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchRow {
+    pub backend: String,
+    pub adapter: String,
+    /// `corrector` or `certificates`.
+    pub kernel: String,
+    pub batch: usize,
+    pub instances_per_s: f64,
+    pub ms_per_batch: f64,
+    pub pairs_per_instance: f64,
+    /// This row's time over the CPU row of the same kernel and batch (GPU rows), if timed.
+    pub gpu_cpu_ratio: Option<f64>,
+}
+
+/// Image size of the certificate setting.
+pub const IMAGE: (u32, u32) = (640, 480);
+
+/// The camera of the synthetic instances (640×480, f = 600 px).
+pub fn bench_camera() -> Camera {
+    Camera::from_k(
+        [600.0, 0.0, 319.5, 0.0, 600.0, 239.5, 0.0, 0.0, 1.0],
+        IMAGE.0,
+        IMAGE.1,
+    )
+}
+
+/// The bench library: the bundled mug with 12 farthest-point keypoints.
+pub fn bench_library(models: &Path) -> Result<ModelLibrary> {
+    let bundled = load_models_dir(models, &CadModelOptions::default())?;
+    let mug = bundled.get(3).ok_or_else(|| {
+        Error::invalid(
+            models.display().to_string(),
+            "obj_id",
+            "no obj_000003 (mug)",
+        )
+    })?;
+    let path = models.join("obj_000003.ply");
+    let model = CadModel::new(
+        3,
+        load_mesh(&path)?,
+        CadModelOptions {
+            diameter: Some(mug.diameter),
+            ..Default::default()
+        },
+        &path.display().to_string(),
+    )?;
+    Ok(ModelLibrary::new(vec![model]))
+}
+
+/// S1 corrector parameters: exactly 100 iterations (tolerance 0), c̄ = 0.1.
+pub fn s1_params() -> CorrectorParams {
+    CorrectorParams {
+        tolerance: 0.0,
+        max_iterations: 100,
+        c_bar: 0.1,
+        ..Default::default()
+    }
+}
+
+/// One synthetic S1 instance of `model`: a random pose in front of the camera, `n` points of
+/// which `outliers` are uniform in a 2D cube around the object, keypoints with Gaussian noise
+/// of `sigma`·D. Returns (pose, points, keypoints).
+pub fn synth_instance(
+    model: &CadModel,
+    rng: &mut Rng,
+    n: usize,
+    outlier_fraction: f32,
+    sigma: f32,
+) -> (Pose, Vec<Vec3>, Vec<Vec3>) {
+    let d = model.diameter;
+    let pose = Pose::new(
+        rng.rotation(),
+        Vec3::new(
+            rng.range(-100.0, 100.0),
+            rng.range(-80.0, 80.0),
+            rng.range(600.0, 1000.0),
+        ),
+    );
+    let n_out = (n as f32 * outlier_fraction).round() as usize;
+    let surface = model.mesh.sample_surface(n - n_out, rng.next_u64());
+    let mut points: Vec<Vec3> = surface
+        .iter()
+        .map(|p| {
+            pose.transform_point(*p)
+                + Vec3::new(rng.normal(), rng.normal(), rng.normal()) * (0.005 * d)
+        })
+        .collect();
+    for _ in 0..n_out {
+        points.push(pose.translation + rng.in_cube(d));
+    }
+    let keypoints = keypoints_from_pose(model, &pose)
+        .into_iter()
+        .map(|k| k + Vec3::new(rng.normal(), rng.normal(), rng.normal()) * (sigma * d))
+        .collect();
+    (pose, points, keypoints)
+}
+
+/// The detected mask of `pose`: the CPU silhouette over the whole image, cropped.
+pub fn silhouette_mask(model: &CadModel, camera: &Camera, pose: &Pose) -> MaskRegion {
+    let mut full = MaskRegion::empty(0, 0, camera.width, camera.height);
+    rasterize_silhouette(&model.mesh, pose, camera, &mut full);
+    let flags: Vec<bool> = (0..camera.height)
+        .flat_map(|v| (0..camera.width).map(move |u| (u, v)))
+        .map(|(u, v)| full.get(u, v))
+        .collect();
+    MaskRegion::from_full(&flags, camera.width, camera.height)
+}
+
+/// `count` S1 correction instances and the matching certificate instances (certifying a
+/// slightly perturbed true pose).
+pub fn s1_batches(
+    library: &ModelLibrary,
+    count: usize,
+    seed: u64,
+) -> Result<(CorrectionBatch, CertificateBatch)> {
+    let model = &library.models[0];
+    let camera = bench_camera();
+    let mut rng = Rng::new(seed);
+    let mut corr = CorrectionBatch::new();
+    let mut cert = CertificateBatch::new();
+    for _ in 0..count {
+        let (pose, points, keypoints) = synth_instance(model, &mut rng, 1000, 0.2, 0.05);
+        corr.push(library, 0, &points, &keypoints)?;
+        let mask = silhouette_mask(model, &camera, &pose);
+        let perturbed = Pose::new(
+            glam::Mat3::from_axis_angle(rng.unit_vector(), 0.02) * pose.rotation,
+            pose.translation + rng.in_cube(2.0),
+        );
+        cert.push(0, perturbed, camera, mask, &points);
+    }
+    Ok((corr, cert))
+}
+
+fn time<T>(reps: usize, mut f: impl FnMut() -> Result<T>) -> Result<(f64, T)> {
+    let mut out = f()?; // warm-up (pipeline caches, model upload)
+    let start = Instant::now();
+    for _ in 0..reps {
+        out = f()?;
+    }
+    Ok((start.elapsed().as_secs_f64() * 1e3 / reps as f64, out))
+}
+
+/// Runs the benchmark and returns its rows (printing nothing).
+pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
+    let library = bench_library(&opts.models)?;
+    let params = [s1_params()];
+    let cert_params = [CertificateParams::default()];
+    let batches: Vec<usize> = opts
+        .batches
+        .iter()
+        .map(|&b| if opts.quick { b.min(64) } else { b })
+        .collect();
+    let max_batch = batches.iter().copied().max().unwrap_or(1).max(1);
+    let (corr_all, cert_all) = s1_batches(&library, max_batch, opts.seed)?;
+    let mut rows = Vec::new();
+    for kind in &opts.backend {
+        let backend: Box<dyn Backend> = make_backend(*kind)?;
+        for &b in &batches {
+            let (corr, cert) = take(&library, &corr_all, &cert_all, b)?;
+            let reps = if opts.quick || b * 100 > 10_000 { 1 } else { 3 };
+            let (ms, out) = time(reps, || backend.correct(&library, &params, &corr))?;
+            let pairs = out.iter().map(|c| c.pairs as f64).sum::<f64>() / b as f64;
+            rows.push(row(&*backend, *kind, "corrector", b, ms, pairs));
+            let (ms, _) = time(reps, || backend.certify(&library, &cert_params, &cert))?;
+            // Distance evaluations of the 3D certificate (the same on both backends).
+            let mut p = 0u64;
+            for i in 0..cert.len() {
+                let m = &library.models[cert.model[i] as usize];
+                explained_points(
+                    m,
+                    cert.points_of(i),
+                    &cert.poses[i],
+                    cert_params[0].eps_3d,
+                    &mut p,
+                );
+            }
+            rows.push(row(
+                &*backend,
+                *kind,
+                "certificates",
+                b,
+                ms,
+                p as f64 / b as f64,
+            ));
+        }
+    }
+    let cpu: Vec<BenchRow> = rows
+        .iter()
+        .filter(|r| r.backend == "cpu")
+        .cloned()
+        .collect();
+    for r in rows.iter_mut().filter(|r| r.backend == "gpu") {
+        r.gpu_cpu_ratio = cpu
+            .iter()
+            .find(|c| c.kernel == r.kernel && c.batch == r.batch)
+            .map(|c| r.instances_per_s / c.instances_per_s);
+    }
+    if let Some(path) = &opts.json {
+        let json = serde_json::to_vec_pretty(&rows)
+            .map_err(|e| Error::invalid(path.display().to_string(), "rows", e.to_string()))?;
+        crate::io::write_atomic(path, &json)?;
+    }
+    Ok(rows)
+}
+
+fn row(
+    backend: &dyn Backend,
+    kind: BackendKind,
+    kernel: &str,
+    batch: usize,
+    ms: f64,
+    pairs: f64,
+) -> BenchRow {
+    BenchRow {
+        backend: match kind {
+            BackendKind::Gpu => "gpu".into(),
+            BackendKind::Cpu => "cpu".into(),
+        },
+        adapter: backend.name(),
+        kernel: kernel.into(),
+        batch,
+        instances_per_s: batch as f64 / (ms / 1e3),
+        ms_per_batch: ms,
+        pairs_per_instance: pairs,
+        gpu_cpu_ratio: None,
+    }
+}
+
+/// The first `b` instances of both batches.
+fn take(
+    library: &ModelLibrary,
+    corr: &CorrectionBatch,
+    cert: &CertificateBatch,
+    b: usize,
+) -> Result<(CorrectionBatch, CertificateBatch)> {
+    let mut c = CorrectionBatch::new();
+    let mut k = CertificateBatch::new();
+    for i in 0..b {
+        c.push(
+            library,
+            corr.model[i] as usize,
+            corr.points_of(i),
+            corr.keypoints_of(i),
+        )?;
+        k.push(
+            cert.model[i] as usize,
+            cert.poses[i],
+            cert.cameras[i],
+            cert.masks[i].clone(),
+            cert.points_of(i),
+        );
+    }
+    Ok((c, k))
+}
+
+/// Prints the rows as a table.
+pub fn print_table(rows: &[BenchRow]) {
+    println!(
+        "{:<8} {:<13} {:>6} {:>14} {:>12} {:>12} {:>9}  adapter",
+        "backend", "kernel", "batch", "instances/s", "ms/batch", "pairs/inst", "GPU/CPU"
+    );
+    for r in rows {
+        println!(
+            "{:<8} {:<13} {:>6} {:>14.1} {:>12.3} {:>12.0} {:>9}  {}",
+            r.backend,
+            r.kernel,
+            r.batch,
+            r.instances_per_s,
+            r.ms_per_batch,
+            r.pairs_per_instance,
+            r.gpu_cpu_ratio
+                .map(|x| format!("{x:.2}"))
+                .unwrap_or_else(|| "-".into()),
+            r.adapter
+        );
+    }
+}

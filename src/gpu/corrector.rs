@@ -1,0 +1,182 @@
+//! Host side of `shaders/corrector.wgsl`: packs a [`CorrectionBatch`] into chunks, one
+//! workgroup per instance, and turns the outputs into [`Correction`]s exactly as the CPU twin
+//! (`crate::corrector::correct`) does.
+
+use glam::Vec3;
+
+use super::models::GpuModels;
+use super::readback::{output, upload, Staging};
+use super::scheduler::{plan_chunks, run_chunks, InFlight};
+use super::types::{
+    cols_mat3, vec4, CorrectorInstance, CorrectorOutput, FLAG_GRID, FLAG_RELATIVE_STOP, FLAG_ROBUST,
+};
+use super::GpuContext;
+use crate::batch::CorrectionBatch;
+use crate::corrector::solve::check_problem;
+use crate::corrector::{Correction, CorrectorParams, StopRule};
+use crate::error::{Error, Result};
+use crate::math::Pose;
+use crate::model::ModelLibrary;
+use crate::nn::NnMethod;
+
+/// Most keypoints per model the kernel holds in workgroup memory (`MAX_KP` in the shader).
+pub const MAX_KEYPOINTS: usize = 32;
+
+/// The kernel's instance record for instance `i` of `batch` (offsets relative to the chunk).
+fn instance(
+    library: &ModelLibrary,
+    params: &CorrectorParams,
+    model: u32,
+    point_offset: u32,
+    point_count: u32,
+    keypoint_offset: u32,
+) -> CorrectorInstance {
+    let m = &library.models[model as usize];
+    let truncate = params.robust && params.nn == NnMethod::Auto;
+    let grid = truncate && m.grid.as_ref().is_some_and(|g| params.c_bar <= g.radius);
+    let mut flags = 0;
+    if params.robust {
+        flags |= FLAG_ROBUST;
+    }
+    if grid {
+        flags |= FLAG_GRID;
+    }
+    if params.stop == StopRule::Relative {
+        flags |= FLAG_RELATIVE_STOP;
+    }
+    CorrectorInstance {
+        model,
+        point_offset,
+        point_count,
+        keypoint_offset,
+        kappa: params.kappa,
+        theta: params.theta,
+        c_bar: params.c_bar,
+        lr: params.lr,
+        momentum: params.momentum,
+        tolerance: params.tolerance,
+        max_iterations: params.max_iterations,
+        flags,
+    }
+}
+
+/// Runs the corrector on every instance of `batch`; `params[m]` applies to model `m`.
+pub fn correct(
+    ctx: &GpuContext,
+    models: &GpuModels,
+    library: &ModelLibrary,
+    params: &[CorrectorParams],
+    batch: &CorrectionBatch,
+) -> Result<Vec<Correction>> {
+    for i in 0..batch.len() {
+        let model = &library.models[batch.model[i] as usize];
+        check_problem(model, batch.points_of(i), batch.keypoints_of(i))?;
+        if model.keypoints.len() > MAX_KEYPOINTS {
+            return Err(Error::Limit {
+                what: "keypoints per model on the GPU corrector",
+                requested: model.keypoints.len() as u64,
+                max: MAX_KEYPOINTS as u64,
+            });
+        }
+    }
+    let chunks = plan_chunks(batch.len(), 5, &ctx.chunk_limits, |i, b| {
+        let n = batch.points_of(i).len() as u64;
+        let k = batch.keypoints_of(i).len() as u64;
+        b[0] = std::mem::size_of::<CorrectorInstance>() as u64;
+        b[1] = 16 * n;
+        b[2] = 16 * k;
+        b[3] = std::mem::size_of::<CorrectorOutput>() as u64;
+        b[4] = 16 * k;
+    })?;
+    let device = &ctx.device;
+    let kernel = &ctx.kernels.corrector;
+    let submit = |range: std::ops::Range<usize>| -> Result<InFlight<()>> {
+        let mut instances = Vec::with_capacity(range.len());
+        let mut points = Vec::new();
+        let mut y_tilde = Vec::new();
+        for i in range.clone() {
+            let m = batch.model[i];
+            let inv_d = 1.0 / library.models[m as usize].diameter;
+            let (p, k) = (batch.points_of(i), batch.keypoints_of(i));
+            instances.push(instance(
+                library,
+                &params[m as usize],
+                m,
+                points.len() as u32,
+                p.len() as u32,
+                y_tilde.len() as u32,
+            ));
+            points.extend(p.iter().map(|x| vec4(*x * inv_d)));
+            y_tilde.extend(k.iter().map(|x| vec4(*x * inv_d)));
+        }
+        let out_bytes = (instances.len() * std::mem::size_of::<CorrectorOutput>()) as u64;
+        let y_bytes = (y_tilde.len() * 16) as u64;
+        let bufs = [
+            upload(device, "certipose.corrector.instances", &instances),
+            upload(device, "certipose.corrector.points", &points),
+            upload(device, "certipose.corrector.y_tilde", &y_tilde),
+            output(device, "certipose.corrector.outputs", out_bytes),
+            output(device, "certipose.corrector.y_out", y_bytes),
+        ];
+        let group = kernel.bind_group(
+            device,
+            &[
+                &models.models,
+                &models.samples,
+                &models.grid_cells,
+                &models.grid_candidates,
+                &models.keypoints,
+                &bufs[0],
+                &bufs[1],
+                &bufs[2],
+                &bufs[3],
+                &bufs[4],
+            ],
+        );
+        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("certipose.corrector"),
+        });
+        kernel.dispatch(&mut encoder, &group, instances.len() as u32);
+        let staging = Staging::record(
+            device,
+            &mut encoder,
+            "certipose.corrector.readback",
+            &[(&bufs[3], out_bytes), (&bufs[4], y_bytes)],
+        );
+        let submission = ctx.queue.submit([encoder.finish()]);
+        Ok(InFlight {
+            range,
+            staging,
+            submission,
+            payload: (),
+        })
+    };
+    let finish = |range: std::ops::Range<usize>, _: (), bytes: Vec<Vec<u8>>| {
+        let outs: &[CorrectorOutput] = bytemuck::cast_slice(&bytes[0]);
+        let ys: &[[f32; 4]] = bytemuck::cast_slice(&bytes[1]);
+        let mut k0 = 0;
+        let mut result = Vec::with_capacity(range.len());
+        for (j, i) in range.enumerate() {
+            let m = &library.models[batch.model[i] as usize];
+            let o = &outs[j];
+            let nk = batch.keypoints_of(i).len();
+            let keypoints = ys[k0..k0 + nk]
+                .iter()
+                .map(|y| Vec3::new(y[0], y[1], y[2]) * m.diameter)
+                .collect();
+            k0 += nk;
+            let t = Vec3::from_array(o.translation);
+            result.push(Correction {
+                keypoints,
+                pose: Pose::new(cols_mat3(&o.rotation), t * m.diameter),
+                objective: o.objective,
+                iterations: o.iterations,
+                converged: o.converged != 0,
+                inlier_fraction: o.inliers as f32 / batch.points_of(i).len() as f32,
+                pairs: (o.pairs_hi as u64) << 32 | o.pairs_lo as u64,
+            });
+        }
+        Ok(result)
+    };
+    run_chunks(device, &chunks, submit, finish)
+}

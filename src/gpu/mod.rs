@@ -1,0 +1,15 @@
+//! The GPU engine on wgpu (DESIGN §10): device creation, WGSL kernels equal to their CPU twins,
+//! and a scheduler that packs any number of instances into chunks within the adapter's limits.
+
+pub mod certificate;
+pub mod corrector;
+pub mod device;
+pub mod kernel;
+pub mod models;
+pub mod nn;
+pub mod readback;
+pub mod scheduler;
+pub mod shaders;
+pub mod types;
+
+pub use device::GpuContext;

@@ -1,0 +1,272 @@
+//! GPU vs CPU on seeded instances of every bundled model, including adversarial ones
+//! (collinear and coincident keypoints, all-outlier clouds, poses behind the camera, empty
+//! masks), and GPU vs GPU bit for bit. Runs on lavapipe; skips without an adapter unless
+//! CERTIPOSE_REQUIRE_GPU=1.
+
+mod gpu_support;
+
+use certipose::backend::{Backend, CpuBackend};
+use certipose::batch::{CertificateBatch, CorrectionBatch};
+use certipose::bench::bench_camera;
+use certipose::certificate::{rasterize_silhouette, CertificateParams};
+use certipose::corrector::CorrectorParams;
+use certipose::gpu::certificate::certify;
+use certipose::gpu::models::GpuModels;
+use certipose::gpu::nn::{nearest, nearest_cpu, NnBatch};
+use certipose::nn::NnMethod;
+use certipose::scene::MaskRegion;
+use gpu_support::{close, compare, gpu, gpu_backend, instances, library, Twist};
+
+const COUNT: usize = 66;
+const POINTS: usize = 240;
+
+fn correction_batch(
+    lib: &certipose::model::ModelLibrary,
+    inst: &[gpu_support::Instance],
+) -> CorrectionBatch {
+    let mut b = CorrectionBatch::new();
+    for i in inst {
+        b.push(lib, i.model, &i.points, &i.keypoints).unwrap();
+    }
+    b
+}
+
+#[test]
+fn corrector_matches_cpu_and_is_deterministic() {
+    let Some(gpu) = gpu_backend() else { return };
+    let lib = library();
+    let inst = instances(&lib, COUNT, POINTS, 7);
+    let batch = correction_batch(&lib, &inst);
+    for (name, base) in [
+        ("robust", CorrectorParams::default()),
+        (
+            "non-robust",
+            CorrectorParams {
+                max_iterations: 15,
+                ..CorrectorParams::non_robust()
+            },
+        ),
+    ] {
+        let params = vec![base; lib.models.len()];
+        let g = gpu.correct(&lib, &params, &batch).unwrap();
+        let c = CpuBackend.correct(&lib, &params, &batch).unwrap();
+        let diam: Vec<f32> = inst.iter().map(|i| lib.models[i.model].diameter).collect();
+        let rot: Vec<(f32, usize)> = g
+            .iter()
+            .zip(&c)
+            .enumerate()
+            .map(|(i, (a, b))| (a.pose.rotation_angle_to(&b.pose), i))
+            .collect();
+        compare(
+            &format!("{name} rotation (rad)"),
+            &rot,
+            &vec![(0.0, 0); rot.len()],
+            |a, _| a.0 <= 1e-3,
+        )
+        .assert_all();
+        let tr: Vec<f32> = g
+            .iter()
+            .zip(&c)
+            .zip(&diam)
+            .map(|((a, b), d)| (a.pose.translation - b.pose.translation).length() / d)
+            .collect();
+        compare(
+            &format!("{name} translation / D"),
+            &tr,
+            &vec![0.0; tr.len()],
+            |a, _| *a <= 1e-3,
+        )
+        .assert_all();
+        let obj_g: Vec<f32> = g.iter().map(|x| x.objective).collect();
+        let obj_c: Vec<f32> = c.iter().map(|x| x.objective).collect();
+        compare(&format!("{name} objective"), &obj_g, &obj_c, |a, b| {
+            close(*a, *b, 1e-3)
+        })
+        .assert_all();
+        assert!(g
+            .iter()
+            .all(|x| x.pose.rotation.is_finite() && x.pose.translation.is_finite()));
+        let pairs_g: Vec<u64> = g.iter().map(|x| x.pairs).collect();
+        assert!(pairs_g.iter().all(|&p| p > 0));
+
+        let again = gpu.correct(&lib, &params, &batch).unwrap();
+        let bits = |v: &[certipose::corrector::Correction]| -> Vec<Vec<u32>> {
+            v.iter()
+                .map(|x| {
+                    let mut b: Vec<u32> = x
+                        .pose
+                        .rotation
+                        .to_cols_array()
+                        .iter()
+                        .map(|f| f.to_bits())
+                        .collect();
+                    b.extend(x.pose.translation.to_array().iter().map(|f| f.to_bits()));
+                    b.extend(
+                        x.keypoints
+                            .iter()
+                            .flat_map(|k| k.to_array())
+                            .map(|f| f.to_bits()),
+                    );
+                    b.push(x.objective.to_bits());
+                    b.push(x.iterations);
+                    b
+                })
+                .collect()
+        };
+        compare(
+            &format!("{name} run to run"),
+            &bits(&again),
+            &bits(&g),
+            |a, b| a == b,
+        )
+        .assert_all();
+    }
+}
+
+fn certificate_batch(inst: &[gpu_support::Instance], jitter: bool) -> CertificateBatch {
+    let camera = bench_camera();
+    let mut b = CertificateBatch::new();
+    for (k, i) in inst.iter().enumerate() {
+        let mut pose = i.pose;
+        if jitter && k % 2 == 1 {
+            pose.translation.x += 4.0;
+        }
+        b.push(i.model, pose, camera, i.mask.clone(), &i.points);
+    }
+    b
+}
+
+#[test]
+fn certificates_and_silhouettes_match_cpu() {
+    let Some(ctx) = gpu() else { return };
+    let lib = library();
+    let inst = instances(&lib, COUNT, POINTS, 11);
+    assert!(inst.iter().any(|i| i.twist == Twist::EmptyMask));
+    assert!(inst.iter().any(|i| i.twist == Twist::BehindCamera));
+    let batch = certificate_batch(&inst, true);
+    let params = vec![CertificateParams::default(); lib.models.len()];
+    let models = GpuModels::new(&ctx.device, &lib).unwrap();
+    let out = certify(&ctx, &models, &lib, &params, &batch, true).unwrap();
+    let cpu = CpuBackend.certify(&lib, &params, &batch).unwrap();
+    let p = params[0];
+    compare("certificate decisions", &out.certificates, &cpu, |a, b| {
+        let near3 = (a.frac3d - p.p_3d).abs() <= 1e-4 || (b.frac3d - p.p_3d).abs() <= 1e-4;
+        let near2 = (a.ratio2d - p.tau_2d).abs() <= 1e-4 || (b.ratio2d - p.tau_2d).abs() <= 1e-4;
+        (a.oc3d == b.oc3d || near3)
+            && (a.oc2d == b.oc2d || near2)
+            && a.points == b.points
+            && a.mask_pixels == b.mask_pixels
+    })
+    .assert_all();
+    compare("frac3d", &out.certificates, &cpu, |a, b| {
+        (a.frac3d - b.frac3d).abs() <= 0.01
+    })
+    .assert_all();
+    compare("ratio2d", &out.certificates, &cpu, |a, b| {
+        (a.ratio2d - b.ratio2d).abs() <= 0.01
+    })
+    .assert_all();
+    assert!(
+        cpu.iter().any(|c| c.oc) && cpu.iter().any(|c| !c.oc),
+        "decisions are not all alike"
+    );
+
+    // Silhouettes pixel by pixel against the CPU rasterizer on the same regions.
+    let camera = bench_camera();
+    let (mut total, mut differ) = (0u64, 0u64);
+    for (k, i) in inst.iter().enumerate() {
+        let m = &lib.models[i.model];
+        let mut cpu_sil = MaskRegion::empty(i.mask.u0, i.mask.v0, i.mask.width, i.mask.height);
+        rasterize_silhouette(&m.mesh, &batch.poses[k], &camera, &mut cpu_sil);
+        let g = &out.silhouettes[k];
+        let d: u32 = g
+            .bits
+            .iter()
+            .zip(&cpu_sil.bits)
+            .map(|(a, b)| (a ^ b).count_ones())
+            .sum();
+        total += (i.mask.width * i.mask.height) as u64;
+        differ += d as u64;
+        let n = (i.mask.width * i.mask.height).max(1);
+        assert!(
+            d as f64 <= 1e-3 * n as f64,
+            "instance {k} ({:?}): {d} of {n} silhouette pixels differ",
+            i.twist
+        );
+        if i.twist == Twist::BehindCamera {
+            assert_eq!(g.count(), 0, "a pose behind the camera renders nothing");
+        }
+    }
+    assert!(total > 10_000, "{total}");
+    eprintln!("silhouettes: {differ} of {total} pixels differ");
+
+    let again = certify(&ctx, &models, &lib, &params, &batch, true).unwrap();
+    compare(
+        "silhouettes run to run",
+        &again.silhouettes,
+        &out.silhouettes,
+        |a, b| a == b,
+    )
+    .assert_all();
+    compare(
+        "certificates run to run",
+        &again.certificates,
+        &out.certificates,
+        |a, b| a == b,
+    )
+    .assert_all();
+}
+
+#[test]
+fn batched_nearest_neighbours_match_cpu() {
+    let Some(ctx) = gpu() else { return };
+    let lib = library();
+    let inst = instances(&lib, 64, 200, 3);
+    let mut batch = NnBatch::new();
+    for (k, i) in inst.iter().enumerate() {
+        let (max_dist, method) = match k % 3 {
+            0 => (f32::INFINITY, NnMethod::Brute),
+            1 => (0.1, NnMethod::Auto),
+            _ => (0.04, NnMethod::Auto),
+        };
+        batch.push(i.model, i.pose, max_dist, method, &i.points);
+    }
+    let models = GpuModels::new(&ctx.device, &lib).unwrap();
+    let g = nearest(&ctx, &models, &lib, &batch).unwrap();
+    let mut c = Vec::new();
+    let mut radius = Vec::new();
+    for i in 0..batch.len() {
+        for r in nearest_cpu(&lib, &batch, i) {
+            c.push(r);
+            radius.push(batch.max_dist[i]);
+        }
+    }
+    let gd: Vec<(f32, f32)> = g
+        .iter()
+        .zip(&radius)
+        .map(|(x, r)| (x.0.distance_sq, *r))
+        .collect();
+    let cd: Vec<(f32, f32)> = c
+        .iter()
+        .zip(&radius)
+        .map(|(x, r)| (x.0.distance_sq, *r))
+        .collect();
+    // Within the exactness radius the distances agree; beyond it both are beyond it.
+    compare("nn distance²", &gd, &cd, |a, b| {
+        let r2 = a.1 * a.1;
+        if b.0 <= r2 {
+            close(a.0, b.0, 1e-4)
+        } else {
+            a.0 > r2 * (1.0 - 1e-4)
+        }
+    })
+    .assert_all();
+    let gi: Vec<u32> = g.iter().map(|x| x.0.item).collect();
+    let ci: Vec<u32> = c.iter().map(|x| x.0.item).collect();
+    compare("nn item", &gi, &ci, |a, b| a == b).assert_fraction(0.995);
+    let gp: Vec<u64> = g.iter().map(|x| x.1).collect();
+    let cp: Vec<u64> = c.iter().map(|x| x.1).collect();
+    compare("nn pairs", &gp, &cp, |a, b| a == b).assert_fraction(0.995);
+    let brute: u64 = gp.iter().step_by(1).sum();
+    assert!(brute > 0);
+}
