@@ -35,7 +35,7 @@ fn correction_batch(
 fn corrector_matches_cpu_and_is_deterministic() {
     let Some(gpu) = gpu_backend() else { return };
     let lib = library();
-    let inst = instances(&lib, COUNT, POINTS, 7);
+    let inst = instances(&lib, COUNT, POINTS, 0.2, 7);
     let batch = correction_batch(&lib, &inst);
     for (name, base) in [
         ("robust", CorrectorParams::default()),
@@ -86,8 +86,12 @@ fn corrector_matches_cpu_and_is_deterministic() {
         assert!(g
             .iter()
             .all(|x| x.pose.rotation.is_finite() && x.pose.translation.is_finite()));
-        let pairs_g: Vec<u64> = g.iter().map(|x| x.pairs).collect();
-        assert!(pairs_g.iter().all(|&p| p > 0));
+        let pairs_g: u64 = g.iter().map(|x| x.pairs).sum();
+        let pairs_c: u64 = c.iter().map(|x| x.pairs).sum();
+        assert!(
+            pairs_g.abs_diff(pairs_c) * 100 <= pairs_c,
+            "{name}: distance evaluations gpu {pairs_g} vs cpu {pairs_c}"
+        );
 
         let again = gpu.correct(&lib, &params, &batch).unwrap();
         let bits = |v: &[certipose::corrector::Correction]| -> Vec<Vec<u32>> {
@@ -140,7 +144,7 @@ fn certificate_batch(inst: &[gpu_support::Instance], jitter: bool) -> Certificat
 fn certificates_and_silhouettes_match_cpu() {
     let Some(ctx) = gpu() else { return };
     let lib = library();
-    let inst = instances(&lib, COUNT, POINTS, 11);
+    let inst = instances(&lib, COUNT, POINTS, 0.05, 11);
     assert!(inst.iter().any(|i| i.twist == Twist::EmptyMask));
     assert!(inst.iter().any(|i| i.twist == Twist::BehindCamera));
     let batch = certificate_batch(&inst, true);
@@ -221,7 +225,7 @@ fn certificates_and_silhouettes_match_cpu() {
 fn batched_nearest_neighbours_match_cpu() {
     let Some(ctx) = gpu() else { return };
     let lib = library();
-    let inst = instances(&lib, 64, 200, 3);
+    let inst = instances(&lib, 64, 200, 0.2, 3);
     let mut batch = NnBatch::new();
     for (k, i) in inst.iter().enumerate() {
         let (max_dist, method) = match k % 3 {

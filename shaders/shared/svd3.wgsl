@@ -1,8 +1,10 @@
-// 3×3 signed SVD by 6 cyclic Jacobi sweeps on MᵀM. Keep in sync with src/math/svd3.rs: same
-// sweep count, rotation formula, sorting network and completion of U. Matrices are indexed
-// [column][row], as in the CPU twin.
+// 3×3 signed SVD by 6 one-sided (Hestenes) Jacobi sweeps on the columns of M. Keep in sync
+// with src/math/svd3.rs: same sweep count, rotation formula, sorting network, sign fix of V,
+// rank ≤ 1 completion and completion of U. Matrices are indexed [column][row].
 
 const JACOBI_SWEEPS: u32 = 6u;
+// Keep in sync with RANK_EPS (src/math/svd3.rs).
+const RANK_EPS: f32 = 1e-4;
 
 struct Svd3 {
     u: mat3x3<f32>,
@@ -10,51 +12,43 @@ struct Svd3 {
     v: mat3x3<f32>,
 }
 
-fn jacobi_rotate(a: ptr<function, mat3x3<f32>>, v: ptr<function, mat3x3<f32>>, p: u32, q: u32) {
-    let apq = (*a)[q][p];
-    if apq == 0.0 {
-        return;
-    }
-    let theta = ((*a)[q][q] - (*a)[p][p]) / (2.0 * apq);
-    let sgn = select(-1.0, 1.0, theta >= 0.0);
-    var t: f32;
-    if abs(theta) > 1.0e15 {
-        t = 0.5 / theta;
-    } else {
-        t = sgn / (abs(theta) + sqrt(theta * theta + 1.0));
-    }
-    let c = 1.0 / sqrt(t * t + 1.0);
-    let s = t * c;
-    let r = 3u - p - q;
-    let arp = (*a)[p][r];
-    let arq = (*a)[q][r];
-    (*a)[p][p] -= t * apq;
-    (*a)[q][q] += t * apq;
-    (*a)[q][p] = 0.0;
-    (*a)[p][q] = 0.0;
-    let nrp = c * arp - s * arq;
-    let nrq = s * arp + c * arq;
-    (*a)[p][r] = nrp;
-    (*a)[r][p] = nrp;
-    (*a)[q][r] = nrq;
-    (*a)[r][q] = nrq;
-    for (var k = 0u; k < 3u; k++) {
-        let vkp = (*v)[p][k];
-        let vkq = (*v)[q][k];
-        (*v)[p][k] = c * vkp - s * vkq;
-        (*v)[q][k] = s * vkp + c * vkq;
-    }
+fn length_squared(x: vec3<f32>) -> f32 {
+    return dot(x, x);
 }
 
 fn vec_length(x: vec3<f32>) -> f32 {
     return sqrt(dot(x, x));
 }
 
-fn vec_normalize(x: vec3<f32>) -> vec3<f32> {
-    return x * (1.0 / vec_length(x));
+// One Jacobi rotation orthogonalising columns p and q of b, accumulated into v.
+fn jacobi_rotate(b: ptr<function, mat3x3<f32>>, v: ptr<function, mat3x3<f32>>, p: u32, q: u32) {
+    let alpha = length_squared((*b)[p]);
+    let beta = length_squared((*b)[q]);
+    let gamma = dot((*b)[p], (*b)[q]);
+    if gamma == 0.0 {
+        return;
+    }
+    let zeta = (beta - alpha) / (2.0 * gamma);
+    let sgn = select(-1.0, 1.0, zeta >= 0.0);
+    var t: f32;
+    if abs(zeta) > 1.0e15 {
+        t = 0.5 / zeta;
+    } else {
+        t = sgn / (abs(zeta) + sqrt(zeta * zeta + 1.0));
+    }
+    let c = 1.0 / sqrt(t * t + 1.0);
+    let s = t * c;
+    let bp = (*b)[p];
+    let bq = (*b)[q];
+    (*b)[p] = bp * c - bq * s;
+    (*b)[q] = bp * s + bq * c;
+    let vp = (*v)[p];
+    let vq = (*v)[q];
+    (*v)[p] = vp * c - vq * s;
+    (*v)[q] = vp * s + vq * c;
 }
 
-// A unit vector orthogonal to the unit vector `u`.
+// A unit vector orthogonal to the unit vector `u` (glam's normalize: x · (1/|x|)).
 fn any_orthogonal(u: vec3<f32>) -> vec3<f32> {
     let a = abs(u);
     var axis = vec3<f32>(0.0, 0.0, 1.0);
@@ -63,17 +57,19 @@ fn any_orthogonal(u: vec3<f32>) -> vec3<f32> {
     } else if a.y <= a.z {
         axis = vec3<f32>(0.0, 1.0, 0.0);
     }
-    return vec_normalize(cross(u, axis));
+    let w = cross(u, axis);
+    return w * (1.0 / vec_length(w));
 }
 
-fn swap_cols(lam: ptr<function, vec3<f32>>, v: ptr<function, mat3x3<f32>>, i: u32, j: u32) {
-    if (*lam)[i] < (*lam)[j] {
-        let l = (*lam)[i];
-        (*lam)[i] = (*lam)[j];
-        (*lam)[j] = l;
-        let c = (*v)[i];
+// Orders columns i, j of b (and v) by decreasing norm.
+fn sort_pair(b: ptr<function, mat3x3<f32>>, v: ptr<function, mat3x3<f32>>, i: u32, j: u32) {
+    if length_squared((*b)[i]) < length_squared((*b)[j]) {
+        let bi = (*b)[i];
+        (*b)[i] = (*b)[j];
+        (*b)[j] = bi;
+        let vi = (*v)[i];
         (*v)[i] = (*v)[j];
-        (*v)[j] = c;
+        (*v)[j] = vi;
     }
 }
 
@@ -89,40 +85,40 @@ fn svd3(m: mat3x3<f32>) -> Svd3 {
         return Svd3(identity, vec3<f32>(0.0), identity);
     }
     let mn = m * (1.0 / scale);
-    var a = transpose(mn) * mn;
+    var b = mn;
     var v = identity;
     for (var sweep = 0u; sweep < JACOBI_SWEEPS; sweep++) {
-        jacobi_rotate(&a, &v, 0u, 1u);
-        jacobi_rotate(&a, &v, 0u, 2u);
-        jacobi_rotate(&a, &v, 1u, 2u);
+        jacobi_rotate(&b, &v, 0u, 1u);
+        jacobi_rotate(&b, &v, 0u, 2u);
+        jacobi_rotate(&b, &v, 1u, 2u);
     }
-    var lam = vec3<f32>(a[0][0], a[1][1], a[2][2]);
-    swap_cols(&lam, &v, 0u, 1u);
-    swap_cols(&lam, &v, 0u, 2u);
-    swap_cols(&lam, &v, 1u, 2u);
-
-    let v1 = v[0];
-    let v2 = v[1];
-    // A proper rotation V: the sign of an eigenvector is free.
-    let v3 = cross(v1, v2);
-
-    let mv1 = mn * v1;
-    let mv2 = mn * v2;
-    let mv3 = mn * v3;
-    let l1 = vec_length(mv1);
+    sort_pair(&b, &v, 0u, 1u);
+    sort_pair(&b, &v, 0u, 2u);
+    sort_pair(&b, &v, 1u, 2u);
+    // A proper rotation V: the sign of a singular vector pair is free.
+    if dot(cross(v[0], v[1]), v[2]) < 0.0 {
+        v[2] = -v[2];
+        b[2] = -b[2];
+    }
+    let l1 = vec_length(b[0]);
     var u1 = vec3<f32>(1.0, 0.0, 0.0);
-    if l1 > 1e-12 {
-        u1 = mv1 / l1;
+    if l1 > 1e-30 {
+        u1 = b[0] / l1;
     }
-    let w2 = mv2 - u1 * dot(u1, mv2);
+    let w2 = b[1] - u1 * dot(u1, b[1]);
     let l2 = vec_length(w2);
     var u2: vec3<f32>;
-    if l2 > 1e-12 {
+    if l2 > RANK_EPS * l1 && l2 > 1e-30 {
         u2 = w2 / l2;
     } else {
+        // Rank ≤ 1: complete V from v1 as U from u1 (see the CPU twin).
+        v[1] = any_orthogonal(v[0]);
+        v[2] = cross(v[0], v[1]);
+        b[1] = mn * v[1];
+        b[2] = mn * v[2];
         u2 = any_orthogonal(u1);
     }
     let u3 = cross(u1, u2);
-    let s = vec3<f32>(dot(u1, mv1), dot(u2, mv2), dot(u3, mv3)) * scale;
-    return Svd3(mat3x3<f32>(u1, u2, u3), s, mat3x3<f32>(v1, v2, v3));
+    let s = vec3<f32>(dot(u1, b[0]), dot(u2, b[1]), dot(u3, b[2])) * scale;
+    return Svd3(mat3x3<f32>(u1, u2, u3), s, v);
 }

@@ -20,6 +20,9 @@ use glam::{Mat3, Vec3};
 /// round-off on every input we test (random, repeated, rank-deficient, reflections).
 pub const JACOBI_SWEEPS: u32 = 6;
 
+/// `s2 ≤ RANK_EPS · s1` is treated as rank ≤ 1 (see [`svd3`]).
+pub const RANK_EPS: f32 = 1e-4;
+
 /// A signed SVD `M = U diag(s) Vᵀ` with U, V rotations and `s.x ≥ s.y ≥ |s.z|`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Svd3 {
@@ -120,9 +123,16 @@ pub fn svd3(m: Mat3) -> Svd3 {
     let u1 = if l1 > 1e-30 { b[0] / l1 } else { Vec3::X };
     let w2 = b[1] - u1 * u1.dot(b[1]);
     let l2 = w2.length();
-    let u2 = if l2 > 1e-30 {
+    let u2 = if l2 > RANK_EPS * l1 && l2 > 1e-30 {
         w2 / l2
     } else {
+        // Rank ≤ 1 (collinear keypoints): the second and third singular directions are
+        // round-off, on which the GPU and the CPU would disagree. Complete V from v1 the same
+        // way as U from u1, so that R = U Vᵀ depends on (u1, v1) alone.
+        v[1] = any_orthogonal(v[0]);
+        v[2] = v[0].cross(v[1]);
+        b[1] = mn * v[1];
+        b[2] = mn * v[2];
         any_orthogonal(u1)
     };
     let u3 = u1.cross(u2);

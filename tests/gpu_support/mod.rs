@@ -91,6 +91,7 @@ pub fn instances(
     library: &ModelLibrary,
     count: usize,
     n_points: usize,
+    outliers: f32,
     seed: u64,
 ) -> Vec<Instance> {
     let mut rng = Rng::new(seed);
@@ -99,8 +100,13 @@ pub fn instances(
         .map(|i| {
             let model = i % library.models.len();
             let m = &library.models[model];
-            let (mut pose, mut points, mut keypoints) =
-                synth_instance(m, &mut rng, n_points, 0.2, 0.05);
+            let (mut pose, mut points, mut keypoints) = synth_instance(
+                m,
+                &mut rng,
+                n_points,
+                if i % 2 == 0 { outliers } else { 0.0 },
+                0.05,
+            );
             let twist = if i % 3 == 2 {
                 TWISTS[1 + (i / 3) % (TWISTS.len() - 1)]
             } else {

@@ -1,0 +1,75 @@
+//! The scheduler under tiny limits: one batch spans many chunks (a few instances, a few KiB
+//! per binding) and still gives exactly the single-chunk result, in input order.
+
+mod gpu_support;
+
+use certipose::batch::{CertificateBatch, CorrectionBatch};
+use certipose::bench::bench_camera;
+use certipose::certificate::CertificateParams;
+use certipose::corrector::CorrectorParams;
+use certipose::gpu::certificate::certify;
+use certipose::gpu::corrector::correct;
+use certipose::gpu::models::GpuModels;
+use certipose::gpu::scheduler::{plan_chunks, ChunkLimits};
+use gpu_support::{compare, gpu, instances, library};
+
+#[test]
+fn many_small_chunks_equal_one_chunk() {
+    let Some(mut ctx) = gpu() else { return };
+    let lib = library();
+    let inst = instances(&lib, 40, 150, 0.1, 5);
+    let mut corr = CorrectionBatch::new();
+    let mut cert = CertificateBatch::new();
+    for i in &inst {
+        corr.push(&lib, i.model, &i.points, &i.keypoints).unwrap();
+        cert.push(i.model, i.pose, bench_camera(), i.mask.clone(), &i.points);
+    }
+    let models = GpuModels::new(&ctx.device, &lib).unwrap();
+    let cp = vec![
+        CorrectorParams {
+            max_iterations: 30,
+            ..Default::default()
+        };
+        lib.models.len()
+    ];
+    let kp = vec![CertificateParams::default(); lib.models.len()];
+
+    let one_c = correct(&ctx, &models, &lib, &cp, &corr).unwrap();
+    let one_k = certify(&ctx, &models, &lib, &kp, &cert, true).unwrap();
+
+    let tiny = ChunkLimits {
+        max_binding_bytes: 8 << 10,
+        max_workgroups: 3,
+        memory_budget: 24 << 10,
+    };
+    let n_chunks = plan_chunks(corr.len(), 1, &tiny, |i, b| {
+        b[0] = 16 * corr.points_of(i).len() as u64
+    })
+    .unwrap()
+    .len();
+    assert!(n_chunks >= 14, "only {n_chunks} chunks");
+    ctx.chunk_limits = tiny;
+    let many_c = correct(&ctx, &models, &lib, &cp, &corr).unwrap();
+    let many_k = certify(&ctx, &models, &lib, &kp, &cert, true).unwrap();
+
+    compare("corrections", &many_c, &one_c, |a, b| a == b).assert_all();
+    compare(
+        "certificates",
+        &many_k.certificates,
+        &one_k.certificates,
+        |a, b| a == b,
+    )
+    .assert_all();
+    compare(
+        "silhouettes",
+        &many_k.silhouettes,
+        &one_k.silhouettes,
+        |a, b| a == b,
+    )
+    .assert_all();
+
+    // An instance larger than a binding is a structured error, not a panic.
+    ctx.chunk_limits.max_binding_bytes = 256;
+    let err = correct(&ctx, &models, &lib, &cp, &corr).unwrap_err();
+    assert!(matches!(err, certipose::Error::Limit { .. }), "{err}");
+}
