@@ -11,6 +11,15 @@ struct Cli {
 
 fn main() {
     let cli = Cli::parse();
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        // Mesa warns on every device creation without one.
+        let dir = std::env::temp_dir().join("certipose-xdg");
+        if std::fs::create_dir_all(&dir).is_ok() {
+            use std::os::unix::fs::PermissionsExt;
+            let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
+            std::env::set_var("XDG_RUNTIME_DIR", &dir);
+        }
+    }
     match certipose::bench::run(&cli.opts) {
         Ok(rows) => certipose::bench::print_table(&rows),
         Err(e) => {

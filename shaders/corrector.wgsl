@@ -28,6 +28,10 @@ const SINGULAR_EPS: f32 = 1e-6;
 @group(0) @binding(9) var<storage, read_write> y_out: array<vec4<f32>>;
 
 var<workgroup> wg_y: array<vec3<f32>, MAX_KP>;
+// Δ and the previous plain step y_prev, owned by invocation 0 (workgroup memory rather than
+// per-invocation registers, which all other invocations would carry unused).
+var<workgroup> wg_delta: array<vec3<f32>, MAX_KP>;
+var<workgroup> wg_y_prev: array<vec3<f32>, MAX_KP>;
 var<workgroup> wg_r: mat3x3<f32>;
 var<workgroup> wg_t: vec3<f32>;
 // Partial sums per invocation: (g_t, point_sum), the columns of G_R, (inliers, pairs).
@@ -57,8 +61,6 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     }
 
     // Invocation 0 owns the iteration state.
-    var delta: array<vec3<f32>, MAX_KP>;
-    var y_prev: array<vec3<f32>, MAX_KP>;
     var f_prev = 0.0;
     var iterations = 0u;
     var pairs_lo = 0u;
@@ -68,8 +70,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     if lid == 0u {
         for (var k = 0u; k < big_n; k++) {
             wg_y[k] = y_tilde[inst.keypoint_offset + k].xyz;
-            delta[k] = vec3<f32>(0.0);
-            y_prev[k] = vec3<f32>(0.0);
+            wg_delta[k] = vec3<f32>(0.0);
+            wg_y_prev[k] = vec3<f32>(0.0);
         }
         wg_done = 0u;
     }
@@ -207,10 +209,11 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
                     let bk = keypoints[model.keypoint_offset + k].xyz;
                     let yk = wg_y[k];
                     let g = r * (skew * (bk - reg.b_mean)) + g_t / nf + wt * (yk - r * bk - t);
-                    let y_new = delta[k] - inst.lr * g;
-                    delta[k] = y_new + inst.momentum * (y_new - y_prev[k]);
-                    y_prev[k] = y_new;
-                    wg_y[k] = y_tilde[inst.keypoint_offset + k].xyz + delta[k];
+                    let y_new = wg_delta[k] - inst.lr * g;
+                    let delta = y_new + inst.momentum * (y_new - wg_y_prev[k]);
+                    wg_delta[k] = delta;
+                    wg_y_prev[k] = y_new;
+                    wg_y[k] = y_tilde[inst.keypoint_offset + k].xyz + delta;
                 }
                 f_prev = objective;
                 iterations += 1u;
