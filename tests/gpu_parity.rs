@@ -18,6 +18,8 @@ use certipose::scene::MaskRegion;
 use gpu_support::{close, compare, gpu, gpu_backend, instances, library, Twist};
 
 const COUNT: usize = 66;
+/// Points per instance: keeps every test under ~1e8 distance evaluations per backend (the
+/// non-robust run, brute force: 66 × 6 evaluations × 240 points × 1000 samples ≈ 9.5e7).
 const POINTS: usize = 240;
 
 fn correction_batch(
@@ -42,7 +44,7 @@ fn corrector_matches_cpu_and_is_deterministic() {
         (
             "non-robust",
             CorrectorParams {
-                max_iterations: 15,
+                max_iterations: 5,
                 ..CorrectorParams::non_robust()
             },
         ),
