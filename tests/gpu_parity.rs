@@ -42,6 +42,14 @@ fn corrector_matches_cpu_and_is_deterministic() {
     for (name, base) in [
         ("robust", CorrectorParams::default()),
         (
+            "robust, 100 steps, relative stop",
+            CorrectorParams {
+                tolerance: 0.0,
+                stop: certipose::corrector::StopRule::Relative,
+                ..Default::default()
+            },
+        ),
+        (
             "non-robust",
             CorrectorParams {
                 max_iterations: 5,

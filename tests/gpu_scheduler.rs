@@ -73,3 +73,31 @@ fn many_small_chunks_equal_one_chunk() {
     let err = correct(&ctx, &models, &lib, &cp, &corr).unwrap_err();
     assert!(matches!(err, certipose::Error::Limit { .. }), "{err}");
 }
+
+#[test]
+fn more_keypoints_than_the_kernel_holds_is_a_limit_error() {
+    let Some(ctx) = gpu() else { return };
+    let path = std::path::Path::new("assets/models/obj_000003.ply");
+    let mesh = certipose::model::load_mesh(path).unwrap();
+    let n = certipose::gpu::corrector::MAX_KEYPOINTS + 1;
+    let keypoints = certipose::model::keypoints::farthest_point_keypoints(&mesh.vertices, n);
+    let model = certipose::model::CadModel::new(
+        3,
+        mesh,
+        certipose::model::CadModelOptions {
+            keypoints: Some(keypoints.clone()),
+            ..Default::default()
+        },
+        "mug",
+    )
+    .unwrap();
+    let lib = certipose::model::ModelLibrary::new(vec![model]);
+    let mut batch = CorrectionBatch::new();
+    batch.push(&lib, 0, &keypoints, &keypoints).unwrap();
+    let models = GpuModels::new(&ctx.device, &lib).unwrap();
+    let err = correct(&ctx, &models, &lib, &[CorrectorParams::default()], &batch).unwrap_err();
+    assert!(
+        matches!(err, certipose::Error::Limit { requested, max, .. } if requested == n as u64 && max == n as u64 - 1),
+        "{err}"
+    );
+}
