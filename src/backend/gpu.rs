@@ -1,5 +1,5 @@
 //! The GPU backend: the wgpu engine of [`crate::gpu`]. Model buffers are uploaded on first use
-//! of a library and reused while the same library is passed again.
+//! of a library and reused while the same library (same address and content) is passed again.
 
 use std::sync::{Arc, Mutex};
 
@@ -12,12 +12,27 @@ use crate::gpu::models::GpuModels;
 use crate::gpu::{certificate, corrector, GpuContext};
 use crate::model::ModelLibrary;
 
-/// Identifies a library by address and shape, to reuse its uploaded buffers.
-type LibraryKey = (usize, usize, usize);
+/// Identifies a library by address and content (ids, diameters, samples, keypoints, mesh and
+/// grid sizes), so that a new library that happens to reuse a dropped one's address is not
+/// served stale buffers.
+type LibraryKey = (usize, u64);
 
 fn key(library: &ModelLibrary) -> LibraryKey {
-    let samples = library.models.iter().map(|m| m.dense_samples.len()).sum();
-    (library as *const _ as usize, library.models.len(), samples)
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    for m in &library.models {
+        m.id.hash(&mut h);
+        m.diameter.to_bits().hash(&mut h);
+        for p in m.samples_normalized.iter().chain(&m.keypoints_normalized) {
+            p.to_array().map(f32::to_bits).hash(&mut h);
+        }
+        (m.mesh.vertices.len(), m.mesh.triangles.len()).hash(&mut h);
+        m.grid
+            .as_ref()
+            .map(|g| (g.candidates.len(), g.radius.to_bits()))
+            .hash(&mut h);
+    }
+    (library as *const _ as usize, h.finish())
 }
 
 /// Runs on one wgpu device.
