@@ -1,5 +1,6 @@
 // 3D certificate counts (DESIGN §6): per instance, the number of observed points within
-// ε3D·D of the posed dense samples, one workgroup per instance. CPU twin:
+// ε3D·D of the posed certificate samples (bound as the shared sample set, see
+// src/gpu/models.rs), one workgroup per instance. CPU twin:
 // src/certificate/cert3d.rs (`explained_points`). Integer counts only, so the workgroup
 // atomics are order-independent and the result is deterministic.
 

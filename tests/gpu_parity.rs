@@ -12,7 +12,7 @@ use certipose::certificate::{rasterize_silhouette, CertificateParams};
 use certipose::corrector::CorrectorParams;
 use certipose::gpu::certificate::certify;
 use certipose::gpu::models::GpuModels;
-use certipose::gpu::nn::{nearest, nearest_cpu, NnBatch};
+use certipose::gpu::nn::{nearest, nearest_cpu, NnBatch, Samples};
 use certipose::nn::NnMethod;
 use certipose::scene::MaskRegion;
 use gpu_support::{close, compare, gpu, gpu_backend, instances, library, Twist};
@@ -246,41 +246,43 @@ fn batched_nearest_neighbours_match_cpu() {
         batch.push(i.model, i.pose, max_dist, method, &i.points);
     }
     let models = GpuModels::new(&ctx.device, &lib).unwrap();
-    let g = nearest(&ctx, &models, &lib, &batch).unwrap();
-    let mut c = Vec::new();
-    let mut radius = Vec::new();
-    for i in 0..batch.len() {
-        for r in nearest_cpu(&lib, &batch, i) {
-            c.push(r);
-            radius.push(batch.max_dist[i]);
+    for samples in [Samples::Corrector, Samples::Certificate] {
+        let g = nearest(&ctx, &models, &lib, &batch, samples).unwrap();
+        let mut c = Vec::new();
+        let mut radius = Vec::new();
+        for i in 0..batch.len() {
+            for r in nearest_cpu(&lib, &batch, samples, i) {
+                c.push(r);
+                radius.push(batch.max_dist[i]);
+            }
         }
+        let gd: Vec<(f32, f32)> = g
+            .iter()
+            .zip(&radius)
+            .map(|(x, r)| (x.0.distance_sq, *r))
+            .collect();
+        let cd: Vec<(f32, f32)> = c
+            .iter()
+            .zip(&radius)
+            .map(|(x, r)| (x.0.distance_sq, *r))
+            .collect();
+        // Within the exactness radius the distances agree; beyond it both are beyond it.
+        compare(&format!("{samples:?} nn distance²"), &gd, &cd, |a, b| {
+            let r2 = a.1 * a.1;
+            if b.0 <= r2 {
+                close(a.0, b.0, 1e-4)
+            } else {
+                a.0 > r2 * (1.0 - 1e-4)
+            }
+        })
+        .assert_all();
+        let gi: Vec<u32> = g.iter().map(|x| x.0.item).collect();
+        let ci: Vec<u32> = c.iter().map(|x| x.0.item).collect();
+        compare(&format!("{samples:?} nn item"), &gi, &ci, |a, b| a == b).assert_fraction(0.995);
+        let gp: Vec<u64> = g.iter().map(|x| x.1).collect();
+        let cp: Vec<u64> = c.iter().map(|x| x.1).collect();
+        compare(&format!("{samples:?} nn pairs"), &gp, &cp, |a, b| a == b).assert_fraction(0.995);
+        let brute: u64 = gp.iter().step_by(1).sum();
+        assert!(brute > 0);
     }
-    let gd: Vec<(f32, f32)> = g
-        .iter()
-        .zip(&radius)
-        .map(|(x, r)| (x.0.distance_sq, *r))
-        .collect();
-    let cd: Vec<(f32, f32)> = c
-        .iter()
-        .zip(&radius)
-        .map(|(x, r)| (x.0.distance_sq, *r))
-        .collect();
-    // Within the exactness radius the distances agree; beyond it both are beyond it.
-    compare("nn distance²", &gd, &cd, |a, b| {
-        let r2 = a.1 * a.1;
-        if b.0 <= r2 {
-            close(a.0, b.0, 1e-4)
-        } else {
-            a.0 > r2 * (1.0 - 1e-4)
-        }
-    })
-    .assert_all();
-    let gi: Vec<u32> = g.iter().map(|x| x.0.item).collect();
-    let ci: Vec<u32> = c.iter().map(|x| x.0.item).collect();
-    compare("nn item", &gi, &ci, |a, b| a == b).assert_fraction(0.995);
-    let gp: Vec<u64> = g.iter().map(|x| x.1).collect();
-    let cp: Vec<u64> = c.iter().map(|x| x.1).collect();
-    compare("nn pairs", &gp, &cp, |a, b| a == b).assert_fraction(0.995);
-    let brute: u64 = gp.iter().step_by(1).sum();
-    assert!(brute > 0);
 }

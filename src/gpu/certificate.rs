@@ -84,10 +84,10 @@ pub fn certify(
         let g3 = kernels.certificate_3d.bind_group(
             device,
             &[
-                &models.models,
-                &models.samples,
-                &models.grid_cells,
-                &models.grid_candidates,
+                &models.certificate.models,
+                &models.certificate.samples,
+                &models.certificate.grid_cells,
+                &models.certificate.grid_candidates,
                 &inst,
                 &pts,
                 &counts,
@@ -96,7 +96,7 @@ pub fn certify(
         let g2 = kernels.raster.bind_group(
             device,
             &[
-                &models.models,
+                &models.certificate.models,
                 &models.vertices,
                 &models.triangles,
                 &inst,

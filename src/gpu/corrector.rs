@@ -121,10 +121,10 @@ pub fn correct(
         let group = kernel.bind_group(
             device,
             &[
-                &models.models,
-                &models.samples,
-                &models.grid_cells,
-                &models.grid_candidates,
+                &models.corrector.models,
+                &models.corrector.samples,
+                &models.corrector.grid_cells,
+                &models.corrector.grid_candidates,
                 &models.keypoints,
                 &bufs[0],
                 &bufs[1],

@@ -1,20 +1,34 @@
 //! A [`ModelLibrary`] uploaded once into shared GPU buffers: per-model [`ModelDesc`] offsets
 //! into the concatenated normalized samples, keypoints, candidate grids and meshes, so one
 //! dispatch serves instances of different models.
+//!
+//! Two sample sets are uploaded, each with its own `ModelDesc` table: the corrector's dense
+//! samples ([`CadModel::sample_index`]) and the 3D certificate's denser samples
+//! ([`CadModel::certificate_index`]). Both tables carry the same keypoint and mesh offsets, so
+//! either serves the kernels that only read those.
 
 use super::readback::upload;
 use super::types::{vec4, ModelDesc};
 use crate::error::{Error, Result};
-use crate::model::ModelLibrary;
+use crate::model::{CadModel, ModelLibrary};
+use crate::nn::SampleIndex;
 
-/// The shared model buffers (labels `certipose.models.*`).
-pub struct GpuModels {
+/// The four buffers of `shaders/shared/nn.wgsl` (bindings 0..=3) for one sample set.
+pub struct SampleSet {
     pub descs: Vec<ModelDesc>,
     pub models: wgpu::Buffer,
     pub samples: wgpu::Buffer,
-    pub keypoints: wgpu::Buffer,
     pub grid_cells: wgpu::Buffer,
     pub grid_candidates: wgpu::Buffer,
+}
+
+/// The shared model buffers (labels `certipose.models.*`).
+pub struct GpuModels {
+    /// The corrector's dense samples.
+    pub corrector: SampleSet,
+    /// The 3D certificate's samples.
+    pub certificate: SampleSet,
+    pub keypoints: wgpu::Buffer,
     pub vertices: wgpu::Buffer,
     pub triangles: wgpu::Buffer,
 }
@@ -36,57 +50,88 @@ fn storage<T: bytemuck::Pod>(
     Ok(upload(device, label, data))
 }
 
+/// Keypoint and mesh offsets of every model (the sample fields are filled per set).
+fn base_descs(library: &ModelLibrary) -> Vec<ModelDesc> {
+    let (mut k, mut v, mut t) = (0u32, 0u32, 0u32);
+    library
+        .models
+        .iter()
+        .map(|m| {
+            let d = ModelDesc {
+                keypoint_offset: k,
+                keypoint_count: m.keypoints_normalized.len() as u32,
+                diameter: m.diameter,
+                vertex_offset: v,
+                triangle_offset: t,
+                triangle_count: m.mesh.triangles.len() as u32,
+                ..Default::default()
+            };
+            k += m.keypoints_normalized.len() as u32;
+            v += m.mesh.vertices.len() as u32;
+            t += m.mesh.triangles.len() as u32;
+            d
+        })
+        .collect()
+}
+
+fn sample_set(
+    device: &wgpu::Device,
+    library: &ModelLibrary,
+    name: &str,
+    index: impl Fn(&CadModel) -> SampleIndex<'_>,
+    max: u64,
+) -> Result<SampleSet> {
+    let mut descs = base_descs(library);
+    let (mut samples, mut cells, mut candidates) = (Vec::new(), Vec::<u32>::new(), Vec::new());
+    for (m, d) in library.models.iter().zip(&mut descs) {
+        let ix = index(m);
+        d.sample_offset = samples.len() as u32;
+        d.sample_count = ix.samples.len() as u32;
+        samples.extend(ix.samples.iter().map(|p| vec4(*p)));
+        if let Some(g) = ix.grid {
+            d.has_grid = 1;
+            d.grid_origin = g.origin.to_array();
+            d.grid_cell_size = g.cell_size;
+            d.grid_dims = g.dims.to_array();
+            d.grid_radius = g.radius;
+            d.cell_offset = cells.len() as u32;
+            d.candidate_offset = candidates.len() as u32;
+            cells.extend_from_slice(&g.cell_start);
+            candidates.extend_from_slice(&g.candidates);
+        }
+    }
+    let label = |b: &str| format!("certipose.models.{name}.{b}");
+    Ok(SampleSet {
+        models: storage(device, &label("descs"), &descs, max)?,
+        samples: storage(device, &label("samples"), &samples, max)?,
+        grid_cells: storage(device, &label("grid_cells"), &cells, max)?,
+        grid_candidates: storage(device, &label("grid_candidates"), &candidates, max)?,
+        descs,
+    })
+}
+
 impl GpuModels {
     /// Uploads every model of `library`.
     pub fn new(device: &wgpu::Device, library: &ModelLibrary) -> Result<Self> {
         let max = device.limits().max_storage_buffer_binding_size;
-        let mut descs = Vec::new();
-        let (mut samples, mut keypoints, mut cells, mut candidates, mut vertices, mut triangles) = (
-            Vec::new(),
-            Vec::new(),
-            Vec::<u32>::new(),
-            Vec::<u32>::new(),
-            Vec::new(),
-            Vec::<u32>::new(),
-        );
+        let (mut keypoints, mut vertices, mut triangles) = (Vec::new(), Vec::new(), Vec::new());
         for m in &library.models {
-            let mut d = ModelDesc {
-                sample_offset: samples.len() as u32,
-                sample_count: m.samples_normalized.len() as u32,
-                keypoint_offset: keypoints.len() as u32,
-                keypoint_count: m.keypoints_normalized.len() as u32,
-                diameter: m.diameter,
-                vertex_offset: vertices.len() as u32,
-                triangle_offset: (triangles.len() / 3) as u32,
-                triangle_count: m.mesh.triangles.len() as u32,
-                ..Default::default()
-            };
-            samples.extend(m.samples_normalized.iter().map(|p| vec4(*p)));
             keypoints.extend(m.keypoints_normalized.iter().map(|p| vec4(*p)));
             vertices.extend(m.mesh.vertices.iter().map(|p| vec4(*p)));
-            triangles.extend(m.mesh.triangles.iter().flatten());
-            if let Some(g) = &m.grid {
-                d.has_grid = 1;
-                d.grid_origin = g.origin.to_array();
-                d.grid_cell_size = g.cell_size;
-                d.grid_dims = g.dims.to_array();
-                d.grid_radius = g.radius;
-                d.cell_offset = cells.len() as u32;
-                d.candidate_offset = candidates.len() as u32;
-                cells.extend_from_slice(&g.cell_start);
-                candidates.extend_from_slice(&g.candidates);
-            }
-            descs.push(d);
+            triangles.extend(m.mesh.triangles.iter().flatten().copied());
         }
         Ok(GpuModels {
-            models: storage(device, "certipose.models.descs", &descs, max)?,
-            samples: storage(device, "certipose.models.samples", &samples, max)?,
+            corrector: sample_set(device, library, "corrector", CadModel::sample_index, max)?,
+            certificate: sample_set(
+                device,
+                library,
+                "certificate",
+                CadModel::certificate_index,
+                max,
+            )?,
             keypoints: storage(device, "certipose.models.keypoints", &keypoints, max)?,
-            grid_cells: storage(device, "certipose.models.grid_cells", &cells, max)?,
-            grid_candidates: storage(device, "certipose.models.grid_candidates", &candidates, max)?,
             vertices: storage(device, "certipose.models.vertices", &vertices, max)?,
             triangles: storage(device, "certipose.models.triangles", &triangles, max)?,
-            descs,
         })
     }
 }

@@ -64,14 +64,31 @@ impl NnBatch {
     }
 }
 
+/// Which samples of each model the queries are answered against.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Samples {
+    /// The corrector's dense samples ([`crate::model::CadModel::sample_index`]).
+    Corrector,
+    /// The 3D certificate's samples ([`crate::model::CadModel::certificate_index`]).
+    Certificate,
+}
+
 /// The CPU twin for one instance (per point: nearest, and distance evaluations).
-pub fn nearest_cpu(library: &ModelLibrary, batch: &NnBatch, i: usize) -> Vec<(Nearest, u64)> {
+pub fn nearest_cpu(
+    library: &ModelLibrary,
+    batch: &NnBatch,
+    samples: Samples,
+    i: usize,
+) -> Vec<(Nearest, u64)> {
     let m = &library.models[batch.model[i] as usize];
     let inv_d = 1.0 / m.diameter;
     let pose = &batch.poses[i];
     let rt = pose.rotation.transpose();
     let t = pose.translation * inv_d;
-    let mut index = m.sample_index();
+    let mut index = match samples {
+        Samples::Corrector => m.sample_index(),
+        Samples::Certificate => m.certificate_index(),
+    };
     if batch.method[i] == NnMethod::Brute {
         index.grid = None;
     }
@@ -93,7 +110,12 @@ pub fn nearest(
     models: &GpuModels,
     library: &ModelLibrary,
     batch: &NnBatch,
+    samples: Samples,
 ) -> Result<Vec<(Nearest, u64)>> {
+    let set = match samples {
+        Samples::Corrector => &models.corrector,
+        Samples::Certificate => &models.certificate,
+    };
     let chunks = plan_chunks(batch.len(), 3, &ctx.chunk_limits, |i, b| {
         b[0] = std::mem::size_of::<NnInstance>() as u64;
         b[1] = 16 * batch.points_of(i).len() as u64;
@@ -131,10 +153,10 @@ pub fn nearest(
         let group = kernel.bind_group(
             device,
             &[
-                &models.models,
-                &models.samples,
-                &models.grid_cells,
-                &models.grid_candidates,
+                &set.models,
+                &set.samples,
+                &set.grid_cells,
+                &set.grid_candidates,
                 &inst,
                 &pts,
                 &near,
