@@ -19,6 +19,7 @@ use crate::corrector::{keypoints_from_pose, CorrectorParams};
 use crate::error::{Error, Result};
 use crate::math::{Pose, Rng};
 use crate::model::{load_mesh, load_models_dir, CadModel, CadModelOptions, ModelLibrary};
+use crate::nn::NnMethod;
 use crate::scene::{Camera, MaskRegion};
 
 /// Options of `certipose bench`.
@@ -55,6 +56,10 @@ pub struct BenchRow {
     pub instances_per_s: f64,
     pub ms_per_batch: f64,
     pub pairs_per_instance: f64,
+    /// Nearest-neighbour method of the corrector rows: `grid` (S1) or `brute` (reference).
+    pub nn: String,
+    /// Brute-force rows: rotation angle between the brute-force and the grid result.
+    pub rotation_vs_grid_rad: Option<f64>,
     /// This row's time over the CPU row of the same kernel and batch (GPU rows), if timed.
     pub gpu_cpu_ratio: Option<f64>,
 }
@@ -230,6 +235,21 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
                 p as f64 / b as f64,
             ));
         }
+        if !opts.quick {
+            // The brute-force reference at batch 1: the same corrected pose at ~1e8 distance
+            // evaluations instead of the grid's ~3e5.
+            let (corr, _) = take(&library, &corr_all, &cert_all, 1)?;
+            let brute = [CorrectorParams {
+                nn: NnMethod::Brute,
+                ..s1_params()
+            }];
+            let (ms, out) = time(1, || backend.correct(&library, &brute, &corr))?;
+            let grid = backend.correct(&library, &params, &corr)?;
+            let mut r = row(&*backend, *kind, "corrector", 1, ms, out[0].pairs as f64);
+            r.nn = "brute".into();
+            r.rotation_vs_grid_rad = Some(out[0].pose.rotation_angle_to(&grid[0].pose) as f64);
+            rows.push(r);
+        }
     }
     let cpu: Vec<BenchRow> = rows
         .iter()
@@ -239,7 +259,7 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
     for r in rows.iter_mut().filter(|r| r.backend == "gpu") {
         r.gpu_cpu_ratio = cpu
             .iter()
-            .find(|c| c.kernel == r.kernel && c.batch == r.batch)
+            .find(|c| c.kernel == r.kernel && c.batch == r.batch && c.nn == r.nn)
             .map(|c| r.instances_per_s / c.instances_per_s);
     }
     if let Some(path) = &opts.json {
@@ -269,6 +289,8 @@ fn row(
         instances_per_s: batch as f64 / (ms / 1e3),
         ms_per_batch: ms,
         pairs_per_instance: pairs,
+        nn: "grid".into(),
+        rotation_vs_grid_rad: None,
         gpu_cpu_ratio: None,
     }
 }
@@ -303,12 +325,12 @@ fn take(
 /// Prints the rows as a table.
 pub fn print_table(rows: &[BenchRow]) {
     println!(
-        "{:<8} {:<13} {:>6} {:>14} {:>12} {:>12} {:>9}  adapter",
-        "backend", "kernel", "batch", "instances/s", "ms/batch", "pairs/inst", "GPU/CPU"
+        "{:<8} {:<13} {:>6} {:>14} {:>12} {:>12} {:>9}  {:<28} adapter",
+        "backend", "kernel", "batch", "instances/s", "ms/batch", "pairs/inst", "GPU/CPU", "nn"
     );
     for r in rows {
         println!(
-            "{:<8} {:<13} {:>6} {:>14.1} {:>12.3} {:>12.0} {:>9}  {}",
+            "{:<8} {:<13} {:>6} {:>14.1} {:>12.3} {:>12.0} {:>9}  {:<28} {}",
             r.backend,
             r.kernel,
             r.batch,
@@ -318,6 +340,10 @@ pub fn print_table(rows: &[BenchRow]) {
             r.gpu_cpu_ratio
                 .map(|x| format!("{x:.2}"))
                 .unwrap_or_else(|| "-".into()),
+            match r.rotation_vs_grid_rad {
+                Some(a) => format!("{} (vs grid {a:.1e} rad)", r.nn),
+                None => r.nn.clone(),
+            },
             r.adapter
         );
     }
