@@ -14,7 +14,7 @@
 #import nn
 
 // Keep in sync with REDUCTION_LANES (src/corrector/objective.rs).
-const WG: u32 = 64u;
+const WG: u32 = 128u;
 // Keep in sync with MAX_KEYPOINTS (src/gpu/corrector.rs).
 const MAX_KP: u32 = 32u;
 // Keep in sync with SINGULAR_EPS (src/corrector/objective.rs).
@@ -34,15 +34,16 @@ var<workgroup> wg_delta: array<vec3<f32>, MAX_KP>;
 var<workgroup> wg_y_prev: array<vec3<f32>, MAX_KP>;
 var<workgroup> wg_r: mat3x3<f32>;
 var<workgroup> wg_t: vec3<f32>;
-// Partial sums per invocation: (g_t, point_sum), the columns of G_R, (inliers, pairs).
+// Partial sums per invocation: (g_t, point_sum), the columns of G_R, (inliers, pairs,
+// points visited).
 var<workgroup> red_s: array<vec4<f32>, WG>;
 var<workgroup> red_r0: array<vec3<f32>, WG>;
 var<workgroup> red_r1: array<vec3<f32>, WG>;
 var<workgroup> red_r2: array<vec3<f32>, WG>;
-var<workgroup> red_u: array<vec2<u32>, WG>;
+var<workgroup> red_u: array<vec3<u32>, WG>;
 var<workgroup> wg_done: u32;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
         @builtin(num_workgroups) nwg: vec3<u32>) {
     let index = wid.x + wid.y * nwg.x;
@@ -65,6 +66,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     var iterations = 0u;
     var pairs_lo = 0u;
     var pairs_hi = 0u;
+    var visited = 0u;
     var converged = 0u;
     var reg: Kabsch;
     if lid == 0u {
@@ -103,11 +105,12 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         var g0 = vec3<f32>(0.0);
         var g1 = vec3<f32>(0.0);
         var g2 = vec3<f32>(0.0);
-        var counts = vec2<u32>(0u);
+        var counts = vec3<u32>(0u);
         for (var i = lid; i < inst.point_count; i += WG) {
             let q = inverse_transform_point(r, t, points[inst.point_offset + i].xyz);
             let nn = nearest_with_max_dist(model, q, max_dist, use_grid);
             counts.y += nn.pairs;
+            counts.z += 1u;
             let inlier = !robust || nn.distance_sq < c2;
             if inlier {
                 let c = samples[model.sample_offset + nn.item].xyz;
@@ -146,6 +149,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
             var g_r = mat3x3<f32>(red_r0[0], red_r1[0], red_r2[0]);
             let inliers = red_u[0].x;
             let step_pairs = red_u[0].y;
+            visited += red_u[0].z;
             let lo = pairs_lo + step_pairs;
             pairs_hi += select(0u, 1u, lo < pairs_lo);
             pairs_lo = lo;
@@ -180,6 +184,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
                 out.inliers = inliers;
                 out.pairs_lo = pairs_lo;
                 out.pairs_hi = pairs_hi;
+                out.visited = visited;
                 outputs[index] = out;
                 for (var k = 0u; k < big_n; k++) {
                     y_out[inst.keypoint_offset + k] = vec4<f32>(wg_y[k], 0.0);

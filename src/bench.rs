@@ -243,7 +243,13 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
                 nn: NnMethod::Brute,
                 ..s1_params()
             }];
-            let (ms, out) = time(1, || backend.correct(&library, &brute, &corr))?;
+            let (ms, out) = match time(1, || backend.correct(&library, &brute, &corr)) {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("{}: brute-force corrector skipped: {e}", backend.name());
+                    continue;
+                }
+            };
             let grid = backend.correct(&library, &params, &corr)?;
             let mut r = row(&*backend, *kind, "corrector", 1, ms, out[0].pairs as f64);
             r.nn = "brute".into();

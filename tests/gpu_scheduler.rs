@@ -101,3 +101,29 @@ fn more_keypoints_than_the_kernel_holds_is_a_limit_error() {
         "{err}"
     );
 }
+
+/// A brute-force run long enough to hit a software rasterizer's loop cap (lavapipe stops
+/// shader loops after 65,535 iterations per invocation) is either right or an error — never a
+/// silently wrong pose.
+#[test]
+fn a_kernel_cut_short_is_an_error_not_a_wrong_pose() {
+    use certipose::backend::{Backend, CpuBackend, GpuBackend};
+    let Some(ctx) = gpu() else { return };
+    let gpu = GpuBackend::from_context(ctx);
+    let lib = certipose::bench::bench_library(std::path::Path::new("assets/models")).unwrap();
+    let (corr, _) = certipose::bench::s1_batches(&lib, 1, 0).unwrap();
+    let params = [CorrectorParams {
+        nn: certipose::nn::NnMethod::Brute,
+        max_iterations: 10,
+        ..certipose::bench::s1_params()
+    }];
+    let cpu = CpuBackend.correct(&lib, &params, &corr).unwrap();
+    match gpu.correct(&lib, &params, &corr) {
+        Ok(g) => {
+            assert_eq!(g[0].pairs, cpu[0].pairs);
+            assert!(g[0].pose.rotation_angle_to(&cpu[0].pose) < 1e-3);
+        }
+        Err(certipose::Error::Gpu(m)) => assert!(m.contains("stopped early"), "{m}"),
+        Err(e) => panic!("{e}"),
+    }
+}

@@ -54,7 +54,10 @@ struct CorrectorOutput {
     inliers: u32,
     pairs_lo: u32,
     pairs_hi: u32,
-    _pad0: u32,
+    // Points visited over all evaluations: (iterations + 1) · n when the kernel ran to the
+    // end. The host checks it, so a kernel cut short (software rasterizers cap loop
+    // iterations) is an error, not a wrong pose.
+    visited: u32,
     _pad1: u32,
 }
 

@@ -27,7 +27,7 @@ pub const SINGULAR_EPS: f32 = 1e-6;
 
 /// Lanes of the point-sum reduction: the corrector's workgroup size in
 /// `shaders/corrector.wgsl` (`WG`). Keep in sync.
-pub const REDUCTION_LANES: usize = 64;
+pub const REDUCTION_LANES: usize = 128;
 
 #[derive(Clone, Copy)]
 struct Partial {

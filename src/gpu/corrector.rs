@@ -151,6 +151,10 @@ pub fn correct(
             payload: (),
         })
     };
+    let grid_of = |i: usize| {
+        let m = batch.model[i];
+        instance(library, &params[m as usize], m, 0, 0, 0).flags & FLAG_GRID != 0
+    };
     let finish = |range: std::ops::Range<usize>, _: (), bytes: Vec<Vec<u8>>| {
         let outs: &[CorrectorOutput] = bytemuck::cast_slice(&bytes[0]);
         let ys: &[[f32; 4]] = bytemuck::cast_slice(&bytes[1]);
@@ -165,6 +169,19 @@ pub fn correct(
                 .map(|y| Vec3::new(y[0], y[1], y[2]) * m.diameter)
                 .collect();
             k0 += nk;
+            let pairs = (o.pairs_hi as u64) << 32 | o.pairs_lo as u64;
+            let n = batch.points_of(i).len() as u64;
+            let expected = (o.iterations as u64 + 1) * n;
+            let brute_ok = grid_of(i) || pairs == expected * m.samples_normalized.len() as u64;
+            if o.visited as u64 != expected || !brute_ok {
+                return Err(Error::Gpu(format!(
+                    "corrector instance {i}: the kernel stopped early (visited {} of {expected} \
+                     points, {pairs} distance evaluations). Software rasterizers cap shader \
+                     loops (lavapipe: 65,535 iterations per invocation); use fewer points, the \
+                     robust corrector (candidate grid), or --backend cpu",
+                    o.visited
+                )));
+            }
             let t = Vec3::from_array(o.translation);
             result.push(Correction {
                 keypoints,
@@ -173,7 +190,7 @@ pub fn correct(
                 iterations: o.iterations,
                 converged: o.converged != 0,
                 inlier_fraction: o.inliers as f32 / batch.points_of(i).len() as f32,
-                pairs: (o.pairs_hi as u64) << 32 | o.pairs_lo as u64,
+                pairs,
             });
         }
         Ok(result)

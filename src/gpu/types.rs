@@ -86,7 +86,9 @@ pub struct CorrectorOutput {
     pub inliers: u32,
     pub pairs_lo: u32,
     pub pairs_hi: u32,
-    pub _pad: [u32; 3],
+    /// Points visited over all evaluations; `(iterations + 1) · n` when the kernel completed.
+    pub visited: u32,
+    pub _pad: [u32; 2],
 }
 const _: () = assert!(std::mem::size_of::<CorrectorOutput>() == 96);
 
