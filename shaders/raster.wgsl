@@ -22,6 +22,11 @@ const NEAR_PLANE_MM: f32 = 1.0;
 @group(0) @binding(6) var<storage, read_write> intersections: array<u32>;
 
 var<workgroup> wg_count: atomic<u32>;
+var<workgroup> wg_cut: atomic<u32>;
+
+// Written instead of |M ∩ M̂| when the instance was cut short. Keep in sync with
+// RASTER_CUT (src/gpu/certificate.rs).
+const RASTER_CUT: u32 = 0xffffffffu;
 
 fn edge(a: vec2<f32>, b: vec2<f32>, p: vec2<f32>) -> f32 {
     return (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x);
@@ -42,11 +47,20 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     let model = models[inst.model];
     if lid == 0u {
         atomicStore(&wg_count, 0u);
+        atomicStore(&wg_cut, 0u);
     }
+    workgroupBarrier();
     let has_region = inst.width > 0u && inst.height > 0u;
     let lo = vec2<f32>(f32(inst.u0), f32(inst.v0));
     let hi = vec2<f32>(f32(inst.u0 + inst.width - 1u), f32(inst.v0 + inst.height - 1u));
-    for (var tri = lid; has_region && tri < model.triangle_count; tri += WG) {
+    // Software rasterizers cap loop iterations per invocation (lavapipe: 65,535); a loop that
+    // ends short of its bound marks the instance as cut, which the host reports as an error.
+    var cut = 0u;
+    var tri = lid;
+    loop {
+        if !(has_region && tri < model.triangle_count) {
+            break;
+        }
         let base = 3u * (model.triangle_offset + tri);
         let pa = transform_point(inst.rotation, inst.translation,
                                  vertices[model.vertex_offset + triangles[base]].xyz);
@@ -73,8 +87,16 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         if u0 > u1 || v0 > v1 {
             continue;
         }
-        for (var v = u32(v0); v <= u32(v1); v++) {
-            for (var u = u32(u0); u <= u32(u1); u++) {
+        var v = u32(v0);
+        loop {
+            if v > u32(v1) {
+                break;
+            }
+            var u = u32(u0);
+            loop {
+                if u > u32(u1) {
+                    break;
+                }
                 let p = vec2<f32>(f32(u), f32(v));
                 let w0 = edge(t1, t2, p);
                 let w1 = edge(t2, t0, p);
@@ -83,21 +105,50 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
                     let bit = (v - inst.v0) * inst.width + (u - inst.u0);
                     atomicOr(&silhouette_bits[inst.word_offset + bit / 32u], 1u << (bit % 32u));
                 }
+                continuing {
+                    u += 1u;
+                }
+            }
+            if u <= u32(u1) {
+                cut = 1u;
+            }
+            continuing {
+                v += 1u;
             }
         }
+        if v <= u32(v1) {
+            cut = 1u;
+        }
+        continuing {
+            tri += WG;
+        }
     }
+    if has_region && tri < model.triangle_count {
+        cut = 1u;
+    }
+    atomicOr(&wg_cut, cut);
     // Makes every invocation's atomicOr visible to the whole workgroup.
     storageBarrier();
     workgroupBarrier();
     let words = (inst.width * inst.height + 31u) / 32u;
     var count = 0u;
-    for (var w = lid; w < words; w += WG) {
+    var w = lid;
+    loop {
+        if w >= words {
+            break;
+        }
         let word = inst.word_offset + w;
         count += countOneBits(mask_bits[word] & atomicLoad(&silhouette_bits[word]));
+        continuing {
+            w += WG;
+        }
+    }
+    if w < words {
+        atomicOr(&wg_cut, 1u);
     }
     atomicAdd(&wg_count, count);
     workgroupBarrier();
     if lid == 0u {
-        intersections[index] = atomicLoad(&wg_count);
+        intersections[index] = select(atomicLoad(&wg_count), RASTER_CUT, atomicLoad(&wg_cut) != 0u);
     }
 }

@@ -127,3 +127,42 @@ fn a_kernel_cut_short_is_an_error_not_a_wrong_pose() {
         Err(e) => panic!("{e}"),
     }
 }
+
+/// A low-poly model filling the image gives one invocation more than 65,535 pixel tests: on
+/// lavapipe that is an error, on a GPU without a loop cap the CPU's silhouette.
+#[test]
+fn a_raster_cut_short_is_an_error_not_a_wrong_mask() {
+    let Some(ctx) = gpu() else { return };
+    let lib = library();
+    let (index, model) = lib
+        .models
+        .iter()
+        .enumerate()
+        .min_by_key(|(_, m)| m.mesh.triangles.len())
+        .unwrap();
+    let camera = bench_camera();
+    let pose = certipose::math::Pose::new(
+        glam::Mat3::IDENTITY,
+        glam::Vec3::new(0.0, 0.0, 0.8 * model.diameter),
+    );
+    let full = vec![true; (camera.width * camera.height) as usize];
+    let mask = certipose::scene::MaskRegion::from_full(&full, camera.width, camera.height);
+    let mut cert = CertificateBatch::new();
+    cert.push(index, pose, camera, mask.clone(), &[]);
+    let models = GpuModels::new(&ctx.device, &lib).unwrap();
+    let kp = vec![CertificateParams::default(); lib.models.len()];
+    let cpu = certipose::certificate::certify(model, &camera, &mask, &[], &pose, &kp[index]);
+    match certify(&ctx, &models, &lib, &kp, &cert, true) {
+        Ok(out) => {
+            eprintln!("raster ran to completion");
+            assert!((out.certificates[0].ratio2d - cpu.ratio2d).abs() < 1e-3)
+        }
+        Err(certipose::Error::Gpu(m)) => assert!(m.contains("stopped early"), "{m}"),
+        Err(e) => panic!("{e}"),
+    }
+    assert!(
+        cpu.ratio2d > 0.2,
+        "the model should fill much of the image: {}",
+        cpu.ratio2d
+    );
+}

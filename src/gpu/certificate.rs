@@ -9,9 +9,13 @@ use super::types::{mat3_cols, vec4, CertInstance};
 use super::GpuContext;
 use crate::batch::CertificateBatch;
 use crate::certificate::{Certificate, CertificateParams};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::model::ModelLibrary;
 use crate::scene::MaskRegion;
+
+/// Written by `shaders/raster.wgsl` instead of |M ∩ M̂| when an invocation's loops were cut
+/// short (software rasterizers cap loop iterations).
+pub const RASTER_CUT: u32 = u32::MAX;
 
 /// Certificates plus, when asked for, the rendered silhouettes (cropped like the masks).
 pub struct CertifyOutput {
@@ -135,6 +139,13 @@ pub fn certify(
         let mut word = 0usize;
         let mut result = Vec::with_capacity(range.len());
         for (j, i) in range.enumerate() {
+            if inter[j] == RASTER_CUT {
+                return Err(Error::Gpu(format!(
+                    "certificate instance {i}: the raster kernel stopped early. Software \
+                     rasterizers cap shader loops (lavapipe: 65,535 iterations per invocation); \
+                     use --backend cpu"
+                )));
+            }
             let p = &params[batch.model[i] as usize];
             let n = batch.points_of(i).len() as u32;
             let (frac3d, oc3d) = if n == 0 {
