@@ -10,11 +10,12 @@
 
 @group(0) @binding(4) var<storage, read> instances: array<CertInstance>;
 @group(0) @binding(5) var<storage, read> points: array<vec4<f32>>;
-// Per instance: (explained, pairs).
+// Per instance: (explained, pairs), or (u32 max, u32 max) when cut short.
 @group(0) @binding(6) var<storage, read_write> counts: array<vec2<u32>>;
 
 var<workgroup> wg_explained: atomic<u32>;
 var<workgroup> wg_pairs: atomic<u32>;
+var<workgroup> wg_cut: atomic<u32>;
 
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
@@ -30,11 +31,16 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     if lid == 0u {
         atomicStore(&wg_explained, 0u);
         atomicStore(&wg_pairs, 0u);
+        atomicStore(&wg_cut, 0u);
     }
     workgroupBarrier();
     var explained = 0u;
     var pairs = 0u;
-    for (var i = lid; i < inst.point_count; i += 64u) {
+    var i = lid;
+    loop {
+        if i >= inst.point_count {
+            break;
+        }
         let x = points[inst.point_offset + i].xyz * inst.inv_diameter;
         let q = inverse_transform_point(inst.rotation, t, x);
         let nn = nearest_with_max_dist(model, q, inst.eps_3d, true);
@@ -42,11 +48,22 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         if nn.distance_sq <= e2 {
             explained += 1u;
         }
+        continuing {
+            i += 64u;
+        }
+    }
+    if i < inst.point_count {
+        // Cut short by a software rasterizer's loop cap: the host reports it.
+        atomicStore(&wg_cut, 1u);
     }
     atomicAdd(&wg_explained, explained);
     atomicAdd(&wg_pairs, pairs);
     workgroupBarrier();
     if lid == 0u {
-        counts[index] = vec2<u32>(atomicLoad(&wg_explained), atomicLoad(&wg_pairs));
+        if atomicLoad(&wg_cut) != 0u {
+            counts[index] = vec2<u32>(0xffffffffu);
+        } else {
+            counts[index] = vec2<u32>(atomicLoad(&wg_explained), atomicLoad(&wg_pairs));
+        }
     }
 }

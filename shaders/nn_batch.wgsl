@@ -9,7 +9,8 @@
 
 @group(0) @binding(4) var<storage, read> instances: array<NnInstance>;
 @group(0) @binding(5) var<storage, read> points: array<vec4<f32>>;
-// Per point: (distance², item, pairs, 0).
+// Per point: (distance², item, pairs, 1). The host checks the 1: a point a software
+// rasterizer's loop cap skipped keeps the buffer's zero.
 @group(0) @binding(6) var<storage, read_write> nearest: array<vec4<u32>>;
 
 @compute @workgroup_size(64)
@@ -27,6 +28,6 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         let x = points[inst.point_offset + i].xyz * inst.inv_diameter;
         let q = inverse_transform_point(inst.rotation, t, x);
         let nn = nearest_with_max_dist(model, q, inst.max_dist, allow_grid);
-        nearest[inst.point_offset + i] = vec4<u32>(bitcast<u32>(nn.distance_sq), nn.item, nn.pairs, 0u);
+        nearest[inst.point_offset + i] = vec4<u32>(bitcast<u32>(nn.distance_sq), nn.item, nn.pairs, 1u);
     }
 }

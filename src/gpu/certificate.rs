@@ -139,6 +139,13 @@ pub fn certify(
         let mut word = 0usize;
         let mut result = Vec::with_capacity(range.len());
         for (j, i) in range.enumerate() {
+            if counts[j] == [u32::MAX; 2] {
+                return Err(Error::Gpu(format!(
+                    "certificate instance {i}: the 3D certificate kernel stopped early. \
+                     Software rasterizers cap shader loops (lavapipe: 65,535 iterations per \
+                     invocation); use --backend cpu"
+                )));
+            }
             if inter[j] == RASTER_CUT {
                 return Err(Error::Gpu(format!(
                     "certificate instance {i}: the raster kernel stopped early. Software \

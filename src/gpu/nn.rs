@@ -9,7 +9,7 @@ use super::readback::{output, upload, Staging};
 use super::scheduler::{plan_chunks, run_chunks, InFlight};
 use super::types::{mat3_cols, vec4, NnInstance, FLAG_GRID};
 use super::GpuContext;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::math::Pose;
 use crate::model::ModelLibrary;
 use crate::nn::{Nearest, NnMethod};
@@ -183,6 +183,12 @@ pub fn nearest(
     let finish = |range: std::ops::Range<usize>, _: (), bytes: Vec<Vec<u8>>| {
         let near: &[[u32; 4]] = bytemuck::cast_slice(&bytes[0]);
         let n: usize = range.map(|i| batch.points_of(i).len()).sum();
+        if let Some(k) = near[..n].iter().position(|r| r[3] != 1) {
+            return Err(Error::Gpu(format!(
+                "nearest neighbours: point {k} of the chunk was not written (software \
+                 rasterizers cap shader loops; lavapipe: 65,535 iterations per invocation)"
+            )));
+        }
         Ok(near[..n]
             .iter()
             .map(|r| {
