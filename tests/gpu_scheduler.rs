@@ -1,0 +1,168 @@
+//! The scheduler under tiny limits: one batch spans many chunks (a few instances, a few KiB
+//! per binding) and still gives exactly the single-chunk result, in input order.
+
+mod gpu_support;
+
+use certipose::batch::{CertificateBatch, CorrectionBatch};
+use certipose::bench::bench_camera;
+use certipose::certificate::CertificateParams;
+use certipose::corrector::CorrectorParams;
+use certipose::gpu::certificate::certify;
+use certipose::gpu::corrector::correct;
+use certipose::gpu::models::GpuModels;
+use certipose::gpu::scheduler::{plan_chunks, ChunkLimits};
+use gpu_support::{compare, gpu, instances, library};
+
+#[test]
+fn many_small_chunks_equal_one_chunk() {
+    let Some(mut ctx) = gpu() else { return };
+    let lib = library();
+    let inst = instances(&lib, 40, 150, 0.1, 5);
+    let mut corr = CorrectionBatch::new();
+    let mut cert = CertificateBatch::new();
+    for i in &inst {
+        corr.push(&lib, i.model, &i.points, &i.keypoints).unwrap();
+        cert.push(i.model, i.pose, bench_camera(), i.mask.clone(), &i.points);
+    }
+    let models = GpuModels::new(&ctx.device, &lib).unwrap();
+    let cp = vec![
+        CorrectorParams {
+            max_iterations: 30,
+            ..Default::default()
+        };
+        lib.models.len()
+    ];
+    let kp = vec![CertificateParams::default(); lib.models.len()];
+
+    let one_c = correct(&ctx, &models, &lib, &cp, &corr).unwrap();
+    let one_k = certify(&ctx, &models, &lib, &kp, &cert, true).unwrap();
+
+    let tiny = ChunkLimits {
+        max_binding_bytes: 8 << 10,
+        max_workgroups: 3,
+        memory_budget: 24 << 10,
+    };
+    let n_chunks = plan_chunks(corr.len(), 1, &tiny, |i, b| {
+        b[0] = 16 * corr.points_of(i).len() as u64
+    })
+    .unwrap()
+    .len();
+    assert!(n_chunks >= 14, "only {n_chunks} chunks");
+    ctx.chunk_limits = tiny;
+    let many_c = correct(&ctx, &models, &lib, &cp, &corr).unwrap();
+    let many_k = certify(&ctx, &models, &lib, &kp, &cert, true).unwrap();
+
+    compare("corrections", &many_c, &one_c, |a, b| a == b).assert_all();
+    compare(
+        "certificates",
+        &many_k.certificates,
+        &one_k.certificates,
+        |a, b| a == b,
+    )
+    .assert_all();
+    compare(
+        "silhouettes",
+        &many_k.silhouettes,
+        &one_k.silhouettes,
+        |a, b| a == b,
+    )
+    .assert_all();
+
+    // An instance larger than a binding is a structured error, not a panic.
+    ctx.chunk_limits.max_binding_bytes = 256;
+    let err = correct(&ctx, &models, &lib, &cp, &corr).unwrap_err();
+    assert!(matches!(err, certipose::Error::Limit { .. }), "{err}");
+}
+
+#[test]
+fn more_keypoints_than_the_kernel_holds_is_a_limit_error() {
+    let Some(ctx) = gpu() else { return };
+    let path = std::path::Path::new("assets/models/obj_000003.ply");
+    let mesh = certipose::model::load_mesh(path).unwrap();
+    let n = certipose::gpu::corrector::MAX_KEYPOINTS + 1;
+    let keypoints = certipose::model::keypoints::farthest_point_keypoints(&mesh.vertices, n);
+    let model = certipose::model::CadModel::new(
+        3,
+        mesh,
+        certipose::model::CadModelOptions {
+            keypoints: Some(keypoints.clone()),
+            ..Default::default()
+        },
+        "mug",
+    )
+    .unwrap();
+    let lib = certipose::model::ModelLibrary::new(vec![model]);
+    let mut batch = CorrectionBatch::new();
+    batch.push(&lib, 0, &keypoints, &keypoints).unwrap();
+    let models = GpuModels::new(&ctx.device, &lib).unwrap();
+    let err = correct(&ctx, &models, &lib, &[CorrectorParams::default()], &batch).unwrap_err();
+    assert!(
+        matches!(err, certipose::Error::Limit { requested, max, .. } if requested == n as u64 && max == n as u64 - 1),
+        "{err}"
+    );
+}
+
+/// A brute-force run long enough to hit a software rasterizer's loop cap (lavapipe stops
+/// shader loops after 65,535 iterations per invocation) is either right or an error — never a
+/// silently wrong pose.
+#[test]
+fn a_kernel_cut_short_is_an_error_not_a_wrong_pose() {
+    use certipose::backend::{Backend, CpuBackend, GpuBackend};
+    let Some(ctx) = gpu() else { return };
+    let gpu = GpuBackend::from_context(ctx);
+    let lib = certipose::bench::bench_library(std::path::Path::new("assets/models")).unwrap();
+    let (corr, _) = certipose::bench::s1_batches(&lib, 1, 0).unwrap();
+    let params = [CorrectorParams {
+        nn: certipose::nn::NnMethod::Brute,
+        max_iterations: 10,
+        ..certipose::bench::s1_params()
+    }];
+    let cpu = CpuBackend.correct(&lib, &params, &corr).unwrap();
+    match gpu.correct(&lib, &params, &corr) {
+        Ok(g) => {
+            assert_eq!(g[0].pairs, cpu[0].pairs);
+            assert!(g[0].pose.rotation_angle_to(&cpu[0].pose) < 1e-3);
+        }
+        Err(certipose::Error::Gpu(m)) => assert!(m.contains("stopped early"), "{m}"),
+        Err(e) => panic!("{e}"),
+    }
+}
+
+/// A low-poly model filling the image gives one invocation more than 65,535 pixel tests: on
+/// lavapipe that is an error, on a GPU without a loop cap the CPU's silhouette.
+#[test]
+fn a_raster_cut_short_is_an_error_not_a_wrong_mask() {
+    let Some(ctx) = gpu() else { return };
+    let lib = library();
+    let (index, model) = lib
+        .models
+        .iter()
+        .enumerate()
+        .min_by_key(|(_, m)| m.mesh.triangles.len())
+        .unwrap();
+    let camera = bench_camera();
+    let pose = certipose::math::Pose::new(
+        glam::Mat3::IDENTITY,
+        glam::Vec3::new(0.0, 0.0, 0.8 * model.diameter),
+    );
+    let full = vec![true; (camera.width * camera.height) as usize];
+    let mask = certipose::scene::MaskRegion::from_full(&full, camera.width, camera.height);
+    let mut cert = CertificateBatch::new();
+    cert.push(index, pose, camera, mask.clone(), &[]);
+    let models = GpuModels::new(&ctx.device, &lib).unwrap();
+    let kp = vec![CertificateParams::default(); lib.models.len()];
+    let cpu = certipose::certificate::certify(model, &camera, &mask, &[], &pose, &kp[index]);
+    match certify(&ctx, &models, &lib, &kp, &cert, true) {
+        Ok(out) => {
+            eprintln!("raster ran to completion");
+            assert!((out.certificates[0].ratio2d - cpu.ratio2d).abs() < 1e-3)
+        }
+        Err(certipose::Error::Gpu(m)) => assert!(m.contains("stopped early"), "{m}"),
+        Err(e) => panic!("{e}"),
+    }
+    assert!(
+        cpu.ratio2d > 0.2,
+        "the model should fill much of the image: {}",
+        cpu.ratio2d
+    );
+}
