@@ -7,6 +7,7 @@ mod cli;
 use clap::Parser;
 
 fn main() {
+    certipose::gpu::device::ensure_runtime_dir();
     let args = cli::Cli::parse();
     if let Err(e) = cli::run(args) {
         // One line, whatever the underlying parser's message looks like.

@@ -190,7 +190,17 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
             (Method::Robust, "robust corrector"),
         ] {
             let opts = base(Mode::Correct(method), Mode::Correct(method).name());
-            let s = run_pipeline(&opts, &library, backend.as_ref(), &mut Silent)?;
+            let s = match run_pipeline(&opts, &library, backend.as_ref(), &mut Silent) {
+                Ok(s) => s,
+                // A software GPU (lavapipe) caps shader loops: the non-robust corrector's
+                // brute-force NN does not fit. Say so and keep going; the CPU rows follow.
+                Err(certipose::Error::Gpu(reason)) if backend.kind() == BackendKind::Gpu => {
+                    let short = reason.split(". ").next().unwrap_or(&reason).to_string();
+                    println!("{name:<28} {on:<4} not run on this adapter: {short}");
+                    continue;
+                }
+                Err(e) => return Err(e),
+            };
             let certs = Some(opts.out.join("certificates.jsonl"));
             line(
                 name,

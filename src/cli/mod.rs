@@ -55,7 +55,9 @@ pub enum Command {
     /// Re-measure the paper's experiments on simulated data, with plots.
     #[command(subcommand)]
     Experiment(experiment::ExperimentArgs),
-    // `bench` (GPU vs CPU throughput, `certipose::bench::BenchOptions`) joins here.
+    /// Time the corrector (setting S1) and the certificates on the GPU and CPU backends at
+    /// several batch sizes; prints a table and optionally writes JSON rows.
+    Bench(certipose::bench::BenchOptions),
 }
 
 /// Runs a parsed command line.
@@ -69,5 +71,10 @@ pub fn run(cli: Cli) -> certipose::Result<()> {
         Command::Merge(a) => merge::run(a),
         Command::Experiment(a) => experiment::run(a),
         Command::Render(a) => render::run(a),
+        Command::Bench(o) => {
+            let rows = certipose::bench::run(&o)?;
+            certipose::bench::print_table(&rows);
+            Ok(())
+        }
     }
 }

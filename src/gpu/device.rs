@@ -118,3 +118,21 @@ impl GpuContext {
         format!("{} ({:?})", self.info.name, self.info.backend)
     }
 }
+
+/// Mesa prints "XDG_RUNTIME_DIR is invalid" on every device creation when the variable is
+/// unset; point it at a private 0700 directory first. Call early, before threads start
+/// (it sets a process environment variable).
+pub fn ensure_runtime_dir() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("certipose-xdg-{}", std::process::id()));
+    if std::fs::create_dir_all(&dir).is_ok() {
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
+        }
+        std::env::set_var("XDG_RUNTIME_DIR", &dir);
+    }
+}

@@ -18,17 +18,7 @@ use glam::{Mat3, Vec3};
 /// The GPU from the environment, or `None` after printing "skipping: no GPU adapter" —
 /// unless `CERTIPOSE_REQUIRE_GPU=1`, where a missing adapter fails the test.
 pub fn gpu() -> Option<GpuContext> {
-    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
-        // Silences Mesa's warning about a missing runtime dir.
-        let dir = std::env::temp_dir().join("certipose-xdg");
-        let _ = std::fs::create_dir_all(&dir);
-        #[cfg(unix)]
-        {
-            use std::os::unix::fs::PermissionsExt;
-            let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
-        }
-        std::env::set_var("XDG_RUNTIME_DIR", &dir);
-    }
+    certipose::gpu::device::ensure_runtime_dir();
     match GpuContext::new() {
         Ok(c) => Some(c),
         Err(Error::NoAdapter(m)) => {
