@@ -10,26 +10,58 @@ use crate::math::Pose;
 use crate::model::ModelLibrary;
 use crate::scene::{Camera, MaskRegion};
 
+/// Variable-length rows in one buffer: row `i` is `values[offsets[i]..offsets[i + 1]]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Csr<T> {
+    pub offsets: Vec<u32>,
+    pub values: Vec<T>,
+}
+
+impl<T> Default for Csr<T> {
+    fn default() -> Self {
+        Csr {
+            offsets: vec![0],
+            values: Vec::new(),
+        }
+    }
+}
+
+impl<T: Clone> Csr<T> {
+    /// Appends a row.
+    pub fn push(&mut self, row: &[T]) {
+        self.values.extend_from_slice(row);
+        self.offsets.push(self.values.len() as u32);
+    }
+
+    /// Row `i`.
+    pub fn row(&self, i: usize) -> &[T] {
+        &self.values[self.offsets[i] as usize..self.offsets[i + 1] as usize]
+    }
+
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.offsets.len() - 1
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
 /// (observation, estimate) pairs to correct.
 #[derive(Clone, Debug, Default)]
 pub struct CorrectionBatch {
     /// Index into [`ModelLibrary::models`], per instance.
     pub model: Vec<u32>,
-    pub point_offsets: Vec<u32>,
     /// Observed points, camera frame, mm.
-    pub points: Vec<Vec3>,
-    pub keypoint_offsets: Vec<u32>,
+    pub points: Csr<Vec3>,
     /// Detected keypoints ỹ, camera frame, mm.
-    pub keypoints: Vec<Vec3>,
+    pub keypoints: Csr<Vec3>,
 }
 
 impl CorrectionBatch {
     pub fn new() -> Self {
-        CorrectionBatch {
-            point_offsets: vec![0],
-            keypoint_offsets: vec![0],
-            ..Default::default()
-        }
+        Self::default()
     }
 
     /// Appends an instance after checking it (points present, keypoint count matches).
@@ -42,10 +74,8 @@ impl CorrectionBatch {
     ) -> Result<()> {
         check_problem(&library.models[model], points, keypoints)?;
         self.model.push(model as u32);
-        self.points.extend_from_slice(points);
-        self.point_offsets.push(self.points.len() as u32);
-        self.keypoints.extend_from_slice(keypoints);
-        self.keypoint_offsets.push(self.keypoints.len() as u32);
+        self.points.push(points);
+        self.keypoints.push(keypoints);
         Ok(())
     }
 
@@ -58,11 +88,11 @@ impl CorrectionBatch {
     }
 
     pub fn points_of(&self, i: usize) -> &[Vec3] {
-        &self.points[self.point_offsets[i] as usize..self.point_offsets[i + 1] as usize]
+        self.points.row(i)
     }
 
     pub fn keypoints_of(&self, i: usize) -> &[Vec3] {
-        &self.keypoints[self.keypoint_offsets[i] as usize..self.keypoint_offsets[i + 1] as usize]
+        self.keypoints.row(i)
     }
 }
 
@@ -74,16 +104,12 @@ pub struct CertificateBatch {
     pub cameras: Vec<Camera>,
     /// Detected masks, cropped to their bounding boxes.
     pub masks: Vec<MaskRegion>,
-    pub point_offsets: Vec<u32>,
-    pub points: Vec<Vec3>,
+    pub points: Csr<Vec3>,
 }
 
 impl CertificateBatch {
     pub fn new() -> Self {
-        CertificateBatch {
-            point_offsets: vec![0],
-            ..Default::default()
-        }
+        Self::default()
     }
 
     pub fn push(
@@ -98,8 +124,7 @@ impl CertificateBatch {
         self.poses.push(pose);
         self.cameras.push(camera);
         self.masks.push(mask);
-        self.points.extend_from_slice(points);
-        self.point_offsets.push(self.points.len() as u32);
+        self.points.push(points);
     }
 
     pub fn len(&self) -> usize {
@@ -111,6 +136,6 @@ impl CertificateBatch {
     }
 
     pub fn points_of(&self, i: usize) -> &[Vec3] {
-        &self.points[self.point_offsets[i] as usize..self.point_offsets[i + 1] as usize]
+        self.points.row(i)
     }
 }

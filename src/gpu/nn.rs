@@ -9,6 +9,7 @@ use super::readback::{output, upload, Staging};
 use super::scheduler::{plan_chunks, run_chunks, InFlight};
 use super::types::{mat3_cols, vec4, NnInstance, FLAG_GRID};
 use super::GpuContext;
+use crate::batch::Csr;
 use crate::error::{Error, Result};
 use crate::math::Pose;
 use crate::model::ModelLibrary;
@@ -22,17 +23,13 @@ pub struct NnBatch {
     /// Exactness radius in units of D (∞ → brute force).
     pub max_dist: Vec<f32>,
     pub method: Vec<NnMethod>,
-    pub point_offsets: Vec<u32>,
     /// Camera frame, mm.
-    pub points: Vec<Vec3>,
+    pub points: Csr<Vec3>,
 }
 
 impl NnBatch {
     pub fn new() -> Self {
-        NnBatch {
-            point_offsets: vec![0],
-            ..Default::default()
-        }
+        Self::default()
     }
 
     pub fn push(
@@ -47,8 +44,7 @@ impl NnBatch {
         self.poses.push(pose);
         self.max_dist.push(max_dist);
         self.method.push(method);
-        self.points.extend_from_slice(points);
-        self.point_offsets.push(self.points.len() as u32);
+        self.points.push(points);
     }
 
     pub fn len(&self) -> usize {
@@ -60,7 +56,7 @@ impl NnBatch {
     }
 
     pub fn points_of(&self, i: usize) -> &[Vec3] {
-        &self.points[self.point_offsets[i] as usize..self.point_offsets[i + 1] as usize]
+        self.points.row(i)
     }
 }
 
