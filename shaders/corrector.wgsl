@@ -7,6 +7,10 @@
 // tree reduction in workgroup memory sums them; invocation 0 forms F and ∇F, checks the
 // stopping rule and updates Δ; the decision is broadcast with workgroupUniformLoad. No float
 // atomics: the result is the same bit for bit on every run.
+//
+// The loop may be split over several dispatches (`segment_steps` gradient steps each): the
+// state (Δ, y_prev in `carry`; F_prev, counters in `outputs`) is saved at the end of a segment
+// and restored at the start of the next, so the arithmetic is the same as in one dispatch.
 
 #import structs
 #import kabsch
@@ -26,6 +30,8 @@ const SINGULAR_EPS: f32 = 1e-6;
 @group(0) @binding(7) var<storage, read> y_tilde: array<vec4<f32>>;
 @group(0) @binding(8) var<storage, read_write> outputs: array<CorrectorOutput>;
 @group(0) @binding(9) var<storage, read_write> y_out: array<vec4<f32>>;
+// Δ and y_prev of keypoint k at 2k and 2k + 1 (CSR like y_tilde, doubled).
+@group(0) @binding(10) var<storage, read_write> carry: array<vec4<f32>>;
 
 var<workgroup> wg_y: array<vec3<f32>, MAX_KP>;
 // Δ and the previous plain step y_prev, owned by invocation 0 (workgroup memory rather than
@@ -68,14 +74,34 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     var pairs_hi = 0u;
     var visited = 0u;
     var converged = 0u;
+    var segment = 0u;
     var reg: Kabsch;
     if lid == 0u {
-        for (var k = 0u; k < big_n; k++) {
-            wg_y[k] = y_tilde[inst.keypoint_offset + k].xyz;
-            wg_delta[k] = vec3<f32>(0.0);
-            wg_y_prev[k] = vec3<f32>(0.0);
+        // Outputs start zeroed: visited = 0 marks the first segment.
+        let saved = outputs[index];
+        wg_done = saved.done;
+        if saved.visited == 0u {
+            for (var k = 0u; k < big_n; k++) {
+                wg_y[k] = y_tilde[inst.keypoint_offset + k].xyz;
+                wg_delta[k] = vec3<f32>(0.0);
+                wg_y_prev[k] = vec3<f32>(0.0);
+            }
+        } else {
+            f_prev = saved.objective;
+            iterations = saved.iterations;
+            pairs_lo = saved.pairs_lo;
+            pairs_hi = saved.pairs_hi;
+            visited = saved.visited;
+            for (var k = 0u; k < big_n; k++) {
+                let c = 2u * (inst.keypoint_offset + k);
+                wg_delta[k] = carry[c].xyz;
+                wg_y_prev[k] = carry[c + 1u].xyz;
+                wg_y[k] = y_tilde[inst.keypoint_offset + k].xyz + wg_delta[k];
+            }
         }
-        wg_done = 0u;
+    }
+    if workgroupUniformLoad(&wg_done) != 0u {
+        return;
     }
 
     loop {
@@ -185,6 +211,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
                 out.pairs_lo = pairs_lo;
                 out.pairs_hi = pairs_hi;
                 out.visited = visited;
+                out.done = 1u;
                 outputs[index] = out;
                 for (var k = 0u; k < big_n; k++) {
                     y_out[inst.keypoint_offset + k] = vec4<f32>(wg_y[k], 0.0);
@@ -222,6 +249,23 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
                 }
                 f_prev = objective;
                 iterations += 1u;
+                segment += 1u;
+                if segment == inst.segment_steps {
+                    var saved: CorrectorOutput;
+                    saved.objective = f_prev;
+                    saved.iterations = iterations;
+                    saved.pairs_lo = pairs_lo;
+                    saved.pairs_hi = pairs_hi;
+                    saved.visited = visited;
+                    saved.done = 0u;
+                    outputs[index] = saved;
+                    for (var k = 0u; k < big_n; k++) {
+                        let c = 2u * (inst.keypoint_offset + k);
+                        carry[c] = vec4<f32>(wg_delta[k], 0.0);
+                        carry[c + 1u] = vec4<f32>(wg_y_prev[k], 0.0);
+                    }
+                    wg_done = 1u;
+                }
             }
         }
         if workgroupUniformLoad(&wg_done) != 0u {

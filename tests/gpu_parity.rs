@@ -295,3 +295,38 @@ fn batched_nearest_neighbours_match_cpu() {
         assert!(brute > 0);
     }
 }
+
+/// A brute-force corrector run longer than lavapipe's shader loop cap (1000 points × 1000
+/// samples × 31 evaluations ≈ 3.1e7 loop iterations per workgroup): on a software adapter the
+/// kernel is split into segments that save and restore their state, and must still match the
+/// CPU and itself bit for bit.
+#[test]
+fn segmented_brute_force_corrector_matches_cpu() {
+    let Some(gpu) = gpu_backend() else { return };
+    let lib = library();
+    let inst = instances(&lib, 2, 1000, 0.2, 11);
+    let batch = correction_batch(&lib, &inst);
+    let params = vec![
+        CorrectorParams {
+            max_iterations: 30,
+            tolerance: 0.0,
+            ..CorrectorParams::non_robust()
+        };
+        lib.models.len()
+    ];
+    let g = gpu.correct(&lib, &params, &batch).unwrap();
+    let c = CpuBackend.correct(&lib, &params, &batch).unwrap();
+    for (i, (a, b)) in g.iter().zip(&c).enumerate() {
+        assert_eq!(a.iterations, 30, "instance {i}");
+        assert_eq!(a.pairs, b.pairs, "instance {i}");
+        let angle = a.pose.rotation_angle_to(&b.pose);
+        assert!(angle <= 1e-3, "instance {i}: {angle} rad");
+        let d = lib.models[inst[i].model].diameter;
+        assert!(
+            (a.pose.translation - b.pose.translation).length() <= 1e-3 * d,
+            "instance {i}"
+        );
+    }
+    let again = gpu.correct(&lib, &params, &batch).unwrap();
+    assert_eq!(again, g);
+}

@@ -42,6 +42,9 @@ struct CorrectorInstance {
     tolerance: f32,
     max_iterations: u32,
     flags: u32,
+    // Gradient steps per dispatch before the state is saved to `carry` and the dispatch
+    // ends (0xffffffff: the whole loop in one dispatch). See src/gpu/corrector.rs.
+    segment_steps: u32,
 }
 
 // Result of the corrector; the corrected keypoints go to a separate CSR array.
@@ -58,7 +61,9 @@ struct CorrectorOutput {
     // end. The host checks it, so a kernel cut short (software rasterizers cap loop
     // iterations) is an error, not a wrong pose.
     visited: u32,
-    _pad1: u32,
+    // 1 once the instance has stopped; until then the fields above are the saved state of
+    // a segment (objective = F_prev).
+    done: u32,
 }
 
 // One pose to certify (mm) against one observation. `word_offset` indexes the mask and

@@ -78,6 +78,10 @@ impl Backend for GpuBackend {
         BackendKind::Gpu
     }
 
+    fn is_software(&self) -> bool {
+        self.ctx.info.device_type == wgpu::DeviceType::Cpu
+    }
+
     fn correct(
         &self,
         library: &ModelLibrary,

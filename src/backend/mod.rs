@@ -31,6 +31,12 @@ pub trait Backend: Send + Sync {
 
     fn kind(&self) -> BackendKind;
 
+    /// Whether this is a GPU emulated on the CPU (lavapipe): correct, but slower than the CPU
+    /// twin, and its shader loops are capped.
+    fn is_software(&self) -> bool {
+        false
+    }
+
     /// Runs the corrector on every instance; `params[m]` applies to model `m` of `library`.
     fn correct(
         &self,

@@ -189,6 +189,14 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
             (Method::Nonrobust, "non-robust corrector"),
             (Method::Robust, "robust corrector"),
         ] {
+            if method == Method::Nonrobust
+                && backend.kind() == BackendKind::Gpu
+                && backend.is_software()
+            {
+                // Brute force on a software rasterizer takes ~40 s of the demo's minute.
+                println!("{name:<28} {on:<4} skipped on a software adapter (brute-force NN; `certipose correct --method nonrobust --backend gpu` runs it)");
+                continue;
+            }
             let opts = base(Mode::Correct(method), Mode::Correct(method).name());
             let s = match run_pipeline(&opts, &library, backend.as_ref(), &mut Silent) {
                 Ok(s) => s,

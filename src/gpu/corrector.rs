@@ -22,6 +22,49 @@ use crate::nn::NnMethod;
 /// Most keypoints per model the kernel holds in workgroup memory (`MAX_KP` in the shader).
 pub const MAX_KEYPOINTS: usize = 32;
 
+/// Invocations per corrector workgroup (`WG` in the shader).
+const WORKGROUP: u64 = 128;
+
+/// Loop iterations one invocation may run on a software adapter. lavapipe stops a shader after
+/// 65,535 loop iterations per invocation (all loops together); stay below with a margin.
+const SOFTWARE_LOOP_BUDGET: u64 = 60_000;
+
+/// Gradient steps per dispatch for an instance with `n` points and `keypoints` keypoints whose
+/// NN search visits at most `candidates` samples per point. On hardware GPUs the whole loop runs in one dispatch; on a
+/// software adapter it is split into segments that fit the loop cap (the kernel saves and
+/// restores its state between them, so the arithmetic is unchanged).
+fn segment_steps(
+    software: bool,
+    n: u64,
+    keypoints: u64,
+    candidates: u64,
+    max_iterations: u32,
+) -> u32 {
+    if !software {
+        return u32::MAX;
+    }
+    // Per evaluation: each invocation's share of points times its NN loop, plus invocation
+    // 0's loops over the keypoints (Kabsch, objective, update), the SVD sweeps and the
+    // reduction.
+    let per_step = n.div_ceil(WORKGROUP) * (candidates + 1) + 8 * keypoints + 64;
+    let steps = (SOFTWARE_LOOP_BUDGET / per_step.max(1)).max(1);
+    if steps > max_iterations as u64 {
+        u32::MAX
+    } else {
+        steps as u32
+    }
+}
+
+/// Dispatches needed for `steps` gradient steps per segment: every segment but the last makes
+/// `steps` steps; the last makes the remaining ones and the final evaluation.
+fn segments_for(steps: u32, max_iterations: u32) -> u32 {
+    if steps == u32::MAX {
+        1
+    } else {
+        max_iterations / steps + 1
+    }
+}
+
 /// The kernel's instance record for instance `i` of `batch` (offsets relative to the chunk).
 fn instance(
     library: &ModelLibrary,
@@ -30,6 +73,7 @@ fn instance(
     point_offset: u32,
     point_count: u32,
     keypoint_offset: u32,
+    segment_steps: u32,
 ) -> CorrectorInstance {
     let m = &library.models[model as usize];
     let truncate = params.robust && params.nn == NnMethod::Auto;
@@ -57,6 +101,7 @@ fn instance(
         tolerance: params.tolerance,
         max_iterations: params.max_iterations,
         flags,
+        segment_steps,
     }
 }
 
@@ -90,6 +135,28 @@ pub fn correct(
     })?;
     let device = &ctx.device;
     let kernel = &ctx.kernels.corrector;
+    let software = ctx.info.device_type == wgpu::DeviceType::Cpu;
+    // The longest NN loop per point, per model: a grid's longest list, else every sample.
+    let longest_list: Vec<(u64, u64)> = library
+        .models
+        .iter()
+        .map(|m| {
+            let grid = m.grid.as_ref().map_or(0, |g| g.max_list_len() as u64);
+            (grid, m.samples_normalized.len() as u64)
+        })
+        .collect();
+    let steps_of = |i: usize| {
+        let m = batch.model[i];
+        let p = &params[m as usize];
+        let grid = instance(library, p, m, 0, 0, 0, 0).flags & FLAG_GRID != 0;
+        let (g, all) = longest_list[m as usize];
+        let candidates = if grid { g } else { all };
+        let (n, k) = (
+            batch.points_of(i).len() as u64,
+            batch.keypoints_of(i).len() as u64,
+        );
+        segment_steps(software, n, k, candidates, p.max_iterations)
+    };
     let submit = |range: std::ops::Range<usize>| -> Result<InFlight<()>> {
         let mut instances = Vec::with_capacity(range.len());
         let mut points = Vec::new();
@@ -105,12 +172,25 @@ pub fn correct(
                 points.len() as u32,
                 p.len() as u32,
                 y_tilde.len() as u32,
+                steps_of(i),
             ));
             points.extend(p.iter().map(|x| vec4(*x * inv_d)));
             y_tilde.extend(k.iter().map(|x| vec4(*x * inv_d)));
         }
         let out_bytes = (instances.len() * std::mem::size_of::<CorrectorOutput>()) as u64;
         let y_bytes = (y_tilde.len() * 16) as u64;
+        let segments = range
+            .clone()
+            .zip(&instances)
+            .map(|(i, inst)| {
+                segments_for(
+                    inst.segment_steps,
+                    params[batch.model[i] as usize].max_iterations,
+                )
+            })
+            .max()
+            .unwrap_or(1);
+        let carry = output(device, "certipose.corrector.carry", 2 * y_bytes);
         let bufs = [
             upload(device, "certipose.corrector.instances", &instances),
             upload(device, "certipose.corrector.points", &points),
@@ -131,12 +211,16 @@ pub fn correct(
                 &bufs[2],
                 &bufs[3],
                 &bufs[4],
+                &carry,
             ],
         );
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("certipose.corrector"),
         });
-        kernel.dispatch(&mut encoder, &group, instances.len() as u32);
+        // One compute pass per segment: each sees the previous one's writes.
+        for _ in 0..segments {
+            kernel.dispatch(&mut encoder, &group, instances.len() as u32);
+        }
         let staging = Staging::record(
             device,
             &mut encoder,
@@ -153,7 +237,7 @@ pub fn correct(
     };
     let grid_of = |i: usize| {
         let m = batch.model[i];
-        instance(library, &params[m as usize], m, 0, 0, 0).flags & FLAG_GRID != 0
+        instance(library, &params[m as usize], m, 0, 0, 0, 0).flags & FLAG_GRID != 0
     };
     let finish = |range: std::ops::Range<usize>, _: (), bytes: Vec<Vec<u8>>| {
         let outs: &[CorrectorOutput] = bytemuck::cast_slice(&bytes[0]);
@@ -196,4 +280,26 @@ pub fn correct(
         Ok(result)
     };
     run_chunks(device, &chunks, submit, finish)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn segments_cover_every_step_and_fit_the_loop_budget() {
+        assert_eq!(segment_steps(false, 1000, 12, 1000, 100), u32::MAX);
+        assert_eq!(segments_for(u32::MAX, 100), 1);
+        // Brute force, 1000 points × 1000 samples: 8 points per invocation per evaluation.
+        let k = segment_steps(true, 1000, 12, 1000, 100);
+        assert!((1..100).contains(&k));
+        assert!(
+            (1000u64.div_ceil(WORKGROUP) * 1001 + 8 * 12 + 64) * k as u64 <= SOFTWARE_LOOP_BUDGET
+        );
+        // Segments make max_iterations steps in all and leave room for the final evaluation.
+        let s = segments_for(k, 100);
+        assert!((s - 1) * k <= 100 && s * k > 100);
+        // A small grid loop fits in one dispatch.
+        assert_eq!(segment_steps(true, 1000, 12, 20, 100), u32::MAX);
+    }
 }

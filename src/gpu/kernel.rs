@@ -40,6 +40,7 @@ const CORRECTOR: &[(Access, &str)] = &[
     (Access::Read, "y_tilde"),
     (Access::ReadWrite, "outputs"),
     (Access::ReadWrite, "y_out"),
+    (Access::ReadWrite, "carry"),
 ];
 
 const NN_BATCH: &[(Access, &str)] = &[

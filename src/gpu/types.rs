@@ -71,8 +71,10 @@ pub struct CorrectorInstance {
     pub tolerance: f32,
     pub max_iterations: u32,
     pub flags: u32,
+    /// Gradient steps per dispatch (`u32::MAX`: one dispatch for the whole loop).
+    pub segment_steps: u32,
 }
-const _: () = assert!(std::mem::size_of::<CorrectorInstance>() == 48);
+const _: () = assert!(std::mem::size_of::<CorrectorInstance>() == 52);
 
 /// `CorrectorOutput`.
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
@@ -88,7 +90,9 @@ pub struct CorrectorOutput {
     pub pairs_hi: u32,
     /// Points visited over all evaluations; `(iterations + 1) · n` when the kernel completed.
     pub visited: u32,
-    pub _pad: [u32; 2],
+    /// 1 once the instance stopped; before, the record is a segment's saved state.
+    pub done: u32,
+    pub _pad: u32,
 }
 const _: () = assert!(std::mem::size_of::<CorrectorOutput>() == 96);
 

@@ -179,6 +179,15 @@ impl CandidateGrid {
         4 * (self.cell_start.len() + self.candidates.len())
     }
 
+    /// Length of the longest candidate list.
+    pub fn max_list_len(&self) -> usize {
+        self.cell_start
+            .windows(2)
+            .map(|w| (w[1] - w[0]) as usize)
+            .max()
+            .unwrap_or(0)
+    }
+
     /// Mean list length over cells that have candidates.
     pub fn mean_list_len(&self) -> f32 {
         let non_empty = self
