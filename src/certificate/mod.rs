@@ -39,6 +39,27 @@ impl Default for CertificateParams {
     }
 }
 
+impl CertificateParams {
+    /// Rejects thresholds outside their ranges (ε3D > 0, p and τ2D in [0, 1]).
+    pub fn validate(&self, what: &str) -> crate::error::Result<()> {
+        let checks = [
+            ("eps_3d", self.eps_3d, self.eps_3d > 0.0),
+            ("p_3d", self.p_3d, (0.0..=1.0).contains(&self.p_3d)),
+            ("tau_2d", self.tau_2d, (0.0..=1.0).contains(&self.tau_2d)),
+        ];
+        for (field, value, ok) in checks {
+            if !ok || !value.is_finite() {
+                return Err(crate::error::Error::invalid(
+                    what,
+                    field,
+                    format!("{value} is out of range"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Both certificates of one pose against one observation.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Certificate {

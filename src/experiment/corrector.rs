@@ -305,6 +305,7 @@ pub fn run_corrector_experiment(opts: &CorrectorExperiment) -> Result<Experiment
         c_bar: opts.c_bar,
         ..Default::default()
     };
+    robust.validate("--c-bar")?;
     let setup = Setup {
         robust,
         robust_tuned: CorrectorParams {

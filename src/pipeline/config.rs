@@ -105,18 +105,23 @@ impl ParamsConfig {
         for m in &library.models {
             let obj = self.file.objects.get(&m.id.to_string()).unwrap_or(&empty);
             let d = &self.file.default;
-            corr.push(overlay(
+            let what = format!("{}: objects.{}", path.display(), m.id);
+            let c: CorrectorParams = overlay(
                 &path,
                 &format!("objects.{}.corrector", m.id),
                 CorrectorParams::default(),
                 &[&d.corrector, &obj.corrector],
-            )?);
-            cert.push(overlay(
+            )?;
+            c.validate(&format!("{what}.corrector"))?;
+            corr.push(c);
+            let e: CertificateParams = overlay(
                 &path,
                 &format!("objects.{}.certificate", m.id),
                 CertificateParams::default(),
                 &[&d.certificate, &obj.certificate],
-            )?);
+            )?;
+            e.validate(&format!("{what}.certificate"))?;
+            cert.push(e);
         }
         Ok((corr, cert))
     }
@@ -132,6 +137,22 @@ mod tests {
             &crate::model::CadModelOptions::default(),
         )
         .unwrap()
+    }
+
+    #[test]
+    fn out_of_range_parameters_are_errors_naming_the_field() {
+        let lib = library();
+        let c = config(r#"{"objects": {"3": {"corrector": {"lr": -0.1}}}}"#);
+        let err = c.resolve(&lib).unwrap_err().to_string();
+        assert!(
+            err.contains("params.json")
+                && err.contains("objects.3.corrector")
+                && err.contains("lr"),
+            "{err}"
+        );
+        let c = config(r#"{"default": {"certificate": {"p_3d": 1.5}}}"#);
+        let err = c.resolve(&lib).unwrap_err().to_string();
+        assert!(err.contains("certificate") && err.contains("p_3d"), "{err}");
     }
 
     fn config(text: &str) -> ParamsConfig {
