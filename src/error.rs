@@ -91,3 +91,18 @@ impl Error {
         }
     }
 }
+
+/// `Err(Error::Invalid)` naming the first `(field, value, in_range)` that is out of range or
+/// not finite.
+pub fn check_ranges(what: &str, checks: &[(&str, f32, bool)]) -> Result<()> {
+    for &(field, value, ok) in checks {
+        if !ok || !value.is_finite() {
+            return Err(Error::invalid(
+                what,
+                field,
+                format!("{value} is out of range"),
+            ));
+        }
+    }
+    Ok(())
+}

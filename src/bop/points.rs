@@ -21,15 +21,7 @@ pub fn observed_points(
     let mut points = obs.points;
     if let Some(m) = max_points {
         if points.len() > m {
-            let mut rng = Rng::new(seed);
-            let mut idx: Vec<usize> = (0..points.len()).collect();
-            // Partial Fisher–Yates: the first m entries are a uniform sample.
-            for i in 0..m {
-                let j = i + rng.below(idx.len() - i);
-                idx.swap(i, j);
-            }
-            idx.truncate(m);
-            idx.sort_unstable();
+            let idx = Rng::new(seed).sample_indices_ordered(points.len(), m);
             points = idx.into_iter().map(|i| points[i]).collect();
         }
     }

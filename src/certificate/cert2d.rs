@@ -23,6 +23,5 @@ pub fn certificate_2d(
     }
     let mut rendered = MaskRegion::empty(mask.u0, mask.v0, mask.width, mask.height);
     rasterize_silhouette(&model.mesh, pose, camera, &mut rendered);
-    let ratio = mask.intersection_count(&rendered) as f32 / m as f32;
-    (ratio, ratio > params.tau_2d)
+    params.decide_2d(mask.intersection_count(&rendered), m)
 }

@@ -42,11 +42,7 @@ pub fn certificate_3d(
     pose: &Pose,
     params: &CertificateParams,
 ) -> (f32, bool) {
-    if points.is_empty() {
-        return (0.0, false);
-    }
     let mut pairs = 0;
-    let frac = explained_points(model, points, pose, params.eps_3d, &mut pairs) as f32
-        / points.len() as f32;
-    (frac, frac >= params.p_3d)
+    let explained = explained_points(model, points, pose, params.eps_3d, &mut pairs);
+    params.decide_3d(explained, points.len() as u32)
 }

@@ -40,6 +40,25 @@ impl Default for CertificateParams {
 }
 
 impl CertificateParams {
+    /// The 3D decision from counts: `(explained / n, explained / n ≥ p)`; n = 0 → not
+    /// certified. The CPU twin and the GPU host both decide here.
+    pub fn decide_3d(&self, explained: u32, n: u32) -> (f32, bool) {
+        if n == 0 {
+            return (0.0, false);
+        }
+        let frac = explained as f32 / n as f32;
+        (frac, frac >= self.p_3d)
+    }
+
+    /// The 2D decision from counts: `(|M ∩ M̂| / |M|, ratio > τ2D)`; |M| = 0 → not certified.
+    pub fn decide_2d(&self, intersection: u32, mask_pixels: u32) -> (f32, bool) {
+        if mask_pixels == 0 {
+            return (0.0, false);
+        }
+        let ratio = intersection as f32 / mask_pixels as f32;
+        (ratio, ratio > self.tau_2d)
+    }
+
     /// Rejects thresholds outside their ranges (ε3D > 0, p and τ2D in [0, 1]).
     pub fn validate(&self, what: &str) -> crate::error::Result<()> {
         let checks = [

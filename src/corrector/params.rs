@@ -67,28 +67,21 @@ impl CorrectorParams {
     /// Rejects values the corrector cannot run with (NaN, negative weights, c̄ or step ≤ 0,
     /// momentum outside [0, 1)). `what` names the source; the error names the field.
     pub fn validate(&self, what: &str) -> crate::error::Result<()> {
-        let checks: [(&str, f32, bool); 6] = [
-            ("kappa", self.kappa, self.kappa >= 0.0),
-            ("theta", self.theta, self.theta >= 0.0),
-            ("c_bar", self.c_bar, self.c_bar > 0.0),
-            ("lr", self.lr, self.lr > 0.0),
-            (
-                "momentum",
-                self.momentum,
-                (0.0..1.0).contains(&self.momentum),
-            ),
-            ("tolerance", self.tolerance, self.tolerance >= 0.0),
-        ];
-        for (field, value, ok) in checks {
-            if !ok || !value.is_finite() {
-                return Err(crate::error::Error::invalid(
-                    what,
-                    field,
-                    format!("{value} is out of range"),
-                ));
-            }
-        }
-        Ok(())
+        crate::error::check_ranges(
+            what,
+            &[
+                ("kappa", self.kappa, self.kappa >= 0.0),
+                ("theta", self.theta, self.theta >= 0.0),
+                ("c_bar", self.c_bar, self.c_bar > 0.0),
+                ("lr", self.lr, self.lr > 0.0),
+                (
+                    "momentum",
+                    self.momentum,
+                    (0.0..1.0).contains(&self.momentum),
+                ),
+                ("tolerance", self.tolerance, self.tolerance >= 0.0),
+            ],
+        )
     }
 
     /// Whether the stopping rule is met. Never before a first step (`f_prev` infinite): with

@@ -155,20 +155,10 @@ pub fn certify(
             }
             let p = &params[batch.model[i] as usize];
             let n = batch.points_of(i).len() as u32;
-            let (frac3d, oc3d) = if n == 0 {
-                (0.0, false)
-            } else {
-                let frac = counts[j][0] as f32 / n as f32;
-                (frac, frac >= p.p_3d)
-            };
+            let (frac3d, oc3d) = p.decide_3d(counts[j][0], n);
             let mask = &batch.masks[i];
             let m = mask.count();
-            let (ratio2d, oc2d) = if m == 0 {
-                (0.0, false)
-            } else {
-                let ratio = inter[j] as f32 / m as f32;
-                (ratio, ratio > p.tau_2d)
-            };
+            let (ratio2d, oc2d) = p.decide_2d(inter[j], m);
             let silhouette = if silhouettes {
                 let sil: &[u32] = bytemuck::cast_slice(&bytes[2]);
                 let mut r = MaskRegion::empty(mask.u0, mask.v0, mask.width, mask.height);

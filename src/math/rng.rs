@@ -65,6 +65,22 @@ impl Rng {
         (((self.next_u64() >> 32) * n as u64) >> 32) as usize
     }
 
+    /// A uniform sample of `m` of the indices `0..n` (all of them when `m ≥ n`), in
+    /// increasing order: partial Fisher–Yates, then sorted.
+    pub fn sample_indices_ordered(&mut self, n: usize, m: usize) -> Vec<usize> {
+        let mut idx: Vec<usize> = (0..n).collect();
+        if m >= n {
+            return idx;
+        }
+        for i in 0..m {
+            let j = i + self.below(n - i);
+            idx.swap(i, j);
+        }
+        idx.truncate(m);
+        idx.sort_unstable();
+        idx
+    }
+
     /// Standard normal (Box–Muller).
     pub fn normal(&mut self) -> f32 {
         let u1 = self.f64().max(1e-300);

@@ -144,13 +144,7 @@ pub fn render_view(
         depth[(v * camera.width + u) as usize]
     });
     if obs.points.len() > params.max_points {
-        let mut keep: Vec<usize> = (0..obs.points.len()).collect();
-        for i in 0..params.max_points {
-            let j = i + rng.below(keep.len() - i);
-            keep.swap(i, j);
-        }
-        keep.truncate(params.max_points);
-        keep.sort_unstable();
+        let keep = rng.sample_indices_ordered(obs.points.len(), params.max_points);
         obs.points = keep.iter().map(|&i| obs.points[i]).collect();
     }
     View {
