@@ -8,7 +8,8 @@
 //! - [`nn`]: brute-force and candidate-grid nearest neighbours in the model frame;
 //! - [`corrector`]: the robust corrector and the baselines;
 //! - [`certificate`]: 3D and 2D certificates of observable correctness;
-//! - [`metrics`]: ADD, ADD-S, accuracy and AUC.
+//! - [`metrics`]: ADD, ADD-S, accuracy and AUC;
+//! - [`training`]: the batched training step of ensemble self-training (losses, gradients).
 
 pub mod backend;
 pub mod batch;
@@ -30,5 +31,6 @@ pub mod nn;
 pub mod pipeline;
 pub mod scene;
 pub mod synth;
+pub mod training;
 
 pub use error::{Error, Result};

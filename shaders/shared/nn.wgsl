@@ -69,3 +69,20 @@ fn nearest_with_max_dist(m: ModelDesc, q: vec3<f32>, max_dist: f32, allow_grid: 
     }
     return nearest_brute(m, q);
 }
+
+// `SampleIndex::nearest_one_exact`: exact at any distance. The grid's answer is exact when it
+// lies within the grid's radius; otherwise (or without a grid) all samples are searched. The
+// pairs of both searches are counted.
+fn nearest_exact(m: ModelDesc, q: vec3<f32>) -> Nearest {
+    var grid_pairs = 0u;
+    if m.has_grid != 0u {
+        let g = nearest_grid(m, q);
+        if g.distance_sq <= m.grid_radius * m.grid_radius {
+            return g;
+        }
+        grid_pairs = g.pairs;
+    }
+    var b = nearest_brute(m, q);
+    b.pairs += grid_pairs;
+    return b;
+}

@@ -105,3 +105,37 @@ struct NnInstance {
     _pad1: u32,
     _pad2: u32,
 }
+
+// Loss-term flags.
+const TERM_QUERY_SAMPLES: u32 = 1u;
+const TERM_WRT_SOURCE: u32 = 2u;
+const TERM_TRUNCATED: u32 = 4u;
+
+// One self-training loss term (src/ensemble/terms.rs): queries (the observation's points, or
+// the model's samples moved by the source pose) searched at the search pose. Translations are
+// already divided by D.
+struct TermInstance {
+    source_rotation: mat3x3<f32>,
+    source_translation: vec3<f32>,
+    inv_diameter: f32,
+    search_rotation: mat3x3<f32>,
+    search_translation: vec3<f32>,
+    truncation: f32,
+    model: u32,
+    point_offset: u32,
+    point_count: u32,
+    flags: u32,
+}
+
+// A term's value and pose derivative (translation in units of D).
+struct TermOutput {
+    g_r: mat3x3<f32>,
+    g_t: vec3<f32>,
+    value: f32,
+    pairs: u32,
+    // Queries visited: the host checks it equals the query count, so a kernel cut short by a
+    // software rasterizer's loop cap is an error, not a wrong gradient.
+    visited: u32,
+    _pad0: u32,
+    _pad1: u32,
+}

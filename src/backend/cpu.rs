@@ -7,6 +7,7 @@ use super::{Backend, BackendKind};
 use crate::batch::{CertificateBatch, CorrectionBatch};
 use crate::certificate::{certify, Certificate, CertificateParams};
 use crate::corrector::{correct, Correction, CorrectorParams};
+use crate::ensemble::terms::{evaluate_term, LossTermBatch, TermValue};
 use crate::error::Result;
 use crate::model::ModelLibrary;
 
@@ -75,6 +76,13 @@ impl Backend for CpuBackend {
                     &params[m],
                 )
             })
+            .collect())
+    }
+
+    fn loss_terms(&self, library: &ModelLibrary, batch: &LossTermBatch) -> Result<Vec<TermValue>> {
+        Ok((0..batch.len())
+            .into_par_iter()
+            .map(|i| evaluate_term(library, batch, i))
             .collect())
     }
 }

@@ -7,9 +7,10 @@ use super::{Backend, BackendKind};
 use crate::batch::{CertificateBatch, CorrectionBatch};
 use crate::certificate::{Certificate, CertificateParams};
 use crate::corrector::{Correction, CorrectorParams};
+use crate::ensemble::terms::{LossTermBatch, TermValue};
 use crate::error::Result;
 use crate::gpu::models::GpuModels;
-use crate::gpu::{certificate, corrector, GpuContext};
+use crate::gpu::{certificate, corrector, loss_terms, GpuContext};
 use crate::model::ModelLibrary;
 
 /// Identifies a library by address and content (ids, diameters, samples, keypoints, mesh and
@@ -100,5 +101,10 @@ impl Backend for GpuBackend {
     ) -> Result<Vec<Certificate>> {
         let models = self.models(library)?;
         Ok(certificate::certify(&self.ctx, &models, library, params, batch, false)?.certificates)
+    }
+
+    fn loss_terms(&self, library: &ModelLibrary, batch: &LossTermBatch) -> Result<Vec<TermValue>> {
+        let models = self.models(library)?;
+        loss_terms::evaluate(&self.ctx, &models, library, batch)
     }
 }

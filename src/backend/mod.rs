@@ -10,6 +10,7 @@ pub use gpu::GpuBackend;
 use crate::batch::{CertificateBatch, CorrectionBatch};
 use crate::certificate::{Certificate, CertificateParams};
 use crate::corrector::{Correction, CorrectorParams};
+use crate::ensemble::terms::{LossTermBatch, TermValue};
 use crate::error::Result;
 use crate::model::ModelLibrary;
 
@@ -52,6 +53,10 @@ pub trait Backend: Send + Sync {
         params: &[CertificateParams],
         batch: &CertificateBatch,
     ) -> Result<Vec<Certificate>>;
+
+    /// Evaluates the self-training loss terms (values and pose derivatives) of
+    /// [`crate::ensemble::terms`].
+    fn loss_terms(&self, library: &ModelLibrary, batch: &LossTermBatch) -> Result<Vec<TermValue>>;
 }
 
 /// The backend `kind` names: the GPU from the environment, or the CPU twin.

@@ -22,8 +22,7 @@ use crate::math::kabsch::outer;
 use crate::math::{kabsch, Kabsch};
 use crate::nn::SampleIndex;
 
-/// Below this `|S'_a + S'_b|` (in units of D²) the gradient's rotation term is dropped.
-pub const SINGULAR_EPS: f32 = 1e-6;
+pub use crate::math::kabsch::SINGULAR_EPS;
 
 /// Lanes of the point-sum reduction: the corrector's workgroup size in
 /// `shaders/corrector.wgsl` (`WG`). Keep in sync.
@@ -132,24 +131,7 @@ pub fn evaluate(
     let w = 2.0 * params.kappa / n;
     g_t *= w;
     g_r *= w;
-    let z = rt * (g_r - outer(g_t, reg.b_mean));
-    let v = reg.v;
-    let vzv = v.transpose() * z * v;
-    let s = reg.s_signed.to_array();
-    let mut k = Mat3::ZERO;
-    for a in 0..3 {
-        for bb in 0..3 {
-            let denom = s[a] + s[bb];
-            let val = if denom.abs() < SINGULAR_EPS {
-                0.0
-            } else {
-                vzv.col(bb)[a] / denom
-            };
-            k.col_mut(bb)[a] = val;
-        }
-    }
-    let q = v * k * v.transpose();
-    let skew = q - q.transpose();
+    let skew = reg.vjp_skew(g_t, g_r);
     let gradient = b
         .iter()
         .zip(y)

@@ -5,6 +5,7 @@
 pub mod losses;
 pub mod pooling;
 pub mod select;
+pub mod terms;
 
 pub use losses::{ensemble_loss, loss_self, loss_sup, EnsembleLoss};
 pub use pooling::RobustPooling;

@@ -63,6 +63,16 @@ const CERTIFICATE_3D: &[(Access, &str)] = &[
     (Access::ReadWrite, "counts"),
 ];
 
+const LOSS_TERMS: &[(Access, &str)] = &[
+    MODEL_NN[0],
+    MODEL_NN[1],
+    MODEL_NN[2],
+    MODEL_NN[3],
+    (Access::Read, "instances"),
+    (Access::Read, "points"),
+    (Access::ReadWrite, "outputs"),
+];
+
 const RASTER: &[(Access, &str)] = &[
     (Access::Read, "models"),
     (Access::Read, "vertices"),
@@ -189,6 +199,7 @@ pub struct Kernels {
     pub nn_batch: Kernel,
     pub certificate_3d: Kernel,
     pub raster: Kernel,
+    pub loss_terms: Kernel,
 }
 
 impl Kernels {
@@ -198,6 +209,7 @@ impl Kernels {
             nn_batch: Kernel::new(device, "nn_batch", NN_BATCH)?,
             certificate_3d: Kernel::new(device, "certificate_3d", CERTIFICATE_3D)?,
             raster: Kernel::new(device, "raster", RASTER)?,
+            loss_terms: Kernel::new(device, "loss_terms", LOSS_TERMS)?,
         })
     }
 }

@@ -5,6 +5,7 @@ pub mod certificate;
 pub mod corrector;
 pub mod device;
 pub mod kernel;
+pub mod loss_terms;
 pub mod models;
 pub mod nn;
 pub mod readback;

@@ -23,6 +23,7 @@ pub const KERNELS: &[(&str, &str)] = &[
         include_str!("../../shaders/certificate_3d.wgsl"),
     ),
     ("raster", include_str!("../../shaders/raster.wgsl")),
+    ("loss_terms", include_str!("../../shaders/loss_terms.wgsl")),
 ];
 
 fn resolve_into(name: &str, src: &str, done: &mut Vec<String>, out: &mut String) -> Result<()> {

@@ -135,3 +135,39 @@ pub struct NnInstance {
     pub _pad: [u32; 3],
 }
 const _: () = assert!(std::mem::size_of::<NnInstance>() == 96);
+
+pub const TERM_QUERY_SAMPLES: u32 = 1;
+pub const TERM_WRT_SOURCE: u32 = 2;
+pub const TERM_TRUNCATED: u32 = 4;
+
+/// `TermInstance`: one self-training loss term.
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+#[repr(C)]
+pub struct TermInstance {
+    pub source_rotation: [[f32; 4]; 3],
+    /// t/D.
+    pub source_translation: [f32; 3],
+    pub inv_diameter: f32,
+    pub search_rotation: [[f32; 4]; 3],
+    /// t/D.
+    pub search_translation: [f32; 3],
+    pub truncation: f32,
+    pub model: u32,
+    pub point_offset: u32,
+    pub point_count: u32,
+    pub flags: u32,
+}
+const _: () = assert!(std::mem::size_of::<TermInstance>() == 144);
+
+/// `TermOutput`.
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+#[repr(C)]
+pub struct TermOutput {
+    pub g_r: [[f32; 4]; 3],
+    pub g_t: [f32; 3],
+    pub value: f32,
+    pub pairs: u32,
+    pub visited: u32,
+    pub _pad: [u32; 2],
+}
+const _: () = assert!(std::mem::size_of::<TermOutput>() == 80);

@@ -44,6 +44,53 @@ pub fn kabsch(b: &[Vec3], y: &[Vec3]) -> Kabsch {
     }
 }
 
+/// Below this `|S'_a + S'_b|` (in units of D²) the rotation is not differentiable about that
+/// axis (degenerate keypoints) and the VJP's rotation term is dropped instead of dividing by a
+/// tiny number, which keeps a step finite. Keep in sync with `SINGULAR_EPS` in the shaders.
+pub const SINGULAR_EPS: f32 = 1e-6;
+
+impl Kabsch {
+    /// `Q − Qᵀ` of the vector-Jacobian product of this registration (DESIGN §5/§12): for a
+    /// function of the pose with `g_t = ∂/∂t` and `G_R = ∂/∂R`, `Z = Rᵀ (G_R − g_t b̄ᵀ)`,
+    /// `K_ab = (Vᵀ Z V)_ab / (S'_a + S'_b)`, `Q = V K Vᵀ`.
+    pub fn vjp_skew(&self, g_t: Vec3, g_r: Mat3) -> Mat3 {
+        let z = self.rotation.transpose() * (g_r - outer(g_t, self.b_mean));
+        let v = self.v;
+        let vzv = v.transpose() * z * v;
+        let s = self.s_signed.to_array();
+        let mut k = Mat3::ZERO;
+        for a in 0..3 {
+            for bb in 0..3 {
+                let denom = s[a] + s[bb];
+                let val = if denom.abs() < SINGULAR_EPS {
+                    0.0
+                } else {
+                    vzv.col(bb)[a] / denom
+                };
+                k.col_mut(bb)[a] = val;
+            }
+        }
+        let q = v * k * v.transpose();
+        q - q.transpose()
+    }
+
+    /// `∂/∂y_k = R (Q − Qᵀ)(b_k − b̄) + g_t / N` for every keypoint: the gradient with respect
+    /// to the registered keypoints y of a function of the pose (g_t, G_R as in
+    /// [`Kabsch::vjp_skew`]). `b` are the keypoints this registration was computed from.
+    pub fn vjp(&self, b: &[Vec3], g_t: Vec3, g_r: Mat3) -> Vec<Vec3> {
+        let skew = self.vjp_skew(g_t, g_r);
+        let big_n = b.len() as f32;
+        b.iter()
+            .map(|bk| self.rotation * (skew * (*bk - self.b_mean)) + g_t / big_n)
+            .collect()
+    }
+
+    /// Whether the registration's SVD needed the reflection fix (`d = −1`).
+    pub fn is_reflected(&self) -> bool {
+        self.s_signed.z < 0.0
+    }
+}
+
 /// `a bᵀ`.
 pub fn outer(a: Vec3, b: Vec3) -> Mat3 {
     Mat3::from_cols(a * b.x, a * b.y, a * b.z)

@@ -64,4 +64,19 @@ impl SampleIndex<'_> {
             _ => nearest_one_brute(self.samples, q, pairs),
         }
     }
+
+    /// The exact nearest sample at any distance: the grid's answer when it lies within the
+    /// grid's radius (then it is exact, see [`CandidateGrid`]), else all samples. Ties go to
+    /// the lowest index either way. Keep in sync with `nearest_exact` in
+    /// `shaders/shared/nn.wgsl`.
+    #[inline]
+    pub fn nearest_one_exact(&self, q: glam::Vec3, pairs: &mut u64) -> Nearest {
+        if let Some(g) = self.grid {
+            let nn = g.nearest_one(self.samples, q, pairs);
+            if nn.distance_sq <= g.radius * g.radius {
+                return nn;
+            }
+        }
+        nearest_one_brute(self.samples, q, pairs)
+    }
 }
