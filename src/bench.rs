@@ -20,7 +20,10 @@ use crate::error::{Error, Result};
 use crate::math::{Pose, Rng};
 use crate::model::{load_mesh, load_models_dir, CadModel, CadModelOptions, ModelLibrary};
 use crate::nn::NnMethod;
+use crate::scene::simulate::SimulationParams;
 use crate::scene::{Camera, MaskRegion};
+use crate::training::simulate::{simulated_batch, SimulatedEstimator};
+use crate::training::{training_step, TrainingBatch, TrainingParams};
 
 /// Options of `certipose bench`.
 #[derive(Clone, Debug, clap::Args)]
@@ -43,6 +46,9 @@ pub struct BenchOptions {
     /// Seed of the synthetic instances.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Observations per training step (× 2 estimators), comma separated; empty for none.
+    #[arg(long, value_delimiter = ',', default_value = "20,1024")]
+    pub training_batches: Vec<usize>,
 }
 
 /// One timed configuration (DESIGN §11 field names; extra keys are welcome).
@@ -62,6 +68,9 @@ pub struct BenchRow {
     pub rotation_vs_grid_rad: Option<f64>,
     /// This row's time over the CPU row of the same kernel and batch (GPU rows), if timed.
     pub gpu_cpu_ratio: Option<f64>,
+    /// `training_step` rows: whole steps per second (a step = `batch` observations × 2
+    /// estimators: correct, certify, loss terms, gradients).
+    pub steps_per_s: Option<f64>,
 }
 
 /// Image size of the certificate setting.
@@ -257,6 +266,7 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
             rows.push(r);
         }
     }
+    rows.extend(training_rows(opts)?);
     let cpu: Vec<BenchRow> = rows
         .iter()
         .filter(|r| r.backend == "cpu")
@@ -298,6 +308,7 @@ fn row(
         nn: "grid".into(),
         rotation_vs_grid_rad: None,
         gpu_cpu_ratio: None,
+        steps_per_s: None,
     }
 }
 
@@ -326,6 +337,66 @@ fn take(
         );
     }
     Ok((c, k))
+}
+
+/// The training-step setting: `b` views of the mug (n = 1000 points, 5% outliers, so that
+/// most estimates certify and every loss term runs) with a keypoint estimator (σ = 0.05) and a
+/// pose-only estimator (σ = 0.3), straight-through rule, λ = 1, the corrector at its defaults.
+pub fn training_batch(library: &ModelLibrary, b: usize, seed: u64) -> Result<TrainingBatch> {
+    let sim = SimulationParams {
+        outlier_rate: 0.05,
+        max_points: 1000,
+        ..Default::default()
+    };
+    let estimators = [
+        SimulatedEstimator {
+            pose_only: false,
+            sigma: 0.05,
+        },
+        SimulatedEstimator {
+            pose_only: true,
+            sigma: 0.3,
+        },
+    ];
+    Ok(simulated_batch(library, b, &estimators, &sim, seed)?.0)
+}
+
+fn training_rows(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
+    let mut rows = Vec::new();
+    if opts.training_batches.is_empty() {
+        return Ok(rows);
+    }
+    let library = bench_library(&opts.models)?;
+    let corrector = [CorrectorParams::default()];
+    let certificate = [CertificateParams::default()];
+    let params = TrainingParams::default();
+    let sizes: Vec<usize> = opts
+        .training_batches
+        .iter()
+        .map(|&b| if opts.quick { b.min(64) } else { b })
+        .collect();
+    let all = training_batch(&library, sizes.iter().copied().max().unwrap_or(1), opts.seed)?;
+    for kind in &opts.backend {
+        let backend: Box<dyn Backend> = make_backend(*kind)?;
+        for &b in &sizes {
+            let batch = all.take(b);
+            let reps = if opts.quick || b > 100 { 1 } else { 5 };
+            let (ms, step) = time(reps, || {
+                training_step(&*backend, &library, &corrector, &certificate, &batch, &params)
+            })?;
+            let mut r = row(
+                &*backend,
+                *kind,
+                "training_step",
+                b,
+                ms,
+                step.pairs as f64 / b as f64,
+            );
+            r.steps_per_s = Some(1e3 / ms);
+            rows.push(r);
+        }
+    }
+    Ok(rows)
 }
 
 /// Prints the rows as a table.

@@ -133,6 +133,22 @@ impl TrainingBatch {
     pub fn points_of(&self, o: usize) -> &[Vec3] {
         self.points.row(o)
     }
+
+    /// The first `n` observations (all of them when there are fewer).
+    pub fn take(&self, n: usize) -> TrainingBatch {
+        let n = n.min(self.len());
+        let mut points = Csr::default();
+        for o in 0..n {
+            points.push(self.points_of(o));
+        }
+        TrainingBatch {
+            model: self.model[..n].to_vec(),
+            cameras: self.cameras[..n].to_vec(),
+            masks: self.masks[..n].to_vec(),
+            points,
+            estimates: self.estimates.iter().map(|e| e[..n].to_vec()).collect(),
+        }
+    }
 }
 
 /// Puts `who` in front of an [`Error::Invalid`]'s object.
