@@ -205,7 +205,7 @@ fn true_poses_of_clean_clouds_are_certified() {
 
 #[test]
 fn ensemble_losses_vanish_at_the_truth_and_grow_with_error() {
-    use certipose::ensemble::{ensemble_loss, loss_self, loss_sup};
+    use certipose::ensemble::{loss_self, loss_sup};
     use certipose::math::Pose;
     let lib = common::bundled_models();
     let model = &lib.models[3];
@@ -229,24 +229,10 @@ fn ensemble_losses_vanish_at_the_truth_and_grow_with_error() {
     assert!(at_truth < 1e-3, "{at_truth}");
     let shifted = loss_self(model, &inst.observation.points, &off, 0.1);
     assert!(shifted > 3.0 * at_truth, "{shifted} vs {at_truth}");
-    // Only certified estimates supervise: estimator 1 (uncertified) is trained by 0's pose.
-    let l = ensemble_loss(
-        model,
-        &inst.observation.points,
-        &[t, off],
-        &[true, false],
-        &[],
-        0.1,
-    );
-    assert_eq!(l.per_estimator[0], at_truth);
-    assert_eq!(l.per_estimator[1], loss_sup(model, &off, &t));
-    let none = ensemble_loss(
-        model,
-        &inst.observation.points,
-        &[t, off],
-        &[false, false],
-        &[],
-        0.1,
-    );
-    assert_eq!(none.total, 0.0);
+    // Symmetric, and far poses (beyond the grid's radius) are exact too: a shift by 0.5·D
+    // moves every sample by 0.5, so the chamfer is at most 2·0.5².
+    assert!((loss_sup(model, &t, &off) - sup).abs() <= 1e-6);
+    let far = Pose::new(t.rotation, t.translation + glam::Vec3::X * 0.5 * model.diameter);
+    let far_sup = loss_sup(model, &far, &t);
+    assert!(far_sup > 10.0 * sup && far_sup <= 2.0 * 0.25 + 1e-5, "{far_sup}");
 }

@@ -7,6 +7,6 @@ pub mod pooling;
 pub mod select;
 pub mod terms;
 
-pub use losses::{ensemble_loss, loss_self, loss_sup, EnsembleLoss};
+pub use losses::{loss_self, loss_sup};
 pub use pooling::RobustPooling;
 pub use select::select_output;

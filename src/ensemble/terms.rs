@@ -26,7 +26,7 @@ use crate::batch::Csr;
 use crate::corrector::objective::REDUCTION_LANES;
 use crate::math::kabsch::outer;
 use crate::math::Pose;
-use crate::model::ModelLibrary;
+use crate::model::{CadModel, ModelLibrary};
 
 /// Where a term's query points come from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -106,7 +106,16 @@ impl Default for Partial {
 /// Evaluates term `i` of `batch` (CPU twin of one workgroup of `shaders/loss_terms.wgsl`).
 pub fn evaluate_term(library: &ModelLibrary, batch: &LossTermBatch, i: usize) -> TermValue {
     let term = &batch.terms[i];
-    let model = &library.models[term.model as usize];
+    let points = match term.queries {
+        Queries::Points { row } => batch.points.row(row as usize),
+        Queries::Samples => &[],
+    };
+    evaluate(&library.models[term.model as usize], term, points)
+}
+
+/// Evaluates one term of `model` (`term.model` is not read); `points` are the queries of a
+/// `Queries::Points` term (camera frame, mm).
+pub fn evaluate(model: &CadModel, term: &LossTerm, points: &[Vec3]) -> TermValue {
     let inv_d = 1.0 / model.diameter;
     let index = model.sample_index();
     let (sr, st) = (term.source.rotation, term.source.translation * inv_d);
@@ -137,13 +146,12 @@ pub fn evaluate_term(library: &ModelLibrary, batch: &LossTermBatch, i: usize) ->
         lane.outer += outer(res, if wrt_source { u } else { c });
     };
     let n = match term.queries {
-        Queries::Points { row } => {
-            let pts = batch.points.row(row as usize);
-            for (i, x) in pts.iter().enumerate() {
+        Queries::Points { .. } => {
+            for (i, x) in points.iter().enumerate() {
                 let u = *x * inv_d;
                 visit(i, u, u);
             }
-            pts.len()
+            points.len()
         }
         Queries::Samples => {
             for (i, u) in index.samples.iter().enumerate() {
