@@ -1,0 +1,144 @@
+"""Type stubs of the compiled module ``certipose._certipose`` (DESIGN §13).
+
+Units: mm. Frames: observed points and estimates in the camera frame, CAD keypoints in the
+model frame; poses ``x_cam = R @ x_model + t`` with R (3, 3) row-major. Every input error
+(shape, dtype, NaN/inf, unknown obj_id, batch length, mask size, parameter key) raises
+``ValueError`` with a one-line message naming the argument; GPU failures raise ``RuntimeError``.
+Inputs may be float64 (converted to float32); the GIL is released while the engine works.
+"""
+
+import os
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+ArrayLike = npt.ArrayLike
+#: A (B, N, 3) array, or a list of B (N_i, 3) arrays when the objects' keypoint counts differ.
+Keypoints = Union[npt.ArrayLike, Sequence[npt.ArrayLike]]
+#: Either one dict for every model, or a dict keyed by integer obj_id (per-object overrides).
+Params = Optional[Mapping[Any, Any]]
+
+class Engine:
+    """The correct-and-certify engine over one BOP ``models/`` folder on one backend."""
+
+    def __init__(self, models: Union[str, os.PathLike[str]], backend: str = "auto") -> None:
+        """Loads ``obj_XXXXXX.ply|obj`` (+ ``models_info.json`` diameters and
+        ``obj_XXXXXX.keypoints.json`` keypoints) and opens ``backend``: ``"gpu"`` (RuntimeError
+        when no adapter exists), ``"cpu"`` or ``"auto"`` (the GPU when available, else the CPU)."""
+    @property
+    def obj_ids(self) -> List[int]:
+        """BOP object ids of the models, sorted."""
+    @property
+    def backend(self) -> str:
+        """``"gpu"`` or ``"cpu"``: the backend in use."""
+    @property
+    def device(self) -> str:
+        """Human-readable device name (GPU adapter or CPU model)."""
+    def diameter(self, obj_id: int) -> float:
+        """Diameter D of the object, mm."""
+    def keypoints(self, obj_id: int) -> np.ndarray:
+        """Semantic keypoints b: (N, 3) float32, model frame, mm."""
+    def correct(
+        self,
+        points: Sequence[ArrayLike],
+        keypoints: Keypoints,
+        obj_ids: ArrayLike,
+        method: str = "robust",
+        params: Params = None,
+    ) -> Dict[str, Any]:
+        """Corrects detected keypoints against the observed points (DESIGN §5).
+
+        Args:
+            points: B arrays (n_i, 3), observed points, camera frame, mm.
+            keypoints: detected keypoints ỹ, camera frame, mm: (B, N, 3) (or a list of (N_i, 3)).
+            obj_ids: (B,) integer object ids.
+            method: ``"robust"`` (TLS corrector), ``"nonrobust"`` (ρ = z²), ``"naive"``
+                (Kabsch of ỹ) or ``"icp"`` (naive + point-to-point ICP). For naive/icp the
+                returned keypoints are the model's keypoints at the pose (R b + t), objective is
+                NaN and iterations 0.
+            params: corrector parameters (robust/nonrobust only), keys of ``CorrectorParams``:
+                kappa, theta, c_bar, lr, momentum, max_iterations, tolerance, stop
+                ("absolute" | "relative"); ``robust`` is set by ``method``.
+
+        Returns:
+            ``R`` (B, 3, 3), ``t`` (B, 3) mm: T̂ = Kabsch(b → ŷ); ``keypoints`` (B, N, 3) the
+            corrected ŷ = ỹ + Δ; ``delta`` (B, N, 3) Δ mm; ``objective`` (B,) F at Δ;
+            ``iterations`` (B,) uint32. Keypoint outputs are lists when N differs.
+        """
+    def certify(
+        self,
+        R: ArrayLike,
+        t: ArrayLike,
+        points: Sequence[ArrayLike],
+        masks: Sequence[ArrayLike],
+        K: ArrayLike,
+        obj_ids: ArrayLike,
+        params: Params = None,
+    ) -> Dict[str, np.ndarray]:
+        """Certificates of observable correctness of poses (DESIGN §6).
+
+        Args:
+            R, t: (B, 3, 3) rotations (orthonormal, det +1) and (B, 3) translations, mm.
+            points: B arrays (n_i, 3), camera frame, mm.
+            masks: B (H, W) bool masks of the full image, all of one size.
+            K: (3, 3) shared or (B, 3, 3) camera matrices; the principal point must lie in the image.
+            obj_ids: (B,) object ids.
+            params: certificate thresholds: eps_3d, p_3d, tau_2d.
+
+        Returns:
+            ``frac3d`` (B,) fraction of points within ε3D·D; ``oc3d`` (B,) bool;
+            ``ratio2d`` (B,) |M ∩ M̂|/|M|; ``oc2d`` (B,) bool; ``oc`` (B,) bool = oc3d ∧ oc2d;
+            ``points`` (B,) n; ``mask_pixels`` (B,) |M|.
+        """
+    def training_step(
+        self,
+        points: Sequence[ArrayLike],
+        masks: Sequence[ArrayLike],
+        K: ArrayLike,
+        obj_ids: ArrayLike,
+        estimates: List[Dict[str, ArrayLike]],
+        rule: str = "straight_through",
+        weight: float = 1.0,
+        corrector: Params = None,
+        certificate: Params = None,
+    ) -> List[Dict[str, Any]]:
+        """One training step of ensemble self-training (DESIGN §12): correct, certify, loss,
+        gradients, for K estimators over B observations.
+
+        Args:
+            points, masks, K, obj_ids: the observations, as for :meth:`certify`.
+            estimates: per estimator, ``{"keypoints": (B, N, 3)}`` (camera frame, mm) or
+                ``{"R": (B, 3, 3), "t": (B, 3)}`` (pose-only; keypoints R b + t, R need not be
+                orthonormal).
+            rule: ``"straight_through"`` (Δ held constant) or ``"implicit"`` (Prop. 1).
+            weight: λ ≥ 0, weight of the correction term λ‖Δ‖²/(N·D²).
+            corrector, certificate: parameter dicts, as for :meth:`correct` / :meth:`certify`.
+
+        Returns:
+            Per estimator a dict: ``loss`` (B,) its share of L = ``loss_self`` + ``loss_sup`` +
+            ``loss_correction`` (D-normalised, unitless); ``oc``, ``oc3d``, ``oc2d``, ``frac3d``,
+            ``ratio2d``; corrected ``R`` (B, 3, 3), ``t`` (B, 3), ``keypoints`` (B, N, 3),
+            ``delta`` (B, N, 3), ``objective``, ``iterations``; and the gradient of the share
+            with respect to the estimator's own output: ``grad_keypoints`` (B, N, 3) (1/mm)
+            for keypoint estimators, or ``grad_R`` (B, 3, 3) (∂L/∂R_ij) and ``grad_t`` (B, 3)
+            (1/mm) for pose estimators.
+        """
+
+def robust_centroid(points: ArrayLike, diameter: float) -> np.ndarray:
+    """GNC-TLS robust centre (DESIGN §8) of (n, 3) points (mm, any frame) for an object of
+    diameter ``diameter`` mm: (3,) float32."""
+
+def load_observations(
+    dataset: str,
+    split: str = "test",
+    masks: str = "mask_visib",
+    max_points: Optional[int] = None,
+    seed: int = 0,
+    obj_ids: Optional[List[int]] = None,
+    scenes: Optional[List[int]] = None,
+    with_gt: bool = False,
+) -> Dict[str, Any]:
+    """The raw loader behind :func:`certipose.bop.load_observations` (a dict of its fields)."""

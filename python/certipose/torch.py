@@ -1,0 +1,173 @@
+"""PyTorch integration: the ensemble self-training loss of DESIGN §12 as an ``nn.Module``.
+
+Importing this module imports torch (the core package needs numpy alone)::
+
+    import certipose.torch as cpt
+    loss_fn = cpt.SelfTrainingLoss(engine, rule="straight_through", weight=1.0)
+    loss = loss_fn(points, masks, K, obj_ids, [kp_net(x), (R, t)])
+    loss.backward()          # fills the estimators' .grad with the engine's gradients
+    loss_fn.last[0]["oc"]    # certificates, corrected poses, ... of the last step
+
+**What is differentiated.** The loss is the sum over estimators of each estimator's share of
+the paper's L (eq. loss-train, K-estimator form, plus λ times the correction term), and, with
+``reduction="mean"`` (default), the mean over observations (``"sum"``: the sum). The backward
+pass hands every estimator the engine's gradient of *its own* share with respect to *its own*
+output (times ``grad_output``, divided by B for ``"mean"``): certificates are constants, the
+corrector's Δ follows the chosen ``rule`` (``straight_through``: Δ held constant;
+``implicit``: the paper's Prop. 1), and in a cross-supervision term ``L_sup(T̂_k, T̂_k')`` only
+the estimate being supervised moves — the certified one supervises and is not moved (DESIGN
+§12). With a single estimator, ``weight=0``, ``rule="straight_through"`` and a frozen corrector
+(corrector params ``{"max_iterations": 0}``) the gradient is exactly the derivative of the
+forward value.
+
+Units: keypoints and translations in mm (camera frame); gradients per mm; ``R`` row-major with
+``x_cam = R x_model + t``. Inputs may live on any device and be float32 or float64; the engine
+computes in float32 on its own device (GPU through wgpu, or the CPU) and gradients come back
+on the inputs' device and dtype.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import torch
+
+from ._certipose import Engine
+
+__all__ = ["SelfTrainingLoss"]
+
+Output = Union[torch.Tensor, Tuple[torch.Tensor, torch.Tensor]]
+
+
+def _numpy(x: Any) -> Any:
+    """Tensors (any device, with or without grad) to numpy; lists element-wise."""
+    if isinstance(x, torch.Tensor):
+        return x.detach().cpu().numpy()
+    if isinstance(x, (list, tuple)):
+        return [_numpy(v) for v in x]
+    return x
+
+
+class _TrainingStep(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, loss: "SelfTrainingLoss", observations: tuple, kinds: Tuple[str, ...], *tensors):  # type: ignore[override]
+        points, masks, K, obj_ids = observations
+        estimates: List[Dict[str, np.ndarray]] = []
+        it = iter(tensors)
+        for kind in kinds:
+            if kind == "keypoints":
+                estimates.append({"keypoints": _numpy(next(it))})
+            else:
+                estimates.append({"R": _numpy(next(it)), "t": _numpy(next(it))})
+        steps = loss.engine.training_step(
+            points,
+            masks,
+            K,
+            obj_ids,
+            estimates,
+            rule=loss.rule,
+            weight=loss.weight,
+            corrector=loss.corrector,
+            certificate=loss.certificate,
+        )
+        loss.last = steps
+        b = len(points)
+        scale = 1.0 / b if loss.reduction == "mean" else 1.0
+        total = scale * float(sum(np.sum(s["loss"], dtype=np.float64) for s in steps))
+        grads = []
+        it = iter(tensors)
+        for kind, s in zip(kinds, steps):
+            names = ("grad_keypoints",) if kind == "keypoints" else ("grad_R", "grad_t")
+            for name in names:
+                ref = next(it)
+                g = torch.as_tensor(np.asarray(s[name]), dtype=ref.dtype, device=ref.device)
+                grads.append(g * scale)
+        ctx.grads = grads
+        ref = tensors[0]
+        return torch.tensor(total, dtype=ref.dtype, device=ref.device)
+
+    @staticmethod
+    def backward(ctx, grad_output):  # type: ignore[override]
+        return (None, None, None) + tuple(g * grad_output for g in ctx.grads)
+
+
+class SelfTrainingLoss(torch.nn.Module):
+    """The ensemble self-training loss of K estimators, backed by :meth:`Engine.training_step`.
+
+    Args:
+        engine: the :class:`certipose.Engine` to run on.
+        rule: ``"straight_through"`` or ``"implicit"`` (DESIGN §12).
+        weight: λ, the weight of the correction term ``λ Σ_k ‖Δ_k‖²/(N·D²)`` (0: the paper's
+            equation alone).
+        corrector, certificate: parameter dicts for the corrector and the certificates (see
+            :meth:`Engine.training_step`).
+        reduction: ``"mean"`` over observations (default) or ``"sum"``; estimators are summed.
+
+    After each forward, :attr:`last` holds the engine's per-estimator result dicts (losses,
+    certificates ``oc``/``frac3d``/``ratio2d``, corrected ``R``, ``t``, ``keypoints``, ``delta``,
+    gradients) as numpy arrays, for logging and pseudo-labels.
+    """
+
+    def __init__(
+        self,
+        engine: Engine,
+        rule: str = "straight_through",
+        weight: float = 1.0,
+        corrector: Optional[dict] = None,
+        certificate: Optional[dict] = None,
+        reduction: str = "mean",
+    ) -> None:
+        super().__init__()
+        if rule not in ("straight_through", "implicit"):
+            raise ValueError(f'rule: unknown rule {rule!r} (expected "straight_through" or "implicit")')
+        if reduction not in ("mean", "sum"):
+            raise ValueError(f'reduction: unknown reduction {reduction!r} (expected "mean" or "sum")')
+        self.engine = engine
+        self.rule = rule
+        self.weight = float(weight)
+        self.corrector = corrector
+        self.certificate = certificate
+        self.reduction = reduction
+        self.last: Optional[List[Dict[str, Any]]] = None
+
+    def forward(
+        self,
+        points: Sequence[Any],
+        masks: Sequence[Any],
+        K: Any,
+        obj_ids: Any,
+        outputs: Sequence[Output],
+    ) -> torch.Tensor:
+        """The loss of one batch.
+
+        Args:
+            points: B observed point sets, (n_i, 3) each, camera frame, mm (arrays or tensors).
+            masks: B (H, W) bool masks.
+            K: (3, 3) or (B, 3, 3) camera matrices.
+            obj_ids: (B,) object ids.
+            outputs: per estimator, either a (B, N, 3) keypoint tensor (camera frame, mm) or a
+                tuple ``(R (B, 3, 3), t (B, 3))``. All B observations share N, so a batch mixes
+                objects only when they have the same keypoint count.
+
+        Returns:
+            A scalar tensor (on the outputs' device and dtype) whose backward pass fills the
+            outputs' gradients with the engine's.
+        """
+        if isinstance(outputs, torch.Tensor) or not isinstance(outputs, (list, tuple)):
+            raise ValueError("outputs: expected a list over estimators of (B, N, 3) tensors or (R, t) tuples")
+        if len(outputs) == 0:
+            raise ValueError("outputs: no estimators (empty list)")
+        kinds: List[str] = []
+        tensors: List[torch.Tensor] = []
+        for k, out in enumerate(outputs):
+            if isinstance(out, torch.Tensor):
+                kinds.append("keypoints")
+                tensors.append(out)
+            elif isinstance(out, (tuple, list)) and len(out) == 2 and all(isinstance(x, torch.Tensor) for x in out):
+                kinds.append("pose")
+                tensors.extend(out)
+            else:
+                raise ValueError(f"outputs[{k}]: expected a (B, N, 3) tensor or an (R, t) tuple of tensors")
+        observations = (_numpy(list(points)), _numpy(list(masks)), _numpy(K), _numpy(obj_ids))
+        return _TrainingStep.apply(self, observations, tuple(kinds), *tensors)

@@ -1,0 +1,201 @@
+//! `load_observations`: every annotated instance of a BOP split as an observation (points,
+//! full-image mask, K, obj_id), read and back-projected by the engine's BOP readers with the
+//! GIL released. The Python wrapper is `certipose.bop.load_observations`.
+
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+
+use certipose::bop::layout::list_scenes;
+use certipose::bop::observed_points;
+use certipose::math::Pose;
+use certipose::pipeline::images::{load_image, SceneFiles};
+use glam::Vec3;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList, PyTuple};
+
+use crate::convert::array;
+use crate::errors::to_py;
+
+/// One loaded observation.
+struct Loaded {
+    key: (u32, u32, usize),
+    obj_id: u32,
+    points: Vec<Vec3>,
+    mask: Vec<bool>,
+    width: u32,
+    height: u32,
+    k: [f32; 9],
+    gt: Option<Pose>,
+}
+
+/// The per-instance subsample seed of `certipose correct --max-points` (same mixing, so both
+/// pick the same points).
+fn mix(a: u64, b: u64, c: u64) -> u64 {
+    a.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ b.wrapping_mul(0xC2B2_AE3D_27D4_EB4F).rotate_left(23)
+        ^ c.rotate_left(47)
+}
+
+/// The obj_ids of the meshes `obj_XXXXXX.ply|obj` in `dir`, or `None` when there is no such
+/// folder.
+fn model_ids(dir: &Path) -> Option<HashSet<u32>> {
+    let entries = std::fs::read_dir(dir).ok()?;
+    Some(
+        entries
+            .flatten()
+            .filter_map(|e| {
+                let name = e.file_name().to_string_lossy().to_ascii_lowercase();
+                let stem = name
+                    .strip_suffix(".ply")
+                    .or_else(|| name.strip_suffix(".obj"))?;
+                stem.strip_prefix("obj_")?.parse().ok()
+            })
+            .collect(),
+    )
+}
+
+type Skipped = ((u32, u32, usize), u32, String);
+
+#[allow(clippy::type_complexity)]
+fn load(
+    dataset: &Path,
+    split: &str,
+    masks: &str,
+    max_points: Option<usize>,
+    seed: u64,
+    obj_ids: Option<HashSet<u32>>,
+    scenes: Option<Vec<u32>>,
+    with_gt: bool,
+) -> certipose::Result<(Vec<Loaded>, Vec<Skipped>)> {
+    let wanted_ids = obj_ids.or_else(|| model_ids(&dataset.join("models")));
+    let scene_ids = match scenes {
+        Some(s) => s,
+        None => list_scenes(dataset, split)?,
+    };
+    let mut out = Vec::new();
+    let mut skipped = Vec::new();
+    for scene_id in scene_ids {
+        let files = SceneFiles::load(dataset, split, scene_id, with_gt)?;
+        let im_ids: Vec<u32> = files.gt.keys().copied().collect();
+        for im_id in im_ids {
+            let wanted: HashSet<u32> = files
+                .instances(im_id)?
+                .iter()
+                .map(|g| g.obj_id)
+                .filter(|id| wanted_ids.as_ref().is_none_or(|w| w.contains(id)))
+                .collect();
+            if wanted.is_empty() {
+                continue;
+            }
+            let image = load_image(&files, im_id, masks, &wanted)?;
+            for (g, (inst, mask)) in image.instances.iter().zip(&image.masks).enumerate() {
+                let Some(mask) = mask else { continue };
+                let key = (scene_id, im_id, g);
+                if mask.count() == 0 {
+                    skipped.push((key, inst.obj_id, format!("mask {masks}/{im_id:06}_{g:06}.png is empty")));
+                    continue;
+                }
+                let points = observed_points(
+                    &image.camera,
+                    mask,
+                    &image.depth,
+                    image.depth_scale,
+                    max_points,
+                    seed ^ mix(scene_id as u64, im_id as u64, g as u64),
+                );
+                if points.is_empty() {
+                    skipped.push((key, inst.obj_id, format!("no depth under mask {masks}/{im_id:06}_{g:06}.png")));
+                    continue;
+                }
+                let (w, h) = (image.camera.width, image.camera.height);
+                let mut full = vec![false; w as usize * h as usize];
+                for (u, v) in mask.pixels() {
+                    full[(v * w + u) as usize] = true;
+                }
+                out.push(Loaded {
+                    key,
+                    obj_id: inst.obj_id,
+                    points,
+                    mask: full,
+                    width: w,
+                    height: h,
+                    k: image.camera.k(),
+                    gt: inst.pose,
+                });
+            }
+        }
+    }
+    Ok((out, skipped))
+}
+
+/// Loads every annotated instance of `dataset/split` (see `certipose.bop.load_observations`).
+#[pyfunction]
+#[pyo3(signature = (dataset, split = "test", masks = "mask_visib", max_points = None, seed = 0,
+                    obj_ids = None, scenes = None, with_gt = false))]
+pub fn load_observations<'py>(
+    py: Python<'py>,
+    dataset: PathBuf,
+    split: &str,
+    masks: &str,
+    max_points: Option<usize>,
+    seed: u64,
+    obj_ids: Option<Vec<u32>>,
+    scenes: Option<Vec<u32>>,
+    with_gt: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let ids = obj_ids.map(|v| v.into_iter().collect());
+    let (obs, skipped) = py
+        .detach(|| load(&dataset, split, masks, max_points, seed, ids, scenes, with_gt))
+        .map_err(to_py)?;
+    let b = obs.len();
+    let d = PyDict::new(py);
+    let points = obs
+        .iter()
+        .map(|o| {
+            let data = o.points.iter().flat_map(|p| p.to_array()).collect();
+            array(py, data, &[o.points.len(), 3])
+        })
+        .collect::<PyResult<Vec<_>>>()?;
+    d.set_item("points", PyList::new(py, points)?)?;
+    let mask_arrays = obs
+        .iter()
+        .map(|o| array(py, o.mask.clone(), &[o.height as usize, o.width as usize]))
+        .collect::<PyResult<Vec<_>>>()?;
+    d.set_item("masks", PyList::new(py, mask_arrays)?)?;
+    d.set_item(
+        "K",
+        array(py, obs.iter().flat_map(|o| o.k).collect(), &[b, 3, 3])?,
+    )?;
+    d.set_item(
+        "obj_ids",
+        array(py, obs.iter().map(|o| o.obj_id as i64).collect(), &[b])?,
+    )?;
+    let keys = obs
+        .iter()
+        .map(|o| PyTuple::new(py, [o.key.0 as usize, o.key.1 as usize, o.key.2]))
+        .collect::<PyResult<Vec<_>>>()?;
+    d.set_item("keys", PyList::new(py, keys)?)?;
+    let skipped_rows = skipped
+        .iter()
+        .map(|(k, obj_id, reason)| {
+            let t = PyDict::new(py);
+            t.set_item("key", (k.0, k.1, k.2))?;
+            t.set_item("obj_id", obj_id)?;
+            t.set_item("reason", reason)?;
+            Ok(t)
+        })
+        .collect::<PyResult<Vec<_>>>()?;
+    d.set_item("skipped", PyList::new(py, skipped_rows)?)?;
+    if with_gt {
+        let poses: Vec<Pose> = obs.iter().map(|o| o.gt.unwrap_or_default()).collect();
+        d.set_item(
+            "gt_R",
+            array(py, poses.iter().flat_map(|p| p.rotation_row_major()).collect(), &[b, 3, 3])?,
+        )?;
+        d.set_item(
+            "gt_t",
+            array(py, poses.iter().flat_map(|p| p.translation.to_array()).collect(), &[b, 3])?,
+        )?;
+    }
+    Ok(d)
+}

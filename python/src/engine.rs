@@ -1,0 +1,490 @@
+//! `Engine`: a model library and a backend, with `correct`, `certify` and `training_step` over
+//! numpy batches (DESIGN §13). Every call converts and checks its inputs with the GIL held,
+//! then releases the GIL while the engine works; an `Engine` may be shared between threads.
+
+use certipose::backend::{make_backend, Backend, BackendKind, CpuBackend, GpuBackend};
+use certipose::batch::{CertificateBatch, CorrectionBatch};
+use certipose::certificate::{Certificate, CertificateParams};
+use certipose::corrector::{
+    icp, keypoints_from_pose, naive_pose, CorrectorParams, IcpParams, Method,
+};
+use certipose::math::Pose;
+use certipose::model::{load_models_dir, CadModelOptions, ModelLibrary};
+use certipose::training::{
+    training_step, EstimateInput, GradientRule, TrainingBatch, TrainingParams,
+};
+use glam::Vec3;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+use std::path::PathBuf;
+
+use crate::convert::{self, array, keypoint_output};
+use crate::errors::{to_py, value_error};
+use crate::params;
+
+/// The correct-and-certify engine over one models folder (BOP `models/` layout).
+#[pyclass(frozen, module = "certipose._certipose")]
+pub struct Engine {
+    library: ModelLibrary,
+    backend: Box<dyn Backend>,
+}
+
+fn parse_method(method: &str) -> PyResult<Method> {
+    Ok(match method {
+        "robust" => Method::Robust,
+        "nonrobust" => Method::Nonrobust,
+        "naive" => Method::Naive,
+        "icp" => Method::Icp,
+        other => {
+            return Err(value_error(format!(
+                "method: unknown method {other:?} (expected \"robust\", \"nonrobust\", \"naive\" or \"icp\")"
+            )))
+        }
+    })
+}
+
+fn row_major(p: &Pose) -> [f32; 9] {
+    p.rotation_row_major()
+}
+
+/// The certificate columns of a result dict.
+fn put_certificates(d: &Bound<'_, PyDict>, certs: &[Certificate]) -> PyResult<()> {
+    let py = d.py();
+    let b = certs.len();
+    let f = |g: fn(&Certificate) -> f32| certs.iter().map(g).collect::<Vec<f32>>();
+    let o = |g: fn(&Certificate) -> bool| certs.iter().map(g).collect::<Vec<bool>>();
+    d.set_item("frac3d", array(py, f(|c| c.frac3d), &[b])?)?;
+    d.set_item("oc3d", array(py, o(|c| c.oc3d), &[b])?)?;
+    d.set_item("ratio2d", array(py, f(|c| c.ratio2d), &[b])?)?;
+    d.set_item("oc2d", array(py, o(|c| c.oc2d), &[b])?)?;
+    d.set_item("oc", array(py, o(|c| c.oc), &[b])?)?;
+    d.set_item(
+        "points",
+        array(py, certs.iter().map(|c| c.points).collect(), &[b])?,
+    )?;
+    d.set_item(
+        "mask_pixels",
+        array(py, certs.iter().map(|c| c.mask_pixels).collect(), &[b])?,
+    )?;
+    Ok(())
+}
+
+/// The pose columns (R (B,3,3) row-major, t (B,3)) of a result dict.
+fn put_poses(d: &Bound<'_, PyDict>, poses: &[Pose]) -> PyResult<()> {
+    let py = d.py();
+    let b = poses.len();
+    let r: Vec<f32> = poses.iter().flat_map(row_major).collect();
+    let t: Vec<f32> = poses.iter().flat_map(|p| p.translation.to_array()).collect();
+    d.set_item("R", array(py, r, &[b, 3, 3])?)?;
+    d.set_item("t", array(py, t, &[b, 3])?)?;
+    Ok(())
+}
+
+impl Engine {
+    fn model_indices(&self, obj_ids: &Bound<'_, PyAny>, b: usize) -> PyResult<Vec<usize>> {
+        let ids = convert::int_ids(obj_ids, "obj_ids")?;
+        convert::check_len("obj_ids", ids.len(), b)?;
+        ids.iter()
+            .enumerate()
+            .map(|(i, &id)| {
+                u32::try_from(id)
+                    .ok()
+                    .and_then(|id| self.library.index_of(id))
+                    .ok_or_else(|| {
+                        value_error(format!(
+                            "obj_ids[{i}]: unknown obj_id {id} (the models are {:?})",
+                            self.obj_ids()
+                        ))
+                    })
+            })
+            .collect()
+    }
+
+    fn model_of(&self, obj_id: i64) -> PyResult<&certipose::model::CadModel> {
+        u32::try_from(obj_id)
+            .ok()
+            .and_then(|id| self.library.get(id))
+            .ok_or_else(|| {
+                value_error(format!(
+                    "obj_id: unknown obj_id {obj_id} (the models are {:?})",
+                    self.obj_ids()
+                ))
+            })
+    }
+
+    /// Keypoint counts must match the models: checked here so the message names the index.
+    fn check_keypoints(&self, models: &[usize], sets: &[Vec<Vec3>], field: &str) -> PyResult<()> {
+        for (i, (m, k)) in models.iter().zip(sets).enumerate() {
+            let model = &self.library.models[*m];
+            if k.len() != model.keypoints.len() {
+                return Err(value_error(format!(
+                    "{field}[{i}]: has {} keypoints, obj_id {} has {}",
+                    k.len(),
+                    model.id,
+                    model.keypoints.len()
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[pymethods]
+impl Engine {
+    /// Loads the models folder `models` (obj_XXXXXX.ply/.obj, models_info.json,
+    /// obj_XXXXXX.keypoints.json) and opens `backend`: "gpu", "cpu" or "auto" (the GPU when
+    /// an adapter exists, else the CPU twin).
+    #[new]
+    #[pyo3(signature = (models, backend = "auto"))]
+    fn new(py: Python<'_>, models: PathBuf, backend: &str) -> PyResult<Self> {
+        let kind = match backend {
+            "gpu" => Some(BackendKind::Gpu),
+            "cpu" => Some(BackendKind::Cpu),
+            "auto" => None,
+            other => {
+                return Err(value_error(format!(
+                    "backend: unknown backend {other:?} (expected \"gpu\", \"cpu\" or \"auto\")"
+                )))
+            }
+        };
+        py.detach(|| {
+            let library =
+                load_models_dir(&models, &CadModelOptions::default()).map_err(to_py)?;
+            let backend: Box<dyn Backend> = match kind {
+                Some(k) => make_backend(k).map_err(to_py)?,
+                None => match GpuBackend::new() {
+                    Ok(g) => Box::new(g),
+                    Err(_) => Box::new(CpuBackend),
+                },
+            };
+            Ok(Engine { library, backend })
+        })
+    }
+
+    /// BOP object ids of the loaded models, sorted.
+    #[getter]
+    fn obj_ids(&self) -> Vec<u32> {
+        self.library.models.iter().map(|m| m.id).collect()
+    }
+
+    /// The backend in use: "gpu" or "cpu".
+    #[getter]
+    fn backend(&self) -> &'static str {
+        match self.backend.kind() {
+            BackendKind::Gpu => "gpu",
+            BackendKind::Cpu => "cpu",
+        }
+    }
+
+    /// A human-readable name of the device: the GPU adapter or the CPU model.
+    #[getter]
+    fn device(&self) -> String {
+        self.backend.name()
+    }
+
+    /// Diameter D of `obj_id`, mm.
+    fn diameter(&self, obj_id: i64) -> PyResult<f32> {
+        Ok(self.model_of(obj_id)?.diameter)
+    }
+
+    /// Semantic keypoints b of `obj_id`: (N, 3) float32, model frame, mm.
+    fn keypoints<'py>(&self, py: Python<'py>, obj_id: i64) -> PyResult<Bound<'py, PyAny>> {
+        let m = self.model_of(obj_id)?;
+        let data = m.keypoints.iter().flat_map(|v| v.to_array()).collect();
+        array(py, data, &[m.keypoints.len(), 3])
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Engine(obj_ids={:?}, backend={:?}, device={:?})",
+            self.obj_ids(),
+            self.backend(),
+            self.device()
+        )
+    }
+
+    /// Corrects detected keypoints against observed points (DESIGN §5).
+    #[pyo3(signature = (points, keypoints, obj_ids, method = "robust", params = None))]
+    fn correct<'py>(
+        &self,
+        py: Python<'py>,
+        points: &Bound<'py, PyAny>,
+        keypoints: &Bound<'py, PyAny>,
+        obj_ids: &Bound<'py, PyAny>,
+        method: &str,
+        params: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let method = parse_method(method)?;
+        let points = convert::point_sets(points, "points")?;
+        let b = points.len();
+        let keypoints = convert::keypoint_sets(keypoints, "keypoints", b)?;
+        let models = self.model_indices(obj_ids, b)?;
+        self.check_keypoints(&models, &keypoints, "keypoints")?;
+        let lib = &self.library;
+        // (corrected keypoints, pose, objective, iterations) per observation.
+        let results: Vec<(Vec<Vec3>, Pose, f32, u32)> = match method {
+            Method::Robust | Method::Nonrobust => {
+                let mut corrector: Vec<CorrectorParams> =
+                    params::resolve(params, "params", lib, |p: &CorrectorParams, w| {
+                        p.validate(w)
+                    })?;
+                for c in &mut corrector {
+                    c.robust = method == Method::Robust;
+                }
+                let mut batch = CorrectionBatch::new();
+                for (i, ((m, p), k)) in models.iter().zip(&points).zip(&keypoints).enumerate() {
+                    batch.push(lib, *m, p, k).map_err(|e| {
+                        value_error(format!("observation {i}: {}", to_py(e)))
+                    })?;
+                }
+                let out = py
+                    .detach(|| self.backend.correct(lib, &corrector, &batch))
+                    .map_err(to_py)?;
+                out.into_iter()
+                    .map(|c| (c.keypoints, c.pose, c.objective, c.iterations))
+                    .collect()
+            }
+            Method::Naive | Method::Icp => {
+                if params.is_some_and(|p| !p.is_none()) {
+                    return Err(value_error(format!(
+                        "params: not used by method {:?} (pass None)",
+                        if method == Method::Naive { "naive" } else { "icp" }
+                    )));
+                }
+                py.detach(|| {
+                    models
+                        .iter()
+                        .zip(&points)
+                        .zip(&keypoints)
+                        .map(|((m, p), k)| {
+                            let model = &lib.models[*m];
+                            let mut pose = naive_pose(model, k);
+                            if method == Method::Icp {
+                                pose = icp(model, p, pose, &IcpParams::default());
+                            }
+                            (keypoints_from_pose(model, &pose), pose, f32::NAN, 0)
+                        })
+                        .collect()
+                })
+            }
+        };
+        let d = PyDict::new(py);
+        let poses: Vec<Pose> = results.iter().map(|r| r.1).collect();
+        put_poses(&d, &poses)?;
+        let corrected: Vec<Vec<Vec3>> = results.iter().map(|r| r.0.clone()).collect();
+        let delta: Vec<Vec<Vec3>> = corrected
+            .iter()
+            .zip(&keypoints)
+            .map(|(y, yt)| y.iter().zip(yt).map(|(a, b)| *a - *b).collect())
+            .collect();
+        d.set_item("keypoints", keypoint_output(py, &corrected)?)?;
+        d.set_item("delta", keypoint_output(py, &delta)?)?;
+        d.set_item(
+            "objective",
+            array(py, results.iter().map(|r| r.2).collect(), &[b])?,
+        )?;
+        d.set_item(
+            "iterations",
+            array(py, results.iter().map(|r| r.3).collect(), &[b])?,
+        )?;
+        Ok(d)
+    }
+
+    /// Scores poses with the 3D and 2D certificates of observable correctness (DESIGN §6).
+    #[pyo3(signature = (R, t, points, masks, K, obj_ids, params = None))]
+    #[allow(non_snake_case)]
+    fn certify<'py>(
+        &self,
+        py: Python<'py>,
+        R: &Bound<'py, PyAny>,
+        t: &Bound<'py, PyAny>,
+        points: &Bound<'py, PyAny>,
+        masks: &Bound<'py, PyAny>,
+        K: &Bound<'py, PyAny>,
+        obj_ids: &Bound<'py, PyAny>,
+        params: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let points = convert::point_sets(points, "points")?;
+        let b = points.len();
+        let rs = convert::matrices(R, "R", b)?;
+        let ts = convert::vectors(t, "t", b)?;
+        let masks = convert::masks(masks, "masks", b)?;
+        let cameras = convert::cameras(K, "K", &masks)?;
+        let models = self.model_indices(obj_ids, b)?;
+        let certificate: Vec<CertificateParams> =
+            params::resolve(params, "params", &self.library, |p: &CertificateParams, w| {
+                p.validate(w)
+            })?;
+        let mut batch = CertificateBatch::new();
+        for i in 0..b {
+            let pose = Pose::from_row_major(rs[i], ts[i]);
+            pose.validate(&format!("pose {i}")).map_err(to_py)?;
+            batch.push(models[i], pose, cameras[i], masks[i].region(), &points[i]);
+        }
+        let certs = py
+            .detach(|| self.backend.certify(&self.library, &certificate, &batch))
+            .map_err(to_py)?;
+        let d = PyDict::new(py);
+        put_certificates(&d, &certs)?;
+        Ok(d)
+    }
+
+    /// One training step of ensemble self-training (DESIGN §12).
+    #[pyo3(signature = (points, masks, K, obj_ids, estimates, rule = "straight_through",
+                        weight = 1.0, corrector = None, certificate = None))]
+    #[allow(non_snake_case)]
+    fn training_step<'py>(
+        &self,
+        py: Python<'py>,
+        points: &Bound<'py, PyAny>,
+        masks: &Bound<'py, PyAny>,
+        K: &Bound<'py, PyAny>,
+        obj_ids: &Bound<'py, PyAny>,
+        estimates: &Bound<'py, PyAny>,
+        rule: &str,
+        weight: f64,
+        corrector: Option<&Bound<'py, PyAny>>,
+        certificate: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyList>> {
+        let rule = GradientRule::parse(rule).map_err(to_py)?;
+        if !(weight.is_finite() && weight >= 0.0) {
+            return Err(value_error(format!(
+                "weight: {weight} is out of range (λ ≥ 0)"
+            )));
+        }
+        let points = convert::point_sets(points, "points")?;
+        let b = points.len();
+        let masks = convert::masks(masks, "masks", b)?;
+        let cameras = convert::cameras(K, "K", &masks)?;
+        let models = self.model_indices(obj_ids, b)?;
+        let lib = &self.library;
+        let corrector: Vec<CorrectorParams> =
+            params::resolve(corrector, "corrector", lib, |p: &CorrectorParams, w| {
+                p.validate(w)
+            })?;
+        let certificate: Vec<CertificateParams> =
+            params::resolve(certificate, "certificate", lib, |p: &CertificateParams, w| {
+                p.validate(w)
+            })?;
+        let inputs = self.estimates(estimates, &models, b)?;
+        let big_k = inputs.len();
+        let mut batch = TrainingBatch::new(big_k);
+        for o in 0..b {
+            let ests = inputs.iter().map(|e| e[o].clone()).collect();
+            batch
+                .push(lib, models[o], cameras[o], masks[o].region(), &points[o], ests)
+                .map_err(to_py)?;
+        }
+        let tp = TrainingParams {
+            rule,
+            weight: weight as f32,
+        };
+        let step = py
+            .detach(|| {
+                training_step(&*self.backend, lib, &corrector, &certificate, &batch, &tp)
+            })
+            .map_err(to_py)?;
+        let out = PyList::empty(py);
+        for (k, row) in step.estimates.iter().enumerate() {
+            let d = PyDict::new(py);
+            let f = |g: fn(&certipose::training::EstimateStep) -> f32| {
+                row.iter().map(g).collect::<Vec<f32>>()
+            };
+            d.set_item("loss", array(py, f(|e| e.loss), &[b])?)?;
+            d.set_item("loss_self", array(py, f(|e| e.loss_self), &[b])?)?;
+            d.set_item("loss_sup", array(py, f(|e| e.loss_sup), &[b])?)?;
+            d.set_item("loss_correction", array(py, f(|e| e.loss_correction), &[b])?)?;
+            let certs: Vec<Certificate> = row.iter().map(|e| e.certificate).collect();
+            put_certificates(&d, &certs)?;
+            let poses: Vec<Pose> = row.iter().map(|e| e.correction.pose).collect();
+            put_poses(&d, &poses)?;
+            let corrected: Vec<Vec<Vec3>> =
+                row.iter().map(|e| e.correction.keypoints.clone()).collect();
+            d.set_item("keypoints", keypoint_output(py, &corrected)?)?;
+            let delta: Vec<Vec<Vec3>> = row.iter().map(|e| e.delta.clone()).collect();
+            d.set_item("delta", keypoint_output(py, &delta)?)?;
+            d.set_item("objective", array(py, f(|e| e.correction.objective), &[b])?)?;
+            d.set_item(
+                "iterations",
+                array(py, row.iter().map(|e| e.correction.iterations).collect(), &[b])?,
+            )?;
+            if inputs[k][0].is_pose() {
+                let mut gr = Vec::with_capacity(9 * b);
+                let mut gt = Vec::with_capacity(3 * b);
+                for e in row {
+                    let (r, t) = e.grad_pose.expect("pose estimates have a pose gradient");
+                    gr.extend(r.transpose().to_cols_array());
+                    gt.extend(t.to_array());
+                }
+                d.set_item("grad_R", array(py, gr, &[b, 3, 3])?)?;
+                d.set_item("grad_t", array(py, gt, &[b, 3])?)?;
+            } else {
+                let g: Vec<Vec<Vec3>> = row.iter().map(|e| e.grad_keypoints.clone()).collect();
+                d.set_item("grad_keypoints", keypoint_output(py, &g)?)?;
+            }
+            out.append(d)?;
+        }
+        Ok(out)
+    }
+}
+
+impl Engine {
+    /// `estimates[k][o]` from a list of dicts `{"keypoints": (B,N,3)}` or `{"R", "t"}`.
+    fn estimates(
+        &self,
+        obj: &Bound<'_, PyAny>,
+        models: &[usize],
+        b: usize,
+    ) -> PyResult<Vec<Vec<EstimateInput>>> {
+        let list = obj.cast::<PyList>().map_err(|_| {
+            value_error("estimates: expected a list of dicts, one per estimator")
+        })?;
+        if list.is_empty() {
+            return Err(value_error("estimates: no estimators (empty list)"));
+        }
+        let mut out = Vec::with_capacity(list.len());
+        for (k, item) in list.iter().enumerate() {
+            let field = format!("estimates[{k}]");
+            let d = item.cast::<PyDict>().map_err(|_| {
+                value_error(format!(
+                    "{field}: expected a dict {{\"keypoints\": (B, N, 3)}} or {{\"R\": (B, 3, 3), \"t\": (B, 3)}}"
+                ))
+            })?;
+            let mut keys: Vec<String> = d
+                .keys()
+                .iter()
+                .map(|k| k.str().map(|s| s.to_string()))
+                .collect::<PyResult<_>>()?;
+            keys.sort();
+            let est: Vec<EstimateInput> = match keys.iter().map(|s| s.as_str()).collect::<Vec<_>>()[..] {
+                ["keypoints"] => {
+                    let f = format!("{field}[\"keypoints\"]");
+                    let kp = convert::keypoint_sets(&d.as_any().get_item("keypoints")?, &f, b)?;
+                    self.check_keypoints(models, &kp, &f)?;
+                    kp.into_iter().map(EstimateInput::Keypoints).collect()
+                }
+                ["R", "t"] => {
+                    let rs = convert::matrices(&d.as_any().get_item("R")?, &format!("{field}[\"R\"]"), b)?;
+                    let ts = convert::vectors(&d.as_any().get_item("t")?, &format!("{field}[\"t\"]"), b)?;
+                    rs.iter()
+                        .zip(&ts)
+                        .map(|(r, t)| EstimateInput::Pose(Pose::from_row_major(*r, *t)))
+                        .collect()
+                }
+                _ => {
+                    return Err(value_error(format!(
+                        "{field}: has keys {keys:?}; expected exactly [\"keypoints\"] or [\"R\", \"t\"]"
+                    )))
+                }
+            };
+            out.push(est);
+        }
+        Ok(out)
+    }
+}
+
+/// The engine is shared between Python threads: it must stay `Send + Sync`.
+const _: fn() = || {
+    fn check<T: Send + Sync>() {}
+    check::<Engine>();
+};

@@ -1,0 +1,205 @@
+"""The API round trip on a dataset written by `certipose synth`: models, BOP loading,
+correct, certify, training_step, robust_centroid, threads."""
+
+import threading
+
+import numpy as np
+import pytest
+
+import certipose as cp
+from conftest import posed_keypoints
+
+
+def noisy_keypoints(engine, obs, gt, sigma, seed=0):
+    """Ground-truth keypoints plus Gaussian noise of σ·D per coordinate, per observation."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i, obj in enumerate(obs.obj_ids):
+        y = posed_keypoints(engine, int(obj), gt[0][i], gt[1][i])
+        out.append((y + rng.normal(scale=sigma * engine.diameter(int(obj)), size=y.shape)).astype(np.float32))
+    return out
+
+
+def keypoint_error(engine, obj_ids, R, t, gt_R, gt_t):
+    """Mean distance (in D) between the model keypoints at the estimate and at the truth."""
+    errs = []
+    for i, obj in enumerate(obj_ids):
+        a = posed_keypoints(engine, int(obj), R[i], t[i])
+        b = posed_keypoints(engine, int(obj), gt_R[i], gt_t[i])
+        errs.append(np.linalg.norm(a - b, axis=1).mean() / engine.diameter(int(obj)))
+    return np.asarray(errs)
+
+
+def test_engine_models(engine):
+    assert engine.obj_ids == [1, 2, 3, 4]
+    assert engine.backend == "cpu"
+    assert isinstance(engine.device, str) and engine.device
+    for obj in engine.obj_ids:
+        kp = engine.keypoints(obj)
+        assert kp.dtype == np.float32 and kp.ndim == 2 and kp.shape[1] == 3 and len(kp) >= 4
+        assert 10.0 < engine.diameter(obj) < 1000.0
+        # Keypoints lie on or near the model (model frame, mm): within one diameter of 0.
+        assert np.linalg.norm(kp, axis=1).max() < engine.diameter(obj)
+    assert "Engine(" in repr(engine)
+
+
+def test_load_observations(dataset, obs, gt):
+    assert len(obs) >= 10
+    assert len(obs.masks) == len(obs.points) == len(obs.keys) == len(obs) == len(obs.obj_ids)
+    assert obs.K.shape == (len(obs), 3, 3) and obs.K.dtype == np.float32
+    assert obs.obj_ids.dtype == np.int64
+    for p, m, (R, t) in zip(obs.points, obs.masks, zip(*gt)):
+        assert p.dtype == np.float32 and p.ndim == 2 and p.shape[1] == 3 and len(p) > 0
+        assert m.dtype == np.bool_ and m.shape == (240, 320)
+        assert len(p) <= m.sum()
+        # Observed points sit around the object's true translation (camera frame, mm).
+        assert np.linalg.norm(np.median(p, axis=0) - t) < 200.0
+    assert all(isinstance(s["reason"], str) for s in obs.skipped)
+    # Every annotated instance is either an observation or skipped.
+    total = 0
+    for scene in sorted((dataset / "test").iterdir()):
+        import json
+
+        total += sum(len(v) for v in json.loads((scene / "scene_gt.json").read_text()).values())
+    assert len(obs) + len(obs.skipped) == total
+    sub = cp.bop.load_observations(dataset, obj_ids=[int(obs.obj_ids[0])], max_points=50, with_gt=True)
+    assert set(sub.obj_ids.tolist()) == {int(obs.obj_ids[0])}
+    assert all(len(p) <= 50 for p in sub.points)
+    assert sub.gt_R.shape == (len(sub), 3, 3)
+    j = obs.keys.index(sub.keys[0])
+    np.testing.assert_allclose(sub.gt_R[0], gt[0][j], atol=1e-6)
+    assert len(obs.subset([0, 2])) == 2
+
+
+def test_missing_dataset_is_a_value_error(tmp_path):
+    with pytest.raises(ValueError, match="nowhere"):
+        cp.bop.load_observations(tmp_path / "nowhere")
+
+
+def test_correct_shapes_and_accuracy(engine, obs, gt):
+    kp = noisy_keypoints(engine, obs, gt, sigma=0.3)
+    out = engine.correct(obs.points, kp, obs.obj_ids)
+    b = len(obs)
+    assert out["R"].shape == (b, 3, 3) and out["t"].shape == (b, 3)
+    assert out["objective"].shape == (b,) and out["iterations"].shape == (b,)
+    # Different objects have different keypoint counts: keypoint outputs come back as lists.
+    assert isinstance(out["keypoints"], list) and len(out["keypoints"]) == b
+    for y, yt, d in zip(out["keypoints"], kp, out["delta"]):
+        assert y.shape == yt.shape == d.shape
+        np.testing.assert_allclose(y, yt + d, atol=1e-3)
+    # Rotations are rotations.
+    for R in out["R"]:
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-4)
+        assert np.linalg.det(R) > 0
+    naive = engine.correct(obs.points, kp, obs.obj_ids, method="naive")
+    assert np.isnan(naive["objective"]).all() and (naive["iterations"] == 0).all()
+    e_raw = keypoint_error(engine, obs.obj_ids, naive["R"], naive["t"], *gt)
+    e_rob = keypoint_error(engine, obs.obj_ids, out["R"], out["t"], *gt)
+    assert np.median(e_rob) < np.median(e_raw), (e_rob, e_raw)
+    icp = engine.correct(obs.points, kp, obs.obj_ids, method="icp")
+    assert np.median(keypoint_error(engine, obs.obj_ids, icp["R"], icp["t"], *gt)) < np.median(e_raw)
+    nonrobust = engine.correct(obs.points[:2], kp[:2], obs.obj_ids[:2], method="nonrobust",
+                               params={"max_iterations": 5})
+    assert (nonrobust["iterations"] <= 5).all()
+
+
+def test_correct_one_object_stacks_and_accepts_float64(engine, obs, gt, by_object):
+    obj, idx = by_object
+    sub = obs.subset(idx)
+    kp = np.stack([k.astype(np.float64) for k in noisy_keypoints(engine, sub, (gt[0][idx], gt[1][idx]), 0.1)])
+    pts64 = [p.astype(np.float64) for p in sub.points]
+    a = engine.correct(pts64, kp, sub.obj_ids.astype(np.int32))
+    b = engine.correct(sub.points, kp.astype(np.float32), sub.obj_ids)
+    assert a["keypoints"].shape == kp.shape and a["delta"].shape == kp.shape
+    np.testing.assert_array_equal(a["R"], b["R"])
+    # Per-object params dict: only that object's corrector changes.
+    c = engine.correct(sub.points, kp, sub.obj_ids, params={obj: {"max_iterations": 1}})
+    assert (c["iterations"] <= 1).all()
+
+
+def test_certify_ground_truth_and_wrong_poses(engine, obs, gt):
+    cert = engine.certify(gt[0], gt[1], obs.points, obs.masks, obs.K, obs.obj_ids)
+    b = len(obs)
+    for key in ("frac3d", "oc3d", "ratio2d", "oc2d", "oc"):
+        assert cert[key].shape == (b,)
+    assert cert["oc"].dtype == np.bool_
+    np.testing.assert_array_equal(cert["oc"], cert["oc3d"] & cert["oc2d"])
+    # Noise-free depth under mask_visib: the true poses are certified almost everywhere.
+    assert cert["oc"].mean() >= 0.8, cert
+    shifted = gt[1] + np.array([0.0, 0.0, 300.0])
+    bad = engine.certify(gt[0], shifted, obs.points, obs.masks, obs.K[0], obs.obj_ids)
+    assert not bad["oc"].any()
+    assert (bad["frac3d"] < cert["frac3d"]).all()
+    strict = engine.certify(gt[0], gt[1], obs.points, obs.masks, obs.K, obs.obj_ids,
+                            params={"eps_3d": 1e-4})
+    assert not strict["oc3d"].any()
+
+
+def test_training_step(engine, obs, gt, by_object):
+    obj, idx = by_object
+    sub = obs.subset(idx)
+    R, t = gt[0][idx], gt[1][idx]
+    kp = np.stack(noisy_keypoints(engine, sub, (R, t), 0.05, seed=3))
+    steps = engine.training_step(sub.points, sub.masks, sub.K, sub.obj_ids,
+                                 [{"keypoints": kp}, {"R": R, "t": t}])
+    assert len(steps) == 2
+    b, n = kp.shape[:2]
+    for s in steps:
+        for key in ("loss", "loss_self", "loss_sup", "loss_correction", "oc", "objective", "iterations"):
+            assert s[key].shape == (b,), key
+        assert s["R"].shape == (b, 3, 3) and s["t"].shape == (b, 3)
+        assert s["keypoints"].shape == (b, n, 3) and s["delta"].shape == (b, n, 3)
+        np.testing.assert_allclose(s["loss"], s["loss_self"] + s["loss_sup"] + s["loss_correction"], rtol=1e-5, atol=1e-7)
+        assert (s["loss"] >= 0).all()
+    assert steps[0]["grad_keypoints"].shape == (b, n, 3) and "grad_R" not in steps[0]
+    assert steps[1]["grad_R"].shape == (b, 3, 3) and steps[1]["grad_t"].shape == (b, 3)
+    assert "grad_keypoints" not in steps[1]
+    # Near-true estimates of clean data are certified.
+    assert steps[1]["oc"].mean() >= 0.5
+    # Pose gradient = chain rule of the keypoint gradient through ỹ = R b + t.
+    imp = engine.training_step(sub.points, sub.masks, sub.K, sub.obj_ids, [{"keypoints": kp}],
+                               rule="implicit", weight=2.0)[0]
+    d = engine.diameter(obj)
+    np.testing.assert_allclose(imp["grad_keypoints"], -2.0 * 2.0 * imp["delta"] / (n * d * d), rtol=1e-4, atol=1e-9)
+
+
+def test_pose_gradient_is_the_keypoint_chain_rule(engine, obs, gt, by_object):
+    obj, idx = by_object
+    sub = obs.subset(idx[:3])
+    R, t = gt[0][idx[:3]], gt[1][idx[:3]]
+    b_model = engine.keypoints(obj).astype(np.float64)
+    kp = np.einsum("bij,nj->bni", R, b_model) + t[:, None, :]
+    ests = [{"keypoints": kp}, {"R": R, "t": t}]
+    sk, sp = engine.training_step(sub.points, sub.masks, sub.K, sub.obj_ids, ests, weight=0.5)
+    g = sk["grad_keypoints"].astype(np.float64)
+    np.testing.assert_allclose(sp["grad_t"], g.sum(axis=1), rtol=1e-3, atol=1e-7)
+    np.testing.assert_allclose(sp["grad_R"], np.einsum("bni,nj->bij", g, b_model), rtol=1e-3, atol=1e-6)
+
+
+def test_robust_centroid(engine):
+    rng = np.random.default_rng(1)
+    inliers = rng.normal(scale=10.0, size=(200, 3)) + np.array([5.0, -3.0, 600.0])
+    outliers = rng.uniform(-500, 500, size=(40, 3)) + np.array([0.0, 0.0, 600.0])
+    pts = np.concatenate([inliers, outliers])
+    c = cp.robust_centroid(pts, 100.0)
+    assert c.shape == (3,) and c.dtype == np.float32
+    assert np.linalg.norm(c - inliers.mean(axis=0)) < 5.0
+    assert np.linalg.norm(pts.mean(axis=0) - inliers.mean(axis=0)) > np.linalg.norm(c - inliers.mean(axis=0))
+
+
+def test_threads_share_one_engine(engine, obs, gt):
+    kp = noisy_keypoints(engine, obs, gt, sigma=0.2)
+    expected = engine.correct(obs.points, kp, obs.obj_ids)
+    results = [None] * 4
+
+    def work(i):
+        results[i] = engine.correct(obs.points, kp, obs.obj_ids)
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(4)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    for r in results:
+        np.testing.assert_array_equal(r["R"], expected["R"])
+        np.testing.assert_array_equal(r["t"], expected["t"])
