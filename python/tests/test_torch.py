@@ -1,0 +1,110 @@
+"""certipose.torch: the self-training loss as an autograd Function (skipped without torch)."""
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch", reason="PyTorch is not installed (pip install torch)")
+import certipose.torch as cpt  # noqa: E402
+
+FROZEN = {"max_iterations": 0}  # Δ = 0: the corrector does not move the estimate
+LOOSE = {"eps_3d": 0.2, "p_3d": 0.5, "tau_2d": 0.3}  # certify estimates a few % of D off
+
+
+@pytest.fixture(scope="module")
+def batch(obs, gt, by_object, engine):
+    """Three observations of one object with near-true keypoints (certified, so L_self trains)."""
+    obj, idx = by_object
+    idx = idx[:3]
+    b = engine.keypoints(obj).astype(np.float64)
+    R, t = gt[0][idx], gt[1][idx]
+    rng = np.random.default_rng(5)
+    kp = np.einsum("bij,nj->bni", R, b) + t[:, None, :]
+    kp = kp + rng.normal(scale=0.01 * engine.diameter(obj), size=kp.shape)
+    return dict(points=[obs.points[i] for i in idx], masks=[obs.masks[i] for i in idx],
+                K=obs.K[idx], obj_ids=obs.obj_ids[idx], kp=kp, R=R, t=t)
+
+
+def test_backward_fills_grad_and_last(engine, batch):
+    loss_fn = cpt.SelfTrainingLoss(engine)
+    kp = torch.tensor(batch["kp"], dtype=torch.float32, requires_grad=True)
+    R = torch.tensor(batch["R"], dtype=torch.float64, requires_grad=True)
+    t = torch.tensor(batch["t"], dtype=torch.float64, requires_grad=True)
+    loss = loss_fn(batch["points"], batch["masks"], batch["K"], batch["obj_ids"], [kp, (R, t)])
+    assert loss.ndim == 0 and loss.dtype == torch.float32
+    loss.backward()
+    assert kp.grad is not None and kp.grad.shape == kp.shape and kp.grad.dtype == torch.float32
+    assert R.grad is not None and R.grad.shape == R.shape and R.grad.dtype == torch.float64
+    assert t.grad is not None and t.grad.shape == t.shape
+    assert torch.isfinite(kp.grad).all() and kp.grad.abs().sum() > 0
+    last = loss_fn.last
+    assert len(last) == 2 and last[0]["oc"].shape == (3,) and last[1]["R"].shape == (3, 3, 3)
+    total = sum(float(s["loss"].sum()) for s in last) / 3
+    assert abs(loss.item() - total) <= 1e-5 * max(1.0, total)
+    # The backward pass hands torch exactly the engine's gradients (mean over B → 1/B).
+    np.testing.assert_allclose(kp.grad.numpy(), last[0]["grad_keypoints"] / 3, rtol=1e-6)
+    np.testing.assert_allclose(R.grad.numpy(), last[1]["grad_R"] / 3, rtol=1e-6)
+
+
+def test_gradient_matches_central_differences(engine, batch):
+    """One estimator, λ = 0, straight-through, frozen corrector: the gradient is exactly the
+    derivative of the forward value. The estimates are shifted by 0.05·D (loose certificate
+    thresholds keep them certified) so that the gradient stands well above the engine's f32
+    round-off (~1e-6 /mm). Central differences with h = 0.05 mm; tolerance: 5% of the
+    gradient's norm per observation, plus 1e-6 /mm."""
+    loss_fn = cpt.SelfTrainingLoss(engine, rule="straight_through", weight=0.0, corrector=FROZEN,
+                                   certificate=LOOSE, reduction="sum")
+    obs = (batch["points"], batch["masks"], batch["K"], batch["obj_ids"])
+    d = engine.diameter(int(batch["obj_ids"][0]))
+    base = batch["kp"] + np.array([0.05 * d, -0.02 * d, 0.03 * d])
+    kp0 = torch.tensor(base, dtype=torch.float64, requires_grad=True)
+    loss = loss_fn(*obs, [kp0])
+    assert loss_fn.last[0]["oc"].all(), "the near-true estimates must be certified"
+    assert (loss_fn.last[0]["iterations"] == 0).all()
+    loss.backward()
+    grad = kp0.grad.numpy()
+    h = 0.05
+    fd = np.zeros_like(grad)
+    with torch.no_grad():
+        for idx in np.ndindex(*grad.shape):
+            plus, minus = base.copy(), base.copy()
+            plus[idx] += h
+            minus[idx] -= h
+            fp = float(loss_fn(*obs, [torch.tensor(plus)]))
+            fm = float(loss_fn(*obs, [torch.tensor(minus)]))
+            fd[idx] = (fp - fm) / (2 * h)
+    for o in range(grad.shape[0]):
+        err = np.linalg.norm(fd[o] - grad[o])
+        assert np.linalg.norm(grad[o]) > 2e-5
+        assert err <= 0.05 * np.linalg.norm(grad[o]) + 1e-6, (o, err, np.linalg.norm(grad[o]))
+
+
+def test_sgd_step_on_a_learnable_offset_lowers_the_loss(engine, batch):
+    """A tiny estimator: fixed noisy keypoints plus a learnable (N, 3) offset (mm)."""
+    rng = np.random.default_rng(11)
+    bias = rng.normal(scale=8.0, size=(1, batch["kp"].shape[1], 3))
+    detected = torch.tensor(batch["kp"] + bias, dtype=torch.float32)
+    offset = torch.nn.Parameter(torch.zeros(detected.shape[1:]))
+    opt = torch.optim.SGD([offset], lr=2.0e4)
+    loss_fn = cpt.SelfTrainingLoss(engine, rule="straight_through", weight=1.0)
+    obs = (batch["points"], batch["masks"], batch["K"], batch["obj_ids"])
+    loss0 = loss_fn(*obs, [detected + offset])
+    opt.zero_grad()
+    loss0.backward()
+    assert offset.grad is not None and offset.grad.abs().sum() > 0
+    opt.step()
+    with torch.no_grad():
+        loss1 = loss_fn(*obs, [detected + offset])
+    assert loss1.item() < loss0.item(), (loss0.item(), loss1.item())
+
+
+def test_bad_outputs_are_value_errors(engine, batch):
+    loss_fn = cpt.SelfTrainingLoss(engine)
+    obs = (batch["points"], batch["masks"], batch["K"], batch["obj_ids"])
+    with pytest.raises(ValueError, match="^outputs: no estimators"):
+        loss_fn(*obs, [])
+    with pytest.raises(ValueError, match=r"^outputs\[0\]: expected"):
+        loss_fn(*obs, [np.zeros((3, 4, 3))])
+    with pytest.raises(ValueError, match="^rule: unknown rule"):
+        cpt.SelfTrainingLoss(engine, rule="exact")
+    with pytest.raises(ValueError, match=r"estimates\[0\]\[\"keypoints\"\]"):
+        loss_fn(*obs, [torch.zeros(3, 2, 3, requires_grad=True)])
