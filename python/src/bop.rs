@@ -92,7 +92,11 @@ fn load(
                 let Some(mask) = mask else { continue };
                 let key = (scene_id, im_id, g);
                 if mask.count() == 0 {
-                    skipped.push((key, inst.obj_id, format!("mask {masks}/{im_id:06}_{g:06}.png is empty")));
+                    skipped.push((
+                        key,
+                        inst.obj_id,
+                        format!("mask {masks}/{im_id:06}_{g:06}.png is empty"),
+                    ));
                     continue;
                 }
                 let points = observed_points(
@@ -104,7 +108,11 @@ fn load(
                     seed ^ mix(scene_id as u64, im_id as u64, g as u64),
                 );
                 if points.is_empty() {
-                    skipped.push((key, inst.obj_id, format!("no depth under mask {masks}/{im_id:06}_{g:06}.png")));
+                    skipped.push((
+                        key,
+                        inst.obj_id,
+                        format!("no depth under mask {masks}/{im_id:06}_{g:06}.png"),
+                    ));
                     continue;
                 }
                 let (w, h) = (image.camera.width, image.camera.height);
@@ -145,7 +153,11 @@ pub fn load_observations<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let ids = obj_ids.map(|v| v.into_iter().collect());
     let (obs, skipped) = py
-        .detach(|| load(&dataset, split, masks, max_points, seed, ids, scenes, with_gt))
+        .detach(|| {
+            load(
+                &dataset, split, masks, max_points, seed, ids, scenes, with_gt,
+            )
+        })
         .map_err(to_py)?;
     let b = obs.len();
     let d = PyDict::new(py);
@@ -190,11 +202,22 @@ pub fn load_observations<'py>(
         let poses: Vec<Pose> = obs.iter().map(|o| o.gt.unwrap_or_default()).collect();
         d.set_item(
             "gt_R",
-            array(py, poses.iter().flat_map(|p| p.rotation_row_major()).collect(), &[b, 3, 3])?,
+            array(
+                py,
+                poses.iter().flat_map(|p| p.rotation_row_major()).collect(),
+                &[b, 3, 3],
+            )?,
         )?;
         d.set_item(
             "gt_t",
-            array(py, poses.iter().flat_map(|p| p.translation.to_array()).collect(), &[b, 3])?,
+            array(
+                py,
+                poses
+                    .iter()
+                    .flat_map(|p| p.translation.to_array())
+                    .collect(),
+                &[b, 3],
+            )?,
         )?;
     }
     Ok(d)

@@ -92,7 +92,11 @@ pub fn point_set(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<Vec<Vec3>> {
 }
 
 /// The items of a list-like argument (not a string, not None).
-fn items<'py>(obj: &Bound<'py, PyAny>, field: &str, what: &str) -> PyResult<Vec<Bound<'py, PyAny>>> {
+fn items<'py>(
+    obj: &Bound<'py, PyAny>,
+    field: &str,
+    what: &str,
+) -> PyResult<Vec<Bound<'py, PyAny>>> {
     if obj.is_none() || obj.is_instance_of::<PyString>() {
         return Err(value_error(format!(
             "{field}: expected {what}, got {}",
@@ -110,7 +114,9 @@ fn items<'py>(obj: &Bound<'py, PyAny>, field: &str, what: &str) -> PyResult<Vec<
 pub fn point_sets(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<Vec<Vec<Vec3>>> {
     let list = items(obj, field, "a list of (n_i, 3) arrays, one per observation")?;
     if list.is_empty() {
-        return Err(value_error(format!("{field}: no observations (empty list)")));
+        return Err(value_error(format!(
+            "{field}: no observations (empty list)"
+        )));
     }
     list.iter()
         .enumerate()
@@ -187,17 +193,18 @@ pub fn vectors(obj: &Bound<'_, PyAny>, field: &str, b: usize) -> PyResult<Vec<[f
         )));
     }
     check_len(field, shape[0], b)?;
-    Ok(data
-        .chunks_exact(3)
-        .map(|c| [c[0], c[1], c[2]])
-        .collect())
+    Ok(data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
 }
 
 /// Integer ids from a (B,) array or list of integers.
 pub fn int_ids(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<Vec<i64>> {
     let py = obj.py();
     let np = py.import("numpy")?;
-    let bad = |detail: String| value_error(format!("{field}: expected a (B,) array of integers, {detail}"));
+    let bad = |detail: String| {
+        value_error(format!(
+            "{field}: expected a (B,) array of integers, {detail}"
+        ))
+    };
     if obj.is_none() || obj.is_instance_of::<PyString>() {
         return Err(bad(format!("got {}", type_name(obj))));
     }
@@ -235,7 +242,11 @@ impl FullMask {
 
 /// B masks, each (H, W) (bool, or numbers: non-zero = set), all of one size.
 pub fn masks(obj: &Bound<'_, PyAny>, field: &str, b: usize) -> PyResult<Vec<FullMask>> {
-    let list = items(obj, field, "a list of (H, W) bool arrays, one per observation")?;
+    let list = items(
+        obj,
+        field,
+        "a list of (H, W) bool arrays, one per observation",
+    )?;
     check_len(field, list.len(), b)?;
     let mut out: Vec<FullMask> = Vec::with_capacity(list.len());
     for (i, m) in list.iter().enumerate() {

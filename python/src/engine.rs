@@ -74,7 +74,10 @@ fn put_poses(d: &Bound<'_, PyDict>, poses: &[Pose]) -> PyResult<()> {
     let py = d.py();
     let b = poses.len();
     let r: Vec<f32> = poses.iter().flat_map(row_major).collect();
-    let t: Vec<f32> = poses.iter().flat_map(|p| p.translation.to_array()).collect();
+    let t: Vec<f32> = poses
+        .iter()
+        .flat_map(|p| p.translation.to_array())
+        .collect();
     d.set_item("R", array(py, r, &[b, 3, 3])?)?;
     d.set_item("t", array(py, t, &[b, 3])?)?;
     Ok(())
@@ -148,8 +151,7 @@ impl Engine {
             }
         };
         py.detach(|| {
-            let library =
-                load_models_dir(&models, &CadModelOptions::default()).map_err(to_py)?;
+            let library = load_models_dir(&models, &CadModelOptions::default()).map_err(to_py)?;
             let backend: Box<dyn Backend> = match kind {
                 Some(k) => make_backend(k).map_err(to_py)?,
                 None => match GpuBackend::new() {
@@ -233,9 +235,9 @@ impl Engine {
                 }
                 let mut batch = CorrectionBatch::new();
                 for (i, ((m, p), k)) in models.iter().zip(&points).zip(&keypoints).enumerate() {
-                    batch.push(lib, *m, p, k).map_err(|e| {
-                        value_error(format!("observation {i}: {}", to_py(e)))
-                    })?;
+                    batch
+                        .push(lib, *m, p, k)
+                        .map_err(|e| value_error(format!("observation {i}: {}", to_py(e))))?;
                 }
                 let out = py
                     .detach(|| self.backend.correct(lib, &corrector, &batch))
@@ -248,7 +250,11 @@ impl Engine {
                 if params.is_some_and(|p| !p.is_none()) {
                     return Err(value_error(format!(
                         "params: not used by method {:?} (pass None)",
-                        if method == Method::Naive { "naive" } else { "icp" }
+                        if method == Method::Naive {
+                            "naive"
+                        } else {
+                            "icp"
+                        }
                     )));
                 }
                 py.detach(|| {
@@ -311,10 +317,12 @@ impl Engine {
         let masks = convert::masks(masks, "masks", b)?;
         let cameras = convert::cameras(K, "K", &masks)?;
         let models = self.model_indices(obj_ids, b)?;
-        let certificate: Vec<CertificateParams> =
-            params::resolve(params, "params", &self.library, |p: &CertificateParams, w| {
-                p.validate(w)
-            })?;
+        let certificate: Vec<CertificateParams> = params::resolve(
+            params,
+            "params",
+            &self.library,
+            |p: &CertificateParams, w| p.validate(w),
+        )?;
         let mut batch = CertificateBatch::new();
         for i in 0..b {
             let pose = Pose::from_row_major(rs[i], ts[i]);
@@ -362,17 +370,26 @@ impl Engine {
             params::resolve(corrector, "corrector", lib, |p: &CorrectorParams, w| {
                 p.validate(w)
             })?;
-        let certificate: Vec<CertificateParams> =
-            params::resolve(certificate, "certificate", lib, |p: &CertificateParams, w| {
-                p.validate(w)
-            })?;
+        let certificate: Vec<CertificateParams> = params::resolve(
+            certificate,
+            "certificate",
+            lib,
+            |p: &CertificateParams, w| p.validate(w),
+        )?;
         let inputs = self.estimates(estimates, &models, b)?;
         let big_k = inputs.len();
         let mut batch = TrainingBatch::new(big_k);
         for o in 0..b {
             let ests = inputs.iter().map(|e| e[o].clone()).collect();
             batch
-                .push(lib, models[o], cameras[o], masks[o].region(), &points[o], ests)
+                .push(
+                    lib,
+                    models[o],
+                    cameras[o],
+                    masks[o].region(),
+                    &points[o],
+                    ests,
+                )
                 .map_err(to_py)?;
         }
         let tp = TrainingParams {
@@ -380,9 +397,7 @@ impl Engine {
             weight: weight as f32,
         };
         let step = py
-            .detach(|| {
-                training_step(&*self.backend, lib, &corrector, &certificate, &batch, &tp)
-            })
+            .detach(|| training_step(&*self.backend, lib, &corrector, &certificate, &batch, &tp))
             .map_err(to_py)?;
         let out = PyList::empty(py);
         for (k, row) in step.estimates.iter().enumerate() {
@@ -393,7 +408,10 @@ impl Engine {
             d.set_item("loss", array(py, f(|e| e.loss), &[b])?)?;
             d.set_item("loss_self", array(py, f(|e| e.loss_self), &[b])?)?;
             d.set_item("loss_sup", array(py, f(|e| e.loss_sup), &[b])?)?;
-            d.set_item("loss_correction", array(py, f(|e| e.loss_correction), &[b])?)?;
+            d.set_item(
+                "loss_correction",
+                array(py, f(|e| e.loss_correction), &[b])?,
+            )?;
             let certs: Vec<Certificate> = row.iter().map(|e| e.certificate).collect();
             put_certificates(&d, &certs)?;
             let poses: Vec<Pose> = row.iter().map(|e| e.correction.pose).collect();
@@ -406,7 +424,11 @@ impl Engine {
             d.set_item("objective", array(py, f(|e| e.correction.objective), &[b])?)?;
             d.set_item(
                 "iterations",
-                array(py, row.iter().map(|e| e.correction.iterations).collect(), &[b])?,
+                array(
+                    py,
+                    row.iter().map(|e| e.correction.iterations).collect(),
+                    &[b],
+                )?,
             )?;
             if inputs[k][0].is_pose() {
                 let mut gr = Vec::with_capacity(9 * b);
@@ -436,9 +458,9 @@ impl Engine {
         models: &[usize],
         b: usize,
     ) -> PyResult<Vec<Vec<EstimateInput>>> {
-        let list = obj.cast::<PyList>().map_err(|_| {
-            value_error("estimates: expected a list of dicts, one per estimator")
-        })?;
+        let list = obj
+            .cast::<PyList>()
+            .map_err(|_| value_error("estimates: expected a list of dicts, one per estimator"))?;
         if list.is_empty() {
             return Err(value_error("estimates: no estimators (empty list)"));
         }

@@ -48,8 +48,7 @@ fn overlay<T: Serialize + DeserializeOwned>(
         }
         obj.insert(k.clone(), v.clone());
     }
-    serde_json::from_value(Value::Object(obj))
-        .map_err(|e| value_error(format!("{field}: {e}")))
+    serde_json::from_value(Value::Object(obj)).map_err(|e| value_error(format!("{field}: {e}")))
 }
 
 /// Parameters per model of `library` (same indices) from `obj` (None: the defaults).
