@@ -30,7 +30,7 @@ echo "tests/run.sh: pip install ./python"
 "$PYTHON" -m pip install --quiet --no-build-isolation --force-reinstall --no-deps ./python
 
 # (d) pytest; exit 5 (no tests collected) is a failure too.
-export CERTIPOSE_BIN="$PWD/target/release/certipose"
+export CERTIPOSE_BIN="${CARGO_TARGET_DIR:-$PWD/target}/release/certipose"
 echo "tests/run.sh: pytest python/tests"
 status=0
 (cd python && "$PYTHON" -m pytest tests -q -rs) || status=$?
