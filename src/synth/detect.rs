@@ -1,9 +1,57 @@
-//! The synthetic detector's masks: the visible mask dilated by 0, 1 or 2 pixels (p = 0.4, 0.4, 0.2: background and
-//! occluder pixels leak in) plus 0, 1 or 2 stray blobs (p = 0.5, 0.35, 0.15) of 2–5 pixels radius near the object —
-//! the segmentation errors that make back-projected clouds contain real outliers. An empty
-//! visible mask stays empty (the detector sees nothing).
+//! The synthetic detectors' masks (`certipose synth --detector`):
+//! - [`Detector::Default`]: the visible mask dilated by 0, 1 or 2 pixels (p = 0.4, 0.4, 0.2:
+//!   background and occluder pixels leak in) plus 0, 1 or 2 stray blobs (p = 0.5, 0.35, 0.15)
+//!   of 2–5 pixels radius near the object — the segmentation errors that make back-projected
+//!   clouds contain real outliers. An empty visible mask stays empty (the detector sees
+//!   nothing);
+//! - [`Detector::Perfect`]: the visible mask itself — the "sim" detector;
+//! - [`Detector::Bleeding`]: masks that bleed into neighbours and miss chunks
+//!   ([`super::bleeding`]).
 
+use super::bleeding::bleeding_mask;
 use crate::math::Rng;
+
+/// Which segmentation model writes `mask_detected/`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Detector {
+    /// Dilation by 0–2 px and 0–2 stray blobs.
+    #[default]
+    Default,
+    /// The visible mask.
+    Perfect,
+    /// Dilation by 2–6 px, bleeding into touching instances, missed chunks.
+    Bleeding,
+}
+
+impl Detector {
+    /// The name used on the command line and in `synth_info.json`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Detector::Default => "default",
+            Detector::Perfect => "perfect",
+            Detector::Bleeding => "bleeding",
+        }
+    }
+}
+
+/// The detected mask of instance `g` given the rendered visible-instance labels.
+pub fn detect(
+    detector: Detector,
+    labels: &[u16],
+    g: u16,
+    width: u32,
+    height: u32,
+    rng: &mut Rng,
+) -> Vec<bool> {
+    match detector {
+        Detector::Default => {
+            let visible: Vec<bool> = labels.iter().map(|&l| l == g).collect();
+            detected_mask(&visible, width, height, rng)
+        }
+        Detector::Perfect => labels.iter().map(|&l| l == g).collect(),
+        Detector::Bleeding => bleeding_mask(labels, g, width, height, rng),
+    }
+}
 
 fn disk(mask: &mut [bool], w: usize, h: usize, cu: i64, cv: i64, r: i64) {
     for dv in -r..=r {

@@ -3,16 +3,29 @@
 //! sensor noise and missing depth, `mask/` (full silhouettes), `mask_visib/` (visible parts),
 //! `mask_detected/` (visible masks with segmentation errors, so back-projected clouds contain
 //! real outliers) and two estimators' predictions per noise level σ (DESIGN §11 formats).
-//! Everything is a pure function of the options and the seed.
+//! The depth sensor ([`Sensor`]) and the segmentation model ([`Detector`]) are options, so a
+//! "sim" dataset (ideal depth, perfect masks) and a "real" one (structured-light depth,
+//! bleeding masks) differ on purpose (DESIGN §14); `synth_info.json` records both and each
+//! detected mask's wrong-pixel fraction. Everything is a pure function of the options and the
+//! seed.
 
+pub mod bleeding;
 pub mod detect;
 pub mod estimators;
+mod info;
 pub mod layout;
 pub mod render;
 pub mod sensor;
+pub mod structured_light;
 pub mod write;
 
-pub use write::{synthesize, SynthSummary};
+pub use detect::Detector;
+pub use sensor::Sensor;
+pub use structured_light::StructuredLight;
+pub use write::{rendered_view, synthesize, SynthSummary};
+
+/// The dataset-root file with the sensor and detector settings and mask statistics.
+pub const SYNTH_INFO: &str = "synth_info.json";
 
 /// The folder of the synthetic detector's masks.
 pub const DETECTED_MASKS: &str = "mask_detected";
@@ -38,6 +51,10 @@ pub struct SynthOptions {
     pub depth_scale: f32,
     /// Instances less visible than this get no predictions (a detector would miss them).
     pub min_visib_fract: f32,
+    /// Depth sensor model.
+    pub sensor: Sensor,
+    /// Segmentation model of `mask_detected/`.
+    pub detector: Detector,
 }
 
 impl Default for SynthOptions {
@@ -54,6 +71,8 @@ impl Default for SynthOptions {
             split: "test".into(),
             depth_scale: 0.1,
             min_visib_fract: 0.3,
+            sensor: Sensor::Default,
+            detector: Detector::Default,
         }
     }
 }

@@ -1,10 +1,106 @@
-//! The depth sensor model: Gaussian noise growing with depth (σ = 0.5 mm + 0.1 % of z), 1 %
-//! random dropouts, and dropouts at depth discontinuities (half the pixels whose 4-neighbour
-//! depth jumps by more than 15 mm), quantized to `depth_scale` units.
+//! The depth sensor models (`certipose synth --sensor`), all quantized to `depth_scale` units
+//! with 0 for missing depth:
+//! - [`Sensor::Default`]: Gaussian noise growing with depth (σ = 0.5 mm + 0.1 % of z), 1 %
+//!   random dropouts, and dropouts at depth discontinuities (half the pixels whose 4-neighbour
+//!   depth jumps by more than 15 mm);
+//! - [`Sensor::Ideal`]: the rendered depth, quantized only — the "sim" sensor;
+//! - [`Sensor::StructuredLight`]: σ_z = a·z², missing depth at edges, flying pixels and random
+//!   dropouts (see [`super::structured_light`]).
 
+use super::structured_light::{sense_structured_light, StructuredLight};
 use crate::math::Rng;
 
-/// Noisy, quantized depth values (0 = missing).
+/// Jumps in rendered depth larger than this (mm) are depth discontinuities.
+pub const EDGE_JUMP_MM: f32 = 15.0;
+
+/// Which depth sensor turns rendered depth into the depth PNGs.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum Sensor {
+    /// σ = 0.5 mm + 0.001·z, 1 % dropouts, half of the discontinuity pixels dropped.
+    #[default]
+    Default,
+    /// Exact depth, quantized to `depth_scale` only, no dropouts.
+    Ideal,
+    /// A structured-light RGB-D camera.
+    StructuredLight(StructuredLight),
+}
+
+impl Sensor {
+    /// The name used on the command line and in `synth_info.json`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Sensor::Default => "default",
+            Sensor::Ideal => "ideal",
+            Sensor::StructuredLight(_) => "structured-light",
+        }
+    }
+}
+
+/// What a sensor made of one image.
+#[derive(Clone, Debug, Default)]
+pub struct SensedDepth {
+    /// Quantized depth, row-major (0 = missing).
+    pub values: Vec<u16>,
+    /// Pixels with rendered depth but no measured depth.
+    pub missing: usize,
+    /// Pixels whose depth was replaced by one between two surfaces (structured light only).
+    pub flying: usize,
+}
+
+/// Whether pixel (u, v) has a 4-neighbour with no depth or a depth jump > [`EDGE_JUMP_MM`].
+pub(crate) fn at_discontinuity(depth_mm: &[f32], w: usize, h: usize, u: usize, v: usize) -> bool {
+    let z = depth_mm[v * w + u];
+    [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)]
+        .iter()
+        .any(|(du, dv)| {
+            let (uu, vv) = (u as i64 + du, v as i64 + dv);
+            if uu < 0 || vv < 0 || uu >= w as i64 || vv >= h as i64 {
+                return false;
+            }
+            let zn = depth_mm[vv as usize * w + uu as usize];
+            zn <= 0.0 || (zn - z).abs() > EDGE_JUMP_MM
+        })
+}
+
+/// A depth in mm as a PNG value (≥ 1, so a measured depth is never read as missing).
+pub(crate) fn quantize(z_mm: f32, depth_scale: f32) -> u16 {
+    (z_mm / depth_scale).round().clamp(1.0, u16::MAX as f32) as u16
+}
+
+/// Senses rendered depth `depth_mm` (0 where nothing is hit) with instance labels `labels`
+/// (the rendered visible instance per pixel, [`super::render::BACKGROUND`] for the table).
+pub fn sense(
+    sensor: &Sensor,
+    depth_mm: &[f32],
+    labels: &[u16],
+    width: u32,
+    height: u32,
+    depth_scale: f32,
+    rng: &mut Rng,
+) -> SensedDepth {
+    let values = match sensor {
+        Sensor::Default => sense_depth(depth_mm, width, height, depth_scale, rng),
+        Sensor::Ideal => depth_mm
+            .iter()
+            .map(|&z| if z > 0.0 { quantize(z, depth_scale) } else { 0 })
+            .collect(),
+        Sensor::StructuredLight(p) => {
+            return sense_structured_light(p, depth_mm, labels, width, height, depth_scale, rng)
+        }
+    };
+    let missing = depth_mm
+        .iter()
+        .zip(&values)
+        .filter(|(z, d)| **z > 0.0 && **d == 0)
+        .count();
+    SensedDepth {
+        values,
+        missing,
+        flying: 0,
+    }
+}
+
+/// The default sensor: noisy, quantized depth values (0 = missing).
 pub fn sense_depth(
     depth_mm: &[f32],
     width: u32,
@@ -25,21 +121,11 @@ pub fn sense_depth(
             if z <= 0.0 || drop < 0.01 {
                 continue;
             }
-            let jump = [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)]
-                .iter()
-                .any(|(du, dv)| {
-                    let (uu, vv) = (u as i64 + du, v as i64 + dv);
-                    if uu < 0 || vv < 0 || uu >= w as i64 || vv >= h as i64 {
-                        return false;
-                    }
-                    let zn = depth_mm[vv as usize * w + uu as usize];
-                    zn <= 0.0 || (zn - z).abs() > 15.0
-                });
-            if jump && edge_drop < 0.5 {
+            if at_discontinuity(depth_mm, w, h, u, v) && edge_drop < 0.5 {
                 continue;
             }
             let noisy = z + noise * (0.5 + 0.001 * z);
-            out[i] = (noisy / depth_scale).round().clamp(1.0, u16::MAX as f32) as u16;
+            out[i] = quantize(noisy, depth_scale);
         }
     }
     out

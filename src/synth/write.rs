@@ -6,6 +6,7 @@
 //!                                   depth/, mask/, mask_visib/, mask_detected/
 //! OUT/predictions/kp_s<σ>.csv       keypoint estimator (+ kp_s<σ>.keypoints.json)
 //! OUT/predictions/pose_s<σ>.csv     biased pose-only estimator
+//! OUT/synth_info.json               sensor and detector settings, mask and depth statistics
 //! ```
 
 use std::collections::BTreeMap;
@@ -13,19 +14,22 @@ use std::path::{Path, PathBuf};
 
 use serde_json::json;
 
-use super::detect::detected_mask;
+use super::detect::detect;
 use super::estimators::{biased_pose_estimate, keypoint_estimate};
-use super::layout::{place_objects, random_camera};
-use super::render::render_view;
-use super::sensor::sense_depth;
-use super::{keypoint_estimator_stem, pose_estimator_stem, SynthOptions, DETECTED_MASKS};
+use super::info::{synth_info, DepthStats, MaskStats};
+use super::layout::{place_objects, random_camera, Placed};
+use super::render::{render_view, View};
+use super::sensor::{sense, Sensor};
+use super::{
+    keypoint_estimator_stem, pose_estimator_stem, SynthOptions, DETECTED_MASKS, SYNTH_INFO,
+};
 use crate::bop::{
     write_depth, write_keypoint_entries, write_mask, write_results, write_scene_camera,
     write_scene_gt, DepthImage, GtInstance, ImageCamera, KeypointEntry, ResultRow, SceneDir,
 };
 use crate::error::{Error, Result};
-use crate::math::Rng;
-use crate::model::ModelLibrary;
+use crate::math::{Pose, Rng};
+use crate::model::{CadModel, ModelLibrary};
 use crate::scene::Camera;
 
 /// What was written.
@@ -37,6 +41,8 @@ pub struct SynthSummary {
     pub predicted: usize,
     /// Prediction files written: (keypoint CSV, keypoint JSON, pose CSV) per σ.
     pub predictions: Vec<(PathBuf, PathBuf, PathBuf)>,
+    /// Mean of |M_det Δ M_visib| / |M_visib| over the instances with a visible mask.
+    pub mean_wrong_fract: Option<f64>,
 }
 
 fn stream(tag: u64, a: u64, b: u64, c: u64) -> u64 {
@@ -56,6 +62,83 @@ fn copy_models(from: &Path, to: &Path) -> Result<()> {
             let bytes = crate::io::read(&entry.path())?;
             crate::io::write_atomic(&to.join(&name), &bytes)?;
         }
+    }
+    Ok(())
+}
+
+fn intrinsics(opts: &SynthOptions) -> [f32; 9] {
+    let (w, h) = (opts.width, opts.height);
+    [
+        opts.focal,
+        0.0,
+        (w as f32 - 1.0) * 0.5,
+        0.0,
+        opts.focal,
+        (h as f32 - 1.0) * 0.5,
+        0.0,
+        0.0,
+        1.0,
+    ]
+}
+
+fn scene_objects(models: &[CadModel], opts: &SynthOptions, scene_id: u32) -> Vec<Placed> {
+    let mut layout_rng = Rng::derive(opts.seed, stream(1, scene_id as u64, 0, 0));
+    place_objects(models, opts.objects, &mut layout_rng)
+}
+
+/// The model → camera poses of `objects` in image `im_id` and the rendered view.
+fn image_view(
+    models: &[CadModel],
+    objects: &[Placed],
+    opts: &SynthOptions,
+    camera: &Camera,
+    scene_id: u32,
+    im_id: u32,
+) -> (Vec<Pose>, View) {
+    let mut cam_rng = Rng::derive(opts.seed, stream(2, scene_id as u64, im_id as u64, 0));
+    let world_to_cam = random_camera(&mut cam_rng);
+    let poses: Vec<_> = objects
+        .iter()
+        .map(|o| world_to_cam.compose(&o.world))
+        .collect();
+    let view = render_view(models, objects, &poses, &world_to_cam, camera);
+    (poses, view)
+}
+
+/// The noise-free view (true depth, visible instances, full silhouettes) that `synthesize`
+/// renders for image `im_id` of scene `scene_id` (1-based) before the sensor and detector.
+pub fn rendered_view(
+    library: &ModelLibrary,
+    opts: &SynthOptions,
+    scene_id: u32,
+    im_id: u32,
+) -> View {
+    let camera = Camera::from_k(intrinsics(opts), opts.width, opts.height);
+    let objects = scene_objects(&library.models, opts, scene_id);
+    image_view(&library.models, &objects, opts, &camera, scene_id, im_id).1
+}
+
+fn check_sensor(sensor: &Sensor) -> Result<()> {
+    let Sensor::StructuredLight(p) = sensor else {
+        return Ok(());
+    };
+    if !(p.depth_noise_a.is_finite() && p.depth_noise_a >= 0.0) {
+        return Err(Error::invalid(
+            "synth",
+            "depth_noise_a",
+            format!(
+                "must be finite and non-negative (1/mm), got {}",
+                p.depth_noise_a
+            ),
+        ));
+    }
+    let prob = |x: f32| (0.0..=1.0).contains(&x);
+    if !(prob(p.dropout) && prob(p.flying) && prob(p.edge_drop) && p.flying + p.edge_drop <= 1.0) {
+        return Err(Error::invalid(
+            "synth",
+            "sensor",
+            "structured-light probabilities must lie in [0, 1], flying + edge_drop ≤ 1",
+        ));
     }
     Ok(())
 }
@@ -93,48 +176,49 @@ pub fn synthesize(
             format!("noise levels must be finite and non-negative, got {s}"),
         ));
     }
+    check_sensor(&opts.sensor)?;
     copy_models(models_dir, &out.join("models"))?;
     let models = &library.models;
     let (w, h) = (opts.width, opts.height);
-    let k = [
-        opts.focal,
-        0.0,
-        (w as f32 - 1.0) * 0.5,
-        0.0,
-        opts.focal,
-        (h as f32 - 1.0) * 0.5,
-        0.0,
-        0.0,
-        1.0,
-    ];
+    let k = intrinsics(opts);
     let camera = Camera::from_k(k, w, h);
     let mut summary = SynthSummary::default();
     let mut kp_rows: Vec<Vec<(ResultRow, KeypointEntry)>> = vec![Vec::new(); opts.sigmas.len()];
     let mut pose_rows: Vec<Vec<ResultRow>> = vec![Vec::new(); opts.sigmas.len()];
+    let mut mask_stats = Vec::new();
+    let mut depth_stats = Vec::new();
     for scene_id in 1..=opts.scenes {
         let scene = SceneDir::new(out, &opts.split, scene_id);
-        let mut layout_rng = Rng::derive(opts.seed, stream(1, scene_id as u64, 0, 0));
-        let objects = place_objects(models, opts.objects, &mut layout_rng);
+        let objects = scene_objects(models, opts, scene_id);
         let mut cameras = BTreeMap::new();
         let mut gts = BTreeMap::new();
         let mut infos = serde_json::Map::new();
         for im_id in 0..opts.images {
-            let mut cam_rng = Rng::derive(opts.seed, stream(2, scene_id as u64, im_id as u64, 0));
-            let world_to_cam = random_camera(&mut cam_rng);
-            let poses: Vec<_> = objects
-                .iter()
-                .map(|o| world_to_cam.compose(&o.world))
-                .collect();
-            let view = render_view(models, &objects, &poses, &world_to_cam, &camera);
+            let (poses, view) = image_view(models, &objects, opts, &camera, scene_id, im_id);
             let mut sensor_rng =
                 Rng::derive(opts.seed, stream(3, scene_id as u64, im_id as u64, 0));
-            let values = sense_depth(&view.depth, w, h, opts.depth_scale, &mut sensor_rng);
+            let sensed = sense(
+                &opts.sensor,
+                &view.depth,
+                &view.visible,
+                w,
+                h,
+                opts.depth_scale,
+                &mut sensor_rng,
+            );
+            depth_stats.push(DepthStats {
+                scene_id,
+                im_id,
+                px_rendered: view.depth.iter().filter(|z| **z > 0.0).count(),
+                px_missing: sensed.missing,
+                px_flying: sensed.flying,
+            });
             write_depth(
                 &scene.depth(im_id),
                 &DepthImage {
                     width: w,
                     height: h,
-                    values,
+                    values: sensed.values,
                 },
             )?;
             cameras.insert(
@@ -155,7 +239,7 @@ pub fn synthesize(
                     opts.seed,
                     stream(4, scene_id as u64, im_id as u64, g as u64),
                 );
-                let detected = detected_mask(&visible, w, h, &mut det_rng);
+                let detected = detect(opts.detector, &view.visible, g as u16, w, h, &mut det_rng);
                 write_mask(&scene.mask(DETECTED_MASKS, im_id, g), w, h, &detected)?;
                 let n_all = full.iter().filter(|x| **x).count();
                 let n_vis = visible.iter().filter(|x| **x).count();
@@ -173,7 +257,21 @@ pub fn synthesize(
                     pose: Some(*pose),
                 });
                 summary.instances += 1;
-                if fract < opts.min_visib_fract || n_vis < 30 {
+                let predicted = fract >= opts.min_visib_fract && n_vis >= 30;
+                let (px_visib, px_detected, px_wrong, px_other_instances) =
+                    MaskStats::measure(&detected, &view.visible, g as u16);
+                mask_stats.push(MaskStats {
+                    scene_id,
+                    im_id,
+                    gt_index: g,
+                    obj_id: model.id,
+                    px_visib,
+                    px_detected,
+                    px_wrong,
+                    px_other_instances,
+                    predicted,
+                });
+                if !predicted {
                     continue;
                 }
                 summary.predicted += 1;
@@ -229,5 +327,9 @@ pub fn synthesize(
         write_results(&pose_csv, &pose_rows[s])?;
         summary.predictions.push((kp_csv, kp_json, pose_csv));
     }
+    let info = synth_info(opts, &mask_stats, &depth_stats);
+    summary.mean_wrong_fract = info["summary"]["mean_wrong_fract"].as_f64();
+    let text = serde_json::to_string_pretty(&info).expect("serialisable");
+    crate::io::write_atomic(&out.join(SYNTH_INFO), text.as_bytes())?;
     Ok(summary)
 }
