@@ -302,3 +302,45 @@ fn eval_with_bad_ground_truth_pose() {
         &["scene_gt.json", "0[0]", "R", "not orthonormal"],
     );
 }
+
+#[test]
+fn synth_with_negative_depth_noise() {
+    let dir = TempDir::new("synth-noise");
+    let out = certipose(&[
+        "synth",
+        "--out",
+        s(&dir.path().join("out")),
+        "--sensor",
+        "structured-light",
+        "--depth-noise-a",
+        "-1e-6",
+    ]);
+    assert_error(
+        dir.path(),
+        &out,
+        &["synth", "depth_noise_a", "non-negative", "-0.000001"],
+    );
+}
+
+#[test]
+fn synth_with_unknown_sensor_or_detector() {
+    for (option, value) in [("--sensor", "sonar"), ("--detector", "oracle")] {
+        let dir = TempDir::new("synth-names");
+        let out = certipose(&["synth", "--out", s(&dir.path().join("out")), option, value]);
+        // clap's message: the bad value, the option and the possible values.
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && !stderr.contains("panicked"),
+            "{stderr}"
+        );
+        let first = stderr.lines().next().unwrap_or_default();
+        assert!(
+            first.starts_with("error: invalid value")
+                && first.contains(value)
+                && first.contains(option),
+            "{stderr}"
+        );
+        assert!(stderr.contains("possible values"), "{stderr}");
+        assert!(!dir.path().join("out").exists());
+    }
+}

@@ -87,7 +87,7 @@ pub struct SynthArgs {
     #[arg(long, value_enum, default_value_t = SensorArg::Default, verbatim_doc_comment)]
     pub sensor: SensorArg,
     /// a in σ_z = a·z² of --sensor structured-light, in 1/mm (z in mm); ≥ 0. [default: 6e-6]
-    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    #[arg(long, value_name = "A", allow_hyphen_values = true)]
     pub depth_noise_a: Option<f32>,
     /// Segmentation model that writes mask_detected/ (read with `--masks mask_detected`).
     ///
