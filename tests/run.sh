@@ -33,7 +33,7 @@ echo "tests/run.sh: pip install ./python"
 export CERTIPOSE_BIN="${CARGO_TARGET_DIR:-$PWD/target}/release/certipose"
 echo "tests/run.sh: pytest python/tests"
 status=0
-(cd python && "$PYTHON" -m pytest tests -q -rs) || status=$?
+"$PYTHON" -m pytest python/tests -q -rs || status=$?
 if [ "$status" -eq 5 ]; then
   echo "tests/run.sh: pytest collected no tests" >&2
 fi
