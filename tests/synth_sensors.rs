@@ -536,7 +536,7 @@ fn bleeding_masks_are_as_wrong_as_documented_and_reach_into_neighbours() {
         "bleeding: {n} instances, mean wrong-pixel fraction {mean:.3}, \
          {into_others} reach into other instances, {missed} miss visible pixels"
     );
-    // Documented: about 0.5–0.9 at 320×240 (f = 300 px).
+    // Documented: about 0.75–0.85 at 320×240 (f = 300 px).
     assert!(
         (0.5..=1.0).contains(&mean),
         "mean wrong-pixel fraction {mean}"

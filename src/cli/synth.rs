@@ -98,7 +98,8 @@ pub struct SynthArgs {
     /// mask is bled into with p = 0.7 by k more px (k uniform in 3–8: its pixels within r + k
     /// join the mask); then f ~ U(0.05, 0.25) of the visible mask is erased: nothing
     /// (p = 0.15), one disk (0.30), two disks (0.25) or a straight band (0.30). Mean wrong-pixel
-    /// fraction |M_det Δ M_visib| / |M_visib| about 0.5–0.7 at the default image size.
+    /// fraction |M_det Δ M_visib| / |M_visib| about 0.8 at 320×240 and 0.45 at 640×480 (f =
+    /// 600), against 0.1 for default; at 320×240 the default certificates reject nearly all.
     ///
     /// synth_info.json at the dataset root records the sensor and detector settings and each
     /// instance's wrong-pixel fraction.

@@ -11,9 +11,12 @@
 //!    or a straight band at a uniform angle covering exactly f of M's pixels (0.30). The erasure
 //!    also removes the dilated and bled pixels it covers.
 //!
-//! On the bundled models at the default image size (320×240, f = 300 px) the mean
-//! wrong-pixel fraction |M_det Δ M| / |M| is about 0.5–0.7 (small or heavily occluded masks
-//! lose more), against about 0.15 for the default detector. An empty visible mask stays empty.
+//! On the bundled models the mean wrong-pixel fraction |M_det Δ M| / |M| over the instances
+//! with predictions is about 0.75–0.85 at the default image size (320×240, f = 300 px) and
+//! about 0.45 at 640×480 (f = 600 px) — the dilation is in pixels, so it weighs more on small
+//! masks — against about 0.1 for the default detector. That is past the default certificate
+//! thresholds (p = 0.9, τ2D = 0.9): at 320×240 almost no estimate is certified. An empty
+//! visible mask stays empty.
 
 use super::render::BACKGROUND;
 use crate::math::Rng;
