@@ -567,3 +567,69 @@ fn depth_noise_a_applies_only_to_structured_light() {
     assert!(stderr.contains("--depth-noise-a") && stderr.contains("structured-light"));
     assert!(!dir.path().join("ds").exists());
 }
+
+#[test]
+fn leaky_masks_are_milder_than_bleeding_and_upright_objects_share_the_up_axis() {
+    let dir = TempDir::new("synth-leaky");
+    let args = |detector: &'static str, out: &'static str| {
+        [
+            "--scenes",
+            "2",
+            "--images",
+            "2",
+            "--seed",
+            "3",
+            "--detector",
+            detector,
+            "--upright",
+            "--split",
+            out,
+        ]
+    };
+    let ds = synth(dir.path(), &args("leaky", "test"));
+    let leaky = info(&ds)["summary"]["mean_wrong_fract_predicted"]
+        .as_f64()
+        .unwrap();
+    let strong_dir = TempDir::new("synth-leaky-strong");
+    let strong_ds = synth(strong_dir.path(), &args("bleeding", "test"));
+    let strong = info(&strong_ds)["summary"]["mean_wrong_fract_predicted"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        leaky > 0.05 && leaky < 0.6 * strong,
+        "leaky {leaky} vs bleeding {strong}"
+    );
+    assert_eq!(info(&ds)["upright"], true);
+    // Upright: every object's model +z is the table's up axis, the same camera-frame direction
+    // for all instances of an image.
+    let mut images = 0;
+    for scene in ["000001", "000002"] {
+        let gt: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(ds.join("test").join(scene).join("scene_gt.json")).unwrap(),
+        )
+        .unwrap();
+        for (_, instances) in gt.as_object().unwrap() {
+            let ups: Vec<[f64; 3]> = instances
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|i| {
+                    let r: Vec<f64> = i["cam_R_m2c"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .map(|x| x.as_f64().unwrap())
+                        .collect();
+                    [r[2], r[5], r[8]]
+                })
+                .collect();
+            assert!(ups.len() >= 2);
+            for u in &ups[1..] {
+                let d: f64 = (0..3).map(|a| (u[a] - ups[0][a]).abs()).sum();
+                assert!(d < 1e-4, "up axes differ: {u:?} vs {:?}", ups[0]);
+            }
+            images += 1;
+        }
+    }
+    assert_eq!(images, 4);
+}

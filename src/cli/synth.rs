@@ -31,6 +31,8 @@ pub enum DetectorArg {
     Perfect,
     /// Dilation 2–6 px, bleeding into touching instances, missed chunks ("real")
     Bleeding,
+    /// Bleeding, milder: dilation 1–2 px, bleed 1–3 px, 3–12% missed
+    Leaky,
 }
 
 #[derive(Debug, Args)]
@@ -100,11 +102,18 @@ pub struct SynthArgs {
     /// (p = 0.15), one disk (0.30), two disks (0.25) or a straight band (0.30). Mean wrong-pixel
     /// fraction |M_det Δ M_visib| / |M_visib| about 0.8 at 320×240 and 0.45 at 640×480 (f =
     /// 600), against 0.1 for default; at 320×240 the default certificates reject nearly all.
+    /// leaky: the same three errors, milder: dilation 1–2 px, touching instances bled into
+    /// with p = 0.5 by 1–3 more px, 3–12% of the visible mask erased.
     ///
     /// synth_info.json at the dataset root records the sensor and detector settings and each
     /// instance's wrong-pixel fraction.
     #[arg(long, value_enum, default_value_t = DetectorArg::Default, verbatim_doc_comment)]
     pub detector: DetectorArg,
+    /// Objects rest upright on the table (model +z up) with a uniformly random rotation about
+    /// the vertical, instead of a uniformly random orientation — tabletop scenes, where the
+    /// relative rotations a pose estimator must learn span fewer degrees of freedom.
+    #[arg(long)]
+    pub upright: bool,
 }
 
 impl SynthArgs {
@@ -131,6 +140,7 @@ impl SynthArgs {
             DetectorArg::Default => Detector::Default,
             DetectorArg::Perfect => Detector::Perfect,
             DetectorArg::Bleeding => Detector::Bleeding,
+            DetectorArg::Leaky => Detector::Leaky,
         };
         Ok(SynthOptions {
             scenes: self.scenes,
@@ -144,6 +154,7 @@ impl SynthArgs {
             split: self.split.clone(),
             sensor,
             detector,
+            upright: self.upright,
             ..SynthOptions::default()
         })
     }

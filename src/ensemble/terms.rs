@@ -135,7 +135,8 @@ pub fn evaluate(model: &CadModel, term: &LossTerm, points: &[Vec3]) -> TermValue
         } else {
             index.nearest_one_exact(q, &mut pairs)
         };
-        if truncated && !(nn.distance_sq < c2) {
+        // Outside the truncation (the grid reports ∞ beyond its radius).
+        if truncated && nn.distance_sq >= c2 {
             lane.value += c2;
             return;
         }

@@ -21,28 +21,58 @@
 use super::render::BACKGROUND;
 use crate::math::Rng;
 
-/// Probability that a touching instance is bled into.
-pub const NEIGHBOUR_BLEED: f32 = 0.7;
-/// Range (inclusive) of the dilation radius, px.
-pub const DILATION_PX: (u32, u32) = (2, 6);
-/// Range (inclusive) of the extra bleed into a touching instance, px.
-pub const NEIGHBOUR_EXTRA_PX: (u32, u32) = (3, 8);
-/// Range of the erased fraction of the visible mask.
-pub const ERASED_FRACTION: (f32, f32) = (0.05, 0.25);
+/// The numbers of one bleeding detector (steps 1–3 of the module docs).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bleeding {
+    /// Probability that a touching instance is bled into.
+    pub neighbour_bleed: f32,
+    /// Range (inclusive) of the dilation radius, px.
+    pub dilation_px: (u32, u32),
+    /// Range (inclusive) of the extra bleed into a touching instance, px.
+    pub neighbour_extra_px: (u32, u32),
+    /// Range of the erased fraction of the visible mask.
+    pub erased_fraction: (f32, f32),
+}
+
+/// `--detector bleeding`: the numbers of the module docs.
+pub const STRONG: Bleeding = Bleeding {
+    neighbour_bleed: 0.7,
+    dilation_px: (2, 6),
+    neighbour_extra_px: (3, 8),
+    erased_fraction: (0.05, 0.25),
+};
+
+/// `--detector leaky`: the same three errors, milder — dilation 1–2 px, a touching instance
+/// bled into with probability 0.5 by 1–3 more px, 3–12% of the mask erased. At 320×240 most
+/// masks stay within the default certificates' reach, so a self-training set made with it
+/// still has certifiable estimates.
+pub const MILD: Bleeding = Bleeding {
+    neighbour_bleed: 0.5,
+    dilation_px: (1, 2),
+    neighbour_extra_px: (1, 3),
+    erased_fraction: (0.03, 0.12),
+};
 
 fn uniform_int(rng: &mut Rng, (lo, hi): (u32, u32)) -> i64 {
     (lo + rng.below((hi - lo + 1) as usize) as u32) as i64
 }
 
 /// The bleeding detector's mask of instance `g` given the rendered visible-instance labels.
-pub fn bleeding_mask(labels: &[u16], g: u16, width: u32, height: u32, rng: &mut Rng) -> Vec<bool> {
+pub fn bleeding_mask(
+    labels: &[u16],
+    g: u16,
+    width: u32,
+    height: u32,
+    profile: &Bleeding,
+    rng: &mut Rng,
+) -> Vec<bool> {
     let (w, h) = (width as usize, height as usize);
     let visible: Vec<bool> = labels.iter().map(|&l| l == g).collect();
     let pixels: Vec<usize> = (0..w * h).filter(|&i| visible[i]).collect();
     if pixels.is_empty() {
         return visible;
     }
-    let r = uniform_int(rng, DILATION_PX);
+    let r = uniform_int(rng, profile.dilation_px);
     // Boundary pixels of M (a 4-neighbour outside M, or the image border) and the instances
     // that touch M.
     let mut boundary = Vec::new();
@@ -74,8 +104,8 @@ pub fn bleeding_mask(labels: &[u16], g: u16, width: u32, height: u32, rng: &mut 
     let bleed: Vec<(u16, i64)> = touching
         .into_iter()
         .filter_map(|l| {
-            let extra = uniform_int(rng, NEIGHBOUR_EXTRA_PX);
-            (rng.f32() < NEIGHBOUR_BLEED).then_some((l, r + extra))
+            let extra = uniform_int(rng, profile.neighbour_extra_px);
+            (rng.f32() < profile.neighbour_bleed).then_some((l, r + extra))
         })
         .collect();
     let reach = bleed.iter().map(|b| b.1).fold(r, i64::max);
@@ -103,14 +133,14 @@ pub fn bleeding_mask(labels: &[u16], g: u16, width: u32, height: u32, rng: &mut 
                     .any(|&(l, rl)| labels[i] == l && dist2[i] <= rl * rl)
         })
         .collect();
-    erase_chunks(&mut out, &pixels, w, rng);
+    erase_chunks(&mut out, &pixels, w, profile.erased_fraction, rng);
     out
 }
 
 /// Step 3 of the module docs on `mask`, with `pixels` the visible mask's pixel indices.
-fn erase_chunks(mask: &mut [bool], pixels: &[usize], w: usize, rng: &mut Rng) {
+fn erase_chunks(mask: &mut [bool], pixels: &[usize], w: usize, erased: (f32, f32), rng: &mut Rng) {
     let mode = rng.f32();
-    let f = rng.range(ERASED_FRACTION.0, ERASED_FRACTION.1);
+    let f = rng.range(erased.0, erased.1);
     let area = pixels.len() as f32;
     let disks = if mode < 0.15 {
         return;

@@ -21,6 +21,8 @@ pub enum Detector {
     Perfect,
     /// Dilation by 2–6 px, bleeding into touching instances, missed chunks.
     Bleeding,
+    /// The same errors, milder ([`super::bleeding::MILD`]).
+    Leaky,
 }
 
 impl Detector {
@@ -30,6 +32,16 @@ impl Detector {
             Detector::Default => "default",
             Detector::Perfect => "perfect",
             Detector::Bleeding => "bleeding",
+            Detector::Leaky => "leaky",
+        }
+    }
+
+    /// The numbers of a bleeding detector.
+    pub fn bleeding(&self) -> Option<&'static super::bleeding::Bleeding> {
+        match self {
+            Detector::Bleeding => Some(&super::bleeding::STRONG),
+            Detector::Leaky => Some(&super::bleeding::MILD),
+            _ => None,
         }
     }
 }
@@ -49,7 +61,10 @@ pub fn detect(
             detected_mask(&visible, width, height, rng)
         }
         Detector::Perfect => labels.iter().map(|&l| l == g).collect(),
-        Detector::Bleeding => bleeding_mask(labels, g, width, height, rng),
+        Detector::Bleeding | Detector::Leaky => {
+            let profile = detector.bleeding().expect("a bleeding detector");
+            bleeding_mask(labels, g, width, height, profile, rng)
+        }
     }
 }
 

@@ -5,7 +5,6 @@
 
 use serde_json::{json, Value};
 
-use super::bleeding;
 use super::detect::Detector;
 use super::sensor::{Sensor, EDGE_JUMP_MM};
 use super::structured_light::FLYING_T;
@@ -82,15 +81,18 @@ fn detector_json(detector: Detector) -> Value {
             "blobs": [0, 1, 2], "blobs_p": [0.5, 0.35, 0.15], "blob_radius_px": [2, 5],
         }),
         Detector::Perfect => json!({"model": "perfect"}),
-        Detector::Bleeding => json!({
-            "model": "bleeding",
-            "dilation_px": [bleeding::DILATION_PX.0, bleeding::DILATION_PX.1],
-            "neighbour_bleed_p": bleeding::NEIGHBOUR_BLEED,
-            "neighbour_extra_px": [bleeding::NEIGHBOUR_EXTRA_PX.0, bleeding::NEIGHBOUR_EXTRA_PX.1],
-            "erase": ["none", "one disk", "two disks", "band"],
-            "erase_p": [0.15, 0.30, 0.25, 0.30],
-            "erased_fraction": [bleeding::ERASED_FRACTION.0, bleeding::ERASED_FRACTION.1],
-        }),
+        Detector::Bleeding | Detector::Leaky => {
+            let b = detector.bleeding().expect("a bleeding detector");
+            json!({
+                "model": detector.name(),
+                "dilation_px": [b.dilation_px.0, b.dilation_px.1],
+                "neighbour_bleed_p": b.neighbour_bleed,
+                "neighbour_extra_px": [b.neighbour_extra_px.0, b.neighbour_extra_px.1],
+                "erase": ["none", "one disk", "two disks", "band"],
+                "erase_p": [0.15, 0.30, 0.25, 0.30],
+                "erased_fraction": [b.erased_fraction.0, b.erased_fraction.1],
+            })
+        }
     }
 }
 
@@ -130,6 +132,7 @@ pub fn synth_info(opts: &SynthOptions, masks: &[MaskStats], depth: &[DepthStats]
         "split": opts.split,
         "sensor": sensor_json(&opts.sensor, opts.depth_scale),
         "detector": detector_json(opts.detector),
+        "upright": opts.upright,
         "summary": {
             "mean_wrong_fract": mean(masks.iter().filter_map(MaskStats::wrong_fract)),
             "mean_wrong_fract_predicted": mean(

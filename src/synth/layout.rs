@@ -17,8 +17,9 @@ pub struct Placed {
     pub world: Pose,
 }
 
-/// Places `count` instances: models in turn first, then random repeats.
-pub fn place_objects(models: &[CadModel], count: u32, rng: &mut Rng) -> Vec<Placed> {
+/// Places `count` instances: models in turn first, then random repeats; `upright`: model +z
+/// up with a random yaw, else a uniformly random orientation.
+pub fn place_objects(models: &[CadModel], count: u32, upright: bool, rng: &mut Rng) -> Vec<Placed> {
     let mut placed: Vec<(Placed, f32)> = Vec::new();
     for i in 0..count as usize {
         let model = if i < models.len() {
@@ -27,7 +28,11 @@ pub fn place_objects(models: &[CadModel], count: u32, rng: &mut Rng) -> Vec<Plac
             rng.below(models.len())
         };
         let m = &models[model];
-        let rotation = rng.rotation();
+        let rotation = if upright {
+            Mat3::from_rotation_z(rng.range(0.0, std::f32::consts::TAU))
+        } else {
+            rng.rotation()
+        };
         let min_z = m
             .mesh
             .vertices

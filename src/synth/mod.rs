@@ -55,6 +55,8 @@ pub struct SynthOptions {
     pub sensor: Sensor,
     /// Segmentation model of `mask_detected/`.
     pub detector: Detector,
+    /// Objects upright (model +z up) with a random yaw instead of a random orientation.
+    pub upright: bool,
 }
 
 impl Default for SynthOptions {
@@ -73,6 +75,7 @@ impl Default for SynthOptions {
             min_visib_fract: 0.3,
             sensor: Sensor::Default,
             detector: Detector::Default,
+            upright: false,
         }
     }
 }

@@ -83,7 +83,7 @@ fn intrinsics(opts: &SynthOptions) -> [f32; 9] {
 
 fn scene_objects(models: &[CadModel], opts: &SynthOptions, scene_id: u32) -> Vec<Placed> {
     let mut layout_rng = Rng::derive(opts.seed, stream(1, scene_id as u64, 0, 0));
-    place_objects(models, opts.objects, &mut layout_rng)
+    place_objects(models, opts.objects, opts.upright, &mut layout_rng)
 }
 
 /// The model → camera poses of `objects` in image `im_id` and the rendered view.
