@@ -28,14 +28,6 @@ struct Loaded {
     gt: Option<Pose>,
 }
 
-/// The per-instance subsample seed of `certipose correct --max-points` (same mixing, so both
-/// pick the same points).
-fn mix(a: u64, b: u64, c: u64) -> u64 {
-    a.wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        ^ b.wrapping_mul(0xC2B2_AE3D_27D4_EB4F).rotate_left(23)
-        ^ c.rotate_left(47)
-}
-
 /// The obj_ids of the meshes `obj_XXXXXX.ply|obj` in `dir`, or `None` when there is no such
 /// folder.
 fn model_ids(dir: &Path) -> Option<HashSet<u32>> {
@@ -45,10 +37,8 @@ fn model_ids(dir: &Path) -> Option<HashSet<u32>> {
             .flatten()
             .filter_map(|e| {
                 let name = e.file_name().to_string_lossy().to_ascii_lowercase();
-                let stem = name
-                    .strip_suffix(".ply")
-                    .or_else(|| name.strip_suffix(".obj"))?;
-                stem.strip_prefix("obj_")?.parse().ok()
+                (name.ends_with(".ply") || name.ends_with(".obj"))
+                    .then(|| certipose::model::library::parse_obj_id(&name))?
             })
             .collect(),
     )
@@ -105,7 +95,7 @@ fn load(
                     &image.depth,
                     image.depth_scale,
                     max_points,
-                    seed ^ mix(scene_id as u64, im_id as u64, g as u64),
+                    certipose::bop::points::subsample_seed(seed, scene_id, im_id, g),
                 );
                 if points.is_empty() {
                     skipped.push((

@@ -8,6 +8,17 @@ use super::depth::DepthImage;
 use crate::math::Rng;
 use crate::scene::{Camera, MaskRegion, Observation};
 
+/// The seed of one instance's subsample: the run's `seed` mixed with the instance's
+/// (scene_id, im_id, gt_index), so every instance draws its own points whatever else is loaded
+/// (the command line and the Python loader pick the same points).
+pub fn subsample_seed(seed: u64, scene_id: u32, im_id: u32, gt_index: usize) -> u64 {
+    seed ^ ((scene_id as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (im_id as u64)
+            .wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+            .rotate_left(23)
+        ^ (gt_index as u64).rotate_left(47))
+}
+
 /// Back-projects the mask's pixels with depth; `max_points` subsamples with `seed`.
 pub fn observed_points(
     camera: &Camera,

@@ -56,7 +56,8 @@ impl ModelLibrary {
     }
 }
 
-fn parse_obj_id(name: &str) -> Option<u32> {
+/// The obj_id of a models-folder file name `obj_XXXXXX.<ext>` (not of its keypoints file).
+pub fn parse_obj_id(name: &str) -> Option<u32> {
     let stem = name.strip_prefix("obj_")?;
     let digits = stem.split('.').next()?;
     if stem[digits.len()..].contains("keypoints") {

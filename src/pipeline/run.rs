@@ -109,12 +109,6 @@ struct Pending {
     input_pose: Pose,
 }
 
-fn mix(a: u64, b: u64, c: u64) -> u64 {
-    a.wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        ^ b.wrapping_mul(0xC2B2_AE3D_27D4_EB4F).rotate_left(23)
-        ^ c.rotate_left(47)
-}
-
 /// Matches and back-projects one estimate, or says why it cannot be processed.
 fn prepare(
     input: &EstimatorInput,
@@ -151,7 +145,7 @@ fn prepare(
             ),
         ));
     }
-    let seed = opts.seed ^ mix(r.scene_id as u64, r.im_id as u64, gt_index as u64);
+    let seed = crate::bop::points::subsample_seed(opts.seed, r.scene_id, r.im_id, gt_index);
     let points = observed_points(
         &image.camera,
         mask,

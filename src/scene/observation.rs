@@ -33,25 +33,34 @@ impl MaskRegion {
     /// The region of a full-image boolean mask cropped to its bounding box (a 0×0 region when
     /// the mask is empty).
     pub fn from_full(mask: &[bool], image_width: u32, image_height: u32) -> Self {
-        let (mut u_lo, mut v_lo, mut u_hi, mut v_hi) = (u32::MAX, u32::MAX, 0, 0);
-        for v in 0..image_height {
-            for u in 0..image_width {
-                if mask[(v * image_width + u) as usize] {
-                    u_lo = u_lo.min(u);
-                    v_lo = v_lo.min(v);
-                    u_hi = u_hi.max(u + 1);
-                    v_hi = v_hi.max(v + 1);
-                }
+        let w = image_width as usize;
+        let (mut u_lo, mut v_lo, mut u_hi, mut v_hi) = (usize::MAX, usize::MAX, 0, 0);
+        for (v, row) in mask
+            .chunks_exact(w.max(1))
+            .take(image_height as usize)
+            .enumerate()
+        {
+            if let Some(first) = row.iter().position(|&m| m) {
+                let last = row.iter().rposition(|&m| m).unwrap_or(first);
+                u_lo = u_lo.min(first);
+                u_hi = u_hi.max(last + 1);
+                v_lo = v_lo.min(v);
+                v_hi = v + 1;
             }
         }
-        if u_lo == u32::MAX {
+        if u_lo == usize::MAX {
             return MaskRegion::empty(0, 0, 0, 0);
         }
-        let mut r = MaskRegion::empty(u_lo, v_lo, u_hi - u_lo, v_hi - v_lo);
+        let mut r = MaskRegion::empty(
+            u_lo as u32,
+            v_lo as u32,
+            (u_hi - u_lo) as u32,
+            (v_hi - v_lo) as u32,
+        );
         for v in v_lo..v_hi {
-            for u in u_lo..u_hi {
-                if mask[(v * image_width + u) as usize] {
-                    r.set(u, v);
+            for (u, &m) in mask[v * w + u_lo..v * w + u_hi].iter().enumerate() {
+                if m {
+                    r.set((u_lo + u) as u32, v as u32);
                 }
             }
         }
@@ -139,6 +148,39 @@ impl Observation {
             mask,
             points,
             model,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::Rng;
+
+    #[test]
+    fn from_full_crops_to_the_bounding_box_and_keeps_every_pixel() {
+        let mut rng = Rng::new(4);
+        for case in 0..50 {
+            let (w, h) = (1 + rng.below(40) as u32, 1 + rng.below(30) as u32);
+            let density = [0.0, 0.01, 0.2, 1.0][case % 4];
+            let full: Vec<bool> = (0..w * h).map(|_| rng.f32() < density).collect();
+            let r = MaskRegion::from_full(&full, w, h);
+            assert_eq!(r.count() as usize, full.iter().filter(|m| **m).count());
+            for v in 0..h {
+                for u in 0..w {
+                    assert_eq!(
+                        r.get(u, v),
+                        full[(v * w + u) as usize],
+                        "case {case} ({u}, {v})"
+                    );
+                }
+            }
+            if r.count() > 0 {
+                // Tight: every border row and column of the region holds a pixel.
+                let (u0, v0, u1, v1) = (r.u0, r.v0, r.u0 + r.width - 1, r.v0 + r.height - 1);
+                assert!((u0..=u1).any(|u| r.get(u, v0)) && (u0..=u1).any(|u| r.get(u, v1)));
+                assert!((v0..=v1).any(|v| r.get(u0, v)) && (v0..=v1).any(|v| r.get(u1, v)));
+            }
         }
     }
 }
