@@ -68,6 +68,11 @@ class Engine:
             corrected ŷ = ỹ + Δ; ``delta`` (B, N, 3) Δ mm; ``objective`` (B,) F at Δ;
             ``iterations`` (B,) uint32. Keypoint outputs are lists when N differs.
         """
+    def adds(
+        self, R: ArrayLike, t: ArrayLike, gt_R: ArrayLike, gt_t: ArrayLike, obj_ids: ArrayLike
+    ) -> np.ndarray:
+        """ADD-S (DESIGN §9, bop_toolkit ``adi`` over the model's vertices) of estimated poses
+        (R (B, 3, 3), t (B, 3) mm) against ground truth (gt_R, gt_t): (B,) float32, mm."""
     def certify(
         self,
         R: ArrayLike,
@@ -130,6 +135,10 @@ class Engine:
 def robust_centroid(points: ArrayLike, diameter: float) -> np.ndarray:
     """GNC-TLS robust centre (DESIGN §8) of (n, 3) points (mm, any frame) for an object of
     diameter ``diameter`` mm: (3,) float32."""
+
+def auc(errors: ArrayLike, threshold: float) -> float:
+    """VOCap AUC (DESIGN §9, YCB-Video toolbox) of (B,) pose errors in mm up to ``threshold`` mm
+    (e.g. 0.1·D): in [0, 1]. NaN and ∞ errors count as misses."""
 
 def load_observations(
     dataset: str,

@@ -36,6 +36,20 @@ fn shape_str(shape: &[usize]) -> String {
 
 /// The values of `obj` cast to float32, row-major, with its shape; rejects NaN and ∞.
 pub fn floats(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<(Vec<usize>, Vec<f32>)> {
+    let (shape, data) = floats_allow_nonfinite(obj, field)?;
+    if data.iter().any(|v| !v.is_finite()) {
+        return Err(value_error(format!(
+            "{field}: contains NaN or infinity (after conversion to float32)"
+        )));
+    }
+    Ok((shape, data))
+}
+
+/// [`floats`] without the finiteness check.
+pub fn floats_allow_nonfinite(
+    obj: &Bound<'_, PyAny>,
+    field: &str,
+) -> PyResult<(Vec<usize>, Vec<f32>)> {
     if obj.is_none() || obj.is_instance_of::<PyString>() {
         return Err(value_error(format!(
             "{field}: expected a float array, got {}",
@@ -51,11 +65,6 @@ pub fn floats(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<(Vec<usize>, Vec<
     let view = arr.as_array();
     let shape = view.shape().to_vec();
     let data: Vec<f32> = view.iter().copied().collect();
-    if data.iter().any(|v| !v.is_finite()) {
-        return Err(value_error(format!(
-            "{field}: contains NaN or infinity (after conversion to float32)"
-        )));
-    }
     Ok((shape, data))
 }
 
@@ -229,14 +238,15 @@ pub fn int_ids(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<Vec<i64>> {
 
 /// A full-image boolean mask: (values row-major, width, height).
 pub struct FullMask {
-    pub values: Vec<bool>,
+    /// The mask cropped to its bounding box.
+    pub region: MaskRegion,
     pub width: u32,
     pub height: u32,
 }
 
 impl FullMask {
     pub fn region(&self) -> MaskRegion {
-        MaskRegion::from_full(&self.values, self.width, self.height)
+        self.region.clone()
     }
 }
 
@@ -274,8 +284,16 @@ pub fn masks(obj: &Bound<'_, PyAny>, field: &str, b: usize) -> PyResult<Vec<Full
                 )));
             }
         }
+        // Straight from numpy's buffer when it is C-contiguous (the usual case), else copied.
+        let region = match view.as_slice() {
+            Some(values) => MaskRegion::from_full(values, width, height),
+            None => {
+                let values: Vec<bool> = view.iter().copied().collect();
+                MaskRegion::from_full(&values, width, height)
+            }
+        };
         out.push(FullMask {
-            values: view.iter().copied().collect(),
+            region,
             width,
             height,
         });

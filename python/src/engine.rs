@@ -296,6 +296,72 @@ impl Engine {
         Ok(d)
     }
 
+    /// Seconds per training step of the engine alone: the inputs converted once, then
+    /// `repeats` steps timed inside Rust. `benches/python_overhead.py` compares it with
+    /// `training_step` called from Python (conversions in and out included).
+    #[pyo3(signature = (points, masks, K, obj_ids, estimates, repeats = 3,
+                        rule = "straight_through", weight = 1.0))]
+    #[allow(non_snake_case)]
+    fn _time_training_step(
+        &self,
+        py: Python<'_>,
+        points: &Bound<'_, PyAny>,
+        masks: &Bound<'_, PyAny>,
+        K: &Bound<'_, PyAny>,
+        obj_ids: &Bound<'_, PyAny>,
+        estimates: &Bound<'_, PyAny>,
+        repeats: usize,
+        rule: &str,
+        weight: f64,
+    ) -> PyResult<f64> {
+        let (batch, _, corrector, certificate, tp) = self.training_inputs(
+            points, masks, K, obj_ids, estimates, rule, weight, None, None,
+        )?;
+        let lib = &self.library;
+        let repeats = repeats.max(1);
+        py.detach(|| {
+            let start = std::time::Instant::now();
+            for _ in 0..repeats {
+                training_step(&*self.backend, lib, &corrector, &certificate, &batch, &tp)?;
+            }
+            Ok(start.elapsed().as_secs_f64() / repeats as f64)
+        })
+        .map_err(to_py)
+    }
+
+    /// ADD-S (DESIGN §9, bop_toolkit `adi`, over the model's vertices) of estimated poses
+    /// against ground-truth poses, mm: (B,) float32.
+    #[pyo3(signature = (R, t, gt_R, gt_t, obj_ids))]
+    #[allow(non_snake_case)]
+    fn adds<'py>(
+        &self,
+        py: Python<'py>,
+        R: &Bound<'py, PyAny>,
+        t: &Bound<'py, PyAny>,
+        gt_R: &Bound<'py, PyAny>,
+        gt_t: &Bound<'py, PyAny>,
+        obj_ids: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let b = convert::int_ids(obj_ids, "obj_ids")?.len();
+        let models = self.model_indices(obj_ids, b)?;
+        let (rs, ts) = (convert::matrices(R, "R", b)?, convert::vectors(t, "t", b)?);
+        let (gr, gt) = (
+            convert::matrices(gt_R, "gt_R", b)?,
+            convert::vectors(gt_t, "gt_t", b)?,
+        );
+        let lib = &self.library;
+        let errors: Vec<f32> = py.detach(|| {
+            (0..b)
+                .map(|i| {
+                    let est = Pose::from_row_major(rs[i], ts[i]);
+                    let truth = Pose::from_row_major(gr[i], gt[i]);
+                    lib.models[models[i]].add_s(&est, &truth)
+                })
+                .collect()
+        });
+        array(py, errors, &[b])
+    }
+
     /// Scores poses with the 3D and 2D certificates of observable correctness (DESIGN §6).
     #[pyo3(signature = (R, t, points, masks, K, obj_ids, params = None))]
     #[allow(non_snake_case)]
@@ -354,48 +420,19 @@ impl Engine {
         corrector: Option<&Bound<'py, PyAny>>,
         certificate: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyList>> {
-        let rule = GradientRule::parse(rule).map_err(to_py)?;
-        if !(weight.is_finite() && weight >= 0.0) {
-            return Err(value_error(format!(
-                "weight: {weight} is out of range (λ ≥ 0)"
-            )));
-        }
-        let points = convert::point_sets(points, "points")?;
-        let b = points.len();
-        let masks = convert::masks(masks, "masks", b)?;
-        let cameras = convert::cameras(K, "K", &masks)?;
-        let models = self.model_indices(obj_ids, b)?;
-        let lib = &self.library;
-        let corrector: Vec<CorrectorParams> =
-            params::resolve(corrector, "corrector", lib, |p: &CorrectorParams, w| {
-                p.validate(w)
-            })?;
-        let certificate: Vec<CertificateParams> = params::resolve(
-            certificate,
-            "certificate",
-            lib,
-            |p: &CertificateParams, w| p.validate(w),
-        )?;
-        let inputs = self.estimates(estimates, &models, b)?;
-        let big_k = inputs.len();
-        let mut batch = TrainingBatch::new(big_k);
-        for o in 0..b {
-            let ests = inputs.iter().map(|e| e[o].clone()).collect();
-            batch
-                .push(
-                    lib,
-                    models[o],
-                    cameras[o],
-                    masks[o].region(),
-                    &points[o],
-                    ests,
-                )
-                .map_err(to_py)?;
-        }
-        let tp = TrainingParams {
+        let (batch, inputs, corrector, certificate, tp) = self.training_inputs(
+            points,
+            masks,
+            K,
+            obj_ids,
+            estimates,
             rule,
-            weight: weight as f32,
-        };
+            weight,
+            corrector,
+            certificate,
+        )?;
+        let lib = &self.library;
+        let b = batch.len();
         let step = py
             .detach(|| training_step(&*self.backend, lib, &corrector, &certificate, &batch, &tp))
             .map_err(to_py)?;
@@ -451,6 +488,70 @@ impl Engine {
 }
 
 impl Engine {
+    /// The converted and checked inputs of a training step.
+    #[allow(non_snake_case, clippy::type_complexity)]
+    fn training_inputs(
+        &self,
+        points: &Bound<'_, PyAny>,
+        masks: &Bound<'_, PyAny>,
+        K: &Bound<'_, PyAny>,
+        obj_ids: &Bound<'_, PyAny>,
+        estimates: &Bound<'_, PyAny>,
+        rule: &str,
+        weight: f64,
+        corrector: Option<&Bound<'_, PyAny>>,
+        certificate: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<(
+        TrainingBatch,
+        Vec<Vec<EstimateInput>>,
+        Vec<CorrectorParams>,
+        Vec<CertificateParams>,
+        TrainingParams,
+    )> {
+        let rule = GradientRule::parse(rule).map_err(to_py)?;
+        if !(weight.is_finite() && weight >= 0.0) {
+            return Err(value_error(format!(
+                "weight: {weight} is out of range (λ ≥ 0)"
+            )));
+        }
+        let points = convert::point_sets(points, "points")?;
+        let b = points.len();
+        let masks = convert::masks(masks, "masks", b)?;
+        let cameras = convert::cameras(K, "K", &masks)?;
+        let models = self.model_indices(obj_ids, b)?;
+        let lib = &self.library;
+        let corrector: Vec<CorrectorParams> =
+            params::resolve(corrector, "corrector", lib, |p: &CorrectorParams, w| {
+                p.validate(w)
+            })?;
+        let certificate: Vec<CertificateParams> = params::resolve(
+            certificate,
+            "certificate",
+            lib,
+            |p: &CertificateParams, w| p.validate(w),
+        )?;
+        let inputs = self.estimates(estimates, &models, b)?;
+        let mut batch = TrainingBatch::new(inputs.len());
+        for o in 0..b {
+            let ests = inputs.iter().map(|e| e[o].clone()).collect();
+            batch
+                .push(
+                    lib,
+                    models[o],
+                    cameras[o],
+                    masks[o].region(),
+                    &points[o],
+                    ests,
+                )
+                .map_err(to_py)?;
+        }
+        let tp = TrainingParams {
+            rule,
+            weight: weight as f32,
+        };
+        Ok((batch, inputs, corrector, certificate, tp))
+    }
+
     /// `estimates[k][o]` from a list of dicts `{"keypoints": (B,N,3)}` or `{"R", "t"}`.
     fn estimates(
         &self,

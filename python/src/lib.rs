@@ -32,10 +32,34 @@ fn robust_centroid<'py>(
     convert::array(py, c.to_array().to_vec(), &[3])
 }
 
+/// The VOCap AUC (DESIGN §9, YCB-Video toolbox) of pose errors `errors` (mm) up to
+/// `threshold` (mm, e.g. 0.1·D): a float in [0, 1]. Errors may be NaN or ∞ (counted as misses).
+#[pyfunction]
+fn auc(errors: &Bound<'_, PyAny>, threshold: f64) -> PyResult<f64> {
+    let (shape, values) = convert::floats_allow_nonfinite(errors, "errors")?;
+    if shape.len() != 1 {
+        return Err(errors::value_error(format!(
+            "errors: expected a 1-D array, got shape {shape:?}"
+        )));
+    }
+    // A failed estimate (NaN) is a miss, like an error above the threshold.
+    let values: Vec<f32> = values
+        .into_iter()
+        .map(|e| if e.is_nan() { f32::INFINITY } else { e })
+        .collect();
+    if !(threshold.is_finite() && threshold > 0.0) {
+        return Err(errors::value_error(format!(
+            "threshold: {threshold} is out of range (must be > 0, mm)"
+        )));
+    }
+    Ok(certipose::metrics::auc_vocap(&values, threshold as f32) as f64)
+}
+
 #[pymodule]
 fn _certipose(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<engine::Engine>()?;
     m.add_function(wrap_pyfunction!(robust_centroid, m)?)?;
+    m.add_function(wrap_pyfunction!(auc, m)?)?;
     m.add_function(wrap_pyfunction!(bop::load_observations, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -203,3 +203,22 @@ def test_threads_share_one_engine(engine, obs, gt):
     for r in results:
         np.testing.assert_array_equal(r["R"], expected["R"])
         np.testing.assert_array_equal(r["t"], expected["t"])
+
+
+def test_adds_and_auc(engine, obs, gt):
+    gt_R, gt_t = gt
+    zero = engine.adds(gt_R, gt_t, gt_R, gt_t, obs.obj_ids)
+    assert zero.shape == (len(obs),) and zero.dtype == np.float32
+    assert np.all(zero < 1e-3)
+    # A shift by s mm along x: ADD-S is positive and at most s (nearest posed vertex).
+    shifted = engine.adds(gt_R, gt_t + np.array([10.0, 0, 0], np.float32), gt_R, gt_t, obs.obj_ids)
+    assert np.all(shifted > 0.5) and np.all(shifted <= 10.0 + 1e-3)
+    # The DESIGN §9 example: errors [0.01, 0.02, 0.2], threshold 0.1 → 0.6333.
+    assert abs(cp.auc([0.01, 0.02, 0.2], 0.1) - 0.63333) < 1e-4
+    assert cp.auc([np.nan, 0.01], 0.1) == pytest.approx(cp.auc([np.inf, 0.01], 0.1))
+    with pytest.raises(ValueError, match="threshold"):
+        cp.auc([0.1], 0.0)
+    with pytest.raises(ValueError, match="errors"):
+        cp.auc(np.zeros((2, 2)), 0.1)
+    with pytest.raises(ValueError, match="gt_t"):
+        engine.adds(gt_R, gt_t, gt_R, gt_t[:1], obs.obj_ids)
