@@ -1,0 +1,130 @@
+"""``python -m certipose.selftrain``: pre-train the example estimators on a labelled BOP
+dataset (sim), self-train them on an unlabeled one (real) through the engine, evaluate.
+
+Per object, ``OUT/obj_XXXXXX/`` receives ``pretrained.pt``, ``checkpoint.pt`` (every
+``--checkpoint-every`` iterations), ``log.jsonl`` (loss and certified fractions per iteration),
+``final.pt`` and, when ``--eval`` names a labelled set, ``eval.json`` (AUC@0.1·D and certified
+fractions before and after self-training). Only obj_id and the observations of ``--real`` are
+read during self-training.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .. import Engine, bop
+from . import SelfTrainConfig, default_estimators, evaluate, pretrain, prepare, self_train
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m certipose.selftrain",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--models", required=True, type=Path, help="BOP models folder (obj_XXXXXX.ply, models_info.json)")
+    p.add_argument("--sim", required=True, type=Path, help="labelled BOP dataset to pre-train on")
+    p.add_argument("--real", required=True, type=Path, help="unlabeled BOP dataset to self-train on (its poses are never read)")
+    p.add_argument("--eval", type=Path, default=None, help="labelled BOP dataset to evaluate on (e.g. a test split of the real data)")
+    p.add_argument("--out", required=True, type=Path, help="output folder")
+    p.add_argument("--split", default="test", help="split folder of every dataset")
+    p.add_argument("--sim-masks", default="mask_visib", help="mask folder of --sim")
+    p.add_argument("--real-masks", default="mask_detected", help="mask folder of --real and --eval")
+    p.add_argument("--objects", type=lambda s: [int(x) for x in s.split(",")], default=None, help="obj_ids, comma separated (default: every model)")
+    p.add_argument("--max-points", type=int, default=2000, help="observed points kept per observation (seeded subsample)")
+    p.add_argument("--pretrain-epochs", type=int, default=30)
+    p.add_argument("--iterations", type=int, default=300, help="self-training SGD iterations")
+    p.add_argument("--batch-size", type=int, default=20, help="observations per self-training iteration")
+    p.add_argument("--lr", type=float, default=1e-4, help="self-training learning rate (Adam)")
+    p.add_argument("--rule", choices=["straight_through", "implicit"], default="straight_through")
+    p.add_argument("--weight", type=float, default=1.0, help="λ of the correction term")
+    p.add_argument("--no-corrector", action="store_true", help="self-train on uncorrected estimates (Δ = 0)")
+    p.add_argument("--checkpoint-every", type=int, default=50)
+    p.add_argument("--eval-every", type=int, default=0, help="evaluate on --eval every N iterations (0: only at the end)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/obj_XXXXXX/checkpoint.pt (and reuse pretrained.pt)")
+    p.add_argument("--p-3d", type=float, default=None, help="3D certificate threshold p (default: the engine's 0.9)")
+    p.add_argument("--tau-2d", type=float, default=None, help="2D certificate threshold τ2D (default: the engine's 0.9)")
+    p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    return p
+
+
+def run(args: argparse.Namespace) -> None:
+    torch.manual_seed(args.seed)
+    engine = Engine(args.models, backend=args.backend)
+    objects = args.objects or engine.obj_ids
+    unknown = [o for o in objects if o not in engine.obj_ids]
+    if unknown:
+        raise ValueError(f"--objects: obj_id {unknown[0]} has no model in {args.models}")
+    load = lambda d, masks, gt: bop.load_observations(d, args.split, masks=masks, max_points=args.max_points, seed=args.seed, obj_ids=objects, with_gt=gt)
+    sim = load(args.sim, args.sim_masks, True)
+    real = load(args.real, args.real_masks, False)
+    test = load(args.eval, args.real_masks, True) if args.eval else None
+    config = SelfTrainConfig(
+        iterations=args.iterations,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        rule=args.rule,
+        weight=args.weight,
+        corrector={"max_iterations": 0} if args.no_corrector else None,
+        certificate={k: v for k, v in [("p_3d", args.p_3d), ("tau_2d", args.tau_2d)] if v is not None} or None,
+        checkpoint_every=args.checkpoint_every,
+        eval_every=args.eval_every if test is not None else 0,
+        seed=args.seed,
+    )
+    for obj in objects:
+        out = args.out / f"obj_{obj:06d}"
+        out.mkdir(parents=True, exist_ok=True)
+        pick = lambda o: o.subset(np.flatnonzero(o.obj_ids == obj))
+        s, r = pick(sim), pick(real)
+        if len(s) == 0 or len(r) == 0:
+            print(f"obj_id {obj}: skipped ({len(s)} sim and {len(r)} real observations)", file=sys.stderr)
+            continue
+        sim_data = prepare(s, engine, obj, seed=args.seed)
+        real_data = prepare(r, engine, obj, seed=args.seed)
+        test_data = prepare(pick(test), engine, obj, seed=args.seed) if test is not None and len(pick(test)) else None
+        estimators = default_estimators(sim_data)
+        pre = out / "pretrained.pt"
+        if args.resume and pre.exists():
+            for e, sd in zip(estimators, torch.load(pre, weights_only=False)):
+                e.load_state_dict(sd)
+        else:
+            pretrain(estimators, sim_data, epochs=args.pretrain_epochs, seed=args.seed, progress=not args.quiet)
+            torch.save([e.state_dict() for e in estimators], pre)
+        report = {}
+        evaluator = None
+        if test_data is not None:
+            report["sim_only"] = evaluate(engine, estimators, test_data, corrector=config.corrector, certificate=config.certificate).summary()
+            evaluator = lambda: evaluate(engine, estimators, test_data, corrector=config.corrector, certificate=config.certificate).summary()
+        log = self_train(engine, estimators, real_data, config, out=out, resume=args.resume and (out / "checkpoint.pt").exists(), evaluator=evaluator, progress=not args.quiet)
+        torch.save([e.state_dict() for e in estimators], out / "final.pt")
+        if test_data is not None:
+            report["self_trained"] = evaluate(engine, estimators, test_data, corrector=config.corrector, certificate=config.certificate).summary()
+        report["certified_first"] = log[0]["certified_ensemble"] if log else None
+        report["certified_last"] = log[-1]["certified_ensemble"] if log else None
+        (out / "eval.json").write_text(json.dumps(report, indent=2))
+        line = f"obj_id {obj}: certified (ensemble, training batches) {report['certified_first']:.0%} → {report['certified_last']:.0%}"
+        if test_data is not None:
+            line += f"; AUC@0.1D ensemble {report['sim_only']['auc_ensemble']:.1f} → {report['self_trained']['auc_ensemble']:.1f}"
+        print(line)
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        run(args)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

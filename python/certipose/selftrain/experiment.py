@@ -1,0 +1,280 @@
+"""``python -m certipose.selftrain.experiment``: the paper's self-training experiment (§VI-D:
+Fig. 1, Fig. 6, Tables I–II) on datasets made by ``certipose synth``, regenerating
+``docs/SELF_TRAINING.md`` and its SVG plots.
+
+Data (one ``certipose synth`` call each; objects resting upright on a table):
+
+- *sim* — pre-training: the ideal sensor (exact depth) and perfect masks, labelled;
+- *real-train* — self-training: the structured-light sensor (σ_z = a·z², missing depth at
+  edges, flying pixels) and the bleeding detector (masks that leak into neighbours and miss
+  chunks); its labels are read only by the supervised baseline;
+- *real-test* — evaluation: like real-train with another seed.
+
+Conditions per object, all from the same pre-trained pair of estimators (KeypointNet: point
+cloud + robust centroid + robust pooling; PoseCNN: depth/mask crop): *sim-only*;
+*self-trained* (the engine's loss, corrector on); *self-trained without corrector* (Δ = 0, the
+bootstrapping ablation); *supervised on real* (real-train's labels, same number of steps: the
+upper reference).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Dict, List
+
+import numpy as np
+import torch
+
+from .. import Engine, bop
+from . import SelfTrainConfig, default_estimators, evaluate, pretrain, prepare, self_train, supervise
+from .svg import line_plot
+
+CONDITIONS = ["sim-only", "self-trained", "self-trained, no corrector", "supervised on real"]
+
+
+def find_certipose(given: str | None) -> str:
+    if given:
+        return given
+    for c in [shutil.which("certipose"), "target/release/certipose"]:
+        if c and Path(c).exists():
+            return c
+    raise ValueError("--certipose: no certipose binary on PATH or in target/release (cargo build --release)")
+
+
+def synth(binary: str, out: Path, seed: int, scenes: int, images: int, sensor: str, detector: str, split: str) -> None:
+    if (out / split).is_dir():
+        return
+    cmd = [binary, "synth", "--out", str(out), "--seed", str(seed), "--scenes", str(scenes), "--images", str(images),
+           "--sensor", sensor, "--detector", detector, "--upright", "--split", split, "--sigmas", "0.3"]
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+
+
+def smooth(xs: List[float], w: int) -> List[float]:
+    out, acc = [], []
+    for x in xs:
+        acc.append(x)
+        if len(acc) > w:
+            acc.pop(0)
+        out.append(float(np.mean(acc)))
+    return out
+
+
+def cdf(errors: np.ndarray, d: float, upto: float = 0.1, n: int = 51):
+    xs = np.linspace(0, upto, n)
+    return list(xs), [100 * float((errors < x * d).mean()) if len(errors) else 0.0 for x in xs]
+
+
+def run(args) -> Dict:
+    t_start = time.monotonic()
+    out = args.out
+    data_dir = out / "data"
+    binary = find_certipose(args.certipose)
+    sizes = dict(sim=(args.sim_scenes, 8), train=(args.real_scenes, 8), test=(args.test_scenes, 8))
+    synth(binary, data_dir / "sim", args.seed + 1, *sizes["sim"], "ideal", "perfect", "train")
+    synth(binary, data_dir / "real", args.seed + 2, *sizes["train"], "structured-light", "leaky", "train")
+    synth(binary, data_dir / "real", args.seed + 3, *sizes["test"], "structured-light", "leaky", "test")
+    engine = Engine(data_dir / "sim" / "models", backend=args.backend)
+    cert = {"p_3d": args.p_3d, "tau_2d": args.tau_2d}
+    objects = args.objects
+    load = lambda d, split, masks, gt: bop.load_observations(d, split, masks=masks, max_points=args.max_points, seed=args.seed, obj_ids=objects, with_gt=gt)
+    sim = load(data_dir / "sim", "train", "mask_visib", True)
+    real = load(data_dir / "real", "train", "mask_detected", False)
+    real_labels = load(data_dir / "real", "train", "mask_detected", True)
+    test = load(data_dir / "real", "test", "mask_detected", True)
+    results: Dict = {"objects": {}, "settings": vars(args) | {"out": str(out), "certipose": binary}}
+    for obj in objects:
+        pick = lambda o: o.subset(np.flatnonzero(o.obj_ids == obj))
+        sd, rd = prepare(pick(sim), engine, obj, seed=args.seed), prepare(pick(real), engine, obj, seed=args.seed)
+        rl, td = prepare(pick(real_labels), engine, obj, seed=args.seed), prepare(pick(test), engine, obj, seed=args.seed)
+        torch.manual_seed(args.seed)
+        base = default_estimators(sd)
+        t0 = time.monotonic()
+        pretrain(base, sd, epochs=args.pretrain_epochs, seed=args.seed, progress=not args.quiet)
+        t_pre = time.monotonic() - t0
+        runs: Dict[str, Dict] = {}
+        evals = {}
+        evals["sim-only"] = evaluate(engine, base, td, certificate=cert)
+        curves: Dict[str, list] = {}
+        for name, corrector in [("self-trained", None), ("self-trained, no corrector", {"max_iterations": 0})]:
+            est = copy.deepcopy(base)
+            config = SelfTrainConfig(iterations=args.iterations, batch_size=args.batch_size, lr=args.lr,
+                                     corrector=corrector, certificate=cert, checkpoint_every=0, eval_every=args.eval_every, seed=args.seed)
+            ev = lambda: evaluate(engine, est, td, certificate=cert).summary()
+            t0 = time.monotonic()
+            log = self_train(engine, est, rd, config, out=out / "runs" / f"obj_{obj:06d}" / name.replace(", ", "_").replace(" ", "_"),
+                             evaluator=ev, progress=not args.quiet)
+            runs[name] = {"seconds": time.monotonic() - t0}
+            curves[name] = log
+            evals[name] = evaluate(engine, est, td, certificate=cert)
+        est = copy.deepcopy(base)
+        t0 = time.monotonic()
+        supervise(est, rl, steps=args.iterations, batch_size=args.batch_size, lr=args.supervised_lr, seed=args.seed,
+                  progress=not args.quiet, label="supervised")
+        runs["supervised on real"] = {"seconds": time.monotonic() - t0}
+        evals["supervised on real"] = evaluate(engine, est, td, certificate=cert)
+        results["objects"][obj] = {
+            "labels": [type(e).__name__ for e in base],
+            "counts": {"sim": len(sd), "real_train": len(rd), "real_test": len(td)},
+            "pretrain_seconds": t_pre,
+            "runs": runs,
+            "summary": {c: evals[c].summary() for c in CONDITIONS},
+            "curves": {c: [{k: r[k] for k in r} for r in curves[c]] for c in curves},
+            "cdf": {c: cdf(evals[c].adds_ensemble, evals[c].diameter) for c in CONDITIONS},
+            "cdf_members": {c: [cdf(a, evals[c].diameter) for a in evals[c].adds] for c in CONDITIONS},
+        }
+    results["seconds"] = time.monotonic() - t_start
+    return results
+
+
+def _fmt(x: float) -> str:
+    return "–" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{x:.1f}"
+
+
+def _windows(log: List[dict], w: int):
+    first = np.mean([r["certified_ensemble"] for r in log[:w]]) * 100
+    last = np.mean([r["certified_ensemble"] for r in log[-w:]]) * 100
+    return first, last
+
+
+def write_report(results: Dict, report: Path, plots: Path, command: str) -> None:
+    plots.mkdir(parents=True, exist_ok=True)
+    rel = lambda p: Path(p).relative_to(report.parent).as_posix() if Path(p).is_relative_to(report.parent) else str(p)
+    lines = [
+        "# Ensemble self-training (issue 9, DESIGN §14)",
+        "",
+        "Generated by",
+        "",
+        f"    {command}",
+        "",
+        f"in {results['seconds'] / 60:.1f} min on this machine ({results['backend_name']}). "
+        "Datasets from `certipose synth` (objects upright on a table): *sim* = ideal sensor + perfect "
+        "masks (pre-training, labelled); *real-train* / *real-test* = structured-light sensor "
+        "(σ_z = a·z², edge dropouts, flying pixels) + bleeding detector masks (self-training without "
+        "labels / evaluation). Estimators: KeypointNet (point cloud → 3D keypoints, GNC-TLS robust "
+        "centroid, trainable robust pooling; the RKN role) and PoseCNN (depth/mask crop → pose; the "
+        "CosyPose role), pre-trained on sim, then per condition. Ensemble output: the first certified "
+        "estimate in preference order (PoseCNN first), else PoseCNN's corrected one. AUC is the VOCap AUC of ADD-S "
+        "at 0.1·D in %, on real-test; *certified-only* is the AUC over the certified outputs alone.",
+        "",
+    ]
+    agg: Dict[str, Dict[str, List[float]]] = {}
+    for obj, r in results["objects"].items():
+        c = r["counts"]
+        lines += [f"## obj_{int(obj):06d}", "",
+                  f"{c['sim']} sim, {c['real_train']} real-train, {c['real_test']} real-test observations; "
+                  f"pre-training {r['pretrain_seconds']:.0f} s, self-training "
+                  f"{r['runs']['self-trained']['seconds']:.0f} s.", "",
+                  f"| condition | {r['labels'][0]} raw | {r['labels'][0]} corrected | {r['labels'][1]} raw | {r['labels'][1]} corrected | ensemble | ensemble certified-only | certified {r['labels'][0]} / {r['labels'][1]} / ensemble % |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for cond in CONDITIONS:
+            s = r["summary"][cond]
+            for k, v in s.items():
+                agg.setdefault(cond, {}).setdefault(k, []).append(v)
+            lines.append(
+                f"| {cond} | {_fmt(s['auc_raw_0'])} | {_fmt(s['auc_0'])} | {_fmt(s['auc_raw_1'])} | {_fmt(s['auc_1'])} | "
+                f"{_fmt(s['auc_ensemble'])} | {_fmt(s['auc_certified_ensemble'])} | "
+                f"{_fmt(s['certified_0'])} / {_fmt(s['certified_1'])} / {_fmt(s['certified_ensemble'])} |")
+        lines.append("")
+        name = f"obj_{int(obj):06d}"
+        # Certified fraction over iterations (training batches, smoothed).
+        series, dashed = [], []
+        w = max(1, len(r["curves"]["self-trained"]) // 20)
+        for cond, dash in [("self-trained", False), ("self-trained, no corrector", True)]:
+            log = r["curves"][cond]
+            it = [row["iteration"] for row in log]
+            tag = "" if not dash else " (no corrector)"
+            series.append((f"ensemble{tag}", it, smooth([100 * row["certified_ensemble"] for row in log], w)))
+            dashed.append(dash)
+            for k, label in enumerate(r["labels"]):
+                series.append((f"{label}{tag}", it, smooth([100 * row["certified"][k] for row in log], w)))
+                dashed.append(dash)
+        p = plots / f"{name}_certified.svg"
+        p.write_text(line_plot(series, f"{name}: certified fraction while self-training", "iteration", "% certified (batch, smoothed)", ylim=(0, 100), dashed=dashed))
+        # AUC over iterations.
+        series, dashed = [], []
+        for cond, dash in [("self-trained", False), ("self-trained, no corrector", True)]:
+            log = [row for row in r["curves"][cond] if "eval" in row]
+            it = [0] + [row["iteration"] for row in log]
+            s0 = r["summary"]["sim-only"]
+            tag = "" if not dash else " (no corrector)"
+            series.append((f"ensemble{tag}", it, [s0["auc_ensemble"]] + [row["eval"]["auc_ensemble"] for row in log]))
+            dashed.append(dash)
+            for k, label in enumerate(r["labels"]):
+                series.append((f"{label}{tag}", it, [s0[f"auc_{k}"]] + [row["eval"][f"auc_{k}"] for row in log]))
+                dashed.append(dash)
+        q = plots / f"{name}_auc.svg"
+        q.write_text(line_plot(series, f"{name}: AUC@0.1D on real-test while self-training", "iteration", "AUC (%)", ylim=(0, 100), dashed=dashed))
+        # ADD-S CDFs.
+        series = [(cond, *r["cdf"][cond]) for cond in CONDITIONS]
+        series += [(f"self-trained {label}", *r["cdf_members"]["self-trained"][k]) for k, label in enumerate(r["labels"])]
+        cd = plots / f"{name}_adds_cdf.svg"
+        cd.write_text(line_plot(series, f"{name}: ADD-S CDF on real-test (ensemble unless named)", "ADD-S threshold (fraction of D)", "% below", ylim=(0, 100), dashed=[False] * 4 + [True, True]))
+        lines += [f"![certified]({rel(p)}) ![auc]({rel(q)}) ![cdf]({rel(cd)})", ""]
+
+    mean = {c: {k: float(np.nanmean(v)) for k, v in d.items()} for c, d in agg.items()}
+    st, sup, so, nc = mean["self-trained"], mean["supervised on real"], mean["sim-only"], mean["self-trained, no corrector"]
+    firsts, lasts = zip(*[_windows(r["curves"]["self-trained"], max(1, len(r["curves"]["self-trained"]) // 10)) for r in results["objects"].values()])
+    nfirsts, nlasts = zip(*[_windows(r["curves"]["self-trained, no corrector"], max(1, len(r["curves"]["self-trained"]) // 10)) for r in results["objects"].values()])
+    verdict = lambda ok: "**reproduced**" if ok else "**not reproduced**"
+    members = max(st["auc_0"], st["auc_1"])
+    lines += [
+        "## Against the paper (means over the objects above)", "",
+        "| claim (paper) | here | verdict |", "|---|---|---|",
+        f"| the certified fraction rises during self-training (Fig. 1: 19% → 80%) | ensemble, training batches: {np.mean(firsts):.0f}% → {np.mean(lasts):.0f}%; on real-test {so['certified_ensemble']:.0f}% → {st['certified_ensemble']:.0f}% | {verdict(np.mean(lasts) > np.mean(firsts) + 5)} |",
+        f"| self-training improves on sim-only training | ensemble AUC {so['auc_ensemble']:.1f} → {st['auc_ensemble']:.1f} | {verdict(st['auc_ensemble'] > so['auc_ensemble'] + 1)} |",
+        f"| the self-trained ensemble matches supervised training on real labels (Tables I–II; goal here: within 5 points) | {st['auc_ensemble']:.1f} vs {sup['auc_ensemble']:.1f} | {verdict(st['auc_ensemble'] >= sup['auc_ensemble'] - 5)} |",
+        f"| the ensemble is ahead of every self-trained member (corrected) | {st['auc_ensemble']:.1f} vs best member {members:.1f} | {verdict(st['auc_ensemble'] >= members)} |",
+        f"| certified outputs are more accurate than all outputs | certified-only {st['auc_certified_ensemble']:.1f} vs all {st['auc_ensemble']:.1f} | {verdict(st['auc_certified_ensemble'] > st['auc_ensemble'])} |",
+        f"| the corrector is needed to bootstrap (without it, fewer certified, less gain) | no corrector: certified {np.mean(nfirsts):.0f}% → {np.mean(nlasts):.0f}%, AUC {nc['auc_ensemble']:.1f} | {verdict(nc['auc_ensemble'] < st['auc_ensemble'] and np.mean(nlasts) < np.mean(lasts))} |",
+        "",
+    ]
+    report.write_text("\n".join(lines))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m certipose.selftrain.experiment", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--out", type=Path, default=Path("runs/self_training"), help="datasets, runs and results.json")
+    p.add_argument("--report", type=Path, default=Path("docs/SELF_TRAINING.md"))
+    p.add_argument("--plots", type=Path, default=Path("docs/self_training"))
+    p.add_argument("--certipose", default=None, help="the certipose binary (default: PATH, then target/release)")
+    p.add_argument("--objects", type=lambda s: [int(x) for x in s.split(",")], default=[2, 4])
+    p.add_argument("--sim-scenes", type=int, default=100)
+    p.add_argument("--real-scenes", type=int, default=40)
+    p.add_argument("--test-scenes", type=int, default=20)
+    p.add_argument("--max-points", type=int, default=2000)
+    p.add_argument("--pretrain-epochs", type=int, default=40)
+    p.add_argument("--iterations", type=int, default=400)
+    p.add_argument("--batch-size", type=int, default=20)
+    p.add_argument("--lr", type=float, default=3e-4)
+    p.add_argument("--supervised-lr", type=float, default=3e-4)
+    p.add_argument("--eval-every", type=int, default=100)
+    p.add_argument("--p-3d", type=float, default=0.8, help="3D certificate: fraction of explained points needed")
+    p.add_argument("--tau-2d", type=float, default=0.8, help="2D certificate: mask coverage needed")
+    p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quiet", action="store_true")
+    args = p.parse_args(argv)
+    try:
+        results = run(args)
+    except (ValueError, subprocess.CalledProcessError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    results["backend_name"] = Engine(args.out / "data" / "sim" / "models", backend=args.backend).device
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "results.json").write_text(json.dumps(results, indent=1, default=float))
+    command = "python -m certipose.selftrain.experiment " + " ".join(argv if argv is not None else sys.argv[1:])
+    write_report(results, args.report, args.plots, command.strip())
+    print(f"wrote {args.report} and {args.plots}/ ({results['seconds'] / 60:.1f} min)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,316 @@
+"""The self-training loop (DESIGN §14): supervised pre-training on labelled (synthetic) data,
+then self-training on unlabeled data with the engine's ensemble loss (§12) by SGD, with a log
+per iteration, checkpoints and resuming, and the evaluation of estimators and their ensemble.
+
+Estimators are any ``torch.nn.Module`` with ``kind`` = ``"keypoints"`` or ``"pose"`` and
+``forward(data, index)`` → (B, N, 3) keypoints or ``(R (B, 3, 3), t (B, 3))`` (camera frame,
+mm), in preference order (the ensemble's output is the first certified estimate, DESIGN §7).
+Self-training reads only the observations (points, masks, K, obj_ids) of the unlabeled set;
+its poses are read by :func:`evaluate` alone.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+import torch
+
+from .. import Engine, auc
+from ..bop import Observations
+from ..torch import SelfTrainingLoss
+from .data import Prepared, gt_keypoints
+from .estimators import keypoints_of
+
+__all__ = ["SelfTrainConfig", "pretrain", "supervise", "self_train", "evaluate", "Progress"]
+
+
+class Progress:
+    """A one-line progress bar on stderr (a no-op when ``enabled`` is false)."""
+
+    def __init__(self, total: int, label: str, enabled: bool = True) -> None:
+        self.total, self.label, self.enabled = total, label, enabled
+        self.start = time.monotonic()
+
+    def update(self, done: int, info: str = "") -> None:
+        if not self.enabled:
+            return
+        width = 24
+        filled = int(width * done / max(self.total, 1))
+        elapsed = time.monotonic() - self.start
+        eta = elapsed / max(done, 1) * (self.total - done)
+        sys.stderr.write(
+            f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] {done}/{self.total} "
+            f"{elapsed:5.0f}s (eta {eta:4.0f}s) {info}   "
+        )
+        if done >= self.total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _batches(m: int, batch_size: int, rng: np.random.Generator):
+    order = rng.permutation(m)
+    for s in range(0, m, batch_size):
+        yield torch.from_numpy(order[s : s + batch_size])
+
+
+def _supervised_loss(estimator, data: Prepared, index: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    b = torch.from_numpy(data.model_keypoints)
+    kp = keypoints_of(estimator, estimator(data, index), b)
+    return ((kp - gt[index]) ** 2).sum(-1).mean() / data.diameter**2
+
+
+def supervise(
+    estimators: Sequence[torch.nn.Module],
+    data: Prepared,
+    steps: int,
+    batch_size: int = 32,
+    lr: float = 1e-3,
+    seed: int = 0,
+    progress: bool = True,
+    label: str = "supervised",
+) -> List[float]:
+    """Trains every estimator on ``data``'s labels for ``steps`` SGD steps (Adam): the mean
+    squared keypoint error over D² (a pose estimator's keypoints are R b + t). Returns the mean
+    loss per pass over the data."""
+    gt = gt_keypoints(data)
+    if gt is None:
+        raise ValueError("supervised training needs ground-truth poses (load with with_gt=True)")
+    opts = [torch.optim.Adam(e.parameters(), lr=lr) for e in estimators]
+    rng = np.random.default_rng(seed)
+    bar = Progress(steps, label, progress)
+    history, step = [], 0
+    for e in estimators:
+        e.train()
+    while step < steps:
+        losses = []
+        for index in _batches(len(data), batch_size, rng):
+            total = 0.0
+            for e, opt in zip(estimators, opts):
+                loss = _supervised_loss(e, data, index, gt)
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                total += float(loss.detach())
+            losses.append(total)
+            step += 1
+            bar.update(step, f"loss {total:.4f}")
+            if step >= steps:
+                break
+        history.append(float(np.mean(losses)))
+    return history
+
+
+def pretrain(estimators, data: Prepared, epochs: int = 30, batch_size: int = 32, lr: float = 1e-3, seed: int = 0, progress: bool = True) -> List[float]:
+    """Supervised pre-training on a labelled (synthetic) set: ``epochs`` passes of :func:`supervise`."""
+    steps = epochs * -(-len(data) // batch_size)
+    return supervise(estimators, data, steps, batch_size, lr, seed, progress, label="pre-train")
+
+
+@dataclass
+class SelfTrainConfig:
+    """Settings of :func:`self_train`.
+
+    ``corrector={"max_iterations": 0}`` freezes the corrector (Δ = 0): self-training without
+    the corrector, the paper's bootstrapping ablation.
+    """
+
+    iterations: int = 300
+    batch_size: int = 20
+    lr: float = 1e-4
+    rule: str = "straight_through"
+    weight: float = 1.0
+    corrector: Optional[dict] = None
+    certificate: Optional[dict] = None
+    checkpoint_every: int = 50
+    eval_every: int = 0
+    seed: int = 0
+
+
+def _save(path: Path, state: dict) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def self_train(
+    engine: Engine,
+    estimators: Sequence[torch.nn.Module],
+    data: Prepared,
+    config: SelfTrainConfig,
+    out: Optional[Path] = None,
+    resume: bool = False,
+    evaluator: Optional[Callable[[], Dict[str, float]]] = None,
+    progress: bool = True,
+) -> List[dict]:
+    """Self-trains ``estimators`` on the unlabeled ``data`` with the engine's loss.
+
+    Per iteration: a batch of ``config.batch_size`` observations (seeded by (seed, iteration),
+    so a resumed run draws the same batches), every estimator's output, the engine's training
+    step through :class:`certipose.torch.SelfTrainingLoss`, one Adam step per estimator. The log
+    (returned, and appended to ``out/log.jsonl``) has per iteration the loss, the certified
+    fraction of each estimator and of the ensemble (any certified), and, every
+    ``config.eval_every`` iterations, ``evaluator()``'s metrics. Every
+    ``config.checkpoint_every`` iterations ``out/checkpoint.pt`` holds the estimators, the
+    optimizers, the iteration and the log; ``resume=True`` continues from it.
+    """
+    # Self-training must not see labels: only the observations go on (the poses are not read).
+    o = data.obs
+    unlabeled = Observations(points=o.points, masks=o.masks, K=o.K, obj_ids=o.obj_ids, keys=o.keys, skipped=o.skipped)
+    data = Prepared(**{**data.__dict__, "obs": unlabeled})
+    loss_fn = SelfTrainingLoss(engine, rule=config.rule, weight=config.weight, corrector=config.corrector, certificate=config.certificate)
+    opts = [torch.optim.Adam(e.parameters(), lr=config.lr) for e in estimators]
+    log: List[dict] = []
+    start = 0
+    ckpt = None if out is None else Path(out) / "checkpoint.pt"
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+    if resume:
+        if ckpt is None or not ckpt.exists():
+            raise ValueError(f"resume: no checkpoint at {ckpt}")
+        state = torch.load(ckpt, weights_only=False)
+        if len(state["estimators"]) != len(estimators):
+            raise ValueError(f"{ckpt}: estimators: checkpoint has {len(state['estimators'])}, {len(estimators)} given")
+        for e, sd in zip(estimators, state["estimators"]):
+            e.load_state_dict(sd)
+        for o, sd in zip(opts, state["optimizers"]):
+            o.load_state_dict(sd)
+        start, log = state["iteration"], state["log"]
+    obs = data.obs
+    bar = Progress(config.iterations, "self-train", progress)
+    logf = None if out is None else open(Path(out) / "log.jsonl", "w")
+    try:
+        for row in log:
+            if logf:
+                logf.write(json.dumps(row) + "\n")
+        for it in range(start, config.iterations):
+            rng = np.random.default_rng([config.seed, it])
+            index = rng.choice(len(data), min(config.batch_size, len(data)), replace=False)
+            idx = torch.from_numpy(index)
+            for e in estimators:
+                e.train()
+            outputs = [e(data, idx) for e in estimators]
+            loss = loss_fn(
+                [obs.points[i] for i in index],
+                [obs.masks[i] for i in index],
+                obs.K[index],
+                obs.obj_ids[index],
+                outputs,
+            )
+            for o in opts:
+                o.zero_grad()
+            loss.backward()
+            for o in opts:
+                o.step()
+            oc = np.stack([np.asarray(s["oc"], bool) for s in loss_fn.last])
+            row = {
+                "iteration": it + 1,
+                "loss": float(loss.detach()),
+                "certified": [float(x) for x in oc.mean(axis=1)],
+                "certified_ensemble": float(oc.any(axis=0).mean()),
+            }
+            if evaluator is not None and config.eval_every and (it + 1) % config.eval_every == 0:
+                row["eval"] = evaluator()
+            log.append(row)
+            if logf:
+                logf.write(json.dumps(row) + "\n")
+                logf.flush()
+            if ckpt is not None and config.checkpoint_every and (it + 1) % config.checkpoint_every == 0:
+                _save(
+                    ckpt,
+                    {
+                        "iteration": it + 1,
+                        "estimators": [e.state_dict() for e in estimators],
+                        "optimizers": [o.state_dict() for o in opts],
+                        "log": log,
+                        "config": asdict(config),
+                    },
+                )
+            cert = "/".join(f"{c:.0%}" for c in row["certified"])
+            bar.update(it + 1, f"loss {row['loss']:.4f} certified {cert}")
+    finally:
+        if logf:
+            logf.close()
+    return log
+
+
+@dataclass
+class Evaluation:
+    """Per-observation results on a labelled set (M observations, K estimators).
+
+    ``adds_raw[k]``, ``adds[k]`` (mm): ADD-S of estimator k's raw and corrected pose; ``oc[k]``
+    its certificate; ``adds_ensemble``, ``oc_ensemble``: the ensemble's output (first certified
+    estimate in preference order, else the first estimator's corrected one) and whether it is
+    certified; ``diameter`` D.
+    """
+
+    adds_raw: np.ndarray
+    adds: np.ndarray
+    oc: np.ndarray
+    adds_ensemble: np.ndarray
+    oc_ensemble: np.ndarray
+    diameter: float
+
+    def summary(self) -> Dict[str, float]:
+        """AUC@0.1·D (VOCap) in %, certified fractions in %, accuracy@0.05·D in %."""
+        thr = 0.1 * self.diameter
+        s: Dict[str, float] = {}
+        for k in range(len(self.adds)):
+            s[f"auc_raw_{k}"] = 100 * auc(self.adds_raw[k], thr)
+            s[f"auc_{k}"] = 100 * auc(self.adds[k], thr)
+            s[f"certified_{k}"] = 100 * float(self.oc[k].mean())
+            s[f"auc_certified_{k}"] = 100 * auc(self.adds[k][self.oc[k]], thr) if self.oc[k].any() else float("nan")
+        s["auc_ensemble"] = 100 * auc(self.adds_ensemble, thr)
+        s["certified_ensemble"] = 100 * float(self.oc_ensemble.mean())
+        s["auc_certified_ensemble"] = 100 * auc(self.adds_ensemble[self.oc_ensemble], thr) if self.oc_ensemble.any() else float("nan")
+        s["acc_ensemble"] = 100 * float((self.adds_ensemble < 0.05 * self.diameter).mean())
+        return s
+
+
+def evaluate(
+    engine: Engine,
+    estimators: Sequence[torch.nn.Module],
+    data: Prepared,
+    corrector: Optional[dict] = None,
+    certificate: Optional[dict] = None,
+    chunk: int = 256,
+) -> Evaluation:
+    """Raw and corrected ADD-S and certificates of every estimator and of the ensemble."""
+    obs = data.obs
+    if obs.gt_R is None:
+        raise ValueError("evaluation needs ground-truth poses (load with with_gt=True)")
+    m = len(data)
+    b = torch.from_numpy(data.model_keypoints)
+    adds_raw, adds, ocs, poses = [], [], [], []
+    for e in estimators:
+        e.eval()
+        kps, rs, ts = [], [], []
+        with torch.no_grad():
+            for s in range(0, m, chunk):
+                idx = torch.arange(s, min(m, s + chunk))
+                out = e(data, idx)
+                kps.append(keypoints_of(e, out, b).numpy())
+                if e.kind == "pose":
+                    rs.append(out[0].numpy())
+                    ts.append(out[1].numpy())
+        kp = np.concatenate(kps)
+        if e.kind == "pose":
+            r_raw, t_raw = np.concatenate(rs), np.concatenate(ts)
+        else:
+            naive = engine.correct(obs.points, kp, obs.obj_ids, method="naive")
+            r_raw, t_raw = naive["R"], naive["t"]
+        corr = engine.correct(obs.points, kp, obs.obj_ids, method="robust", params=corrector)
+        cert = engine.certify(corr["R"], corr["t"], obs.points, obs.masks, obs.K, obs.obj_ids, params=certificate)
+        adds_raw.append(engine.adds(r_raw, t_raw, obs.gt_R, obs.gt_t, obs.obj_ids))
+        adds.append(engine.adds(corr["R"], corr["t"], obs.gt_R, obs.gt_t, obs.obj_ids))
+        ocs.append(np.asarray(cert["oc"], bool))
+    adds_raw, adds, oc = np.stack(adds_raw), np.stack(adds), np.stack(ocs)
+    pick = np.where(oc.any(axis=0), oc.argmax(axis=0), 0)
+    cols = np.arange(m)
+    return Evaluation(adds_raw, adds, oc, adds[pick, cols], oc[pick, cols], data.diameter)

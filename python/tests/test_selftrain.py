@@ -1,0 +1,111 @@
+"""The self-training loop (DESIGN §14) on tiny datasets written by `certipose synth`: the
+command line's help and errors, checkpoints and an exact resume, labels never read while
+self-training, and the evaluation's ensemble rule."""
+
+import copy
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+import certipose as cp  # noqa: E402
+from certipose.selftrain import (  # noqa: E402
+    SelfTrainConfig,
+    default_estimators,
+    evaluate,
+    prepare,
+    pretrain,
+    self_train,
+)
+from conftest import synth_command  # noqa: E402
+
+OBJ = 4
+CERT = {"p_3d": 0.8, "tau_2d": 0.8}
+
+
+@pytest.fixture(scope="session")
+def selftrain_data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("selftrain")
+    base = synth_command()
+    for name, seed, split, sensor, detector in [
+        ("sim", 1, "train", "ideal", "perfect"),
+        ("real", 2, "train", "structured-light", "leaky"),
+        ("real", 3, "test", "structured-light", "leaky"),
+    ]:
+        subprocess.run(base + ["synth", "--out", str(root / name), "--seed", str(seed), "--scenes", "6", "--images", "4",
+                               "--split", split, "--sensor", sensor, "--detector", detector, "--upright"],
+                       check=True, capture_output=True)
+    engine = cp.Engine(root / "sim" / "models", backend="cpu")
+    load = lambda d, split, masks, gt: prepare(
+        cp.bop.load_observations(root / d, split, masks=masks, max_points=500, obj_ids=[OBJ], with_gt=gt), engine, OBJ)
+    return root, engine, load("sim", "train", "mask_visib", True), load("real", "train", "mask_detected", False), \
+        load("real", "test", "mask_detected", True)
+
+
+class Poison:
+    """Raises on any use: stands for labels that must not be read."""
+
+    def __getitem__(self, _):
+        raise AssertionError("self-training read a ground-truth pose")
+
+    def __len__(self):
+        raise AssertionError("self-training read a ground-truth pose")
+
+
+def test_command_line_help_and_errors(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "certipose.selftrain", "--help"], capture_output=True, text=True)
+    assert out.returncode == 0 and "--sim" in out.stdout and "--resume" in out.stdout
+    bad = subprocess.run([sys.executable, "-m", "certipose.selftrain", "--models", str(tmp_path / "nope"),
+                          "--sim", str(tmp_path), "--real", str(tmp_path), "--out", str(tmp_path / "o"), "--quiet"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 1
+    lines = bad.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "nope" in lines[0], bad.stderr
+
+
+def test_checkpoint_resume_is_exact_and_labels_are_never_read(selftrain_data, tmp_path):
+    _, engine, sim, real, _ = selftrain_data
+    torch.manual_seed(0)
+    base = default_estimators(sim)
+    pretrain(base, sim, epochs=2, progress=False)
+    real.obs.gt_R = real.obs.gt_t = Poison()
+    config = SelfTrainConfig(iterations=6, batch_size=8, lr=1e-3, checkpoint_every=3, certificate=CERT)
+
+    straight = copy.deepcopy(base)
+    log = self_train(engine, straight, real, config, out=tmp_path / "a", progress=False)
+    assert [r["iteration"] for r in log] == list(range(1, 7))
+    assert all(len(r["certified"]) == 2 and 0 <= r["certified_ensemble"] <= 1 for r in log)
+    assert (tmp_path / "a" / "checkpoint.pt").exists()
+    assert len((tmp_path / "a" / "log.jsonl").read_text().splitlines()) == 6
+
+    # Stop after 3 iterations, then resume to 6: the same log and the same weights.
+    interrupted = copy.deepcopy(base)
+    self_train(engine, interrupted, real, SelfTrainConfig(**{**config.__dict__, "iterations": 3}), out=tmp_path / "b", progress=False)
+    resumed = copy.deepcopy(base)
+    log2 = self_train(engine, resumed, real, config, out=tmp_path / "b", resume=True, progress=False)
+    assert [r["loss"] for r in log2] == [r["loss"] for r in log]
+    for a, b in zip(straight, resumed):
+        for (name, p), q in zip(a.state_dict().items(), b.state_dict().values()):
+            assert torch.equal(p, q), name
+    with pytest.raises(ValueError, match="no checkpoint"):
+        self_train(engine, copy.deepcopy(base), real, config, out=tmp_path / "c", resume=True, progress=False)
+
+
+def test_evaluation_picks_the_first_certified_estimate(selftrain_data):
+    _, engine, sim, _, test = selftrain_data
+    torch.manual_seed(0)
+    est = default_estimators(sim)
+    pretrain(est, sim, epochs=2, progress=False)
+    ev = evaluate(engine, est, test, certificate=CERT)
+    m = len(test)
+    assert ev.adds.shape == ev.adds_raw.shape == ev.oc.shape == (2, m)
+    for i in range(m):
+        certified = np.flatnonzero(ev.oc[:, i])
+        k = certified[0] if len(certified) else 0
+        assert ev.adds_ensemble[i] == ev.adds[k, i]
+        assert ev.oc_ensemble[i] == ev.oc[:, i].any()
+    s = ev.summary()
+    assert 0 <= s["auc_ensemble"] <= 100 and 0 <= s["certified_ensemble"] <= 100
