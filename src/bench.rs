@@ -375,14 +375,25 @@ fn training_rows(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
         .iter()
         .map(|&b| if opts.quick { b.min(64) } else { b })
         .collect();
-    let all = training_batch(&library, sizes.iter().copied().max().unwrap_or(1), opts.seed)?;
+    let all = training_batch(
+        &library,
+        sizes.iter().copied().max().unwrap_or(1),
+        opts.seed,
+    )?;
     for kind in &opts.backend {
         let backend: Box<dyn Backend> = make_backend(*kind)?;
         for &b in &sizes {
             let batch = all.take(b);
             let reps = if opts.quick || b > 100 { 1 } else { 5 };
             let (ms, step) = time(reps, || {
-                training_step(&*backend, &library, &corrector, &certificate, &batch, &params)
+                training_step(
+                    &*backend,
+                    &library,
+                    &corrector,
+                    &certificate,
+                    &batch,
+                    &params,
+                )
             })?;
             let mut r = row(
                 &*backend,

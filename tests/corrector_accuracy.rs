@@ -232,7 +232,13 @@ fn ensemble_losses_vanish_at_the_truth_and_grow_with_error() {
     // Symmetric, and far poses (beyond the grid's radius) are exact too: a shift by 0.5·D
     // moves every sample by 0.5, so the chamfer is at most 2·0.5².
     assert!((loss_sup(model, &t, &off) - sup).abs() <= 1e-6);
-    let far = Pose::new(t.rotation, t.translation + glam::Vec3::X * 0.5 * model.diameter);
+    let far = Pose::new(
+        t.rotation,
+        t.translation + glam::Vec3::X * 0.5 * model.diameter,
+    );
     let far_sup = loss_sup(model, &far, &t);
-    assert!(far_sup > 10.0 * sup && far_sup <= 2.0 * 0.25 + 1e-5, "{far_sup}");
+    assert!(
+        far_sup > 10.0 * sup && far_sup <= 2.0 * 0.25 + 1e-5,
+        "{far_sup}"
+    );
 }
