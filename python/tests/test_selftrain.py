@@ -109,3 +109,43 @@ def test_evaluation_picks_the_first_certified_estimate(selftrain_data):
         assert ev.oc_ensemble[i] == ev.oc[:, i].any()
     s = ev.summary()
     assert 0 <= s["auc_ensemble"] <= 100 and 0 <= s["certified_ensemble"] <= 100
+
+
+@pytest.fixture(scope="session")
+def claims_data(tmp_path_factory):
+    """A reduced version of docs/SELF_TRAINING.md's experiment (one object, fewer views)."""
+    root = tmp_path_factory.mktemp("claims")
+    base = synth_command()
+    for name, seed, split, scenes, sensor, detector in [
+        ("sim", 1, "train", 50, "ideal", "perfect"),
+        ("real", 2, "train", 24, "structured-light", "leaky"),
+        ("real", 3, "test", 12, "structured-light", "leaky"),
+    ]:
+        subprocess.run(base + ["synth", "--out", str(root / name), "--seed", str(seed), "--scenes", str(scenes),
+                               "--images", "8", "--split", split, "--sensor", sensor, "--detector", detector,
+                               "--upright"], check=True, capture_output=True)
+    engine = cp.Engine(root / "sim" / "models", backend="cpu")
+    load = lambda d, split, masks, gt: prepare(
+        cp.bop.load_observations(root / d, split, masks=masks, max_points=2000, obj_ids=[OBJ], with_gt=gt), engine, OBJ)
+    return engine, load("sim", "train", "mask_visib", True), load("real", "train", "mask_detected", False), \
+        load("real", "test", "mask_detected", True)
+
+
+def test_self_training_raises_the_certified_fraction_and_the_accuracy(claims_data):
+    """The claims of the experiment that reproduce (docs/SELF_TRAINING.md), on a reduced run:
+    from the sim-only start, self-training through the engine certifies more of the training
+    batches and raises the ensemble's AUC on held-out real views."""
+    engine, sim, real, test = claims_data
+    torch.manual_seed(0)
+    est = default_estimators(sim)
+    pretrain(est, sim, epochs=20, progress=False)
+    before = evaluate(engine, est, test, certificate=CERT).summary()
+    log = self_train(engine, est, real, SelfTrainConfig(iterations=150, lr=3e-4, certificate=CERT, checkpoint_every=0),
+                     progress=False)
+    after = evaluate(engine, est, test, certificate=CERT).summary()
+    first = np.mean([r["certified_ensemble"] for r in log[:30]])
+    last = np.mean([r["certified_ensemble"] for r in log[-30:]])
+    print(f"certified (training batches) {first:.2f} -> {last:.2f}; ensemble AUC {before['auc_ensemble']:.1f} -> "
+          f"{after['auc_ensemble']:.1f}; certified on test {before['certified_ensemble']:.1f} -> {after['certified_ensemble']:.1f}")
+    assert last > first
+    assert after["auc_ensemble"] > before["auc_ensemble"]

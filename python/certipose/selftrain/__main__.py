@@ -33,7 +33,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--real", required=True, type=Path, help="unlabeled BOP dataset to self-train on (its poses are never read)")
     p.add_argument("--eval", type=Path, default=None, help="labelled BOP dataset to evaluate on (e.g. a test split of the real data)")
     p.add_argument("--out", required=True, type=Path, help="output folder")
-    p.add_argument("--split", default="test", help="split folder of every dataset")
+    p.add_argument("--split", default="test", help="split folder of --sim and --real")
+    p.add_argument("--eval-split", default="test", help="split folder of --eval")
     p.add_argument("--sim-masks", default="mask_visib", help="mask folder of --sim")
     p.add_argument("--real-masks", default="mask_detected", help="mask folder of --real and --eval")
     p.add_argument("--objects", type=lambda s: [int(x) for x in s.split(",")], default=None, help="obj_ids, comma separated (default: every model)")
@@ -63,10 +64,10 @@ def run(args: argparse.Namespace) -> None:
     unknown = [o for o in objects if o not in engine.obj_ids]
     if unknown:
         raise ValueError(f"--objects: obj_id {unknown[0]} has no model in {args.models}")
-    load = lambda d, masks, gt: bop.load_observations(d, args.split, masks=masks, max_points=args.max_points, seed=args.seed, obj_ids=objects, with_gt=gt)
-    sim = load(args.sim, args.sim_masks, True)
-    real = load(args.real, args.real_masks, False)
-    test = load(args.eval, args.real_masks, True) if args.eval else None
+    load = lambda d, split, masks, gt: bop.load_observations(d, split, masks=masks, max_points=args.max_points, seed=args.seed, obj_ids=objects, with_gt=gt)
+    sim = load(args.sim, args.split, args.sim_masks, True)
+    real = load(args.real, args.split, args.real_masks, False)
+    test = load(args.eval, args.eval_split, args.real_masks, True) if args.eval else None
     config = SelfTrainConfig(
         iterations=args.iterations,
         batch_size=args.batch_size,

@@ -49,11 +49,22 @@ def find_certipose(given: str | None) -> str:
 
 
 def synth(binary: str, out: Path, seed: int, scenes: int, images: int, sensor: str, detector: str, split: str) -> None:
+    """Writes split ``split`` of dataset ``out`` (kept when it exists: reruns reuse the data).
+    The split is written to a temporary dataset and moved in whole, so an interrupted run
+    never leaves a partial one behind."""
     if (out / split).is_dir():
         return
-    cmd = [binary, "synth", "--out", str(out), "--seed", str(seed), "--scenes", str(scenes), "--images", str(images),
+    tmp = out.parent / f".{out.name}.{split}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    cmd = [binary, "synth", "--out", str(tmp), "--seed", str(seed), "--scenes", str(scenes), "--images", str(images),
            "--sensor", sensor, "--detector", detector, "--upright", "--split", split, "--sigmas", "0.3"]
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    out.mkdir(parents=True, exist_ok=True)
+    if not (out / "models").is_dir():
+        (tmp / "models").rename(out / "models")
+    (tmp / "synth_info.json").rename(out / f"synth_info_{split}.json")
+    (tmp / split).rename(out / split)
+    shutil.rmtree(tmp)
 
 
 def smooth(xs: List[float], w: int) -> List[float]:

@@ -1,0 +1,26 @@
+import numpy as np, torch, certipose as cp, certipose.torch as cpt
+eng = cp.Engine("synth/models", backend="cpu")
+print(eng, eng.obj_ids, eng.diameter(1))
+obs = cp.bop.load_observations("synth", split="test", masks="mask_visib", obj_ids=[1], with_gt=True)
+print(len(obs), "observations;", obs.points[0].shape, obs.masks[0].shape, obs.K.shape, obs.keys[:2])
+b = eng.keypoints(1)
+rng = np.random.default_rng(0)
+kp = (np.einsum("bij,nj->bni", obs.gt_R, b) + obs.gt_t[:, None] + rng.normal(0, 5, (len(obs), len(b), 3))).astype(np.float32)
+out = eng.correct(obs.points, kp, obs.obj_ids)
+print({k: v.shape for k, v in out.items()})
+cert = eng.certify(out["R"], out["t"], obs.points, obs.masks, obs.K, obs.obj_ids)
+print("certified", cert["oc"].mean(), "ADD-S mm raw", np.median(eng.adds(*[eng.correct(obs.points, kp, obs.obj_ids, method="naive")[k] for k in ("R","t")], obs.gt_R, obs.gt_t, obs.obj_ids)), "corrected", np.median(eng.adds(out["R"], out["t"], obs.gt_R, obs.gt_t, obs.obj_ids)))
+step = eng.training_step(obs.points, obs.masks, obs.K, obs.obj_ids, [{"keypoints": kp}, {"R": out["R"], "t": out["t"]}])
+print([sorted(s.keys()) for s in step][1], step[0]["loss"][:3], step[0]["grad_keypoints"].shape)
+offset = torch.zeros(len(obs), len(b), 3, requires_grad=True)   # a tiny "estimator": learnable offsets (mm)
+opt = torch.optim.Adam([offset], lr=0.5)
+loss_fn = cpt.SelfTrainingLoss(eng)
+y_base = torch.tensor(kp)
+for i in range(3):
+    loss = loss_fn(obs.points, obs.masks, obs.K, obs.obj_ids, [y_base + offset])
+    opt.zero_grad(); loss.backward(); opt.step()
+    print(f"step {i}: loss {loss.item():.6f}, certified {loss_fn.last[0]['oc'].mean():.2f}")
+try:
+    eng.correct(obs.points, kp[:, :3], obs.obj_ids)
+except ValueError as e:
+    print("ValueError:", e)
