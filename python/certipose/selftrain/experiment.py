@@ -82,6 +82,28 @@ def cdf(errors: np.ndarray, d: float, upto: float = 0.1, n: int = 51):
     return list(xs), [100 * float((errors < x * d).mean()) if len(errors) else 0.0 for x in xs]
 
 
+def _rotated(r: np.ndarray, degrees: float, rng: np.random.Generator) -> np.ndarray:
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    a = np.radians(degrees)
+    return ((np.eye(3) + np.sin(a) * k + (1 - np.cos(a)) * k @ k) @ r).astype(np.float32)
+
+
+def certificate_check(engine: Engine, test, cert: Dict[str, float], seed: int = 0) -> Dict[str, float]:
+    """How the certificate thresholds behave on the real-test masks: the fraction of ground-truth
+    poses certified at the default and at the chosen thresholds, and of poses rotated by 20°."""
+    rng = np.random.default_rng(seed)
+    wrong = np.stack([_rotated(r, 20.0, rng) for r in test.gt_R])
+    out = {}
+    for name, params in [("default", None), ("chosen", cert)]:
+        gt = engine.certify(test.gt_R, test.gt_t, test.points, test.masks, test.K, test.obj_ids, params=params)
+        off = engine.certify(wrong, test.gt_t, test.points, test.masks, test.K, test.obj_ids, params=params)
+        out[f"gt_{name}"] = 100 * float(np.mean(gt["oc"]))
+        out[f"rotated20_{name}"] = 100 * float(np.mean(off["oc"]))
+    return out
+
+
 def run(args) -> Dict:
     t_start = time.monotonic()
     out = args.out
@@ -99,7 +121,7 @@ def run(args) -> Dict:
     real = load(data_dir / "real", "train", "mask_detected", False)
     real_labels = load(data_dir / "real", "train", "mask_detected", True)
     test = load(data_dir / "real", "test", "mask_detected", True)
-    results: Dict = {"objects": {}, "settings": vars(args) | {"out": str(out), "certipose": binary}}
+    results: Dict = {"certificate_check": certificate_check(engine, test, cert, args.seed), "objects": {}, "settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()} | {"certipose": binary}}
     for obj in objects:
         pick = lambda o: o.subset(np.flatnonzero(o.obj_ids == obj))
         sd, rd = prepare(pick(sim), engine, obj, seed=args.seed), prepare(pick(real), engine, obj, seed=args.seed)
@@ -157,6 +179,8 @@ def _windows(log: List[dict], w: int):
 def write_report(results: Dict, report: Path, plots: Path, command: str) -> None:
     plots.mkdir(parents=True, exist_ok=True)
     rel = lambda p: Path(p).relative_to(report.parent).as_posix() if Path(p).is_relative_to(report.parent) else str(p)
+    p3, t2 = results["settings"]["p_3d"], results["settings"]["tau_2d"]
+    cc = results["certificate_check"]
     lines = [
         "# Ensemble self-training (issue 9, DESIGN §14)",
         "",
@@ -167,8 +191,13 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
         f"in {results['seconds'] / 60:.1f} min on this machine ({results['backend_name']}). "
         "Datasets from `certipose synth` (objects upright on a table): *sim* = ideal sensor + perfect "
         "masks (pre-training, labelled); *real-train* / *real-test* = structured-light sensor "
-        "(σ_z = a·z², edge dropouts, flying pixels) + bleeding detector masks (self-training without "
-        "labels / evaluation). Estimators: KeypointNet (point cloud → 3D keypoints, GNC-TLS robust "
+        "(σ_z = a·z², edge dropouts, flying pixels) + the leaky detector's masks (they bleed into "
+        "neighbours and miss chunks: mean wrong-pixel fraction about 0.37; self-training without "
+        f"labels / evaluation). Certificates at p = {p3:g}, τ2D = {t2:g} instead of 0.9/0.9: with these "
+        f"masks 0.9/0.9 certifies {cc['gt_default']:.0f}% of the *ground-truth* poses of real-test "
+        f"({p3:g}/{t2:g}: {cc['gt_chosen']:.0f}%), and the same poses rotated by 20° pass "
+        f"{cc['rotated20_default']:.1f}% / {cc['rotated20_chosen']:.1f}% of the time. The paper likewise "
+        "sets its thresholds per object (its Table 5). Estimators: KeypointNet (point cloud → 3D keypoints, GNC-TLS robust "
         "centroid, trainable robust pooling; the RKN role) and PoseCNN (depth/mask crop → pose; the "
         "CosyPose role), pre-trained on sim, then per condition. Ensemble output: the first certified "
         "estimate in preference order (PoseCNN first), else PoseCNN's corrected one. AUC is the VOCap AUC of ADD-S "
@@ -243,10 +272,17 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
         f"| the self-trained ensemble matches supervised training on real labels (Tables I–II; goal here: within 5 points) | {st['auc_ensemble']:.1f} vs {sup['auc_ensemble']:.1f} | {verdict(st['auc_ensemble'] >= sup['auc_ensemble'] - 5)} |",
         f"| the ensemble is ahead of every self-trained member (corrected) | {st['auc_ensemble']:.1f} vs best member {members:.1f} | {verdict(st['auc_ensemble'] >= members)} |",
         f"| certified outputs are more accurate than all outputs | certified-only {st['auc_certified_ensemble']:.1f} vs all {st['auc_ensemble']:.1f} | {verdict(st['auc_certified_ensemble'] > st['auc_ensemble'])} |",
+        f"| self-training improves on sim-only, per object (ensemble AUC sim-only → self-trained → supervised) | "
+        + "; ".join(f"obj {int(o)}: {r['summary']['sim-only']['auc_ensemble']:.1f} → {r['summary']['self-trained']['auc_ensemble']:.1f} → {r['summary']['supervised on real']['auc_ensemble']:.1f}" for o, r in results["objects"].items())
+        + f" | {verdict(all(r['summary']['self-trained']['auc_ensemble'] > r['summary']['sim-only']['auc_ensemble'] for r in results['objects'].values()))} on every object |",
         f"| the corrector is needed to bootstrap (without it, fewer certified, less gain) | no corrector: certified {np.mean(nfirsts):.0f}% → {np.mean(nlasts):.0f}%, AUC {nc['auc_ensemble']:.1f} | {verdict(nc['auc_ensemble'] < st['auc_ensemble'] and np.mean(nlasts) < np.mean(lasts))} |",
         "",
     ]
     report.write_text("\n".join(lines))
+
+
+def _json_default(o):
+    return str(o) if isinstance(o, Path) else float(o)
 
 
 def main(argv=None) -> int:
@@ -272,7 +308,14 @@ def main(argv=None) -> int:
     p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--report-only", action="store_true", help="rewrite the report and plots from OUT/results.json")
     args = p.parse_args(argv)
+    command = "python -m certipose.selftrain.experiment " + " ".join(argv if argv is not None else sys.argv[1:])
+    if args.report_only:
+        results = json.loads((args.out / "results.json").read_text())
+        write_report(results, args.report, args.plots, results.get("command", command.strip()))
+        print(f"wrote {args.report} and {args.plots}/")
+        return 0
     try:
         results = run(args)
     except (ValueError, subprocess.CalledProcessError) as e:
@@ -280,8 +323,8 @@ def main(argv=None) -> int:
         return 1
     results["backend_name"] = Engine(args.out / "data" / "sim" / "models", backend=args.backend).device
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "results.json").write_text(json.dumps(results, indent=1, default=float))
-    command = "python -m certipose.selftrain.experiment " + " ".join(argv if argv is not None else sys.argv[1:])
+    results["command"] = command.strip()
+    (args.out / "results.json").write_text(json.dumps(results, indent=1, default=_json_default))
     write_report(results, args.report, args.plots, command.strip())
     print(f"wrote {args.report} and {args.plots}/ ({results['seconds'] / 60:.1f} min)")
     return 0
