@@ -5,7 +5,7 @@
 
 use certipose::scene::{Camera, MaskRegion};
 use glam::Vec3;
-use numpy::{AllowTypeChange, Element, PyArray1, PyArrayLikeDyn, PyArrayMethods};
+use numpy::{AllowTypeChange, Element, PyArray1, PyArrayDyn, PyArrayLikeDyn, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyList, PyString, PyTuple};
 
@@ -55,6 +55,16 @@ pub fn floats_allow_nonfinite(
             "{field}: expected a float array, got {}",
             type_name(obj)
         )));
+    }
+    // A float32 numpy array is read in place (the usual case); anything else is converted.
+    if let Ok(exact) = obj.cast::<PyArrayDyn<f32>>() {
+        let ro = exact.readonly();
+        let view = ro.as_array();
+        let data = match view.as_slice() {
+            Some(s) => s.to_vec(),
+            None => view.iter().copied().collect(),
+        };
+        return Ok((view.shape().to_vec(), data));
     }
     let arr: PyArrayLikeDyn<'_, f32, AllowTypeChange> = obj.extract().map_err(|e: PyErr| {
         value_error(format!(
@@ -261,13 +271,22 @@ pub fn masks(obj: &Bound<'_, PyAny>, field: &str, b: usize) -> PyResult<Vec<Full
     let mut out: Vec<FullMask> = Vec::with_capacity(list.len());
     for (i, m) in list.iter().enumerate() {
         let f = format!("{field}[{i}]");
-        let arr: PyArrayLikeDyn<'_, bool, AllowTypeChange> = m.extract().map_err(|e: PyErr| {
-            value_error(format!(
-                "{f}: cannot be read as a bool array ({})",
-                one_line(&e.to_string())
-            ))
-        })?;
-        let view = arr.as_array();
+        // A bool numpy array is read in place (the usual case); anything else is converted.
+        let exact = m.cast::<PyArrayDyn<bool>>().ok().map(|a| a.readonly());
+        let converted: Option<PyArrayLikeDyn<'_, bool, AllowTypeChange>> = match exact {
+            Some(_) => None,
+            None => Some(m.extract().map_err(|e: PyErr| {
+                value_error(format!(
+                    "{f}: cannot be read as a bool array ({})",
+                    one_line(&e.to_string())
+                ))
+            })?),
+        };
+        let view = match (&exact, &converted) {
+            (Some(a), _) => a.as_array(),
+            (None, Some(a)) => a.as_array(),
+            (None, None) => unreachable!("one of the two reads succeeded"),
+        };
         let shape = view.shape().to_vec();
         if shape.len() != 2 || shape[0] == 0 || shape[1] == 0 {
             return Err(value_error(format!(

@@ -17,6 +17,39 @@ pub struct MaskRegion {
     pub bits: Vec<u32>,
 }
 
+/// Index of the first `true` of `row`, eight bytes at a time (full-image masks from Python
+/// are mostly empty rows).
+fn first_set(row: &[bool]) -> Option<usize> {
+    let bytes: &[u8] = bytemuck::cast_slice(row);
+    let mut chunks = bytes.chunks_exact(8);
+    let mut base = 0;
+    for c in &mut chunks {
+        if u64::from_ne_bytes(c.try_into().expect("8 bytes")) != 0 {
+            return c.iter().position(|&b| b != 0).map(|i| base + i);
+        }
+        base += 8;
+    }
+    chunks
+        .remainder()
+        .iter()
+        .position(|&b| b != 0)
+        .map(|i| base + i)
+}
+
+/// Index of the last `true` of `row`.
+fn last_set(row: &[bool]) -> Option<usize> {
+    let bytes: &[u8] = bytemuck::cast_slice(row);
+    let mut chunks = bytes.rchunks_exact(8);
+    let mut end = bytes.len();
+    for c in &mut chunks {
+        if u64::from_ne_bytes(c.try_into().expect("8 bytes")) != 0 {
+            return c.iter().rposition(|&b| b != 0).map(|i| end - 8 + i);
+        }
+        end -= 8;
+    }
+    chunks.remainder().iter().rposition(|&b| b != 0)
+}
+
 impl MaskRegion {
     /// An all-clear region.
     pub fn empty(u0: u32, v0: u32, width: u32, height: u32) -> Self {
@@ -40,8 +73,8 @@ impl MaskRegion {
             .take(image_height as usize)
             .enumerate()
         {
-            if let Some(first) = row.iter().position(|&m| m) {
-                let last = row.iter().rposition(|&m| m).unwrap_or(first);
+            if let Some(first) = first_set(row) {
+                let last = last_set(row).unwrap_or(first);
                 u_lo = u_lo.min(first);
                 u_hi = u_hi.max(last + 1);
                 v_lo = v_lo.min(v);
