@@ -28,6 +28,21 @@ pub use crate::math::kabsch::SINGULAR_EPS;
 /// `shaders/corrector.wgsl` (`WG`). Keep in sync.
 pub const REDUCTION_LANES: usize = 128;
 
+/// Sums `lanes` into `lanes[0]` in the GPU workgroup's fixed tree order: stride n/2, n/4, …, 1,
+/// lane l adding lane l + stride (`lanes.len()` a power of two). The CPU twins reduce with this
+/// so that their sums round exactly as the kernels' do.
+pub fn tree_reduce<T: Copy>(lanes: &mut [T], mut add: impl FnMut(&mut T, T)) {
+    debug_assert!(lanes.len().is_power_of_two());
+    let mut stride = lanes.len() / 2;
+    while stride > 0 {
+        for l in 0..stride {
+            let o = lanes[l + stride];
+            add(&mut lanes[l], o);
+        }
+        stride /= 2;
+    }
+}
+
 #[derive(Clone, Copy)]
 struct Partial {
     point_sum: f32,
@@ -102,18 +117,12 @@ pub fn evaluate(
             p.inliers += 1;
         }
     }
-    let mut stride = REDUCTION_LANES / 2;
-    while stride > 0 {
-        for l in 0..stride {
-            let o = lanes[l + stride];
-            let p = &mut lanes[l];
-            p.point_sum += o.point_sum;
-            p.g_t += o.g_t;
-            p.g_r += o.g_r;
-            p.inliers += o.inliers;
-        }
-        stride /= 2;
-    }
+    tree_reduce(&mut lanes, |p, o| {
+        p.point_sum += o.point_sum;
+        p.g_t += o.g_t;
+        p.g_r += o.g_r;
+        p.inliers += o.inliers;
+    });
     let Partial {
         point_sum,
         mut g_t,

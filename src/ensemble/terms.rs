@@ -23,7 +23,7 @@
 use glam::{Mat3, Vec3};
 
 use crate::batch::Csr;
-use crate::corrector::objective::REDUCTION_LANES;
+use crate::corrector::objective::{tree_reduce, REDUCTION_LANES};
 use crate::math::kabsch::outer;
 use crate::math::Pose;
 use crate::model::{CadModel, ModelLibrary};
@@ -161,17 +161,11 @@ pub fn evaluate(model: &CadModel, term: &LossTerm, points: &[Vec3]) -> TermValue
             index.samples.len()
         }
     };
-    let mut stride = REDUCTION_LANES / 2;
-    while stride > 0 {
-        for l in 0..stride {
-            let o = lanes[l + stride];
-            let p = &mut lanes[l];
-            p.value += o.value;
-            p.res += o.res;
-            p.outer += o.outer;
-        }
-        stride /= 2;
-    }
+    tree_reduce(&mut lanes, |p, o| {
+        p.value += o.value;
+        p.res += o.res;
+        p.outer += o.outer;
+    });
     let total = lanes[0];
     if n == 0 {
         return TermValue {

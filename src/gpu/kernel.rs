@@ -3,7 +3,12 @@
 //! are created inside a validation error scope; failures report the kernel's name and the
 //! compilation messages.
 
+use std::ops::Range;
+
+use super::readback::Staging;
+use super::scheduler::InFlight;
 use super::shaders::kernel_source;
+use super::GpuContext;
 use crate::error::{Error, Result};
 
 /// How a kernel sees one of its buffers.
@@ -173,6 +178,35 @@ impl Kernel {
             layout: &self.layout,
             entries: &entries,
         })
+    }
+
+    /// One chunk's work: a dispatch of `workgroups` workgroups over `buffers` (binding order)
+    /// followed by the copies of `reads` to staging buffers, submitted; the chunk `range` is
+    /// then in flight with `payload` for its finishing step.
+    pub fn submit<P>(
+        &self,
+        ctx: &GpuContext,
+        buffers: &[&wgpu::Buffer],
+        workgroups: u32,
+        reads: &[(&wgpu::Buffer, u64)],
+        range: Range<usize>,
+        payload: P,
+    ) -> InFlight<P> {
+        let device = &ctx.device;
+        let group = self.bind_group(device, buffers);
+        let label = format!("certipose.{}", self.name);
+        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some(&label),
+        });
+        self.dispatch(&mut encoder, &group, workgroups);
+        let staging = Staging::record(device, &mut encoder, &format!("{label}.readback"), reads);
+        let submission = ctx.queue.submit([encoder.finish()]);
+        InFlight {
+            range,
+            staging,
+            submission,
+            payload,
+        }
     }
 
     /// Records one dispatch of `workgroups` workgroups (x only; the scheduler keeps chunks

@@ -5,7 +5,7 @@
 use std::collections::HashMap;
 
 use super::models::GpuModels;
-use super::readback::{output, upload, Staging};
+use super::readback::{output, upload};
 use super::scheduler::{plan_chunks, run_chunks, InFlight};
 use super::types::{
     cols_mat3, mat3_cols, vec4, TermInstance, TermOutput, TERM_QUERY_SAMPLES, TERM_TRUNCATED,
@@ -94,35 +94,17 @@ pub fn evaluate(
         let inst = upload(device, "certipose.loss_terms.instances", &instances);
         let pts = upload(device, "certipose.loss_terms.points", &points);
         let out = output(device, "certipose.loss_terms.outputs", out_bytes);
-        let group = kernel.bind_group(
-            device,
-            &[
-                &set.models,
-                &set.samples,
-                &set.grid_cells,
-                &set.grid_candidates,
-                &inst,
-                &pts,
-                &out,
-            ],
-        );
-        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("certipose.loss_terms"),
-        });
-        kernel.dispatch(&mut encoder, &group, instances.len() as u32);
-        let staging = Staging::record(
-            device,
-            &mut encoder,
-            "certipose.loss_terms.readback",
-            &[(&out, out_bytes)],
-        );
-        let submission = ctx.queue.submit([encoder.finish()]);
-        Ok(InFlight {
-            range,
-            staging,
-            submission,
-            payload: expected,
-        })
+        let buffers = [
+            &set.models,
+            &set.samples,
+            &set.grid_cells,
+            &set.grid_candidates,
+            &inst,
+            &pts,
+            &out,
+        ];
+        let n = instances.len() as u32;
+        Ok(kernel.submit(ctx, &buffers, n, &[(&out, out_bytes)], range, expected))
     };
     let finish = |range: std::ops::Range<usize>, expected: Vec<u32>, bytes: Vec<Vec<u8>>| {
         let outs: &[TermOutput] = bytemuck::cast_slice(&bytes[0]);

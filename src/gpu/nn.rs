@@ -5,7 +5,7 @@
 use glam::Vec3;
 
 use super::models::GpuModels;
-use super::readback::{output, upload, Staging};
+use super::readback::{output, upload};
 use super::scheduler::{plan_chunks, run_chunks, InFlight};
 use super::types::{mat3_cols, vec4, NnInstance, FLAG_GRID};
 use super::GpuContext;
@@ -146,35 +146,17 @@ pub fn nearest(
         let inst = upload(device, "certipose.nn_batch.instances", &instances);
         let pts = upload(device, "certipose.nn_batch.points", &points);
         let near = output(device, "certipose.nn_batch.nearest", bytes);
-        let group = kernel.bind_group(
-            device,
-            &[
-                &set.models,
-                &set.samples,
-                &set.grid_cells,
-                &set.grid_candidates,
-                &inst,
-                &pts,
-                &near,
-            ],
-        );
-        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("certipose.nn_batch"),
-        });
-        kernel.dispatch(&mut encoder, &group, instances.len() as u32);
-        let staging = Staging::record(
-            device,
-            &mut encoder,
-            "certipose.nn_batch.readback",
-            &[(&near, bytes)],
-        );
-        let submission = ctx.queue.submit([encoder.finish()]);
-        Ok(InFlight {
-            range,
-            staging,
-            submission,
-            payload: (),
-        })
+        let buffers = [
+            &set.models,
+            &set.samples,
+            &set.grid_cells,
+            &set.grid_candidates,
+            &inst,
+            &pts,
+            &near,
+        ];
+        let n = instances.len() as u32;
+        Ok(kernel.submit(ctx, &buffers, n, &[(&near, bytes)], range, ()))
     };
     let finish = |range: std::ops::Range<usize>, _: (), bytes: Vec<Vec<u8>>| {
         let near: &[[u32; 4]] = bytemuck::cast_slice(&bytes[0]);
