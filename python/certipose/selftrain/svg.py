@@ -32,11 +32,11 @@ def line_plot(
     xlim: Tuple[float, float] | None = None,
     ylim: Tuple[float, float] | None = None,
     dashed: Sequence[bool] | None = None,
-    width: int = 640,
+    width: int = 720,
     height: int = 400,
 ) -> str:
     """An SVG document with one polyline per ``(label, xs, ys)``."""
-    left, right, top, bottom = 60, 180, 36, 48
+    left, right, top, bottom = 60, 240, 36, 48
     xs = [x for _, s, _ in series for x in s]
     ys = [y for _, _, s in series for y in s]
     x0, x1 = xlim or (min(xs, default=0.0), max(xs, default=1.0))
