@@ -330,3 +330,94 @@ fn segmented_brute_force_corrector_matches_cpu() {
     let again = gpu.correct(&lib, &params, &batch).unwrap();
     assert_eq!(again, g);
 }
+
+#[test]
+fn corrector_iterations_keypoints_and_stopping_rules_match_cpu_with_mirrored_estimates() {
+    let Some(gpu) = gpu_backend() else { return };
+    let lib = library();
+    let mut inst = instances(&lib, 36, POINTS, 0.2, 17);
+    // Every third instance: keypoints mirrored through the plane x = t_x, so the first Kabsch
+    // fits have d = −1 (the shader's reflection branch of the gradient).
+    let mut mirrored = 0;
+    for (i, it) in inst.iter_mut().enumerate() {
+        if i % 3 == 1 && it.twist == Twist::None {
+            let tx = it.pose.translation.x;
+            it.keypoints.iter_mut().for_each(|k| k.x = 2.0 * tx - k.x);
+            mirrored += 1;
+        }
+    }
+    assert!(mirrored >= 6);
+    let batch = correction_batch(&lib, &inst);
+    for (name, base) in [
+        ("absolute stop", CorrectorParams::default()),
+        (
+            "relative stop",
+            CorrectorParams {
+                tolerance: 1e-3,
+                stop: certipose::corrector::StopRule::Relative,
+                ..Default::default()
+            },
+        ),
+    ] {
+        let params = vec![base; lib.models.len()];
+        let g = gpu.correct(&lib, &params, &batch).unwrap();
+        let c = CpuBackend.correct(&lib, &params, &batch).unwrap();
+        let iters = compare(
+            &format!("{name}: iterations and convergence"),
+            &g.iter()
+                .map(|x| (x.iterations, x.converged))
+                .collect::<Vec<_>>(),
+            &c.iter()
+                .map(|x| (x.iterations, x.converged))
+                .collect::<Vec<_>>(),
+            |a, b| a.0.abs_diff(b.0) <= 1 && a.1 == b.1,
+        );
+        iters.assert_fraction(0.97);
+        let same = g
+            .iter()
+            .zip(&c)
+            .filter(|(a, b)| a.iterations == b.iterations)
+            .count();
+        assert!(
+            same * 10 >= g.len() * 9,
+            "{name}: only {same} identical iteration counts"
+        );
+        let kp: Vec<f32> = g
+            .iter()
+            .zip(&c)
+            .zip(&inst)
+            .map(|((a, b), i)| {
+                a.keypoints
+                    .iter()
+                    .zip(&b.keypoints)
+                    .map(|(x, y)| (*x - *y).length())
+                    .fold(0.0f32, f32::max)
+                    / lib.models[i.model].diameter
+            })
+            .collect();
+        compare(
+            &format!("{name}: corrected keypoints / D"),
+            &kp,
+            &vec![0.0; kp.len()],
+            |a, _| *a <= 1e-3,
+        )
+        .assert_fraction(0.97);
+        let rot: Vec<f32> = g
+            .iter()
+            .zip(&c)
+            .map(|(a, b)| a.pose.rotation_angle_to(&b.pose))
+            .collect();
+        compare(
+            &format!("{name}: rotation (rad)"),
+            &rot,
+            &vec![0.0; rot.len()],
+            |a, _| *a <= 1e-3,
+        )
+        .assert_fraction(0.97);
+        // The stopping rule fired for most instances on both backends (not a max-iterations run).
+        assert!(
+            c.iter().filter(|x| x.converged).count() * 2 >= c.len(),
+            "{name}"
+        );
+    }
+}
