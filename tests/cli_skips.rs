@@ -2,7 +2,9 @@
 //! mirrored rotation, a wrong keypoint count, an object missing from its image and a mask with
 //! no depth under it are each skipped with their reason (keeping the input pose in
 //! corrected_<k>.csv) while the other estimates are processed; `--max-points` caps the points;
-//! a dataset stored at another `depth_scale` (same millimetres) gives the same certificates.
+//! a dataset stored at another `depth_scale` (same millimetres) gives the same certificates;
+//! `--config` sets corrector and certificate parameters per object, and a misspelt key is a
+//! one-line error naming the file.
 
 mod cli;
 
@@ -260,4 +262,67 @@ fn max_points_caps_the_cloud_and_depth_scale_is_applied() {
         "{changed} of {} changed",
         even.len()
     );
+}
+
+#[test]
+fn config_sets_parameters_per_object() {
+    let dir = TempDir::new("config");
+    let ds = dataset(dir.path());
+    let csv = ds.join("predictions/pose_s0.30.csv");
+    let config = dir.path().join("params.json");
+    // Object 2's corrector frozen, everything else at its defaults; object 3's certificate
+    // impossible to pass.
+    std::fs::write(
+        &config,
+        r#"{"default": {"corrector": {"max_iterations": 100}},
+            "objects": {"2": {"corrector": {"max_iterations": 0}}, "3": {"certificate": {"p_3d": 1.0, "tau_2d": 1.0}}}}"#,
+    )
+    .unwrap();
+    let recs = correct(
+        &ds,
+        &csv,
+        None,
+        &dir.path().join("c"),
+        &["--config", s(&config)],
+    );
+    let (mut frozen, mut moved) = (0, 0);
+    for r in recs.iter().filter(|r| r["skipped"].is_null()) {
+        let it = r["iterations"].as_u64().unwrap();
+        match r["obj_id"].as_u64().unwrap() {
+            2 => {
+                assert_eq!(it, 0, "{r}");
+                frozen += 1;
+            }
+            3 => assert_eq!(r["oc"], false, "{r}"),
+            _ => moved += (it > 0) as usize,
+        }
+    }
+    assert!(frozen >= 2 && moved >= 2, "{frozen} frozen, {moved} moved");
+    std::fs::write(
+        &config,
+        r#"{"default": {"corrector": {"max_iterationz": 0}}}"#,
+    )
+    .unwrap();
+    let out = cli::certipose(&[
+        "correct",
+        "--dataset",
+        s(&ds),
+        "--predictions",
+        s(&csv),
+        "--config",
+        s(&config),
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--out",
+        s(&dir.path().join("bad")),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert!(
+        lines.len() == 1 && lines[0].contains("params.json") && lines[0].contains("max_iterationz"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("bad").exists());
 }
