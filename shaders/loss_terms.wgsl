@@ -70,7 +70,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         }
         counts.x += nn.pairs;
         counts.y += 1u;
-        if truncated && !(nn.distance_sq < c2) {
+        // Outside the truncation (the grid reports ∞ beyond its radius).
+        if truncated && nn.distance_sq >= c2 {
             s.w += c2;
         } else {
             let c = samples[model.sample_offset + nn.item].xyz;

@@ -87,15 +87,7 @@ pub fn certify(
         let inter = output(device, "certipose.raster.intersections", 4 * n);
         let g3 = kernels.certificate_3d.bind_group(
             device,
-            &[
-                &models.certificate.models,
-                &models.certificate.samples,
-                &models.certificate.grid_cells,
-                &models.certificate.grid_candidates,
-                &inst,
-                &pts,
-                &counts,
-            ],
+            &models.certificate.bindings(&[&inst, &pts, &counts]),
         );
         let g2 = kernels.raster.bind_group(
             device,

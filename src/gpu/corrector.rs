@@ -200,11 +200,7 @@ pub fn correct(
         ];
         let group = kernel.bind_group(
             device,
-            &[
-                &models.corrector.models,
-                &models.corrector.samples,
-                &models.corrector.grid_cells,
-                &models.corrector.grid_candidates,
+            &models.corrector.bindings(&[
                 &models.keypoints,
                 &bufs[0],
                 &bufs[1],
@@ -212,7 +208,7 @@ pub fn correct(
                 &bufs[3],
                 &bufs[4],
                 &carry,
-            ],
+            ]),
         );
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("certipose.corrector"),

@@ -48,22 +48,24 @@ pub fn evaluate(
             let model = &library.models[m];
             let inv_d = 1.0 / model.diameter;
             let mut flags = 0;
+            // (offset, count) of the uploaded points; the host expects every query visited.
             let (point_offset, point_count) = match term.queries {
-                Queries::Points { row } => *uploaded.entry(row).or_insert_with(|| {
-                    let p = batch.points.row(row as usize);
-                    let offset = points.len() as u32;
-                    points.extend(p.iter().map(|x| vec4(*x)));
-                    (offset, p.len() as u32)
-                }),
+                Queries::Points { row } => {
+                    let o = *uploaded.entry(row).or_insert_with(|| {
+                        let p = batch.points.row(row as usize);
+                        let offset = points.len() as u32;
+                        points.extend(p.iter().map(|x| vec4(*x)));
+                        (offset, p.len() as u32)
+                    });
+                    expected.push(o.1);
+                    o
+                }
                 Queries::Samples => {
                     flags |= TERM_QUERY_SAMPLES;
+                    expected.push(model.samples_normalized.len() as u32);
                     (0, 0)
                 }
             };
-            expected.push(match term.queries {
-                Queries::Points { .. } => point_count,
-                Queries::Samples => model.samples_normalized.len() as u32,
-            });
             if term.wrt == Wrt::Source {
                 flags |= TERM_WRT_SOURCE;
             }
@@ -94,15 +96,7 @@ pub fn evaluate(
         let inst = upload(device, "certipose.loss_terms.instances", &instances);
         let pts = upload(device, "certipose.loss_terms.points", &points);
         let out = output(device, "certipose.loss_terms.outputs", out_bytes);
-        let buffers = [
-            &set.models,
-            &set.samples,
-            &set.grid_cells,
-            &set.grid_candidates,
-            &inst,
-            &pts,
-            &out,
-        ];
+        let buffers = set.bindings(&[&inst, &pts, &out]);
         let n = instances.len() as u32;
         Ok(kernel.submit(ctx, &buffers, n, &[(&out, out_bytes)], range, expected))
     };

@@ -22,6 +22,20 @@ pub struct SampleSet {
     pub grid_candidates: wgpu::Buffer,
 }
 
+impl SampleSet {
+    /// A kernel's bindings: these four buffers (0..=3), then `rest` (4, 5, …).
+    pub fn bindings<'a>(&'a self, rest: &[&'a wgpu::Buffer]) -> Vec<&'a wgpu::Buffer> {
+        let mut b = vec![
+            &self.models,
+            &self.samples,
+            &self.grid_cells,
+            &self.grid_candidates,
+        ];
+        b.extend_from_slice(rest);
+        b
+    }
+}
+
 /// The shared model buffers (labels `certipose.models.*`).
 pub struct GpuModels {
     /// The corrector's dense samples.

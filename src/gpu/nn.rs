@@ -146,15 +146,7 @@ pub fn nearest(
         let inst = upload(device, "certipose.nn_batch.instances", &instances);
         let pts = upload(device, "certipose.nn_batch.points", &points);
         let near = output(device, "certipose.nn_batch.nearest", bytes);
-        let buffers = [
-            &set.models,
-            &set.samples,
-            &set.grid_cells,
-            &set.grid_candidates,
-            &inst,
-            &pts,
-            &near,
-        ];
+        let buffers = set.bindings(&[&inst, &pts, &near]);
         let n = instances.len() as u32;
         Ok(kernel.submit(ctx, &buffers, n, &[(&near, bytes)], range, ()))
     };

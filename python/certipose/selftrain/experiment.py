@@ -163,6 +163,7 @@ def run(args) -> Dict:
             "cdf_members": {c: [cdf(a, evals[c].diameter) for a in evals[c].adds] for c in CONDITIONS},
         }
     results["seconds"] = time.monotonic() - t_start
+    results["backend_name"] = engine.device
     return results
 
 
@@ -321,7 +322,6 @@ def main(argv=None) -> int:
     except (ValueError, subprocess.CalledProcessError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
-    results["backend_name"] = Engine(args.out / "data" / "sim" / "models", backend=args.backend).device
     args.out.mkdir(parents=True, exist_ok=True)
     results["command"] = command.strip()
     (args.out / "results.json").write_text(json.dumps(results, indent=1, default=_json_default))
