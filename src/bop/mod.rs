@@ -1,10 +1,11 @@
 //! BOP dataset input and output (bop_toolkit's formats), one file per format: the folder
 //! layout, `scene_camera.json`, uint16 depth PNGs, mask PNGs, `scene_gt.json`, BOP results
-//! CSVs and keypoint JSON files, plus matching an estimate to its mask and back-projecting the
+//! CSVs, keypoint JSON files and COCO-style detections with RLE masks, plus matching an estimate to its mask and back-projecting the
 //! observed points. Every reader names the file and the field in its errors.
 
 pub mod camera;
 pub mod depth;
+pub mod detections;
 pub mod gt;
 pub mod keypoints;
 pub mod layout;
@@ -12,9 +13,11 @@ pub mod mask;
 pub mod matching;
 pub mod points;
 pub mod results;
+pub mod rle;
 
 pub use camera::{read_scene_camera, write_scene_camera, ImageCamera};
 pub use depth::{read_depth, write_depth, DepthImage};
+pub use detections::{read_detections, write_detections, Detection, DetectionSet, RleForm};
 pub use gt::{read_scene_gt, write_scene_gt, GtInstance};
 pub use keypoints::{read_keypoint_entries, write_keypoint_entries, KeypointEntry};
 pub use layout::SceneDir;
