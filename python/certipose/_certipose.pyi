@@ -149,5 +149,7 @@ def load_observations(
     obj_ids: Optional[List[int]] = None,
     scenes: Optional[List[int]] = None,
     with_gt: bool = False,
+    detections: Optional[str] = None,
+    det_score_min: float = 0.0,
 ) -> Dict[str, Any]:
     """The raw loader behind :func:`certipose.bop.load_observations` (a dict of its fields)."""

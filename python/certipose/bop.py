@@ -73,8 +73,10 @@ def load_observations(
     obj_ids: Optional[Sequence[int]] = None,
     scenes: Optional[Sequence[int]] = None,
     with_gt: bool = False,
+    detections: "Optional[str | os.PathLike[str]]" = None,
+    det_score_min: float = 0.0,
 ) -> Observations:
-    """Loads one observation per annotated instance of ``dataset/split``.
+    """Loads one observation per annotated instance (or detection) of ``dataset/split``.
 
     Every instance listed in ``<split>/<scene:06>/scene_gt.json`` whose obj_id is wanted
     becomes an observation, with its mask ``<split>/<scene:06>/<masks>/<im:06>_<gt:06>.png``
@@ -91,7 +93,13 @@ def load_observations(
         obj_ids: object ids to load; None: those with a mesh in ``dataset/models`` (every
             instance when there is no models folder).
         scenes: scene ids to load; None: every scene folder of the split.
-        with_gt: also read the ground-truth poses (``gt_R``, ``gt_t``).
+        with_gt: also read the ground-truth poses (``gt_R``, ``gt_t``); not with ``detections``.
+        detections: instead of ``masks``, a detector's COCO-style JSON list (``scene_id``,
+            ``image_id``, ``category_id`` = obj_id, ``score``, ``bbox``, ``segmentation``
+            ``{size: [h, w], counts}`` with compressed-string or list counts). Every detection
+            is an observation and ``scene_gt.json`` is not read; the third element of a key is
+            the detection's position among its image's detections in the file.
+        det_score_min: with ``detections``, leave out detections scoring below this.
 
     Instances whose mask is empty or has no depth are not returned; they are listed in
     ``skipped`` with the reason. A missing or malformed file raises ``ValueError`` naming it.
@@ -106,6 +114,8 @@ def load_observations(
         None if obj_ids is None else [int(i) for i in obj_ids],
         None if scenes is None else [int(s) for s in scenes],
         with_gt,
+        None if detections is None else os.fspath(detections),
+        float(det_score_min),
     )
     return Observations(
         points=d["points"],

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use certipose::bop::layout::list_scenes;
 use certipose::bop::observed_points;
 use certipose::math::Pose;
-use certipose::pipeline::images::{load_image, SceneFiles};
+use certipose::pipeline::images::{load_image, MaskSource, SceneFiles};
 use glam::Vec3;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
@@ -50,7 +50,7 @@ type Skipped = ((u32, u32, usize), u32, String);
 fn load(
     dataset: &Path,
     split: &str,
-    masks: &str,
+    masks: &MaskSource,
     max_points: Option<usize>,
     seed: u64,
     obj_ids: Option<HashSet<u32>>,
@@ -65,13 +65,24 @@ fn load(
     let mut out = Vec::new();
     let mut skipped = Vec::new();
     for scene_id in scene_ids {
-        let files = SceneFiles::load(dataset, split, scene_id, with_gt)?;
-        let im_ids: Vec<u32> = files.gt.keys().copied().collect();
+        let files = if masks.uses_scene_gt() {
+            SceneFiles::load(dataset, split, scene_id, with_gt)?
+        } else {
+            SceneFiles::load_for(dataset, split, scene_id, masks)?
+        };
+        let im_ids: Vec<u32> = masks
+            .image_ids(scene_id)
+            .unwrap_or_else(|| files.gt.keys().copied().collect());
         for im_id in im_ids {
-            let wanted: HashSet<u32> = files
-                .instances(im_id)?
-                .iter()
-                .map(|g| g.obj_id)
+            let image_ids: Vec<u32> = match masks {
+                MaskSource::Folder(_) => files.instances(im_id)?.iter().map(|g| g.obj_id).collect(),
+                MaskSource::Detections { set, .. } => set.images[&(scene_id, im_id)]
+                    .iter()
+                    .map(|d| d.obj_id)
+                    .collect(),
+            };
+            let wanted: HashSet<u32> = image_ids
+                .into_iter()
                 .filter(|id| wanted_ids.as_ref().is_none_or(|w| w.contains(id)))
                 .collect();
             if wanted.is_empty() {
@@ -85,7 +96,7 @@ fn load(
                     skipped.push((
                         key,
                         inst.obj_id,
-                        format!("mask {masks}/{im_id:06}_{g:06}.png is empty"),
+                        format!("{} is empty", masks.mask_name(im_id, g)),
                     ));
                     continue;
                 }
@@ -101,7 +112,7 @@ fn load(
                     skipped.push((
                         key,
                         inst.obj_id,
-                        format!("no depth under mask {masks}/{im_id:06}_{g:06}.png"),
+                        format!("no depth under {}", masks.mask_name(im_id, g)),
                     ));
                     continue;
                 }
@@ -129,7 +140,8 @@ fn load(
 /// Loads every annotated instance of `dataset/split` (see `certipose.bop.load_observations`).
 #[pyfunction]
 #[pyo3(signature = (dataset, split = "test", masks = "mask_visib", max_points = None, seed = 0,
-                    obj_ids = None, scenes = None, with_gt = false))]
+                    obj_ids = None, scenes = None, with_gt = false, detections = None,
+                    det_score_min = 0.0))]
 pub fn load_observations<'py>(
     py: Python<'py>,
     dataset: PathBuf,
@@ -140,12 +152,27 @@ pub fn load_observations<'py>(
     obj_ids: Option<Vec<u32>>,
     scenes: Option<Vec<u32>>,
     with_gt: bool,
+    detections: Option<PathBuf>,
+    det_score_min: f32,
 ) -> PyResult<Bound<'py, PyDict>> {
     let ids = obj_ids.map(|v| v.into_iter().collect());
     let (obs, skipped) = py
         .detach(|| {
+            let source = match &detections {
+                Some(p) => {
+                    if with_gt {
+                        return Err(certipose::Error::invalid(
+                            "load_observations",
+                            "with_gt",
+                            "ground truth comes with scene_gt.json instances, not with detections",
+                        ));
+                    }
+                    MaskSource::detections(p, det_score_min)?
+                }
+                None => MaskSource::Folder(masks.to_string()),
+            };
             load(
-                &dataset, split, masks, max_points, seed, ids, scenes, with_gt,
+                &dataset, split, &source, max_points, seed, ids, scenes, with_gt,
             )
         })
         .map_err(to_py)?;

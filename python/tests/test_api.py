@@ -1,6 +1,8 @@
 """The API round trip on a dataset written by `certipose synth`: models, BOP loading,
 correct, certify, training_step, robust_centroid, threads."""
 
+import json
+import shutil
 import threading
 
 import numpy as np
@@ -69,6 +71,33 @@ def test_load_observations(dataset, obs, gt):
     j = obs.keys.index(sub.keys[0])
     np.testing.assert_allclose(sub.gt_R[0], gt[0][j], atol=1e-6)
     assert len(obs.subset([0, 2])) == 2
+
+
+def test_load_observations_from_detections(dataset, tmp_path):
+    """The detector's RLE file gives the same observations as its PNG folder, without
+    scene_gt.json; low-scoring detections are left out; a broken file is a ValueError."""
+    det = dataset / "detections_test.json"
+    png = cp.bop.load_observations(dataset, masks="mask_detected", max_points=300, seed=3)
+    # A copy of the dataset without scene_gt.json: the detections alone name the objects.
+    bare = tmp_path / "bare"
+    shutil.copytree(dataset, bare, ignore=shutil.ignore_patterns("scene_gt*.json"))
+    assert not list(bare.glob("test/*/scene_gt.json"))
+    got = cp.bop.load_observations(bare, detections=bare / "detections_test.json", max_points=300, seed=3)
+    assert got.keys == png.keys and len(got) >= 10
+    np.testing.assert_array_equal(got.obj_ids, png.obj_ids)
+    for a, b, ma, mb in zip(got.points, png.points, got.masks, png.masks):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(ma, mb)
+    assert [s["key"] for s in got.skipped] == [s["key"] for s in png.skipped]
+    scores = [d["score"] for d in json.loads(det.read_text())]
+    high = cp.bop.load_observations(dataset, detections=det, det_score_min=0.9)
+    assert 0 < len(high) < len(got) and len(high) <= sum(s >= 0.9 for s in scores)
+    with pytest.raises(ValueError, match="with_gt"):
+        cp.bop.load_observations(dataset, detections=det, with_gt=True)
+    bad = tmp_path / "bad.json"
+    bad.write_text(det.read_text().replace('"size":[240,320]', '"size":[240,321]', 1))
+    with pytest.raises(ValueError, match=r"bad.json: \[0\].segmentation.counts: counts sum to 76800"):
+        cp.bop.load_observations(dataset, detections=bad)
 
 
 def test_missing_dataset_is_a_value_error(tmp_path):

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 
 use certipose::model::{load_models_dir, CadModelOptions, ModelLibrary};
+use certipose::pipeline::images::MaskSource;
 use certipose::Result;
 
 /// Where the dataset is.
@@ -27,6 +28,39 @@ impl DatasetArgs {
         self.models
             .clone()
             .unwrap_or_else(|| self.dataset.join("models"))
+    }
+}
+
+/// Where the masks come from: a mask folder of each scene, or a detector's JSON output.
+#[derive(Debug, Clone, Args)]
+pub struct MaskArgs {
+    /// Mask folder in each scene: mask_visib (visible parts), mask (full silhouettes), or a
+    /// detector's folder with the same file names (<im_id:06>_<gt_index:06>.png).
+    #[arg(long, default_value = "mask_visib")]
+    pub masks: String,
+    /// Instead of --masks: a detector's COCO-style JSON list ({scene_id, image_id,
+    /// category_id = obj_id, score, bbox, segmentation: {size [h, w], counts}}, counts as
+    /// compressed RLE string or run list). scene_gt.json is then not read; gt_index in the
+    /// outputs is the detection's position among its image's detections in the file.
+    #[arg(long, value_name = "JSON", conflicts_with = "masks")]
+    pub detections: Option<PathBuf>,
+    /// With --detections: leave out detections scoring below this.
+    #[arg(
+        long,
+        value_name = "SCORE",
+        default_value_t = 0.0,
+        requires = "detections"
+    )]
+    pub det_score_min: f32,
+}
+
+impl MaskArgs {
+    /// Reads the detections file when there is one.
+    pub fn source(&self) -> Result<MaskSource> {
+        match &self.detections {
+            Some(p) => MaskSource::detections(p, self.det_score_min),
+            None => Ok(MaskSource::Folder(self.masks.clone())),
+        }
     }
 }
 

@@ -10,17 +10,15 @@ use certipose::pipeline::{reporter, run as run_pipeline, Mode, ParamsConfig, Run
 use certipose::Result;
 
 use super::backend::choose_backend;
-use super::common::{load_library, optional_path, DatasetArgs};
+use super::common::{load_library, optional_path, DatasetArgs, MaskArgs};
 
 /// Options shared by `correct` and `certify`.
 #[derive(Debug, Args)]
 pub struct RunArgs {
     #[command(flatten)]
     pub dataset: DatasetArgs,
-    /// Mask folder in each scene: mask_visib (visible parts), mask (full silhouettes), or a
-    /// detector's folder with the same file names (<im_id:06>_<gt_index:06>.png).
-    #[arg(long, default_value = "mask_visib")]
-    pub masks: String,
+    #[command(flatten)]
+    pub masks: MaskArgs,
     /// An estimator's BOP results CSV; repeat for an ensemble (preference order).
     #[arg(long, value_name = "CSV", required = true)]
     pub predictions: Vec<PathBuf>,
@@ -75,7 +73,7 @@ pub fn options(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Re
     Ok(RunOptions {
         dataset: run.dataset.dataset.clone(),
         split: run.dataset.split.clone(),
-        masks: run.masks.clone(),
+        masks: run.masks.source()?,
         predictions: run.predictions.clone(),
         keypoints,
         mode,

@@ -10,6 +10,7 @@ use clap::Args;
 use certipose::backend::{Backend, BackendKind};
 use certipose::corrector::Method;
 use certipose::evaluation::{evaluate, EvalOptions, Metrics};
+use certipose::pipeline::images::MaskSource;
 use certipose::pipeline::{run as run_pipeline, Mode, ParamsConfig, RunOptions, Silent};
 use certipose::synth::{
     keypoint_estimator_stem, pose_estimator_stem, synthesize, SynthOptions, DETECTED_MASKS,
@@ -153,7 +154,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
         let base = |mode: Mode, name: &str| RunOptions {
             dataset: dataset.clone(),
             split: synth.split.clone(),
-            masks: args.masks.clone(),
+            masks: MaskSource::Folder(args.masks.clone()),
             predictions: vec![kp_csv.clone(), pose_csv.clone()],
             keypoints: vec![Some(kp_json.clone()), None],
             mode,

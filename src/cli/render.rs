@@ -16,15 +16,15 @@ use certipose::pipeline::images::{load_image, SceneFiles};
 use certipose::pipeline::records::read_records;
 use certipose::{Error, Result};
 
-use super::common::{load_library, DatasetArgs};
+use super::common::{load_library, DatasetArgs, MaskArgs};
 
 #[derive(Debug, Args)]
 pub struct RenderArgs {
     #[command(flatten)]
     pub dataset: DatasetArgs,
-    /// Mask folder the `correct` run used.
-    #[arg(long, default_value = "mask_visib")]
-    pub masks: String,
+    /// The masks the `correct` run used.
+    #[command(flatten)]
+    pub masks: MaskArgs,
     /// The estimator's input predictions (the poses before correction).
     #[arg(long, value_name = "CSV")]
     pub predictions: PathBuf,
@@ -50,6 +50,7 @@ pub struct RenderArgs {
 
 pub fn run(a: RenderArgs) -> Result<()> {
     let library = load_library(&a.dataset.models_dir())?;
+    let source = a.masks.source()?;
     let predictions = read_results(&a.predictions)?;
     let records: Vec<_> = read_records(&a.certificates)?
         .into_iter()
@@ -98,14 +99,14 @@ pub fn run(a: RenderArgs) -> Result<()> {
         })?;
         let scene = match scenes.entry(rec.scene_id) {
             std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::btree_map::Entry::Vacant(e) => e.insert(SceneFiles::load(
+            std::collections::btree_map::Entry::Vacant(e) => e.insert(SceneFiles::load_for(
                 &a.dataset.dataset,
                 &a.dataset.split,
                 rec.scene_id,
-                false,
+                &source,
             )?),
         };
-        let image = load_image(scene, rec.im_id, &a.masks, &HashSet::from([rec.obj_id]))?;
+        let image = load_image(scene, rec.im_id, &source, &HashSet::from([rec.obj_id]))?;
         let mask = image
             .masks
             .get(g)

@@ -4,7 +4,9 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 
-use certipose::synth::{synthesize, Detector, Sensor, StructuredLight, SynthOptions, SYNTH_INFO};
+use certipose::synth::{
+    detections_file, synthesize, Detector, Sensor, StructuredLight, SynthOptions, SYNTH_INFO,
+};
 use certipose::{Error, Result};
 
 use super::common::{bundled_models, load_library};
@@ -91,7 +93,8 @@ pub struct SynthArgs {
     /// a in σ_z = a·z² of --sensor structured-light, in 1/mm (z in mm); ≥ 0. [default: 6e-6]
     #[arg(long, value_name = "A", allow_hyphen_values = true)]
     pub depth_noise_a: Option<f32>,
-    /// Segmentation model that writes mask_detected/ (read with `--masks mask_detected`).
+    /// Segmentation model that writes mask_detected/ (read with `--masks mask_detected`) and
+    /// the same masks as COCO RLE detections in detections_<split>.json (`--detections`).
     ///
     /// default: the visible mask dilated by 0/1/2 px (p = 0.4/0.4/0.2) plus 0/1/2 stray
     /// blobs (p = 0.5/0.35/0.15) of radius 2–5 px near the object.
@@ -186,6 +189,10 @@ pub fn run(args: SynthArgs) -> Result<()> {
         options.sensor.name(),
         options.detector.name(),
         summary.mean_wrong_fract.unwrap_or(0.0)
+    );
+    println!(
+        "  {} (mask_detected as RLE detections, score = IoU with mask_visib)",
+        args.out.join(detections_file(&options.split)).display()
     );
     Ok(())
 }

@@ -1,17 +1,89 @@
 //! Loading what one image contributes: its camera, depth and the masks of the instances whose
-//! objects were estimated. Scene-level files are read once per scene and cached. Missing or
-//! inconsistent files are errors naming the file and field; an empty mask is not an error
-//! here (the estimate matched to it is skipped).
+//! objects were estimated, from a mask folder (instances from `scene_gt.json`) or a detections
+//! file (instances are the detections; `scene_gt.json` is not read). Scene-level files are
+//! read once per scene and cached. Missing or inconsistent files are errors naming the file
+//! and field; an empty mask is not an error here (the estimate matched to it is skipped).
 
 use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
+use std::sync::Arc;
 
 use crate::bop::{
-    read_depth, read_mask, read_scene_camera, read_scene_gt, DepthImage, GtInstance, ImageCamera,
-    SceneDir,
+    read_depth, read_detections, read_mask, read_scene_camera, read_scene_gt, DepthImage,
+    DetectionSet, GtInstance, ImageCamera, SceneDir,
 };
 use crate::error::{Error, Result};
 use crate::scene::{Camera, MaskRegion};
+
+/// Where the masks come from.
+#[derive(Clone, Debug)]
+pub enum MaskSource {
+    /// PNGs `<folder>/<im_id:06>_<gt_index:06>.png` in each scene, one per `scene_gt.json`
+    /// instance (`mask_visib`, `mask`, a detector's folder).
+    Folder(String),
+    /// A detections file (COCO RLE, [`crate::bop::detections`]); detections scoring below
+    /// `score_min` are left out. The instances of an image are its detections.
+    Detections {
+        set: Arc<DetectionSet>,
+        score_min: f32,
+    },
+}
+
+impl MaskSource {
+    /// Reads a detections file as a mask source.
+    pub fn detections(path: &Path, score_min: f32) -> Result<Self> {
+        if !score_min.is_finite() {
+            return Err(Error::invalid(
+                "command line",
+                "--det-score-min",
+                "not a finite number",
+            ));
+        }
+        Ok(MaskSource::Detections {
+            set: Arc::new(read_detections(path)?),
+            score_min,
+        })
+    }
+
+    /// Whether `scene_gt.json` is where the instances come from.
+    pub fn uses_scene_gt(&self) -> bool {
+        matches!(self, MaskSource::Folder(_))
+    }
+
+    /// Names the mask of instance `g` of image `im_id` in messages.
+    pub fn mask_name(&self, im_id: u32, g: usize) -> String {
+        match self {
+            MaskSource::Folder(f) => format!("mask {f}/{im_id:06}_{g:06}.png"),
+            MaskSource::Detections { .. } => format!("the mask of detection {g} of image {im_id}"),
+        }
+    }
+
+    /// Why an estimate of `obj_id` found no instance in its image.
+    pub fn no_instance(&self, obj_id: u32) -> String {
+        match self {
+            MaskSource::Folder(_) => {
+                format!("no instance of obj_id {obj_id} in scene_gt.json for this image")
+            }
+            MaskSource::Detections { score_min, .. } => {
+                format!("no detection of obj_id {obj_id} with score ≥ {score_min} in this image")
+            }
+        }
+    }
+
+    /// The images with at least one instance in scene `scene_id`, when the source lists them
+    /// (detections); `None` for folders (`scene_gt.json` does).
+    pub fn image_ids(&self, scene_id: u32) -> Option<Vec<u32>> {
+        match self {
+            MaskSource::Folder(_) => None,
+            MaskSource::Detections { set, .. } => Some(
+                set.images
+                    .range((scene_id, 0)..=(scene_id, u32::MAX))
+                    .map(|(&(_, im), _)| im)
+                    .collect(),
+            ),
+        }
+    }
+}
 
 /// One scene's annotation files.
 pub struct SceneFiles {
@@ -35,6 +107,32 @@ impl SceneFiles {
         Ok(SceneFiles { dir, cameras, gt })
     }
 
+    /// What `source` needs: with a mask folder as [`SceneFiles::load`] (no poses); with
+    /// detections only `scene_camera.json` (`gt` stays empty).
+    pub fn load_for(
+        dataset: &Path,
+        split: &str,
+        scene_id: u32,
+        source: &MaskSource,
+    ) -> Result<Self> {
+        if source.uses_scene_gt() {
+            return Self::load(dataset, split, scene_id, false);
+        }
+        let dir = SceneDir::new(dataset, split, scene_id);
+        if !dir.path.is_dir() {
+            return Err(Error::io(
+                &dir.path,
+                std::io::Error::new(std::io::ErrorKind::NotFound, "scene folder not found"),
+            ));
+        }
+        let cameras = read_scene_camera(&dir.scene_camera())?;
+        Ok(SceneFiles {
+            dir,
+            cameras,
+            gt: BTreeMap::new(),
+        })
+    }
+
     /// The instances of image `im_id`.
     pub fn instances(&self, im_id: u32) -> Result<&[GtInstance]> {
         self.gt
@@ -54,12 +152,12 @@ pub struct ImageData {
     pub masks: Vec<Option<MaskRegion>>,
 }
 
-/// Loads image `im_id` of `scene` with the masks in `mask_folder` of the instances whose
-/// obj_id is in `wanted`.
+/// Loads image `im_id` of `scene` with the masks from `source` of the instances whose obj_id
+/// is in `wanted`.
 pub fn load_image(
     scene: &SceneFiles,
     im_id: u32,
-    mask_folder: &str,
+    source: &MaskSource,
     wanted: &HashSet<u32>,
 ) -> Result<ImageData> {
     let cam = scene.cameras.get(&im_id).ok_or_else(|| {
@@ -67,23 +165,50 @@ pub fn load_image(
     })?;
     let depth = read_depth(&scene.dir.depth(im_id))?;
     let camera = Camera::from_k(cam.k, depth.width, depth.height);
-    let instances = scene.instances(im_id)?.to_vec();
-    let masks = instances
-        .iter()
-        .enumerate()
-        .map(|(g, inst)| {
-            if wanted.contains(&inst.obj_id) {
-                read_mask(
-                    &scene.dir.mask(mask_folder, im_id, g),
-                    depth.width,
-                    depth.height,
-                )
-                .map(Some)
-            } else {
-                Ok(None)
-            }
-        })
-        .collect::<Result<Vec<_>>>()?;
+    let (instances, masks) = match source {
+        MaskSource::Folder(folder) => {
+            let instances = scene.instances(im_id)?.to_vec();
+            let masks = instances
+                .iter()
+                .enumerate()
+                .map(|(g, inst)| {
+                    if wanted.contains(&inst.obj_id) {
+                        read_mask(&scene.dir.mask(folder, im_id, g), depth.width, depth.height)
+                            .map(Some)
+                    } else {
+                        Ok(None)
+                    }
+                })
+                .collect::<Result<Vec<_>>>()?;
+            (instances, masks)
+        }
+        MaskSource::Detections { set, score_min } => {
+            let dets = set
+                .images
+                .get(&(scene.dir.scene_id, im_id))
+                .map(Vec::as_slice)
+                .unwrap_or_default();
+            let instances = dets
+                .iter()
+                .map(|d| GtInstance {
+                    obj_id: d.obj_id,
+                    pose: None,
+                })
+                .collect();
+            let masks = dets
+                .iter()
+                .enumerate()
+                .map(|(g, d)| {
+                    if wanted.contains(&d.obj_id) && d.score >= *score_min {
+                        d.region(&set.path, g, depth.width, depth.height).map(Some)
+                    } else {
+                        Ok(None)
+                    }
+                })
+                .collect::<Result<Vec<_>>>()?;
+            (instances, masks)
+        }
+    };
     Ok(ImageData {
         camera,
         depth,

@@ -18,7 +18,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::config::ParamsConfig;
-use super::images::{load_image, ImageData, SceneFiles};
+use super::images::{load_image, ImageData, MaskSource, SceneFiles};
 use super::inputs::{load_estimators, EstimatorInput};
 use super::progress::Progress;
 use super::records::{write_records, CertificateRecord};
@@ -60,8 +60,9 @@ impl Mode {
 pub struct RunOptions {
     pub dataset: PathBuf,
     pub split: String,
-    /// Mask folder inside each scene (`mask_visib`, `mask`, a detector's folder).
-    pub masks: String,
+    /// Where the masks come from: a mask folder inside each scene (`mask_visib`, `mask`, a
+    /// detector's folder) or a detections file.
+    pub masks: MaskSource,
     pub predictions: Vec<PathBuf>,
     /// Keypoints per estimator (`None`: pose-only).
     pub keypoints: Vec<Option<PathBuf>>,
@@ -127,22 +128,13 @@ fn prepare(
         .map_err(|e| (None, e.to_string()))?;
     let candidates = candidates_of(image, r.obj_id);
     let Some(c) = assigned else {
-        return Err((
-            None,
-            format!(
-                "no instance of obj_id {} in scene_gt.json for this image",
-                r.obj_id
-            ),
-        ));
+        return Err((None, opts.masks.no_instance(r.obj_id)));
     };
     let (gt_index, mask) = candidates[c];
     if mask.count() == 0 {
         return Err((
             Some(gt_index),
-            format!(
-                "mask {}/{:06}_{gt_index:06}.png is empty",
-                opts.masks, r.im_id
-            ),
+            format!("{} is empty", opts.masks.mask_name(r.im_id, gt_index)),
         ));
     }
     let seed = crate::bop::points::subsample_seed(opts.seed, r.scene_id, r.im_id, gt_index);
@@ -323,11 +315,11 @@ pub fn run(
         let mut pending = Vec::new();
         for ((scene_id, im_id), ests) in chunk {
             if scene.as_ref().map(|s| s.dir.scene_id) != Some(*scene_id) {
-                scene = Some(SceneFiles::load(
+                scene = Some(SceneFiles::load_for(
                     &opts.dataset,
                     &opts.split,
                     *scene_id,
-                    false,
+                    &opts.masks,
                 )?);
             }
             let files = scene.as_ref().expect("loaded above");

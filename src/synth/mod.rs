@@ -22,7 +22,7 @@ pub mod write;
 pub use detect::Detector;
 pub use sensor::Sensor;
 pub use structured_light::StructuredLight;
-pub use write::{rendered_view, synthesize, SynthSummary};
+pub use write::{detections_file, rendered_view, synthesize, SynthSummary};
 
 /// The dataset-root file with the sensor and detector settings and mask statistics.
 pub const SYNTH_INFO: &str = "synth_info.json";

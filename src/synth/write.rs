@@ -4,6 +4,7 @@
 //! OUT/models/                       copy of the input models folder
 //! OUT/<split>/<scene:06>/           scene_camera.json, scene_gt.json, scene_gt_info.json,
 //!                                   depth/, mask/, mask_visib/, mask_detected/
+//! OUT/detections_<split>.json       mask_detected/ as COCO RLE detections (`--detections`)
 //! OUT/predictions/kp_s<σ>.csv       keypoint estimator (+ kp_s<σ>.keypoints.json)
 //! OUT/predictions/pose_s<σ>.csv     biased pose-only estimator
 //! OUT/synth_info.json               sensor and detector settings, mask and depth statistics
@@ -24,13 +25,14 @@ use super::{
     keypoint_estimator_stem, pose_estimator_stem, SynthOptions, DETECTED_MASKS, SYNTH_INFO,
 };
 use crate::bop::{
-    write_depth, write_keypoint_entries, write_mask, write_results, write_scene_camera,
-    write_scene_gt, DepthImage, GtInstance, ImageCamera, KeypointEntry, ResultRow, SceneDir,
+    write_depth, write_detections, write_keypoint_entries, write_mask, write_results,
+    write_scene_camera, write_scene_gt, DepthImage, Detection, GtInstance, ImageCamera,
+    KeypointEntry, ResultRow, RleForm, SceneDir,
 };
 use crate::error::{Error, Result};
 use crate::math::{Pose, Rng};
 use crate::model::{CadModel, ModelLibrary};
-use crate::scene::Camera;
+use crate::scene::{Camera, MaskRegion};
 
 /// What was written.
 #[derive(Clone, Debug, Default)]
@@ -143,6 +145,27 @@ fn check_sensor(sensor: &Sensor) -> Result<()> {
     Ok(())
 }
 
+/// The detections file of `split` at the dataset root.
+pub fn detections_file(split: &str) -> String {
+    format!("detections_{split}.json")
+}
+
+/// The synthetic detector's score of a mask: its IoU with the visible mask (what a real
+/// detector's score estimates), 0 for an empty mask. Every instance gets a detection, empty
+/// ones too, so a detection's index in its image equals the instance's `scene_gt.json` index.
+fn detection_score(detected: &[bool], visible: &[bool]) -> f32 {
+    let (mut inter, mut union) = (0u32, 0u32);
+    for (&d, &v) in detected.iter().zip(visible) {
+        inter += (d && v) as u32;
+        union += (d || v) as u32;
+    }
+    if inter == 0 {
+        0.0
+    } else {
+        inter as f32 / union as f32
+    }
+}
+
 /// Synthesizes a dataset from `library` (loaded from `models_dir`) into `out`.
 pub fn synthesize(
     library: &ModelLibrary,
@@ -187,6 +210,7 @@ pub fn synthesize(
     let mut pose_rows: Vec<Vec<ResultRow>> = vec![Vec::new(); opts.sigmas.len()];
     let mut mask_stats = Vec::new();
     let mut depth_stats = Vec::new();
+    let mut detections = Vec::new();
     for scene_id in 1..=opts.scenes {
         let scene = SceneDir::new(out, &opts.split, scene_id);
         let objects = scene_objects(models, opts, scene_id);
@@ -241,6 +265,15 @@ pub fn synthesize(
                 );
                 let detected = detect(opts.detector, &view.visible, g as u16, w, h, &mut det_rng);
                 write_mask(&scene.mask(DETECTED_MASKS, im_id, g), w, h, &detected)?;
+                detections.push(Detection::from_region(
+                    scene_id,
+                    im_id,
+                    models[o.model].id,
+                    detection_score(&detected, &visible),
+                    &MaskRegion::from_full(&detected, w, h),
+                    w,
+                    h,
+                ));
                 let n_all = full.iter().filter(|x| **x).count();
                 let n_vis = visible.iter().filter(|x| **x).count();
                 let fract = if n_all == 0 {
@@ -327,6 +360,11 @@ pub fn synthesize(
         write_results(&pose_csv, &pose_rows[s])?;
         summary.predictions.push((kp_csv, kp_json, pose_csv));
     }
+    write_detections(
+        &out.join(detections_file(&opts.split)),
+        &detections,
+        RleForm::Compressed,
+    )?;
     let info = synth_info(opts, &mask_stats, &depth_stats);
     summary.mean_wrong_fract = info["summary"]["mean_wrong_fract"].as_f64();
     let text = serde_json::to_string_pretty(&info).expect("serialisable");
