@@ -242,3 +242,62 @@ fn ensemble_losses_vanish_at_the_truth_and_grow_with_error() {
         "{far_sup}"
     );
 }
+
+/// Beyond the paper: at σ = 1.2 with 5% outliers the multi-start corrector (13 starts, run to
+/// convergence, TLS refinement) is more often accurate than the robust corrector with the
+/// code's stopping rule and than Naive + ICP, and its mean error is lower.
+#[test]
+fn multistart_beats_robust_and_icp_at_high_noise() {
+    use certipose::backend::{correct_multistart, CpuBackend};
+    use certipose::batch::CorrectionBatch;
+    use certipose::corrector::{icp, IcpParams, MultistartParams};
+    let lib = common::bundled_models();
+    let sim = SimulationParams {
+        sigma: 1.2,
+        outlier_rate: 0.05,
+        max_points: 500,
+        ..Default::default()
+    };
+    let mut batch = CorrectionBatch::new();
+    let mut truth = Vec::new();
+    for (mi, model) in lib.models.iter().enumerate() {
+        for s in 0..10 {
+            let inst = simulate_instance(model, mi, &sim, 7000 + 100 * mi as u64 + s);
+            batch
+                .push(&lib, mi, &inst.observation.points, &inst.keypoints)
+                .unwrap();
+            truth.push(inst.truth);
+        }
+    }
+    let base = vec![CorrectorParams::default(); lib.models.len()];
+    let ms = correct_multistart(
+        &CpuBackend,
+        &lib,
+        &base,
+        &MultistartParams::default(),
+        &batch,
+    )
+    .unwrap();
+    let (mut t_ms, mut t_robust, mut t_icp) =
+        (Tally::default(), Tally::default(), Tally::default());
+    for i in 0..batch.len() {
+        let m = &lib.models[batch.model[i] as usize];
+        let (points, kp) = (batch.points_of(i), batch.keypoints_of(i));
+        let robust = correct(m, points, kp, &CorrectorParams::default()).unwrap();
+        let icp_pose = icp(m, points, naive_pose(m, kp), &IcpParams::default());
+        t_ms.add(m.add_s(&ms[i].pose, &truth[i]), m.diameter);
+        t_robust.add(m.add_s(&robust.pose, &truth[i]), m.diameter);
+        t_icp.add(m.add_s(&icp_pose, &truth[i]), m.diameter);
+    }
+    let n = batch.len() as f32;
+    println!(
+        "σ = 1.2, {n} instances: accuracy@0.05D multistart {}, robust {}, ICP {}; mean ADD-S/D {:.4}, {:.4}, {:.4}",
+        t_ms.accurate, t_robust.accurate, t_icp.accurate,
+        t_ms.sum_normalized / n, t_robust.sum_normalized / n, t_icp.sum_normalized / n
+    );
+    assert!(t_ms.accurate > t_robust.accurate && t_ms.accurate > t_icp.accurate);
+    assert!(t_ms.accurate as f32 >= 0.85 * n);
+    assert!(
+        t_ms.sum_normalized < t_robust.sum_normalized && t_ms.sum_normalized < t_icp.sum_normalized
+    );
+}

@@ -421,3 +421,49 @@ fn corrector_iterations_keypoints_and_stopping_rules_match_cpu_with_mirrored_est
         );
     }
 }
+
+/// The multi-start corrector drives the backend's corrector and nearest-neighbour batches
+/// through the same host code on both backends: the GPU's poses must match the CPU's, on
+/// instances including the adversarial ones, and be bit-identical from run to run.
+#[test]
+fn multistart_corrector_matches_cpu() {
+    use certipose::backend::correct_multistart;
+    use certipose::corrector::MultistartParams;
+    let Some(gpu) = gpu_backend() else { return };
+    let lib = library();
+    // 12 instances × 13 starts × 200 points × ≤ 60 iterations plus the converge and TLS
+    // stages: ~2e7 distance evaluations through the grid.
+    let inst = instances(&lib, 12, 200, 0.05, 41);
+    let batch = correction_batch(&lib, &inst);
+    let base = vec![CorrectorParams::default(); lib.models.len()];
+    let params = MultistartParams {
+        probe_points: 120,
+        ..Default::default()
+    };
+    let g = correct_multistart(&gpu, &lib, &base, &params, &batch).unwrap();
+    let c = correct_multistart(&CpuBackend, &lib, &base, &params, &batch).unwrap();
+    let again = correct_multistart(&gpu, &lib, &base, &params, &batch).unwrap();
+    assert_eq!(g, again, "GPU multistart is not deterministic");
+    let err: Vec<(f32, f32)> = g
+        .iter()
+        .zip(&c)
+        .zip(&inst)
+        .map(|((a, b), i)| {
+            let d = lib.models[i.model].diameter;
+            (
+                (a.pose.translation - b.pose.translation).length() / d,
+                a.pose.rotation_angle_to(&b.pose),
+            )
+        })
+        .collect();
+    // The starts' winners may differ where two objectives tie within f32 noise; require
+    // agreement on nearly all instances, and close agreement where they agree.
+    compare("multistart pose (t/D, rad)", &err, &err, |a, _| {
+        a.0 < 2e-3 && a.1 < 2e-3
+    })
+    .assert_fraction(0.9);
+    for (a, b) in g.iter().zip(&c) {
+        assert_eq!(a.keypoints.len(), b.keypoints.len());
+        assert!(a.iterations > 13, "every start counts its iterations");
+    }
+}

@@ -56,7 +56,8 @@ class Engine:
             keypoints: detected keypoints ỹ, camera frame, mm: (B, N, 3) (or a list of (N_i, 3)).
             obj_ids: (B,) integer object ids.
             method: ``"robust"`` (TLS corrector), ``"nonrobust"`` (ρ = z²), ``"naive"``
-                (Kabsch of ỹ) or ``"icp"`` (naive + point-to-point ICP). For naive/icp the
+                (Kabsch of ỹ), ``"icp"`` (naive + point-to-point ICP) or ``"multistart"`` (beyond the
+                paper: 13 starts, run to convergence, TLS refinement). For naive/icp the
                 returned keypoints are the model's keypoints at the pose (R b + t), objective is
                 NaN and iterations 0.
             params: corrector parameters (robust/nonrobust only), keys of ``CorrectorParams``:

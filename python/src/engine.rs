@@ -2,11 +2,13 @@
 //! numpy batches (DESIGN §13). Every call converts and checks its inputs with the GIL held,
 //! then releases the GIL while the engine works; an `Engine` may be shared between threads.
 
-use certipose::backend::{make_backend, Backend, BackendKind, CpuBackend, GpuBackend};
+use certipose::backend::{
+    correct_multistart, make_backend, Backend, BackendKind, CpuBackend, GpuBackend,
+};
 use certipose::batch::{CertificateBatch, CorrectionBatch};
 use certipose::certificate::{Certificate, CertificateParams};
 use certipose::corrector::{
-    icp, keypoints_from_pose, naive_pose, CorrectorParams, IcpParams, Method,
+    icp, keypoints_from_pose, naive_pose, CorrectorParams, IcpParams, Method, MultistartParams,
 };
 use certipose::math::Pose;
 use certipose::model::{load_models_dir, CadModelOptions, ModelLibrary};
@@ -35,9 +37,10 @@ fn parse_method(method: &str) -> PyResult<Method> {
         "nonrobust" => Method::Nonrobust,
         "naive" => Method::Naive,
         "icp" => Method::Icp,
+        "multistart" => Method::Multistart,
         other => {
             return Err(value_error(format!(
-                "method: unknown method {other:?} (expected \"robust\", \"nonrobust\", \"naive\" or \"icp\")"
+                "method: unknown method {other:?} (expected \"robust\", \"nonrobust\", \"naive\", \"icp\" or \"multistart\")"
             )))
         }
     })
@@ -225,13 +228,13 @@ impl Engine {
         let lib = &self.library;
         // (corrected keypoints, pose, objective, iterations) per observation.
         let results: Vec<(Vec<Vec3>, Pose, f32, u32)> = match method {
-            Method::Robust | Method::Nonrobust => {
+            Method::Robust | Method::Nonrobust | Method::Multistart => {
                 let mut corrector: Vec<CorrectorParams> =
                     params::resolve(params, "params", lib, |p: &CorrectorParams, w| {
                         p.validate(w)
                     })?;
                 for c in &mut corrector {
-                    c.robust = method == Method::Robust;
+                    c.robust = method != Method::Nonrobust;
                 }
                 let mut batch = CorrectionBatch::new();
                 for (i, ((m, p), k)) in models.iter().zip(&points).zip(&keypoints).enumerate() {
@@ -240,7 +243,19 @@ impl Engine {
                         .map_err(|e| value_error(format!("observation {i}: {}", to_py(e))))?;
                 }
                 let out = py
-                    .detach(|| self.backend.correct(lib, &corrector, &batch))
+                    .detach(|| {
+                        if method == Method::Multistart {
+                            correct_multistart(
+                                self.backend.as_ref(),
+                                lib,
+                                &corrector,
+                                &MultistartParams::default(),
+                                &batch,
+                            )
+                        } else {
+                            self.backend.correct(lib, &corrector, &batch)
+                        }
+                    })
                     .map_err(to_py)?;
                 out.into_iter()
                     .map(|c| (c.keypoints, c.pose, c.objective, c.iterations))

@@ -9,7 +9,9 @@ use crate::certificate::{certify, Certificate, CertificateParams};
 use crate::corrector::{correct, Correction, CorrectorParams};
 use crate::ensemble::terms::{evaluate_term, LossTermBatch, TermValue};
 use crate::error::Result;
+use crate::gpu::nn::{nearest_cpu, NnBatch, Samples};
 use crate::model::ModelLibrary;
+use crate::nn::Nearest;
 
 /// Runs on all cores with rayon.
 #[derive(Clone, Copy, Debug, Default)]
@@ -77,6 +79,19 @@ impl Backend for CpuBackend {
                 )
             })
             .collect())
+    }
+
+    fn nearest(
+        &self,
+        library: &ModelLibrary,
+        batch: &NnBatch,
+        samples: Samples,
+    ) -> Result<Vec<(Nearest, u64)>> {
+        let per: Vec<Vec<(Nearest, u64)>> = (0..batch.len())
+            .into_par_iter()
+            .map(|i| nearest_cpu(library, batch, samples, i))
+            .collect();
+        Ok(per.into_iter().flatten().collect())
     }
 
     fn loss_terms(&self, library: &ModelLibrary, batch: &LossTermBatch) -> Result<Vec<TermValue>> {

@@ -10,8 +10,10 @@ use crate::corrector::{Correction, CorrectorParams};
 use crate::ensemble::terms::{LossTermBatch, TermValue};
 use crate::error::Result;
 use crate::gpu::models::GpuModels;
-use crate::gpu::{certificate, corrector, loss_terms, GpuContext};
+use crate::gpu::nn::{NnBatch, Samples};
+use crate::gpu::{certificate, corrector, loss_terms, nn, GpuContext};
 use crate::model::ModelLibrary;
+use crate::nn::Nearest;
 
 /// Identifies a library by address and content (ids, diameters, samples, keypoints, mesh and
 /// grid sizes), so that a new library that happens to reuse a dropped one's address is not
@@ -101,6 +103,16 @@ impl Backend for GpuBackend {
     ) -> Result<Vec<Certificate>> {
         let models = self.models(library)?;
         Ok(certificate::certify(&self.ctx, &models, library, params, batch, false)?.certificates)
+    }
+
+    fn nearest(
+        &self,
+        library: &ModelLibrary,
+        batch: &NnBatch,
+        samples: Samples,
+    ) -> Result<Vec<(Nearest, u64)>> {
+        let models = self.models(library)?;
+        nn::nearest(&self.ctx, &models, library, batch, samples)
     }
 
     fn loss_terms(&self, library: &ModelLibrary, batch: &LossTermBatch) -> Result<Vec<TermValue>> {

@@ -3,16 +3,20 @@
 
 pub mod cpu;
 pub mod gpu;
+pub mod multistart;
 
 pub use cpu::CpuBackend;
 pub use gpu::GpuBackend;
+pub use multistart::correct_multistart;
 
 use crate::batch::{CertificateBatch, CorrectionBatch};
 use crate::certificate::{Certificate, CertificateParams};
 use crate::corrector::{Correction, CorrectorParams};
 use crate::ensemble::terms::{LossTermBatch, TermValue};
 use crate::error::Result;
+use crate::gpu::nn::{NnBatch, Samples};
 use crate::model::ModelLibrary;
+use crate::nn::Nearest;
 
 /// Which backend to run on.
 #[derive(
@@ -53,6 +57,15 @@ pub trait Backend: Send + Sync {
         params: &[CertificateParams],
         batch: &CertificateBatch,
     ) -> Result<Vec<Certificate>>;
+
+    /// The nearest of `samples` (units of D, exact within each instance's `max_dist`) to every
+    /// posed point of every instance, in order, with the distance evaluations it took.
+    fn nearest(
+        &self,
+        library: &ModelLibrary,
+        batch: &NnBatch,
+        samples: Samples,
+    ) -> Result<Vec<(Nearest, u64)>>;
 
     /// Evaluates the self-training loss terms (values and pose derivatives) of
     /// [`crate::ensemble::terms`].

@@ -58,8 +58,10 @@ pub struct CorrectArgs {
     /// estimator; missing trailing ones are pose-only: keypoints = pose · model keypoints).
     #[arg(long, value_name = "JSON", value_parser = optional_path)]
     pub keypoints: Vec<Option<PathBuf>>,
-    /// robust (TLS corrector), nonrobust (ρ = z²), naive (Kabsch of the keypoints) or icp
-    /// (naive + point-to-point ICP).
+    /// robust (TLS corrector, the authors' schedule), nonrobust (ρ = z²), naive (Kabsch of the
+    /// keypoints), icp (naive + point-to-point ICP), or multistart (beyond the paper: the robust
+    /// corrector from 13 starting hypotheses, the best run to convergence, then a TLS
+    /// point-to-point refinement; about 2× robust's cost, see docs/RESULTS.md).
     #[arg(long, value_enum, default_value_t = Method::Robust)]
     pub method: Method,
 }

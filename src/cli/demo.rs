@@ -189,6 +189,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
             (Method::Icp, "naive + ICP"),
             (Method::Nonrobust, "non-robust corrector"),
             (Method::Robust, "robust corrector"),
+            (Method::Multistart, "multistart corrector"),
         ] {
             if method == Method::Nonrobust
                 && backend.kind() == BackendKind::Gpu
@@ -217,9 +218,13 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
                 &eval(opts.out.join("corrected_0.csv"), certs.clone())?,
                 Some(s.compute_s),
             );
-            if method == Method::Robust {
+            if matches!(method, Method::Robust | Method::Multistart) {
                 line(
-                    "robust, ensemble of 2",
+                    if method == Method::Robust {
+                        "robust, ensemble of 2"
+                    } else {
+                        "multistart, ensemble of 2"
+                    },
                     on,
                     &eval(opts.out.join("ensemble.csv"), certs)?,
                     Some(s.compute_s),
@@ -227,6 +232,6 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
             }
         }
     }
-    println!("\ntime: correction + certification of both estimators, file I/O excluded (raw rows: certification only, shared by the two estimators; the ensemble shares the robust run); Naive and ICP run on the CPU in every row");
+    println!("\ntime: correction + certification of both estimators, file I/O excluded (raw rows: certification only, shared by the two estimators; each ensemble shares its corrector's run; multistart is beyond the paper, docs/RESULTS.md); Naive and ICP run on the CPU in every row");
     Ok(())
 }

@@ -2,11 +2,13 @@
 //! and the non-robust corrector (`CorrectorParams::non_robust`).
 
 pub mod icp;
+pub mod multistart;
 pub mod objective;
 pub mod params;
 pub mod solve;
 
 pub use icp::{icp, IcpParams};
+pub use multistart::MultistartParams;
 pub use params::{CorrectorParams, StopRule};
 pub use solve::{backward_delta, correct, keypoints_from_pose, naive_pose, Correction};
 
@@ -25,4 +27,7 @@ pub enum Method {
     Naive,
     /// Naive followed by point-to-point ICP.
     Icp,
+    /// Beyond the paper: the robust corrector from 13 starting hypotheses, the best run to
+    /// convergence, then a TLS point-to-point refinement ([`multistart`]).
+    Multistart,
 }

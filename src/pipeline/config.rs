@@ -2,8 +2,12 @@
 //!
 //! ```json
 //! { "default": { "corrector": { "max_iterations": 200 }, "certificate": { "eps_3d": 0.03 } },
-//!   "objects": { "3": { "certificate": { "tau_2d": 0.8 } } } }
+//!   "objects": { "3": { "certificate": { "tau_2d": 0.8 } } },
+//!   "multistart": { "angles_deg": [40] } }
 //! ```
+//!
+//! `multistart` sets the stages of `--method multistart` (one set for all objects; the
+//! objects' corrector κ and θ still apply).
 //!
 //! Every key is optional. An object's values override `default`, which overrides the built-in
 //! defaults (the authors' code, DESIGN §5–6). Unknown keys and unknown obj_ids are errors, so
@@ -17,7 +21,7 @@ use serde::Deserialize;
 use serde_json::{Map, Value};
 
 use crate::certificate::CertificateParams;
-use crate::corrector::CorrectorParams;
+use crate::corrector::{CorrectorParams, MultistartParams};
 use crate::error::{Error, Result};
 use crate::model::ModelLibrary;
 
@@ -37,6 +41,8 @@ struct File {
     default: Section,
     #[serde(default)]
     objects: BTreeMap<String, Section>,
+    #[serde(default)]
+    multistart: Map<String, Value>,
 }
 
 /// A parsed config (empty: built-in defaults for every object).
@@ -78,6 +84,22 @@ impl ParamsConfig {
             path: Some(path.to_path_buf()),
             file: crate::io::read_json(path)?,
         })
+    }
+
+    /// The multi-start corrector's settings (built-in defaults overlaid with `multistart`).
+    pub fn multistart(&self) -> Result<MultistartParams> {
+        let path = self
+            .path
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("<config>"));
+        let p: MultistartParams = overlay(
+            &path,
+            "multistart",
+            MultistartParams::default(),
+            &[&self.file.multistart],
+        )?;
+        p.validate(&format!("{}: multistart", path.display()))?;
+        Ok(p)
     }
 
     /// Parameters per model of `library` (same indices).

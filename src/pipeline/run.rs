@@ -23,11 +23,11 @@ use super::inputs::{load_estimators, EstimatorInput};
 use super::progress::Progress;
 use super::records::{write_records, CertificateRecord};
 use super::shard::Shard;
-use crate::backend::Backend;
+use crate::backend::{correct_multistart, Backend};
 use crate::batch::{CertificateBatch, CorrectionBatch};
 use crate::bop::{assign_masks, observed_points, write_results, ResultRow};
 use crate::corrector::solve::check_problem;
-use crate::corrector::{icp, keypoints_from_pose, naive_pose, IcpParams, Method};
+use crate::corrector::{icp, keypoints_from_pose, naive_pose, IcpParams, Method, MultistartParams};
 use crate::ensemble::select_output;
 use crate::error::Result;
 use crate::math::Pose;
@@ -50,6 +50,7 @@ impl Mode {
             Mode::Correct(Method::Nonrobust) => "nonrobust",
             Mode::Correct(Method::Naive) => "naive",
             Mode::Correct(Method::Icp) => "icp",
+            Mode::Correct(Method::Multistart) => "multistart",
             Mode::Certify => "certify",
         }
     }
@@ -248,6 +249,7 @@ fn compute(
     library: &ModelLibrary,
     backend: &dyn Backend,
     corrector: &[crate::corrector::CorrectorParams],
+    multistart: &MultistartParams,
 ) -> Result<Vec<(Pose, Option<f32>, u32)>> {
     Ok(match mode {
         Mode::Certify => pending.iter().map(|p| (p.input_pose, None, 0)).collect(),
@@ -263,6 +265,16 @@ fn compute(
                 (icp(m, &p.points, init, &IcpParams::default()), None, 0)
             })
             .collect(),
+        Mode::Correct(Method::Multistart) => {
+            let mut batch = CorrectionBatch::new();
+            for p in pending {
+                batch.push(library, p.model, &p.points, &p.keypoints)?;
+            }
+            correct_multistart(backend, library, corrector, multistart, &batch)?
+                .into_iter()
+                .map(|c| (c.pose, Some(c.objective), c.iterations))
+                .collect()
+        }
         Mode::Correct(Method::Robust | Method::Nonrobust) => {
             let mut batch = CorrectionBatch::new();
             for p in pending {
@@ -287,6 +299,7 @@ pub fn run(
     let start = Instant::now();
     let estimators = load_estimators(&opts.predictions, &opts.keypoints, library)?;
     let (mut corrector, certificate) = opts.config.resolve(library)?;
+    let multistart = opts.config.multistart()?;
     if let Mode::Correct(m) = opts.mode {
         for c in &mut corrector {
             c.robust = m != Method::Nonrobust;
@@ -340,7 +353,14 @@ pub fn run(
             }
         }
         let t = Instant::now();
-        let poses = compute(&pending, opts.mode, library, backend, &corrector)?;
+        let poses = compute(
+            &pending,
+            opts.mode,
+            library,
+            backend,
+            &corrector,
+            &multistart,
+        )?;
         let mut cert_batch = CertificateBatch::new();
         for (p, (pose, _, _)) in pending.iter().zip(&poses) {
             cert_batch.push(p.model, *pose, p.camera, p.mask.clone(), &p.points);
