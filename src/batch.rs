@@ -2,13 +2,15 @@
 //! parts (point clouds, keypoints), as the GPU consumes them (DESIGN §2). No padding
 //! sentinels: instance `i` owns `points[point_offsets[i]..point_offsets[i + 1]]`.
 
+use std::sync::Arc;
+
 use glam::Vec3;
 
 use crate::corrector::solve::check_problem;
 use crate::error::Result;
 use crate::math::Pose;
 use crate::model::ModelLibrary;
-use crate::scene::{Camera, MaskRegion};
+use crate::scene::{Camera, DepthMap, MaskRegion};
 
 /// Variable-length rows in one buffer: row `i` is `values[offsets[i]..offsets[i + 1]]`.
 #[derive(Clone, Debug, PartialEq)]
@@ -105,6 +107,9 @@ pub struct CertificateBatch {
     /// Detected masks, cropped to their bounding boxes.
     pub masks: Vec<MaskRegion>,
     pub points: Csr<Vec3>,
+    /// The observed depth of each instance's image (shared by its instances); needed by the
+    /// depth certificate only.
+    pub depth: Vec<Option<Arc<DepthMap>>>,
 }
 
 impl CertificateBatch {
@@ -125,6 +130,15 @@ impl CertificateBatch {
         self.cameras.push(camera);
         self.masks.push(mask);
         self.points.push(points);
+        self.depth.push(None);
+    }
+
+    /// Attaches the observed depth of the last pushed instance's image.
+    pub fn with_depth(&mut self, depth: Arc<DepthMap>) -> &mut Self {
+        if let Some(d) = self.depth.last_mut() {
+            *d = Some(depth);
+        }
+        self
     }
 
     pub fn len(&self) -> usize {

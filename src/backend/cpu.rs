@@ -5,7 +5,7 @@ use rayon::prelude::*;
 
 use super::{Backend, BackendKind};
 use crate::batch::{CertificateBatch, CorrectionBatch};
-use crate::certificate::{certify, Certificate, CertificateParams};
+use crate::certificate::{certify_item, Certificate, CertificateParams};
 use crate::corrector::{correct, Correction, CorrectorParams};
 use crate::ensemble::terms::{evaluate_term, LossTermBatch, TermValue};
 use crate::error::Result;
@@ -65,20 +65,10 @@ impl Backend for CpuBackend {
         params: &[CertificateParams],
         batch: &CertificateBatch,
     ) -> Result<Vec<Certificate>> {
-        Ok((0..batch.len())
+        (0..batch.len())
             .into_par_iter()
-            .map(|i| {
-                let m = batch.model[i] as usize;
-                certify(
-                    &library.models[m],
-                    &batch.cameras[i],
-                    &batch.masks[i],
-                    batch.points_of(i),
-                    &batch.poses[i],
-                    &params[m],
-                )
-            })
-            .collect())
+            .map(|i| certify_item(library, params, batch, i))
+            .collect()
     }
 
     fn nearest(

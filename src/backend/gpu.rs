@@ -5,7 +5,7 @@ use std::sync::{Arc, Mutex};
 
 use super::{Backend, BackendKind};
 use crate::batch::{CertificateBatch, CorrectionBatch};
-use crate::certificate::{Certificate, CertificateParams};
+use crate::certificate::{certify_item, Certificate, CertificateKind, CertificateParams};
 use crate::corrector::{Correction, CorrectorParams};
 use crate::ensemble::terms::{LossTermBatch, TermValue};
 use crate::error::Result;
@@ -102,7 +102,15 @@ impl Backend for GpuBackend {
         batch: &CertificateBatch,
     ) -> Result<Vec<Certificate>> {
         let models = self.models(library)?;
-        Ok(certificate::certify(&self.ctx, &models, library, params, batch, false)?.certificates)
+        let mut out =
+            certificate::certify(&self.ctx, &models, library, params, batch, false)?.certificates;
+        // The depth certificate has no kernel yet: its instances are scored by the CPU twin.
+        for (i, c) in out.iter_mut().enumerate() {
+            if params[batch.model[i] as usize].kind == CertificateKind::Depth {
+                *c = certify_item(library, params, batch, i)?;
+            }
+        }
+        Ok(out)
     }
 
     fn nearest(

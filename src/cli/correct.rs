@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use clap::Args;
 
 use certipose::backend::BackendKind;
+use certipose::certificate::CertificateKind;
 use certipose::corrector::Method;
 use certipose::pipeline::{reporter, run as run_pipeline, Mode, ParamsConfig, RunOptions, Shard};
 use certipose::Result;
@@ -42,6 +43,11 @@ pub struct RunArgs {
     /// Images per backend batch.
     #[arg(long, default_value_t = 16)]
     pub batch_images: usize,
+    /// paper (3D + 2D certificate, DESIGN §6) or depth (beyond the paper: the posed model's
+    /// rendered depth against the observed depth, robust to mask errors; docs/RESULTS.md).
+    /// Default: the config's, else paper.
+    #[arg(long, value_enum)]
+    pub certificate: Option<CertificateKind>,
     /// Output folder.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -85,6 +91,7 @@ pub fn options(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Re
         max_points: run.max_points,
         seed: run.seed,
         images_per_batch: run.batch_images,
+        certificate: run.certificate,
     })
 }
 

@@ -164,6 +164,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
             max_points: None,
             seed: 0,
             images_per_batch: 16,
+            certificate: None,
         };
         let raw = run_pipeline(
             &base(Mode::Certify, "raw"),

@@ -11,6 +11,7 @@
 
 use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 use glam::Vec3;
@@ -26,13 +27,14 @@ use super::shard::Shard;
 use crate::backend::{correct_multistart, Backend};
 use crate::batch::{CertificateBatch, CorrectionBatch};
 use crate::bop::{assign_masks, observed_points, write_results, ResultRow};
+use crate::certificate::CertificateKind;
 use crate::corrector::solve::check_problem;
 use crate::corrector::{icp, keypoints_from_pose, naive_pose, IcpParams, Method, MultistartParams};
 use crate::ensemble::select_output;
 use crate::error::Result;
 use crate::math::Pose;
 use crate::model::ModelLibrary;
-use crate::scene::{Camera, MaskRegion};
+use crate::scene::{Camera, DepthMap, MaskRegion};
 
 /// What a run does to the estimates.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -76,6 +78,8 @@ pub struct RunOptions {
     pub seed: u64,
     /// Images gathered into one backend batch.
     pub images_per_batch: usize,
+    /// The certificate for every object (`None`: the config's, by default the paper's).
+    pub certificate: Option<CertificateKind>,
 }
 
 /// Counts and timings of a run (also written as `summary.json`).
@@ -108,6 +112,8 @@ struct Pending {
     keypoints: Vec<Vec3>,
     mask: MaskRegion,
     camera: Camera,
+    /// The image's depth, when the depth certificate needs it.
+    depth: Option<Arc<DepthMap>>,
     input_pose: Pose,
 }
 
@@ -165,6 +171,7 @@ fn prepare(
         keypoints,
         mask: mask.clone(),
         camera: image.camera,
+        depth: None,
         input_pose: pose,
     })
 }
@@ -242,6 +249,20 @@ fn skipped_record(
     }
 }
 
+/// The observed depth of an image in mm.
+fn depth_map(image: &ImageData) -> DepthMap {
+    DepthMap {
+        width: image.depth.width,
+        height: image.depth.height,
+        mm: image
+            .depth
+            .values
+            .iter()
+            .map(|&v| v as f32 * image.depth_scale)
+            .collect(),
+    }
+}
+
 /// Corrects (per `opts.mode`) and certifies a batch: `(pose, objective, iterations)` per item.
 fn compute(
     pending: &[Pending],
@@ -298,7 +319,13 @@ pub fn run(
 ) -> Result<RunSummary> {
     let start = Instant::now();
     let estimators = load_estimators(&opts.predictions, &opts.keypoints, library)?;
-    let (mut corrector, certificate) = opts.config.resolve(library)?;
+    let (mut corrector, mut certificate) = opts.config.resolve(library)?;
+    if let Some(kind) = opts.certificate {
+        for c in &mut certificate {
+            c.kind = kind;
+        }
+    }
+    let needs_depth = certificate.iter().any(|c| c.kind == CertificateKind::Depth);
     let multistart = opts.config.multistart()?;
     if let Mode::Correct(m) = opts.mode {
         for c in &mut corrector {
@@ -342,9 +369,13 @@ pub fn run(
                 .collect();
             let image = load_image(files, *im_id, &opts.masks, &wanted)?;
             let assigned = assign_image(&image, ests, &estimators, library);
+            let depth = needs_depth.then(|| Arc::new(depth_map(&image)));
             for (&(k, i), a) in ests.iter().zip(assigned) {
                 match prepare(&estimators[k], k, i, &image, a, library, opts) {
-                    Ok(p) => pending.push(p),
+                    Ok(mut p) => {
+                        p.depth = depth.clone();
+                        pending.push(p)
+                    }
                     Err((g, reason)) => {
                         records[k][i] =
                             Some(skipped_record(&estimators[k].rows[i], k, i, g, reason));
@@ -364,6 +395,9 @@ pub fn run(
         let mut cert_batch = CertificateBatch::new();
         for (p, (pose, _, _)) in pending.iter().zip(&poses) {
             cert_batch.push(p.model, *pose, p.camera, p.mask.clone(), &p.points);
+            if let Some(d) = &p.depth {
+                cert_batch.with_depth(d.clone());
+            }
         }
         let certs = backend.certify(library, &certificate, &cert_batch)?;
         compute_s += t.elapsed().as_secs_f64();

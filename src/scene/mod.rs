@@ -1,10 +1,12 @@
-//! Cameras, observations and CPU ray casting of posed meshes.
+//! Cameras, observations, depth maps and CPU ray casting of posed meshes.
 
 pub mod camera;
+pub mod depth_map;
 pub mod observation;
 pub mod raycast;
 pub mod simulate;
 
 pub use camera::Camera;
+pub use depth_map::DepthMap;
 pub use observation::{MaskRegion, Observation};
 pub use raycast::MeshBvh;

@@ -1,0 +1,222 @@
+//! The depth certificate (`--certificate depth`, beyond the paper): tells a wrong pose from a
+//! wrong mask by comparing the posed model's rendered depth with the observed depth image, as
+//! BOP's visible-surface discrepancy does, instead of trusting every mask pixel.
+//!
+//! Each pixel the posed model covers (z-buffered, perspective-correct depth z_r) is, against
+//! the observed depth z_o and the tolerance τ(z_r) = ε·D + k·a·z_r² (a sensor whose noise
+//! grows as σ_z = a·z²; a = 0 for a flat ε·D):
+//!
+//! - *agree*: |z_o − z_r| ≤ τ — the surface is where the pose puts it;
+//! - *occluded*: z_o < z_r − τ — something lies in front: no evidence either way;
+//! - *violation*: z_o > z_r + τ — the sensor sees through space the object would fill:
+//!   evidence against the pose;
+//! - *missing*: z_o = 0 — no evidence.
+//!
+//! Certified when (i) agree / (agree + violation) ≥ p_depth, with at least one visible pixel,
+//! and (ii) the pose explains the detection: of the mask pixels with depth, a fraction
+//! ≥ τ_mask is *agree*. Mask pixels off the rendered surface are mask errors, not pose errors,
+//! up to 1 − τ_mask of the mask (0.5 by default, against the paper's 2D test that allows 0.1).
+//! A pose pushed behind the truth renders behind the observed surface (occluded, not agree), so
+//! it fails (ii); one that swings into free space fails (i).
+//!
+//! In the [`super::Certificate`] record, `frac3d` holds the agreement fraction (i), `ratio2d`
+//! the mask fraction (ii).
+
+use glam::Vec2;
+
+use super::raster::{covers, edge, NEAR_PLANE_MM};
+use crate::math::Pose;
+use crate::model::CadModel;
+use crate::scene::{Camera, DepthMap, MaskRegion};
+
+/// Pixel counts of one pose against one observation.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DepthCounts {
+    /// Pixels the posed model covers.
+    pub rendered: u32,
+    pub agree: u32,
+    pub occluded: u32,
+    pub violation: u32,
+    pub missing: u32,
+    /// Mask pixels with observed depth, and those of them that agree.
+    pub mask_with_depth: u32,
+    pub mask_agree: u32,
+}
+
+/// The z-buffer of `model` at `pose` over `[u0, u0+w) × [v0, v0+h)`, row-major, mm (0 where
+/// nothing is rendered). Triangles with a vertex at z ≤ [`NEAR_PLANE_MM`] are skipped, as in
+/// the silhouette raster; a pixel is covered by the same rule.
+pub fn render_depth(
+    model: &CadModel,
+    pose: &Pose,
+    camera: &Camera,
+    (u0, v0, w, h): (u32, u32, u32, u32),
+) -> Vec<f32> {
+    let mut z = vec![0.0f32; w as usize * h as usize];
+    if w == 0 || h == 0 {
+        return z;
+    }
+    let mesh = &model.mesh;
+    for i in 0..mesh.triangles.len() {
+        let [a, b, c] = mesh.triangle(i);
+        let p = [
+            pose.transform_point(a),
+            pose.transform_point(b),
+            pose.transform_point(c),
+        ];
+        if p.iter().any(|q| q.z <= NEAR_PLANE_MM) {
+            continue;
+        }
+        let t = [
+            camera.project(p[0]),
+            camera.project(p[1]),
+            camera.project(p[2]),
+        ];
+        let area = edge(t[0], t[1], t[2]);
+        if area == 0.0 {
+            continue;
+        }
+        let min = t[0].min(t[1]).min(t[2]);
+        let max = t[0].max(t[1]).max(t[2]);
+        let ua = min.x.ceil().max(u0 as f32);
+        let va = min.y.ceil().max(v0 as f32);
+        let ub = max.x.floor().min((u0 + w - 1) as f32);
+        let vb = max.y.floor().min((v0 + h - 1) as f32);
+        if ua > ub || va > vb {
+            continue;
+        }
+        let inv = [1.0 / p[0].z, 1.0 / p[1].z, 1.0 / p[2].z];
+        for v in va as u32..=vb as u32 {
+            for u in ua as u32..=ub as u32 {
+                let q = Vec2::new(u as f32, v as f32);
+                if !covers(&t, q) {
+                    continue;
+                }
+                let l0 = edge(t[1], t[2], q) / area;
+                let l1 = edge(t[2], t[0], q) / area;
+                let l2 = 1.0 - l0 - l1;
+                let zr = 1.0 / (l0 * inv[0] + l1 * inv[1] + l2 * inv[2]);
+                let cell = &mut z[((v - v0) * w + (u - u0)) as usize];
+                if *cell == 0.0 || zr < *cell {
+                    *cell = zr;
+                }
+            }
+        }
+    }
+    z
+}
+
+/// The image rectangle `(u0, v0, w, h)` the posed model can cover: the bounding box of its
+/// projected vertices in front of the near plane, clipped to the image (empty when none).
+pub fn render_region(model: &CadModel, pose: &Pose, camera: &Camera) -> (u32, u32, u32, u32) {
+    let (mut lo, mut hi) = (Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY));
+    for v in &model.mesh.vertices {
+        let p = pose.transform_point(*v);
+        if p.z > NEAR_PLANE_MM {
+            let q = camera.project(p);
+            lo = lo.min(q);
+            hi = hi.max(q);
+        }
+    }
+    let (w, h) = (camera.width as f32, camera.height as f32);
+    let u0 = lo.x.ceil().max(0.0);
+    let v0 = lo.y.ceil().max(0.0);
+    let u1 = hi.x.floor().min(w - 1.0);
+    let v1 = hi.y.floor().min(h - 1.0);
+    if !(u0 <= u1 && v0 <= v1) {
+        return (0, 0, 0, 0);
+    }
+    (
+        u0 as u32,
+        v0 as u32,
+        (u1 - u0) as u32 + 1,
+        (v1 - v0) as u32 + 1,
+    )
+}
+
+/// Classifies every rendered pixel and every mask pixel (see the module docs).
+pub fn depth_counts(
+    model: &CadModel,
+    pose: &Pose,
+    camera: &Camera,
+    depth: &DepthMap,
+    mask: &MaskRegion,
+    params: &super::CertificateParams,
+) -> DepthCounts {
+    let region = render_region(model, pose, camera);
+    let zr = render_depth(model, pose, camera, region);
+    let (u0, v0, w, _) = region;
+    let tol_base = params.depth_eps * model.diameter;
+    let tol = |z: f32| tol_base + params.depth_k * params.depth_noise_a * z * z;
+    let mut c = DepthCounts::default();
+    for (j, &z) in zr.iter().enumerate() {
+        if z == 0.0 {
+            continue;
+        }
+        c.rendered += 1;
+        let (u, v) = (u0 + j as u32 % w, v0 + j as u32 / w);
+        let zo = depth.at(u, v);
+        if zo <= 0.0 {
+            c.missing += 1;
+        } else if (zo - z).abs() <= tol(z) {
+            c.agree += 1;
+        } else if zo < z {
+            c.occluded += 1;
+        } else {
+            c.violation += 1;
+        }
+    }
+    for (u, v) in mask.pixels() {
+        if u >= depth.width || v >= depth.height {
+            continue;
+        }
+        let zo = depth.at(u, v);
+        if zo <= 0.0 {
+            continue;
+        }
+        c.mask_with_depth += 1;
+        let inside = u >= u0 && v >= v0 && u < u0 + region.2 && v < v0 + region.3;
+        if inside {
+            let z = zr[((v - v0) * w + (u - u0)) as usize];
+            if z > 0.0 && (zo - z).abs() <= tol(z) {
+                c.mask_agree += 1;
+            }
+        }
+    }
+    c
+}
+
+/// The depth certificate of `pose` (see the module docs).
+pub fn certificate_depth(
+    model: &CadModel,
+    camera: &Camera,
+    depth: &DepthMap,
+    mask: &MaskRegion,
+    points: u32,
+    pose: &Pose,
+    params: &super::CertificateParams,
+) -> super::Certificate {
+    let c = depth_counts(model, pose, camera, depth, mask, params);
+    let visible = c.agree + c.violation;
+    let frac = if visible == 0 {
+        0.0
+    } else {
+        c.agree as f32 / visible as f32
+    };
+    let ratio = if c.mask_with_depth == 0 {
+        0.0
+    } else {
+        c.mask_agree as f32 / c.mask_with_depth as f32
+    };
+    let oc_depth = visible > 0 && frac >= params.p_depth;
+    let oc_mask = c.mask_with_depth > 0 && ratio >= params.tau_mask;
+    super::Certificate {
+        frac3d: frac,
+        oc3d: oc_depth,
+        ratio2d: ratio,
+        oc2d: oc_mask,
+        oc: oc_depth && oc_mask,
+        points,
+        mask_pixels: mask.count(),
+    }
+}

@@ -1,0 +1,253 @@
+//! The depth certificate (beyond the paper): its z-buffer against obvhs ray casting of the same
+//! posed mesh; the true pose of a rendered view is certified however wrong the mask is (a
+//! third of it replaced by background) and under depth noise that grows with distance when the
+//! tolerance follows it; poses moved by 0.1·D along or across the view, or turned by 20°, are
+//! rejected; an empty mask, a fully occluded object and a missing depth image are not certified
+//! (or are an error).
+
+mod common;
+
+use std::sync::Arc;
+
+use certipose::backend::{Backend, CpuBackend};
+use certipose::batch::CertificateBatch;
+use certipose::certificate::depth::{certificate_depth, render_depth, render_region};
+use certipose::certificate::{CertificateKind, CertificateParams};
+use certipose::math::{Pose, Rng};
+use certipose::scene::simulate::default_camera;
+use certipose::scene::{DepthMap, MaskRegion};
+use glam::{Mat3, Vec3};
+
+fn pose_for(rng: &mut Rng, d: f32) -> Pose {
+    Pose::new(
+        rng.rotation(),
+        Vec3::new(rng.range(-0.3, 0.3) * d, rng.range(-0.3, 0.3) * d, 3.0 * d),
+    )
+}
+
+#[test]
+fn z_buffer_matches_ray_casting() {
+    let lib = common::bundled_models();
+    let camera = default_camera();
+    let mut rng = Rng::new(4);
+    for model in &lib.models {
+        for _ in 0..3 {
+            let pose = pose_for(&mut rng, model.diameter);
+            let region = render_region(model, &pose, &camera);
+            let z = render_depth(model, &pose, &camera, region);
+            let (u0, v0, w, _) = region;
+            let (mut both, mut close, mut differ) = (0, 0, 0);
+            for (j, &zr) in z.iter().enumerate() {
+                let (u, v) = (u0 + j as u32 % w, v0 + j as u32 / w);
+                let hit = model.bvh.depth_at(&pose, &camera, u as f32, v as f32);
+                match (zr > 0.0, hit) {
+                    (true, Some(zc)) => {
+                        both += 1;
+                        close += ((zr - zc).abs() < 1e-3 * model.diameter) as u32;
+                    }
+                    (false, None) => {}
+                    _ => differ += 1,
+                }
+            }
+            assert!(both > 500, "obj {}: {both} pixels", model.id);
+            assert!(
+                close as f32 >= 0.999 * both as f32,
+                "obj {}: {close}/{both}",
+                model.id
+            );
+            assert!(
+                differ as f32 <= 0.005 * both as f32,
+                "obj {}: {differ}",
+                model.id
+            );
+        }
+    }
+}
+
+/// A rendered view of `pose`: its depth (with `noise(z)` mm of Gaussian noise) over a
+/// background plane 1.5 D behind the object, and its silhouette as the mask.
+fn view(
+    model: &certipose::model::CadModel,
+    pose: &Pose,
+    rng: &mut Rng,
+    noise: impl Fn(f32) -> f32,
+) -> (DepthMap, MaskRegion) {
+    let camera = default_camera();
+    let (w, h) = (camera.width, camera.height);
+    let z = render_depth(model, pose, &camera, (0, 0, w, h));
+    let back = pose.translation.z + 1.5 * model.diameter;
+    let mut mask = MaskRegion::empty(0, 0, w, h);
+    let mm = z
+        .iter()
+        .enumerate()
+        .map(|(j, &zr)| {
+            let base = if zr > 0.0 {
+                mask.set(j as u32 % w, j as u32 / w);
+                zr
+            } else {
+                back
+            };
+            base + noise(base) * rng.normal()
+        })
+        .collect();
+    (
+        DepthMap {
+            width: w,
+            height: h,
+            mm,
+        },
+        mask,
+    )
+}
+
+fn params(a: f32) -> CertificateParams {
+    CertificateParams {
+        kind: CertificateKind::Depth,
+        depth_noise_a: a,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn true_poses_pass_with_bad_masks_and_moved_poses_fail() {
+    let lib = common::bundled_models();
+    let camera = default_camera();
+    let mut rng = Rng::new(12);
+    let p = params(0.0);
+    for model in &lib.models {
+        let d = model.diameter;
+        for _ in 0..3 {
+            let truth = pose_for(&mut rng, d);
+            let (depth, mask) = view(model, &truth, &mut rng, |_| 1.0);
+            // A third of the mask replaced by background beside the object.
+            let n = mask.count();
+            let mut bad = MaskRegion::empty(0, 0, camera.width, camera.height);
+            let pixels: Vec<(u32, u32)> = mask.pixels().collect();
+            for &(u, v) in pixels.iter().skip(n as usize / 3) {
+                bad.set(u, v);
+            }
+            let (umax, vmin) = pixels
+                .iter()
+                .fold((0, u32::MAX), |(a, b), &(u, v)| (a.max(u), b.min(v)));
+            let mut added = 0;
+            'fill: for v in vmin..camera.height {
+                for u in umax + 2..camera.width {
+                    if added >= n / 3 {
+                        break 'fill;
+                    }
+                    bad.set(u, v);
+                    added += 1;
+                }
+            }
+            let c = certificate_depth(model, &camera, &depth, &bad, 0, &truth, &p);
+            assert!(
+                c.oc,
+                "obj {}: truth rejected with a bad mask: {c:?}",
+                model.id
+            );
+            let paper = certipose::certificate::certify(
+                model,
+                &camera,
+                &bad,
+                &[Vec3::ZERO; 0],
+                &truth,
+                &CertificateParams::default(),
+            );
+            assert!(!paper.oc2d, "the paper's 2D test rejects such a mask");
+            for (name, wrong) in [
+                (
+                    "0.1·D across",
+                    Pose::new(truth.rotation, truth.translation + Vec3::X * 0.1 * d),
+                ),
+                (
+                    "0.1·D closer",
+                    Pose::new(truth.rotation, truth.translation - Vec3::Z * 0.1 * d),
+                ),
+                (
+                    "0.1·D behind",
+                    Pose::new(truth.rotation, truth.translation + Vec3::Z * 0.1 * d),
+                ),
+                (
+                    "20° turn",
+                    Pose::new(
+                        Mat3::from_rotation_y(20f32.to_radians()) * truth.rotation,
+                        truth.translation,
+                    ),
+                ),
+            ] {
+                let c = certificate_depth(model, &camera, &depth, &mask, 0, &wrong, &p);
+                assert!(!c.oc, "obj {}: {name} certified: {c:?}", model.id);
+            }
+        }
+    }
+}
+
+#[test]
+fn tolerance_follows_depth_noise_that_grows_with_distance() {
+    let lib = common::bundled_models();
+    let camera = default_camera();
+    let mut rng = Rng::new(5);
+    let a = 6e-6; // σ_z = a·z²: 1.5 mm at 0.5 m, 6 mm at 1 m
+    let (mut flat, mut noise_aware, mut total) = (0, 0, 0);
+    for model in &lib.models {
+        for k in 0..4 {
+            let d = model.diameter;
+            let mut truth = pose_for(&mut rng, d);
+            truth.translation.z = 700.0 + 150.0 * k as f32;
+            let (depth, mask) = view(model, &truth, &mut rng, |z| a * z * z);
+            flat +=
+                certificate_depth(model, &camera, &depth, &mask, 0, &truth, &params(0.0)).oc as u32;
+            noise_aware +=
+                certificate_depth(model, &camera, &depth, &mask, 0, &truth, &params(a)).oc as u32;
+            total += 1;
+        }
+    }
+    assert_eq!(
+        noise_aware, total,
+        "noise-aware tolerance must pass every true pose"
+    );
+    assert!(
+        flat < total,
+        "a flat 0.02·D tolerance should lose some far views ({flat}/{total})"
+    );
+}
+
+#[test]
+fn degenerate_cases_are_not_certified() {
+    let lib = common::bundled_models();
+    let model = &lib.models[0];
+    let camera = default_camera();
+    let mut rng = Rng::new(3);
+    let truth = pose_for(&mut rng, model.diameter);
+    let (depth, mask) = view(model, &truth, &mut rng, |_| 0.5);
+    let p = params(0.0);
+    let empty = MaskRegion::empty(0, 0, 0, 0);
+    assert!(!certificate_depth(model, &camera, &depth, &empty, 0, &truth, &p).oc);
+    // Everything in front of the object (an occluder): no visible pixel agrees.
+    let occluded = DepthMap {
+        mm: vec![10.0; depth.mm.len()],
+        ..depth.clone()
+    };
+    assert!(!certificate_depth(model, &camera, &occluded, &mask, 0, &truth, &p).oc);
+    // No depth at all.
+    let none = DepthMap {
+        mm: vec![0.0; depth.mm.len()],
+        ..depth.clone()
+    };
+    assert!(!certificate_depth(model, &camera, &none, &mask, 0, &truth, &p).oc);
+    // Behind the camera: nothing rendered.
+    let behind = Pose::new(truth.rotation, -truth.translation);
+    assert!(!certificate_depth(model, &camera, &depth, &mask, 0, &behind, &p).oc);
+    // Through a backend: without the depth image it is an error naming the field.
+    let mut batch = CertificateBatch::new();
+    batch.push(0, truth, camera, mask.clone(), &[]);
+    let e = CpuBackend
+        .certify(&lib, &vec![p; lib.models.len()], &batch)
+        .unwrap_err();
+    assert!(e.to_string().contains("depth"), "{e}");
+    batch.with_depth(Arc::new(depth));
+    let c = CpuBackend
+        .certify(&lib, &vec![p; lib.models.len()], &batch)
+        .unwrap();
+    assert!(c[0].oc, "{:?}", c[0]);
+}
