@@ -3,9 +3,10 @@
 //! third of it replaced by background) and under depth noise that grows with distance when the
 //! tolerance follows it; poses moved by 0.1·D along or across the view, or turned by 20°, are
 //! rejected; an empty mask, a fully occluded object and a missing depth image are not certified
-//! (or are an error).
+//! (or are an error); the GPU kernel gives the CPU twin's counts and decisions.
 
 mod common;
+mod gpu_support;
 
 use std::sync::Arc;
 
@@ -250,4 +251,55 @@ fn degenerate_cases_are_not_certified() {
         .certify(&lib, &vec![p; lib.models.len()], &batch)
         .unwrap();
     assert!(c[0].oc, "{:?}", c[0]);
+}
+
+#[test]
+fn gpu_kernel_matches_cpu_twin() {
+    let Some(gpu) = gpu_support::gpu_backend() else {
+        return;
+    };
+    let lib = common::bundled_models();
+    let camera = default_camera();
+    let mut rng = Rng::new(21);
+    let p = vec![params(2e-6); lib.models.len()];
+    let mut batch = CertificateBatch::new();
+    for (mi, model) in lib.models.iter().enumerate() {
+        let d = model.diameter;
+        for k in 0..4 {
+            let truth = pose_for(&mut rng, d);
+            let (depth, mask) = view(model, &truth, &mut rng, |_| 1.0);
+            let depth = Arc::new(depth);
+            let poses = [
+                truth,
+                Pose::new(truth.rotation, truth.translation + Vec3::X * 0.05 * d),
+                Pose::new(truth.rotation, truth.translation + Vec3::Z * 0.1 * d),
+                Pose::new(
+                    Mat3::from_rotation_x(0.2 * k as f32) * truth.rotation,
+                    truth.translation,
+                ),
+                Pose::new(truth.rotation, -truth.translation),
+            ];
+            for (j, pose) in poses.iter().enumerate() {
+                let m = if j == 4 {
+                    MaskRegion::empty(0, 0, 0, 0)
+                } else {
+                    mask.clone()
+                };
+                batch.push(mi, *pose, camera, m, &[]);
+                batch.with_depth(depth.clone());
+            }
+        }
+    }
+    let g = gpu.certify(&lib, &p, &batch).unwrap();
+    let c = CpuBackend.certify(&lib, &p, &batch).unwrap();
+    let again = gpu.certify(&lib, &p, &batch).unwrap();
+    assert_eq!(g, again, "the GPU depth certificate is not deterministic");
+    let mut same = 0;
+    for (i, (a, b)) in g.iter().zip(&c).enumerate() {
+        assert!((a.frac3d - b.frac3d).abs() < 5e-3, "{i}: {a:?} vs {b:?}");
+        assert!((a.ratio2d - b.ratio2d).abs() < 5e-3, "{i}: {a:?} vs {b:?}");
+        same += (a.oc == b.oc) as usize;
+    }
+    assert!(same as f32 >= 0.97 * g.len() as f32, "{same}/{}", g.len());
+    assert!(g.iter().any(|x| x.oc) && g.iter().any(|x| !x.oc));
 }

@@ -5,13 +5,13 @@ use std::sync::{Arc, Mutex};
 
 use super::{Backend, BackendKind};
 use crate::batch::{CertificateBatch, CorrectionBatch};
-use crate::certificate::{certify_item, Certificate, CertificateKind, CertificateParams};
+use crate::certificate::{Certificate, CertificateKind, CertificateParams};
 use crate::corrector::{Correction, CorrectorParams};
 use crate::ensemble::terms::{LossTermBatch, TermValue};
 use crate::error::Result;
 use crate::gpu::models::GpuModels;
 use crate::gpu::nn::{NnBatch, Samples};
-use crate::gpu::{certificate, corrector, loss_terms, nn, GpuContext};
+use crate::gpu::{certificate, corrector, depth_certificate, loss_terms, nn, GpuContext};
 use crate::model::ModelLibrary;
 use crate::nn::Nearest;
 
@@ -104,10 +104,15 @@ impl Backend for GpuBackend {
         let models = self.models(library)?;
         let mut out =
             certificate::certify(&self.ctx, &models, library, params, batch, false)?.certificates;
-        // The depth certificate has no kernel yet: its instances are scored by the CPU twin.
-        for (i, c) in out.iter_mut().enumerate() {
-            if params[batch.model[i] as usize].kind == CertificateKind::Depth {
-                *c = certify_item(library, params, batch, i)?;
+        let depth: Vec<usize> = (0..batch.len())
+            .filter(|&i| params[batch.model[i] as usize].kind == CertificateKind::Depth)
+            .collect();
+        if !depth.is_empty() {
+            let scored = depth_certificate::certify_depth(
+                &self.ctx, &models, library, params, batch, &depth,
+            )?;
+            for (i, c) in depth.into_iter().zip(scored) {
+                out[i] = c;
             }
         }
         Ok(out)

@@ -134,6 +134,21 @@ pub fn render_region(model: &CadModel, pose: &Pose, camera: &Camera) -> (u32, u3
     )
 }
 
+/// The tolerance's terms `(ε·D, k·a)`: τ(z) = ε·D + k·a·z², mm.
+pub fn tolerance(model: &CadModel, params: &super::CertificateParams) -> (f32, f32) {
+    (
+        params.depth_eps * model.diameter,
+        params.depth_k * params.depth_noise_a,
+    )
+}
+
+/// Mask pixels with observed depth (the denominator of the mask fraction).
+pub fn mask_with_depth(mask: &MaskRegion, depth: &DepthMap) -> u32 {
+    mask.pixels()
+        .filter(|&(u, v)| u < depth.width && v < depth.height && depth.at(u, v) > 0.0)
+        .count() as u32
+}
+
 /// Classifies every rendered pixel and every mask pixel (see the module docs).
 pub fn depth_counts(
     model: &CadModel,
@@ -146,8 +161,8 @@ pub fn depth_counts(
     let region = render_region(model, pose, camera);
     let zr = render_depth(model, pose, camera, region);
     let (u0, v0, w, _) = region;
-    let tol_base = params.depth_eps * model.diameter;
-    let tol = |z: f32| tol_base + params.depth_k * params.depth_noise_a * z * z;
+    let (tol_base, tol_quad) = tolerance(model, params);
+    let tol = |z: f32| tol_base + tol_quad * z * z;
     let mut c = DepthCounts::default();
     for (j, &z) in zr.iter().enumerate() {
         if z == 0.0 {
@@ -197,6 +212,16 @@ pub fn certificate_depth(
     params: &super::CertificateParams,
 ) -> super::Certificate {
     let c = depth_counts(model, pose, camera, depth, mask, params);
+    decide(&c, points, mask.count(), params)
+}
+
+/// The decision from counts (CPU twin and GPU host alike).
+pub fn decide(
+    c: &DepthCounts,
+    points: u32,
+    mask_pixels: u32,
+    params: &super::CertificateParams,
+) -> super::Certificate {
     let visible = c.agree + c.violation;
     let frac = if visible == 0 {
         0.0
@@ -217,6 +242,6 @@ pub fn certificate_depth(
         oc2d: oc_mask,
         oc: oc_depth && oc_mask,
         points,
-        mask_pixels: mask.count(),
+        mask_pixels,
     }
 }

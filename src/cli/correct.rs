@@ -102,18 +102,19 @@ pub fn execute(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Re
     let backend = choose_backend(run.backend)?;
     let mut progress = reporter(run.quiet);
     let s = run_pipeline(&opts, &library, backend.as_ref(), progress.as_mut())?;
-    println!(
+    say!(
         "{}: {} estimates from {} estimator(s) in {} images on {}: {} certified, {} skipped; {:.2} s compute, {:.2} s total",
         s.mode, s.estimates, s.estimators, s.images, s.backend, s.certified, s.skipped, s.compute_s, s.total_s
     );
     if matches!(mode, Mode::Correct(_)) {
-        println!(
+        say!(
             "ensemble: {} observations, {} certified",
-            s.ensemble, s.ensemble_certified
+            s.ensemble,
+            s.ensemble_certified
         );
     }
     for p in &s.outputs {
-        println!("  {}", p.display());
+        say!("  {}", p.display());
     }
     Ok(())
 }

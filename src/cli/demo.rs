@@ -65,7 +65,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         let _ = std::fs::remove_dir_all(&root);
     }
     result?;
-    println!("demo finished in {:.1} s", t0.elapsed().as_secs_f32());
+    say!("demo finished in {:.1} s", t0.elapsed().as_secs_f32());
     Ok(())
 }
 
@@ -82,7 +82,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
     };
     let t = Instant::now();
     let s = synthesize(&library, &models_dir, &dataset, &synth)?;
-    println!(
+    say!(
         "synthesized {} images ({}×{}), {} instances, {} with predictions, σ = {} ({:.1} s): {}",
         s.images,
         synth.width,
@@ -104,11 +104,11 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
     let mut backends: Vec<Box<dyn Backend>> = Vec::new();
     match make_backend(BackendKind::Gpu) {
         Ok(b) => backends.push(b),
-        Err(e) => println!("{e}: comparing on the CPU only"),
+        Err(e) => say!("{e}: comparing on the CPU only"),
     }
     backends.push(make_backend(BackendKind::Cpu)?);
-    println!("CPU: {}", backends.last().expect("cpu").name());
-    println!("masks: {}; estimators: keypoints (σ = {}) and biased pose-only; ADD-S of the keypoint estimator unless noted\n", args.masks, args.sigma);
+    say!("CPU: {}", backends.last().expect("cpu").name());
+    say!("masks: {}; estimators: keypoints (σ = {}) and biased pose-only; ADD-S of the keypoint estimator unless noted\n", args.masks, args.sigma);
 
     let eval = |results: PathBuf, certificates: Option<PathBuf>| -> Result<Metrics> {
         let opts = EvalOptions {
@@ -119,7 +119,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
         };
         Ok(evaluate(&opts, &library)?.overall)
     };
-    println!(
+    say!(
         "{:<28} {:<4} {:>6} {:>11} {:>8} {:>10} {:>9} {:>11} {:>8}",
         "method",
         "on",
@@ -132,7 +132,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
         "time s"
     );
     let line = |name: &str, on: &str, m: &Metrics, time: Option<f64>| {
-        println!(
+        say!(
             "{:<28} {:<4} {:>6} {:>11} {:>8} {:>10} {:>9} {:>11} {:>8}",
             name,
             on,
@@ -197,7 +197,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
                 && backend.is_software()
             {
                 // Brute force on a software rasterizer takes ~40 s of the demo's minute.
-                println!("{name:<28} {on:<4} skipped on a software adapter (brute-force NN; `certipose correct --method nonrobust --backend gpu` runs it)");
+                say!("{name:<28} {on:<4} skipped on a software adapter (brute-force NN; `certipose correct --method nonrobust --backend gpu` runs it)");
                 continue;
             }
             let opts = base(Mode::Correct(method), Mode::Correct(method).name());
@@ -207,7 +207,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
                 // brute-force NN does not fit. Say so and keep going; the CPU rows follow.
                 Err(certipose::Error::Gpu(reason)) if backend.kind() == BackendKind::Gpu => {
                     let short = reason.split(". ").next().unwrap_or(&reason).to_string();
-                    println!("{name:<28} {on:<4} not run on this adapter: {short}");
+                    say!("{name:<28} {on:<4} not run on this adapter: {short}");
                     continue;
                 }
                 Err(e) => return Err(e),
@@ -233,6 +233,6 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
             }
         }
     }
-    println!("\ntime: correction + certification of both estimators, file I/O excluded (raw rows: certification only, shared by the two estimators; each ensemble shares its corrector's run; multistart is beyond the paper, docs/RESULTS.md); Naive and ICP run on the CPU in every row");
+    say!("\ntime: correction + certification of both estimators, file I/O excluded (raw rows: certification only, shared by the two estimators; each ensemble shares its corrector's run; multistart is beyond the paper, docs/RESULTS.md); Naive and ICP run on the CPU in every row");
     Ok(())
 }

@@ -16,11 +16,11 @@ pub fn run(args: ExperimentArgs) -> certipose::Result<()> {
     match args {
         ExperimentArgs::Corrector(opts) => {
             let s = run_corrector_experiment(&opts)?;
-            println!(
+            say!(
                 "{}",
                 std::fs::read_to_string(opts.out.join("summary.md")).unwrap_or_default()
             );
-            println!(
+            say!(
                 "wrote {} ({} runs, {:.0} s)",
                 opts.out.display(),
                 s.records.len(),

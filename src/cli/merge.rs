@@ -19,7 +19,7 @@ pub struct MergeArgs {
 
 pub fn run(args: MergeArgs) -> Result<()> {
     for p in merge_shards(&args.shards, &args.out)? {
-        println!("  {}", p.display());
+        say!("  {}", p.display());
     }
     Ok(())
 }

@@ -1,6 +1,19 @@
 //! Argument parsing (clap derive) and dispatch, one file per subcommand. The subcommands are
 //! thin: the work lives in the library (`certipose::synth`, `pipeline`, `evaluation`).
 
+/// `println!` that stops quietly when stdout is closed (`certipose correct ... | head -1`)
+/// instead of panicking.
+macro_rules! say {
+    () => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout());
+    }};
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($t)*);
+    }};
+}
+
 mod backend;
 mod certify;
 mod common;

@@ -149,7 +149,7 @@ pub fn run(a: RenderArgs) -> Result<()> {
                 inlier_radius_mm: a.inlier_radius * model.diameter,
             },
         )?;
-        println!("{}", path.display());
+        say!("{}", path.display());
     }
     Ok(())
 }

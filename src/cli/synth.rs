@@ -168,7 +168,7 @@ pub fn run(args: SynthArgs) -> Result<()> {
     let models = args.models.clone().unwrap_or_else(bundled_models);
     let library = load_library(&models)?;
     let summary = synthesize(&library, &models, &args.out, &options)?;
-    println!(
+    say!(
         "wrote {}: {} images, {} instances, {} with predictions",
         args.out.display(),
         summary.images,
@@ -176,21 +176,21 @@ pub fn run(args: SynthArgs) -> Result<()> {
         summary.predicted
     );
     for (kp, kpj, pose) in &summary.predictions {
-        println!(
+        say!(
             "  {}\n  {}\n  {}",
             kp.display(),
             kpj.display(),
             pose.display()
         );
     }
-    println!(
+    say!(
         "  {} (sensor {}, detector {}, mean wrong-pixel fraction of mask_detected {:.3})",
         args.out.join(SYNTH_INFO).display(),
         options.sensor.name(),
         options.detector.name(),
         summary.mean_wrong_fract.unwrap_or(0.0)
     );
-    println!(
+    say!(
         "  {} (mask_detected as RLE detections, score = IoU with mask_visib)",
         args.out.join(detections_file(&options.split)).display()
     );

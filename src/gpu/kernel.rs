@@ -233,8 +233,20 @@ pub struct Kernels {
     pub nn_batch: Kernel,
     pub certificate_3d: Kernel,
     pub raster: Kernel,
+    pub depth_certificate: Kernel,
     pub loss_terms: Kernel,
 }
+
+const DEPTH_CERTIFICATE: &[(Access, &str)] = &[
+    (Access::Read, "models"),
+    (Access::Read, "vertices"),
+    (Access::Read, "triangles"),
+    (Access::Read, "instances"),
+    (Access::Read, "observed"),
+    (Access::Read, "mask_bits"),
+    (Access::ReadWrite, "zbuf"),
+    (Access::ReadWrite, "counts"),
+];
 
 impl Kernels {
     pub fn new(device: &wgpu::Device) -> Result<Self> {
@@ -243,6 +255,7 @@ impl Kernels {
             nn_batch: Kernel::new(device, "nn_batch", NN_BATCH)?,
             certificate_3d: Kernel::new(device, "certificate_3d", CERTIFICATE_3D)?,
             raster: Kernel::new(device, "raster", RASTER)?,
+            depth_certificate: Kernel::new(device, "depth_certificate", DEPTH_CERTIFICATE)?,
             loss_terms: Kernel::new(device, "loss_terms", LOSS_TERMS)?,
         })
     }

@@ -3,6 +3,7 @@
 
 pub mod certificate;
 pub mod corrector;
+pub mod depth_certificate;
 pub mod device;
 pub mod kernel;
 pub mod loss_terms;

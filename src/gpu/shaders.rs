@@ -23,6 +23,10 @@ pub const KERNELS: &[(&str, &str)] = &[
         include_str!("../../shaders/certificate_3d.wgsl"),
     ),
     ("raster", include_str!("../../shaders/raster.wgsl")),
+    (
+        "depth_certificate",
+        include_str!("../../shaders/depth_certificate.wgsl"),
+    ),
     ("loss_terms", include_str!("../../shaders/loss_terms.wgsl")),
 ];
 

@@ -120,6 +120,28 @@ pub struct CertInstance {
 }
 const _: () = assert!(std::mem::size_of::<CertInstance>() == 128);
 
+/// `DepthInstance`: one pose for the depth certificate over its render region.
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+#[repr(C)]
+pub struct DepthInstance {
+    pub rotation: [[f32; 4]; 3],
+    pub translation: [f32; 3],
+    pub tol_base: f32,
+    pub model: u32,
+    pub pixel_offset: u32,
+    pub word_offset: u32,
+    pub u0: u32,
+    pub v0: u32,
+    pub width: u32,
+    pub height: u32,
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+    pub tol_quad: f32,
+}
+const _: () = assert!(std::mem::size_of::<DepthInstance>() == 112);
+
 /// `NnInstance`: one posed point cloud of batched NN queries.
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 #[repr(C)]

@@ -1,0 +1,215 @@
+// The depth certificate (beyond the paper; src/certificate/depth.rs is the CPU twin), one
+// workgroup per instance over the posed model's render region (the bounding box of its
+// projected vertices, computed on the host): (1) the region's z-buffer is cleared, (2) the
+// invocations share the triangles and write perspective-correct depth with atomicMin on the
+// float bits (positive floats order like their bits; min is order-independent, so the buffer
+// is deterministic), (3) every rendered pixel is classified against the observed depth crop —
+// agree, occluded, free-space violation, missing — and the agreeing mask pixels counted, with
+// integer workgroup atomics. The host decides from the counts as the CPU twin does.
+
+#import structs
+#import pose
+
+const WG: u32 = 256u;
+// Keep in sync with NEAR_PLANE_MM (src/certificate/raster.rs).
+const NEAR_PLANE_MM: f32 = 1.0;
+const EMPTY: u32 = 0xffffffffu;
+
+struct DepthInstance {
+    rotation: mat3x3<f32>,
+    translation: vec3<f32>,
+    // Tolerance ε·D + tol_quad·z², mm.
+    tol_base: f32,
+    model: u32,
+    pixel_offset: u32,
+    word_offset: u32,
+    u0: u32,
+    v0: u32,
+    width: u32,
+    height: u32,
+    fx: f32,
+    fy: f32,
+    cx: f32,
+    cy: f32,
+    tol_quad: f32,
+}
+
+@group(0) @binding(0) var<storage, read> models: array<ModelDesc>;
+@group(0) @binding(1) var<storage, read> vertices: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> triangles: array<u32>;
+@group(0) @binding(3) var<storage, read> instances: array<DepthInstance>;
+// Observed depth over each region, mm (0 = missing).
+@group(0) @binding(4) var<storage, read> observed: array<f32>;
+// The detected mask over each region, one bit per pixel.
+@group(0) @binding(5) var<storage, read> mask_bits: array<u32>;
+@group(0) @binding(6) var<storage, read_write> zbuf: array<atomic<u32>>;
+// Per instance: rendered, agree, occluded, violation, missing, mask_agree, cut, 0.
+@group(0) @binding(7) var<storage, read_write> counts: array<u32>;
+
+var<workgroup> wg_counts: array<atomic<u32>, 7>;
+
+fn edge(a: vec2<f32>, b: vec2<f32>, p: vec2<f32>) -> f32 {
+    return (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x);
+}
+
+fn project(inst: DepthInstance, p: vec3<f32>) -> vec2<f32> {
+    return vec2<f32>(inst.fx * p.x / p.z + inst.cx, inst.fy * p.y / p.z + inst.cy);
+}
+
+@compute @workgroup_size(256)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
+        @builtin(num_workgroups) nwg: vec3<u32>) {
+    let index = wid.x + wid.y * nwg.x;
+    if index >= arrayLength(&instances) {
+        return;
+    }
+    let inst = instances[index];
+    let model = models[inst.model];
+    if lid < 7u {
+        atomicStore(&wg_counts[lid], 0u);
+    }
+    let pixels = inst.width * inst.height;
+    var cut = 0u;
+    // (1) Clear the z-buffer.
+    var p = lid;
+    loop {
+        if p >= pixels {
+            break;
+        }
+        atomicStore(&zbuf[inst.pixel_offset + p], EMPTY);
+        continuing {
+            p += WG;
+        }
+    }
+    if p < pixels {
+        cut = 1u;
+    }
+    storageBarrier();
+    workgroupBarrier();
+    // (2) Rasterize.
+    let has_region = pixels > 0u;
+    let lo = vec2<f32>(f32(inst.u0), f32(inst.v0));
+    let hi = vec2<f32>(f32(inst.u0 + inst.width) - 1.0, f32(inst.v0 + inst.height) - 1.0);
+    var tri = lid;
+    loop {
+        if !(has_region && tri < model.triangle_count) {
+            break;
+        }
+        let base = 3u * (model.triangle_offset + tri);
+        let pa = transform_point(inst.rotation, inst.translation,
+                                 vertices[model.vertex_offset + triangles[base]].xyz);
+        let pb = transform_point(inst.rotation, inst.translation,
+                                 vertices[model.vertex_offset + triangles[base + 1u]].xyz);
+        let pc = transform_point(inst.rotation, inst.translation,
+                                 vertices[model.vertex_offset + triangles[base + 2u]].xyz);
+        if pa.z <= NEAR_PLANE_MM || pb.z <= NEAR_PLANE_MM || pc.z <= NEAR_PLANE_MM {
+            continue;
+        }
+        let t0 = project(inst, pa);
+        let t1 = project(inst, pb);
+        let t2 = project(inst, pc);
+        let area = edge(t0, t1, t2);
+        if area == 0.0 {
+            continue;
+        }
+        let inv = vec3<f32>(1.0 / pa.z, 1.0 / pb.z, 1.0 / pc.z);
+        let bmin = min(min(t0, t1), t2);
+        let bmax = max(max(t0, t1), t2);
+        let u0 = max(ceil(bmin.x), lo.x);
+        let v0 = max(ceil(bmin.y), lo.y);
+        let u1 = min(floor(bmax.x), hi.x);
+        let v1 = min(floor(bmax.y), hi.y);
+        if u0 > u1 || v0 > v1 {
+            continue;
+        }
+        var v = u32(v0);
+        loop {
+            if v > u32(v1) {
+                break;
+            }
+            var u = u32(u0);
+            loop {
+                if u > u32(u1) {
+                    break;
+                }
+                let q = vec2<f32>(f32(u), f32(v));
+                let w0 = edge(t1, t2, q);
+                let w1 = edge(t2, t0, q);
+                let w2 = edge(t0, t1, q);
+                if (w0 >= 0.0 && w1 >= 0.0 && w2 >= 0.0) || (w0 <= 0.0 && w1 <= 0.0 && w2 <= 0.0) {
+                    let l0 = w0 / area;
+                    let l1 = w1 / area;
+                    let l2 = 1.0 - l0 - l1;
+                    let z = 1.0 / (l0 * inv.x + l1 * inv.y + l2 * inv.z);
+                    let cell = inst.pixel_offset + (v - inst.v0) * inst.width + (u - inst.u0);
+                    atomicMin(&zbuf[cell], bitcast<u32>(z));
+                }
+                continuing {
+                    u += 1u;
+                }
+            }
+            if u <= u32(u1) {
+                cut = 1u;
+            }
+            continuing {
+                v += 1u;
+            }
+        }
+        if v <= u32(v1) {
+            cut = 1u;
+        }
+        continuing {
+            tri += WG;
+        }
+    }
+    if has_region && tri < model.triangle_count {
+        cut = 1u;
+    }
+    storageBarrier();
+    workgroupBarrier();
+    // (3) Classify.
+    var c = array<u32, 6>(0u, 0u, 0u, 0u, 0u, 0u);
+    p = lid;
+    loop {
+        if p >= pixels {
+            break;
+        }
+        let bits = atomicLoad(&zbuf[inst.pixel_offset + p]);
+        if bits != EMPTY {
+            let zr = bitcast<f32>(bits);
+            let zo = observed[inst.pixel_offset + p];
+            let tol = inst.tol_base + inst.tol_quad * zr * zr;
+            c[0] += 1u;
+            if zo <= 0.0 {
+                c[4] += 1u;
+            } else if abs(zo - zr) <= tol {
+                c[1] += 1u;
+                let word = mask_bits[inst.word_offset + p / 32u];
+                if (word & (1u << (p % 32u))) != 0u {
+                    c[5] += 1u;
+                }
+            } else if zo < zr {
+                c[2] += 1u;
+            } else {
+                c[3] += 1u;
+            }
+        }
+        continuing {
+            p += WG;
+        }
+    }
+    if p < pixels {
+        cut = 1u;
+    }
+    for (var k = 0u; k < 6u; k += 1u) {
+        atomicAdd(&wg_counts[k], c[k]);
+    }
+    atomicOr(&wg_counts[6], cut);
+    workgroupBarrier();
+    if lid < 7u {
+        counts[8u * index + lid] = atomicLoad(&wg_counts[lid]);
+    }
+    if lid == 7u {
+        counts[8u * index + 7u] = 0u;
+    }
+}
