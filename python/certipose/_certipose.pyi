@@ -83,6 +83,7 @@ class Engine:
         K: ArrayLike,
         obj_ids: ArrayLike,
         params: Params = None,
+        depth: Optional[Sequence[ArrayLike]] = None,
     ) -> Dict[str, np.ndarray]:
         """Certificates of observable correctness of poses (DESIGN §6).
 
@@ -92,7 +93,11 @@ class Engine:
             masks: B (H, W) bool masks of the full image, all of one size.
             K: (3, 3) shared or (B, 3, 3) camera matrices; the principal point must lie in the image.
             obj_ids: (B,) object ids.
-            params: certificate thresholds: eps_3d, p_3d, tau_2d.
+            params: certificate thresholds: eps_3d, p_3d, tau_2d; ``kind`` = ``"depth"`` (beyond
+                the paper: rendered vs observed depth, robust to mask errors) with depth_eps,
+                depth_noise_a (σ_z = a·z²), depth_k, p_depth, tau_mask.
+            depth: with the depth certificate, B (H, W) arrays of observed depth, mm (0 = missing),
+                e.g. ``Observations.depth``; observations of one image may share one array.
 
         Returns:
             ``frac3d`` (B,) fraction of points within ε3D·D; ``oc3d`` (B,) bool;

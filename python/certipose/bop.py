@@ -35,6 +35,10 @@ class Observations:
             no depth under the mask).
         gt_R, gt_t: (B, 3, 3) and (B, 3) ground-truth poses (model → camera, mm) when loaded
             with ``with_gt=True``, else None. Self-training does not need them.
+        depth: list of B (H, W) float32 arrays, the observed depth of each observation's image
+            in mm (0 = missing), one array shared by the observations of an image; what the
+            depth certificate (``Engine.certify(..., params={"kind": "depth"}, depth=...)``)
+            reads.
     """
 
     points: List[np.ndarray]
@@ -45,6 +49,7 @@ class Observations:
     skipped: List[dict] = field(default_factory=list)
     gt_R: Optional[np.ndarray] = None
     gt_t: Optional[np.ndarray] = None
+    depth: List[np.ndarray] = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.points)
@@ -61,6 +66,7 @@ class Observations:
             skipped=list(self.skipped),
             gt_R=None if self.gt_R is None else self.gt_R[idx],
             gt_t=None if self.gt_t is None else self.gt_t[idx],
+            depth=[self.depth[i] for i in idx] if self.depth else [],
         )
 
 
@@ -126,4 +132,5 @@ def load_observations(
         skipped=d["skipped"],
         gt_R=d.get("gt_R"),
         gt_t=d.get("gt_t"),
+        depth=d["depth"],
     )

@@ -26,6 +26,8 @@ struct Loaded {
     height: u32,
     k: [f32; 9],
     gt: Option<Pose>,
+    /// Index of the image's depth in the loader's list.
+    image: usize,
 }
 
 /// The obj_ids of the meshes `obj_XXXXXX.ply|obj` in `dir`, or `None` when there is no such
@@ -46,6 +48,9 @@ fn model_ids(dir: &Path) -> Option<HashSet<u32>> {
 
 type Skipped = ((u32, u32, usize), u32, String);
 
+/// One image's observed depth, mm, row-major.
+type Depth = (u32, u32, Vec<f32>);
+
 #[allow(clippy::type_complexity)]
 fn load(
     dataset: &Path,
@@ -56,7 +61,7 @@ fn load(
     obj_ids: Option<HashSet<u32>>,
     scenes: Option<Vec<u32>>,
     with_gt: bool,
-) -> certipose::Result<(Vec<Loaded>, Vec<Skipped>)> {
+) -> certipose::Result<(Vec<Loaded>, Vec<Skipped>, Vec<Depth>)> {
     let wanted_ids = obj_ids.or_else(|| model_ids(&dataset.join("models")));
     let scene_ids = match scenes {
         Some(s) => s,
@@ -64,6 +69,7 @@ fn load(
     };
     let mut out = Vec::new();
     let mut skipped = Vec::new();
+    let mut depths: Vec<Depth> = Vec::new();
     for scene_id in scene_ids {
         let files = if masks.uses_scene_gt() {
             SceneFiles::load(dataset, split, scene_id, with_gt)?
@@ -89,6 +95,8 @@ fn load(
                 continue;
             }
             let image = load_image(&files, im_id, masks, &wanted)?;
+            let image_index = depths.len();
+            let mut used = false;
             for (g, (inst, mask)) in image.instances.iter().zip(&image.masks).enumerate() {
                 let Some(mask) = mask else { continue };
                 let key = (scene_id, im_id, g);
@@ -130,11 +138,22 @@ fn load(
                     height: h,
                     k: image.camera.k(),
                     gt: inst.pose,
+                    image: image_index,
                 });
+                used = true;
+            }
+            if used {
+                let mm = image
+                    .depth
+                    .values
+                    .iter()
+                    .map(|&v| v as f32 * image.depth_scale)
+                    .collect();
+                depths.push((image.depth.width, image.depth.height, mm));
             }
         }
     }
-    Ok((out, skipped))
+    Ok((out, skipped, depths))
 }
 
 /// Loads every annotated instance of `dataset/split` (see `certipose.bop.load_observations`).
@@ -156,7 +175,7 @@ pub fn load_observations<'py>(
     det_score_min: f32,
 ) -> PyResult<Bound<'py, PyDict>> {
     let ids = obj_ids.map(|v| v.into_iter().collect());
-    let (obs, skipped) = py
+    let (obs, skipped, depths) = py
         .detach(|| {
             let source = match &detections {
                 Some(p) => {
@@ -191,6 +210,12 @@ pub fn load_observations<'py>(
         .map(|o| array(py, o.mask.clone(), &[o.height as usize, o.width as usize]))
         .collect::<PyResult<Vec<_>>>()?;
     d.set_item("masks", PyList::new(py, mask_arrays)?)?;
+    let depth_arrays = depths
+        .iter()
+        .map(|(w, h, mm)| array(py, mm.clone(), &[*h as usize, *w as usize]))
+        .collect::<PyResult<Vec<_>>>()?;
+    let per_obs: Vec<_> = obs.iter().map(|o| depth_arrays[o.image].clone()).collect();
+    d.set_item("depth", PyList::new(py, per_obs)?)?;
     d.set_item(
         "K",
         array(py, obs.iter().flat_map(|o| o.k).collect(), &[b, 3, 3])?,

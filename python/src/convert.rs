@@ -321,6 +321,53 @@ pub fn masks(obj: &Bound<'_, PyAny>, field: &str, b: usize) -> PyResult<Vec<Full
 }
 
 /// Cameras from K ((3, 3) shared or (B, 3, 3)) and the image size of the masks.
+/// Observed depth images, one (H, W) array of mm (0 = missing) per observation, each of the
+/// masks' size. Observations of one image may pass the same array; it is read once per item.
+pub fn depth_maps(
+    obj: &Bound<'_, PyAny>,
+    field: &str,
+    masks: &[FullMask],
+) -> PyResult<Vec<std::sync::Arc<certipose::scene::DepthMap>>> {
+    let list = items(
+        obj,
+        field,
+        "a list of (H, W) float arrays (mm), one per observation",
+    )?;
+    check_len(field, list.len(), masks.len())?;
+    let mut out: Vec<std::sync::Arc<certipose::scene::DepthMap>> = Vec::with_capacity(list.len());
+    let mut previous: Option<(usize, std::sync::Arc<certipose::scene::DepthMap>)> = None;
+    for (i, d) in list.iter().enumerate() {
+        let f = format!("{field}[{i}]");
+        if let Some((ptr, map)) = &previous {
+            if d.as_ptr() as usize == *ptr {
+                out.push(map.clone());
+                continue;
+            }
+        }
+        let (shape, mm) = floats_allow_nonfinite(d, &f)?;
+        let (w, h) = (masks[i].width, masks[i].height);
+        if shape != [h as usize, w as usize] {
+            return Err(value_error(format!(
+                "{f}: expected shape ({h}, {w}) like masks[{i}], got {}",
+                shape_str(&shape)
+            )));
+        }
+        if let Some(bad) = mm.iter().find(|z| !z.is_finite() || **z < 0.0) {
+            return Err(value_error(format!(
+                "{f}: depth must be finite and ≥ 0 mm (0 = missing), found {bad}"
+            )));
+        }
+        let map = std::sync::Arc::new(certipose::scene::DepthMap {
+            width: w,
+            height: h,
+            mm,
+        });
+        previous = Some((d.as_ptr() as usize, map.clone()));
+        out.push(map);
+    }
+    Ok(out)
+}
+
 pub fn cameras(obj: &Bound<'_, PyAny>, field: &str, masks: &[FullMask]) -> PyResult<Vec<Camera>> {
     let b = masks.len();
     let (shape, data) = floats(obj, field)?;

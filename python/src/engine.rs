@@ -6,7 +6,7 @@ use certipose::backend::{
     correct_multistart, make_backend, Backend, BackendKind, CpuBackend, GpuBackend,
 };
 use certipose::batch::{CertificateBatch, CorrectionBatch};
-use certipose::certificate::{Certificate, CertificateParams};
+use certipose::certificate::{Certificate, CertificateKind, CertificateParams};
 use certipose::corrector::{
     icp, keypoints_from_pose, naive_pose, CorrectorParams, IcpParams, Method, MultistartParams,
 };
@@ -377,8 +377,9 @@ impl Engine {
         array(py, errors, &[b])
     }
 
-    /// Scores poses with the 3D and 2D certificates of observable correctness (DESIGN §6).
-    #[pyo3(signature = (R, t, points, masks, K, obj_ids, params = None))]
+    /// Scores poses with the certificates of observable correctness (DESIGN §6; `params` kind
+    /// "depth": the depth certificate, which needs `depth`).
+    #[pyo3(signature = (R, t, points, masks, K, obj_ids, params = None, depth = None))]
     #[allow(non_snake_case)]
     fn certify<'py>(
         &self,
@@ -390,6 +391,7 @@ impl Engine {
         K: &Bound<'py, PyAny>,
         obj_ids: &Bound<'py, PyAny>,
         params: Option<&Bound<'py, PyAny>>,
+        depth: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let points = convert::point_sets(points, "points")?;
         let b = points.len();
@@ -404,11 +406,23 @@ impl Engine {
             &self.library,
             |p: &CertificateParams, w| p.validate(w),
         )?;
+        let depth = match depth.filter(|d| !d.is_none()) {
+            Some(d) => Some(convert::depth_maps(d, "depth", &masks)?),
+            None => None,
+        };
+        if depth.is_none() && certificate.iter().any(|c| c.kind == CertificateKind::Depth) {
+            return Err(value_error(
+                "depth: the depth certificate (params kind = \"depth\") needs the observed depth images",
+            ));
+        }
         let mut batch = CertificateBatch::new();
         for i in 0..b {
             let pose = Pose::from_row_major(rs[i], ts[i]);
             pose.validate(&format!("pose {i}")).map_err(to_py)?;
             batch.push(models[i], pose, cameras[i], masks[i].region(), &points[i]);
+            if let Some(d) = &depth {
+                batch.with_depth(d[i].clone());
+            }
         }
         let certs = py
             .detach(|| self.backend.certify(&self.library, &certificate, &batch))

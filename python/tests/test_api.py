@@ -132,6 +132,41 @@ def test_correct_shapes_and_accuracy(engine, obs, gt):
     assert (nonrobust["iterations"] <= 5).all()
 
 
+def test_multistart_corrects_better_than_robust_at_high_noise(engine, obs, gt):
+    kp = noisy_keypoints(engine, obs, gt, sigma=0.25, seed=4)
+    robust = engine.correct(obs.points, kp, obs.obj_ids)
+    ms = engine.correct(obs.points, kp, obs.obj_ids, method="multistart")
+    e_rob = keypoint_error(engine, obs.obj_ids, robust["R"], robust["t"], *gt)
+    e_ms = keypoint_error(engine, obs.obj_ids, ms["R"], ms["t"], *gt)
+    assert np.mean(e_ms) < np.mean(e_rob) and np.median(e_ms) < 0.05, (e_ms, e_rob)
+    # Every start's iterations count; corrected keypoints are the model's at the pose.
+    assert (ms["iterations"] > robust["iterations"]).all()
+    for y, R, t, obj in zip(ms["keypoints"], ms["R"], ms["t"], obs.obj_ids):
+        np.testing.assert_allclose(y, posed_keypoints(engine, int(obj), R, t), atol=1e-2)
+
+
+def test_depth_certificate_from_loaded_depth(engine, dataset, gt):
+    det = cp.bop.load_observations(dataset, masks="mask_detected", with_gt=True)
+    assert len(det.depth) == len(det) and det.depth[0].dtype == np.float32
+    assert det.depth[0].shape == det.masks[0].shape and det.depth[0].max() > 100.0
+    depth = {"kind": "depth"}
+    truth = engine.certify(det.gt_R, det.gt_t, det.points, det.masks, det.K, det.obj_ids,
+                           params=depth, depth=det.depth)
+    paper = engine.certify(det.gt_R, det.gt_t, det.points, det.masks, det.K, det.obj_ids)
+    assert truth["oc"].mean() >= 0.9 and truth["oc"].mean() >= paper["oc"].mean(), (truth, paper)
+    # Ground truth moved by 0.1·D toward the camera renders in front of the observed surface.
+    D = np.array([engine.diameter(int(i)) for i in det.obj_ids])
+    moved = det.gt_t - (0.1 * D)[:, None] * det.gt_t / np.linalg.norm(det.gt_t, axis=1, keepdims=True)
+    wrong = engine.certify(det.gt_R, moved, det.points, det.masks, det.K, det.obj_ids,
+                           params=depth, depth=det.depth)
+    assert wrong["oc"].mean() <= 0.1, wrong["oc"]
+    with pytest.raises(ValueError, match="depth"):
+        engine.certify(det.gt_R, det.gt_t, det.points, det.masks, det.K, det.obj_ids, params=depth)
+    with pytest.raises(ValueError, match=r"depth\[0\]: expected shape"):
+        engine.certify(det.gt_R, det.gt_t, det.points, det.masks, det.K, det.obj_ids,
+                       params=depth, depth=[d[:10] for d in det.depth])
+
+
 def test_correct_one_object_stacks_and_accepts_float64(engine, obs, gt, by_object):
     obj, idx = by_object
     sub = obs.subset(idx)
