@@ -8,6 +8,7 @@ use std::time::Instant;
 use clap::Args;
 
 use certipose::backend::{Backend, BackendKind};
+use certipose::certificate::CertificateKind;
 use certipose::corrector::Method;
 use certipose::evaluation::{evaluate, EvalOptions, Metrics};
 use certipose::pipeline::images::MaskSource;
@@ -120,7 +121,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
         Ok(evaluate(&opts, &library)?.overall)
     };
     say!(
-        "{:<28} {:<4} {:>6} {:>11} {:>8} {:>10} {:>9} {:>11} {:>8}",
+        "{:<30} {:<4} {:>5} {:>11} {:>8} {:>10} {:>9} {:>9} {:>11} {:>7}",
         "method",
         "on",
         "n",
@@ -128,12 +129,21 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
         "AUC@.1D",
         "certified",
         "acc|cert",
+        "cert|acc",
         "acc|uncert",
         "time s"
     );
     let line = |name: &str, on: &str, m: &Metrics, time: Option<f64>| {
+        // Recall of the certificate: P(certified | accurate).
+        let recall = match (m.certified_fraction, m.adds_acc_005d_certified) {
+            (Some(c), Some(Some(p))) if m.adds_acc_005d > 0.0 => {
+                Some(Some(c * p / m.adds_acc_005d))
+            }
+            (Some(_), Some(None)) if m.adds_acc_005d > 0.0 => Some(Some(0.0)),
+            _ => None,
+        };
         say!(
-            "{:<28} {:<4} {:>6} {:>11} {:>8} {:>10} {:>9} {:>11} {:>8}",
+            "{:<30} {:<4} {:>5} {:>11} {:>8} {:>10} {:>9} {:>9} {:>11} {:>7}",
             name,
             on,
             m.n,
@@ -141,6 +151,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
             pct(m.auc_01d),
             m.certified_fraction.map(pct).unwrap_or_else(|| "-".into()),
             opt_pct(m.adds_acc_005d_certified),
+            opt_pct(recall),
             opt_pct(m.adds_acc_005d_uncertified),
             time.map(|t| format!("{t:.2}"))
                 .unwrap_or_else(|| "-".into())
@@ -197,7 +208,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
                 && backend.is_software()
             {
                 // Brute force on a software rasterizer takes ~40 s of the demo's minute.
-                say!("{name:<28} {on:<4} skipped on a software adapter (brute-force NN; `certipose correct --method nonrobust --backend gpu` runs it)");
+                say!("{name:<30} {on:<4} skipped on a software adapter (brute-force NN; `certipose correct --method nonrobust --backend gpu` runs it)");
                 continue;
             }
             let opts = base(Mode::Correct(method), Mode::Correct(method).name());
@@ -207,7 +218,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
                 // brute-force NN does not fit. Say so and keep going; the CPU rows follow.
                 Err(certipose::Error::Gpu(reason)) if backend.kind() == BackendKind::Gpu => {
                     let short = reason.split(". ").next().unwrap_or(&reason).to_string();
-                    say!("{name:<28} {on:<4} not run on this adapter: {short}");
+                    say!("{name:<30} {on:<4} not run on this adapter: {short}");
                     continue;
                 }
                 Err(e) => return Err(e),
@@ -231,8 +242,27 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
                     Some(s.compute_s),
                 );
             }
+            if method == Method::Multistart {
+                // The same corrected poses under the depth certificate (beyond the paper).
+                let mut depth = base(Mode::Certify, "multistart_depth");
+                depth.predictions = vec![
+                    opts.out.join("corrected_0.csv"),
+                    opts.out.join("corrected_1.csv"),
+                ];
+                depth.certificate = Some(CertificateKind::Depth);
+                let d = run_pipeline(&depth, &library, backend.as_ref(), &mut Silent)?;
+                line(
+                    "multistart, depth certificate",
+                    on,
+                    &eval(
+                        opts.out.join("corrected_0.csv"),
+                        Some(depth.out.join("certificates.jsonl")),
+                    )?,
+                    Some(d.compute_s),
+                );
+            }
         }
     }
-    say!("\ntime: correction + certification of both estimators, file I/O excluded (raw rows: certification only, shared by the two estimators; each ensemble shares its corrector's run; multistart is beyond the paper, docs/RESULTS.md); Naive and ICP run on the CPU in every row");
+    say!("\ntime: correction + certification of both estimators, file I/O excluded (raw and depth-certificate rows: certification only, shared by the two estimators; cert|acc: certified among the accurate; each ensemble shares its corrector's run; multistart is beyond the paper, docs/RESULTS.md); Naive and ICP run on the CPU in every row");
     Ok(())
 }
