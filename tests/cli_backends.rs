@@ -4,6 +4,7 @@
 //! line (and, under CERTIPOSE_REQUIRE_GPU=1, the test fails instead of skipping).
 
 mod cli;
+mod gpu_support;
 
 use std::path::Path;
 
@@ -117,7 +118,6 @@ fn compare_certificates(cpu: &Path, gpu: &Path, corrected: bool) -> usize {
     processed
 }
 
-#[test]
 fn correct_and_certify_write_the_same_files_on_both_backends() {
     let dir = TempDir::new("backends");
     let ds = synth(
@@ -174,3 +174,7 @@ fn correct_and_certify_write_the_same_files_on_both_backends() {
         both(&dir.path().join("certify"), &certify_args).expect("the GPU ran for correct");
     assert!(compare_certificates(&cpu, &gpu, false) >= 4);
 }
+
+gpu_test_main!(
+    gpu: [correct_and_certify_write_the_same_files_on_both_backends]
+);

@@ -266,24 +266,31 @@ fn keypoints_not_lining_up_with_rows() {
 
 #[test]
 fn gpu_backend_unavailable_is_a_clear_error() {
+    // No adapter is named like this, on any machine: `--backend gpu` must then fail with one
+    // line that says so and points to the CPU, whether or not a GPU exists.
     let dir = TempDir::new("gpu");
     let ds = tiny_dataset(dir.path());
-    let out = certipose(&[
-        "correct",
-        "--dataset",
-        s(&ds),
-        "--predictions",
-        s(&kp_csv(&ds)),
-        "--backend",
-        "gpu",
-        "--quiet",
-        "--out",
-        s(&dir.path().join("out")),
-    ]);
-    if out.status.success() {
-        return; // A build with the GPU engine and an adapter.
-    }
-    assert_error(dir.path(), &out, &["GPU", "--backend cpu"]);
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_certipose"))
+        .args([
+            "correct",
+            "--dataset",
+            s(&ds),
+            "--predictions",
+            s(&kp_csv(&ds)),
+            "--backend",
+            "gpu",
+            "--quiet",
+            "--out",
+            s(&dir.path().join("out")),
+        ])
+        .env("WGPU_ADAPTER_NAME", "certipose-no-such-adapter")
+        .output()
+        .expect("binary runs");
+    assert_error(
+        dir.path(),
+        &out,
+        &["GPU", "certipose-no-such-adapter", "--backend cpu"],
+    );
 }
 
 #[test]

@@ -26,7 +26,6 @@ fn pose_for(rng: &mut Rng, d: f32) -> Pose {
     )
 }
 
-#[test]
 fn z_buffer_matches_ray_casting() {
     let lib = common::bundled_models();
     let camera = default_camera();
@@ -109,7 +108,6 @@ fn params(a: f32) -> CertificateParams {
     }
 }
 
-#[test]
 fn true_poses_pass_with_bad_masks_and_moved_poses_fail() {
     let lib = common::bundled_models();
     let camera = default_camera();
@@ -183,7 +181,6 @@ fn true_poses_pass_with_bad_masks_and_moved_poses_fail() {
     }
 }
 
-#[test]
 fn tolerance_follows_depth_noise_that_grows_with_distance() {
     let lib = common::bundled_models();
     let camera = default_camera();
@@ -213,7 +210,6 @@ fn tolerance_follows_depth_noise_that_grows_with_distance() {
     );
 }
 
-#[test]
 fn degenerate_cases_are_not_certified() {
     let lib = common::bundled_models();
     let model = &lib.models[0];
@@ -253,7 +249,6 @@ fn degenerate_cases_are_not_certified() {
     assert!(c[0].oc, "{:?}", c[0]);
 }
 
-#[test]
 fn gpu_kernel_matches_cpu_twin() {
     let Some(gpu) = gpu_support::gpu_backend() else {
         return;
@@ -303,3 +298,8 @@ fn gpu_kernel_matches_cpu_twin() {
     assert!(same as f32 >= 0.97 * g.len() as f32, "{same}/{}", g.len());
     assert!(g.iter().any(|x| x.oc) && g.iter().any(|x| !x.oc));
 }
+
+gpu_test_main!(
+    gpu: [gpu_kernel_matches_cpu_twin],
+    cpu: [z_buffer_matches_ray_casting, true_poses_pass_with_bad_masks_and_moved_poses_fail, tolerance_follows_depth_noise_that_grows_with_distance, degenerate_cases_are_not_certified]
+);

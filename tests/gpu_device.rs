@@ -8,7 +8,6 @@ use certipose::backend::{Backend, BackendKind};
 use certipose::gpu::GpuContext;
 use certipose::Error;
 
-#[test]
 fn environment_selects_or_refuses_the_adapter() {
     let Some(ctx) = gpu_support::gpu() else {
         return;
@@ -35,3 +34,7 @@ fn environment_selects_or_refuses_the_adapter() {
     assert!(matches!(err, Error::NoAdapter(_)), "{err}");
     std::env::remove_var("WGPU_BACKEND");
 }
+
+gpu_test_main!(
+    gpu: [environment_selects_or_refuses_the_adapter]
+);

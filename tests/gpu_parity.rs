@@ -33,7 +33,6 @@ fn correction_batch(
     b
 }
 
-#[test]
 fn corrector_matches_cpu_and_is_deterministic() {
     let Some(gpu) = gpu_backend() else { return };
     let lib = library();
@@ -159,7 +158,6 @@ fn certificate_batch(inst: &[gpu_support::Instance], jitter: bool) -> Certificat
     b
 }
 
-#[test]
 fn certificates_and_silhouettes_match_cpu() {
     let Some(ctx) = gpu() else { return };
     let lib = library();
@@ -240,7 +238,6 @@ fn certificates_and_silhouettes_match_cpu() {
     .assert_all();
 }
 
-#[test]
 fn batched_nearest_neighbours_match_cpu() {
     let Some(ctx) = gpu() else { return };
     let lib = library();
@@ -300,7 +297,6 @@ fn batched_nearest_neighbours_match_cpu() {
 /// samples × 31 evaluations ≈ 3.1e7 loop iterations per workgroup): on a software adapter the
 /// kernel is split into segments that save and restore their state, and must still match the
 /// CPU and itself bit for bit.
-#[test]
 fn segmented_brute_force_corrector_matches_cpu() {
     let Some(gpu) = gpu_backend() else { return };
     let lib = library();
@@ -331,7 +327,6 @@ fn segmented_brute_force_corrector_matches_cpu() {
     assert_eq!(again, g);
 }
 
-#[test]
 fn corrector_iterations_keypoints_and_stopping_rules_match_cpu_with_mirrored_estimates() {
     let Some(gpu) = gpu_backend() else { return };
     let lib = library();
@@ -425,7 +420,6 @@ fn corrector_iterations_keypoints_and_stopping_rules_match_cpu_with_mirrored_est
 /// The multi-start corrector drives the backend's corrector and nearest-neighbour batches
 /// through the same host code on both backends: the GPU's poses must match the CPU's, on
 /// instances including the adversarial ones, and be bit-identical from run to run.
-#[test]
 fn multistart_corrector_matches_cpu() {
     use certipose::backend::correct_multistart;
     use certipose::corrector::MultistartParams;
@@ -467,3 +461,7 @@ fn multistart_corrector_matches_cpu() {
         assert!(a.iterations > 13, "every start counts its iterations");
     }
 }
+
+gpu_test_main!(
+    gpu: [corrector_matches_cpu_and_is_deterministic, certificates_and_silhouettes_match_cpu, batched_nearest_neighbours_match_cpu, segmented_brute_force_corrector_matches_cpu, corrector_iterations_keypoints_and_stopping_rules_match_cpu_with_mirrored_estimates, multistart_corrector_matches_cpu]
+);

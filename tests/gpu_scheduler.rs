@@ -13,7 +13,6 @@ use certipose::gpu::models::GpuModels;
 use certipose::gpu::scheduler::{plan_chunks, ChunkLimits};
 use gpu_support::{compare, gpu, instances, library};
 
-#[test]
 fn many_small_chunks_equal_one_chunk() {
     let Some(mut ctx) = gpu() else { return };
     let lib = library();
@@ -74,7 +73,6 @@ fn many_small_chunks_equal_one_chunk() {
     assert!(matches!(err, certipose::Error::Limit { .. }), "{err}");
 }
 
-#[test]
 fn more_keypoints_than_the_kernel_holds_is_a_limit_error() {
     let Some(ctx) = gpu() else { return };
     let path = std::path::Path::new("assets/models/obj_000003.ply");
@@ -105,7 +103,6 @@ fn more_keypoints_than_the_kernel_holds_is_a_limit_error() {
 /// A brute-force run long enough to hit a software rasterizer's loop cap (lavapipe stops
 /// shader loops after 65,535 iterations per invocation) is either right or an error — never a
 /// silently wrong pose.
-#[test]
 fn a_kernel_cut_short_is_an_error_not_a_wrong_pose() {
     use certipose::backend::{Backend, CpuBackend, GpuBackend};
     let Some(ctx) = gpu() else { return };
@@ -130,7 +127,6 @@ fn a_kernel_cut_short_is_an_error_not_a_wrong_pose() {
 
 /// A low-poly model filling the image gives one invocation more than 65,535 pixel tests: on
 /// lavapipe that is an error, on a GPU without a loop cap the CPU's silhouette.
-#[test]
 fn a_raster_cut_short_is_an_error_not_a_wrong_mask() {
     let Some(ctx) = gpu() else { return };
     let lib = library();
@@ -166,3 +162,7 @@ fn a_raster_cut_short_is_an_error_not_a_wrong_mask() {
         cpu.ratio2d
     );
 }
+
+gpu_test_main!(
+    gpu: [many_small_chunks_equal_one_chunk, more_keypoints_than_the_kernel_holds_is_a_limit_error, a_kernel_cut_short_is_an_error_not_a_wrong_pose, a_raster_cut_short_is_an_error_not_a_wrong_mask]
+);

@@ -37,7 +37,6 @@ fn term_close(g: &TermValue, c: &TermValue) -> bool {
         && g.pairs == c.pairs
 }
 
-#[test]
 fn loss_terms_match_cpu_and_are_deterministic() {
     let Some(gpu) = gpu_backend() else { return };
     let lib = library();
@@ -109,7 +108,6 @@ fn loss_terms_match_cpu_and_are_deterministic() {
     assert!(cpu.iter().any(|v| v.pairs > 300 * 1000));
 }
 
-#[test]
 fn training_step_matches_cpu_with_reflected_fits() {
     let Some(gpu) = gpu_backend() else { return };
     let lib = library();
@@ -207,3 +205,7 @@ fn training_step_matches_cpu_with_reflected_fits() {
         }
     }
 }
+
+gpu_test_main!(
+    gpu: [loss_terms_match_cpu_and_are_deterministic, training_step_matches_cpu_with_reflected_fits]
+);

@@ -15,6 +15,67 @@ use certipose::scene::MaskRegion;
 use certipose::Error;
 use glam::{Mat3, Vec3};
 
+/// Whether a GPU adapter exists (checked once per test binary).
+pub fn adapter_available() -> Result<(), String> {
+    certipose::gpu::device::ensure_runtime_dir();
+    match GpuContext::new() {
+        Ok(_) => Ok(()),
+        Err(Error::NoAdapter(m)) => Err(m),
+        Err(e) => panic!("GPU setup failed: {e}"),
+    }
+}
+
+/// The `main` of a test binary with GPU tests (`harness = false` in Cargo.toml): each test runs
+/// as a libtest trial, and without a GPU adapter the GPU ones are reported `ignored`, listed
+/// as `[no GPU adapter]`, instead of passing without running. Under `CERTIPOSE_REQUIRE_GPU=1`
+/// they run (and fail in [`gpu`]) as before.
+pub fn run_tests(
+    gpu_tests: &[(&'static str, fn())],
+    cpu_tests: &[(&'static str, fn())],
+) -> std::process::ExitCode {
+    let args = libtest_mimic::Arguments::from_args();
+    let require = std::env::var("CERTIPOSE_REQUIRE_GPU").is_ok_and(|v| v == "1");
+    let missing = if require {
+        None
+    } else {
+        adapter_available().err()
+    };
+    if let Some(m) = &missing {
+        eprintln!("no GPU adapter ({m}): the GPU tests of this binary are ignored");
+    }
+    let mut trials = Vec::new();
+    for &(name, f) in cpu_tests {
+        trials.push(libtest_mimic::Trial::test(name, move || {
+            f();
+            Ok(())
+        }));
+    }
+    for &(name, f) in gpu_tests {
+        let mut t = libtest_mimic::Trial::test(name, move || {
+            f();
+            Ok(())
+        });
+        if missing.is_some() {
+            t = t.with_ignored_flag(true).with_kind("no GPU adapter");
+        }
+        trials.push(t);
+    }
+    libtest_mimic::run(&args, trials).exit_code()
+}
+
+/// `fn main` listing the GPU tests and the CPU tests of a `harness = false` test binary.
+#[macro_export]
+macro_rules! gpu_test_main {
+    (gpu: [$($g:ident),* $(,)?] $(, cpu: [$($c:ident),* $(,)?])? $(,)?) => {
+        fn main() -> std::process::ExitCode {
+            gpu_support::run_tests(
+                &[$((stringify!($g), $g as fn())),*],
+                &[$($((stringify!($c), $c as fn())),*)?],
+            )
+        }
+    };
+}
+
 /// The GPU from the environment, or `None` after printing "skipping: no GPU adapter" —
 /// unless `CERTIPOSE_REQUIRE_GPU=1`, where a missing adapter fails the test.
 pub fn gpu() -> Option<GpuContext> {
