@@ -43,10 +43,15 @@ struct DepthInstance {
 // The detected mask over each region, one bit per pixel.
 @group(0) @binding(5) var<storage, read> mask_bits: array<u32>;
 @group(0) @binding(6) var<storage, read_write> zbuf: array<atomic<u32>>;
-// Per instance: rendered, agree, occluded, violation, missing, mask_agree, cut, 0.
+// Per instance: rendered, agree, occluded, violation, missing, mask_agree, cut, and the sum of
+// the agreeing pixels' residuals z_o − z_r in 1/16 mm (i32 bits; RESIDUAL_SCALE in
+// src/certificate/depth.rs).
 @group(0) @binding(7) var<storage, read_write> counts: array<u32>;
 
+const RESIDUAL_SCALE: f32 = 16.0;
+
 var<workgroup> wg_counts: array<atomic<u32>, 7>;
+var<workgroup> wg_residual: atomic<i32>;
 
 fn edge(a: vec2<f32>, b: vec2<f32>, p: vec2<f32>) -> f32 {
     return (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x);
@@ -67,6 +72,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     let model = models[inst.model];
     if lid < 7u {
         atomicStore(&wg_counts[lid], 0u);
+    }
+    if lid == 0u {
+        atomicStore(&wg_residual, 0);
     }
     let pixels = inst.width * inst.height;
     var cut = 0u;
@@ -169,6 +177,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     workgroupBarrier();
     // (3) Classify.
     var c = array<u32, 6>(0u, 0u, 0u, 0u, 0u, 0u);
+    var residual = 0;
     p = lid;
     loop {
         if p >= pixels {
@@ -184,6 +193,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
                 c[4] += 1u;
             } else if abs(zo - zr) <= tol {
                 c[1] += 1u;
+                residual += i32(floor((zo - zr) * RESIDUAL_SCALE + 0.5));
                 let word = mask_bits[inst.word_offset + p / 32u];
                 if (word & (1u << (p % 32u))) != 0u {
                     c[5] += 1u;
@@ -205,11 +215,12 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         atomicAdd(&wg_counts[k], c[k]);
     }
     atomicOr(&wg_counts[6], cut);
+    atomicAdd(&wg_residual, residual);
     workgroupBarrier();
     if lid < 7u {
         counts[8u * index + lid] = atomicLoad(&wg_counts[lid]);
     }
     if lid == 7u {
-        counts[8u * index + 7u] = 0u;
+        counts[8u * index + 7u] = bitcast<u32>(atomicLoad(&wg_residual));
     }
 }

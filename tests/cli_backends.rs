@@ -175,6 +175,4 @@ fn correct_and_certify_write_the_same_files_on_both_backends() {
     assert!(compare_certificates(&cpu, &gpu, false) >= 4);
 }
 
-gpu_test_main!(
-    gpu: [correct_and_certify_write_the_same_files_on_both_backends]
-);
+gpu_test_main!(gpu: [correct_and_certify_write_the_same_files_on_both_backends]);

@@ -181,6 +181,34 @@ fn true_poses_pass_with_bad_masks_and_moved_poses_fail() {
     }
 }
 
+fn a_shift_within_the_tolerance_is_caught_by_the_mean_residual() {
+    let lib = common::bundled_models();
+    let camera = default_camera();
+    let mut rng = Rng::new(17);
+    let p = params(0.0);
+    for model in &lib.models {
+        let d = model.diameter;
+        let truth = pose_for(&mut rng, d);
+        let (depth, mask) = view(model, &truth, &mut rng, |_| 0.5);
+        // 0.015·D along the view: every pixel within ε = 0.02·D, the mean off by 0.015·D.
+        let ray = truth.translation.normalize();
+        let shifted = Pose::new(truth.rotation, truth.translation + ray * 0.015 * d);
+        let c = certificate_depth(model, &camera, &depth, &mask, 0, &shifted, &p);
+        assert!(c.frac3d > 0.9, "obj {}: the pixels agree: {c:?}", model.id);
+        assert!(
+            !c.oc3d,
+            "obj {}: the mean residual must reject it: {c:?}",
+            model.id
+        );
+        let loose = CertificateParams {
+            depth_bias: 0.05,
+            ..p
+        };
+        assert!(certificate_depth(model, &camera, &depth, &mask, 0, &shifted, &loose).oc3d);
+        assert!(certificate_depth(model, &camera, &depth, &mask, 0, &truth, &p).oc);
+    }
+}
+
 fn tolerance_follows_depth_noise_that_grows_with_distance() {
     let lib = common::bundled_models();
     let camera = default_camera();
@@ -301,5 +329,11 @@ fn gpu_kernel_matches_cpu_twin() {
 
 gpu_test_main!(
     gpu: [gpu_kernel_matches_cpu_twin],
-    cpu: [z_buffer_matches_ray_casting, true_poses_pass_with_bad_masks_and_moved_poses_fail, tolerance_follows_depth_noise_that_grows_with_distance, degenerate_cases_are_not_certified]
+    cpu: [
+        z_buffer_matches_ray_casting,
+        true_poses_pass_with_bad_masks_and_moved_poses_fail,
+        a_shift_within_the_tolerance_is_caught_by_the_mean_residual,
+        tolerance_follows_depth_noise_that_grows_with_distance,
+        degenerate_cases_are_not_certified,
+    ]
 );

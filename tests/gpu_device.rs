@@ -35,6 +35,4 @@ fn environment_selects_or_refuses_the_adapter() {
     std::env::remove_var("WGPU_BACKEND");
 }
 
-gpu_test_main!(
-    gpu: [environment_selects_or_refuses_the_adapter]
-);
+gpu_test_main!(gpu: [environment_selects_or_refuses_the_adapter]);

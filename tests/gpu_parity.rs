@@ -463,5 +463,12 @@ fn multistart_corrector_matches_cpu() {
 }
 
 gpu_test_main!(
-    gpu: [corrector_matches_cpu_and_is_deterministic, certificates_and_silhouettes_match_cpu, batched_nearest_neighbours_match_cpu, segmented_brute_force_corrector_matches_cpu, corrector_iterations_keypoints_and_stopping_rules_match_cpu_with_mirrored_estimates, multistart_corrector_matches_cpu]
+    gpu: [
+        corrector_matches_cpu_and_is_deterministic,
+        certificates_and_silhouettes_match_cpu,
+        batched_nearest_neighbours_match_cpu,
+        segmented_brute_force_corrector_matches_cpu,
+        corrector_iterations_keypoints_and_stopping_rules_match_cpu_with_mirrored_estimates,
+        multistart_corrector_matches_cpu,
+    ]
 );

@@ -164,5 +164,10 @@ fn a_raster_cut_short_is_an_error_not_a_wrong_mask() {
 }
 
 gpu_test_main!(
-    gpu: [many_small_chunks_equal_one_chunk, more_keypoints_than_the_kernel_holds_is_a_limit_error, a_kernel_cut_short_is_an_error_not_a_wrong_pose, a_raster_cut_short_is_an_error_not_a_wrong_mask]
+    gpu: [
+        many_small_chunks_equal_one_chunk,
+        more_keypoints_than_the_kernel_holds_is_a_limit_error,
+        a_kernel_cut_short_is_an_error_not_a_wrong_pose,
+        a_raster_cut_short_is_an_error_not_a_wrong_mask,
+    ]
 );

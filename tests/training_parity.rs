@@ -207,5 +207,8 @@ fn training_step_matches_cpu_with_reflected_fits() {
 }
 
 gpu_test_main!(
-    gpu: [loss_terms_match_cpu_and_are_deterministic, training_step_matches_cpu_with_reflected_fits]
+    gpu: [
+        loss_terms_match_cpu_and_are_deterministic,
+        training_step_matches_cpu_with_reflected_fits,
+    ]
 );

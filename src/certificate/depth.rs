@@ -13,7 +13,8 @@
 //! - *missing*: z_o = 0 — no evidence.
 //!
 //! Certified when (i) agree / (agree + violation) ≥ p_depth, with at least one visible pixel,
-//! and (ii) the pose explains the detection: of the mask pixels with depth, a fraction
+//! and the mean residual z_o − z_r over the agreeing pixels is within depth_bias·D (a pose
+//! shifted along the view by less than τ agrees pixel by pixel, but not on average), and (ii) the pose explains the detection: of the mask pixels with depth, a fraction
 //! ≥ τ_mask is *agree*. Mask pixels off the rendered surface are mask errors, not pose errors,
 //! up to 1 − τ_mask of the mask (0.5 by default, against the paper's 2D test that allows 0.1).
 //! A pose pushed behind the truth renders behind the observed surface (occluded, not agree), so
@@ -41,6 +42,18 @@ pub struct DepthCounts {
     /// Mask pixels with observed depth, and those of them that agree.
     pub mask_with_depth: u32,
     pub mask_agree: u32,
+    /// Σ (z_o − z_r) over the agreeing pixels, in 1/16 mm (integers: the GPU sums them with
+    /// atomics and stays deterministic).
+    pub residual_q: i64,
+}
+
+/// Residuals are summed in units of 1/`RESIDUAL_SCALE` mm.
+pub const RESIDUAL_SCALE: f32 = 16.0;
+
+/// One residual in those units, rounded half up (the GPU rounds the same way).
+#[inline]
+pub fn quantize_residual(r: f32) -> i64 {
+    (r * RESIDUAL_SCALE + 0.5).floor() as i64
 }
 
 /// The z-buffer of `model` at `pose` over `[u0, u0+w) × [v0, v0+h)`, row-major, mm (0 where
@@ -175,6 +188,7 @@ pub fn depth_counts(
             c.missing += 1;
         } else if (zo - z).abs() <= tol(z) {
             c.agree += 1;
+            c.residual_q += quantize_residual(zo - z);
         } else if zo < z {
             c.occluded += 1;
         } else {
@@ -212,12 +226,13 @@ pub fn certificate_depth(
     params: &super::CertificateParams,
 ) -> super::Certificate {
     let c = depth_counts(model, pose, camera, depth, mask, params);
-    decide(&c, points, mask.count(), params)
+    decide(&c, model.diameter, points, mask.count(), params)
 }
 
 /// The decision from counts (CPU twin and GPU host alike).
 pub fn decide(
     c: &DepthCounts,
+    diameter: f32,
     points: u32,
     mask_pixels: u32,
     params: &super::CertificateParams,
@@ -233,7 +248,15 @@ pub fn decide(
     } else {
         c.mask_agree as f32 / c.mask_with_depth as f32
     };
-    let oc_depth = visible > 0 && frac >= params.p_depth;
+    // A pose pushed along the view ray by less than the tolerance still agrees pixel by pixel;
+    // the mean residual over the agreeing pixels shows it (noise averages out over them).
+    let bias = if c.agree == 0 {
+        0.0
+    } else {
+        c.residual_q as f32 / RESIDUAL_SCALE / c.agree as f32
+    };
+    let oc_depth =
+        visible > 0 && frac >= params.p_depth && bias.abs() <= params.depth_bias * diameter;
     let oc_mask = c.mask_with_depth > 0 && ratio >= params.tau_mask;
     super::Certificate {
         frac3d: frac,

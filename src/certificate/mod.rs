@@ -48,6 +48,8 @@ pub struct CertificateParams {
     pub depth_noise_a: f32,
     /// Depth certificate: the tolerance is ε·D + k·σ_z.
     pub depth_k: f32,
+    /// Depth certificate: |mean residual over the agreeing pixels| must be ≤ this, fraction of D.
+    pub depth_bias: f32,
     /// Depth certificate: agree / (agree + free-space violations) must be ≥ this.
     pub p_depth: f32,
     /// Depth certificate: the fraction of mask pixels with depth that agree must be ≥ this.
@@ -64,6 +66,7 @@ impl Default for CertificateParams {
             depth_eps: 0.02,
             depth_noise_a: 0.0,
             depth_k: 3.0,
+            depth_bias: 0.01,
             p_depth: 0.9,
             tau_mask: 0.5,
         }
@@ -103,6 +106,7 @@ impl CertificateParams {
                 self.depth_noise_a >= 0.0,
             ),
             ("depth_k", self.depth_k, self.depth_k >= 0.0),
+            ("depth_bias", self.depth_bias, self.depth_bias > 0.0),
             ("p_depth", self.p_depth, (0.0..=1.0).contains(&self.p_depth)),
             (
                 "tau_mask",

@@ -160,10 +160,12 @@ pub fn certify_depth(
                     missing: c[4],
                     mask_with_depth: mask_with_depth(mask, depth),
                     mask_agree: c[5],
+                    residual_q: c[7] as i32 as i64,
                 };
                 let p = &params[batch.model[i] as usize];
                 Ok(decide(
                     &counts,
+                    library.models[batch.model[i] as usize].diameter,
                     batch.points_of(i).len() as u32,
                     mask.count(),
                     p,
