@@ -26,7 +26,7 @@ run() {  # dataset σ method certificate [config]
       --keypoints "$ds/predictions/kp_s$s.keypoints.json" --method "$m" "${extra[@]}" > "$out.txt"
   fi
   echo "$ds σ=$s $m, certificate $c${cfg:+ (a = 6e-6)}: $(grep -o '[0-9.]* s compute' "$out.txt")"
-  python3 "$here/adds_certified.py" "$ds" "$out"
+  python3 "$here/adds_certified.py" "$ds" "$out" 2>/dev/null
 }
 for m in naive icp robust multistart; do run h 1.20 "$m" paper; done
 for c in paper depth; do
@@ -42,3 +42,22 @@ for ds in mb sl; do
 done
 "$B" certify --dataset sl --masks mask_detected --predictions sl/gt.csv --certificate depth --config noise_a.json --backend cpu --quiet --out gt_sl_depth_a >/dev/null
 echo "sl ground truth, certificate depth (a = 6e-6):"; python3 "$here/certified_by_mask_error.py" sl gt_sl_depth_a
+# ε sweeps (paper Table 5: 4/6/8%) on the corrected poses: the paper's eps_3d, the depth
+# certificate's depth_eps.
+for ds_s in "p5 0.80" "h 1.20"; do
+  set -- $ds_s; ds=$1; s=$2
+  for m in robust multistart; do
+    for e in 0.04 0.06 0.08; do
+      echo "{\"default\":{\"certificate\":{\"eps_3d\":$e}}}" > eps.json
+      "$B" certify --dataset "$ds" --masks mask_detected --predictions "run_${ds}_${s}_${m}_paper/corrected_0.csv" \
+        --certificate paper --config eps.json --backend cpu --quiet --out "eps_${ds}_${m}_paper_$e" >/dev/null
+      echo "$ds σ=$s $m, paper certificate, eps_3d = $e:"; python3 "$here/adds_certified.py" "$ds" "eps_${ds}_${m}_paper_$e" | sed -n 1p
+    done
+    for e in 0.02 0.03 0.04; do
+      echo "{\"default\":{\"certificate\":{\"depth_eps\":$e}}}" > eps.json
+      "$B" certify --dataset "$ds" --masks mask_detected --predictions "run_${ds}_${s}_${m}_paper/corrected_0.csv" \
+        --certificate depth --config eps.json --backend cpu --quiet --out "eps_${ds}_${m}_depth_$e" >/dev/null
+      echo "$ds σ=$s $m, depth certificate, depth_eps = $e:"; python3 "$here/adds_certified.py" "$ds" "eps_${ds}_${m}_depth_$e" | sed -n 1p
+    done
+  done
+done
