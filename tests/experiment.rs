@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use certipose::experiment::corrector::{
-    NAIVE, NAIVE_ICP, NON_ROBUST, OUTLIER_SWEEP, ROBUST, ROBUST_TUNED, SIGMA_SWEEP,
+    MULTISTART, NAIVE, NAIVE_ICP, NON_ROBUST, OUTLIER_SWEEP, ROBUST, ROBUST_TUNED, SIGMA_SWEEP,
 };
 use certipose::experiment::{run_corrector_experiment, CorrectorExperiment};
 
@@ -54,6 +54,14 @@ fn reduced_experiment_reproduces_the_papers_orderings() {
         tuned <= 1.3 * icp,
         "σ = 0.8: tuned robust {tuned} vs naive+icp {icp}"
     );
+    // Beyond the paper: multistart is never below Naive + ICP, at either σ.
+    for sigma in [0.2, 0.8] {
+        let (ms, icp) = (
+            mean(SIGMA_SWEEP, sigma, MULTISTART),
+            mean(SIGMA_SWEEP, sigma, NAIVE_ICP),
+        );
+        assert!(ms <= icp, "σ = {sigma}: multistart {ms} vs naive+icp {icp}");
+    }
     let (none, nonrobust, robust) = (
         mean(OUTLIER_SWEEP, 0.5, NAIVE),
         mean(OUTLIER_SWEEP, 0.5, NON_ROBUST),

@@ -2,7 +2,8 @@
 //! simulated views of the bundled models.
 //!
 //! - (a)/(b) σ sweep with f = 0.8: normalized ADD-S (mean, std) and fraction certified for
-//!   Naive, Naive + ICP and the robust corrector, and ADD-S of the certified instances;
+//!   Naive, Naive + ICP, the robust corrector and (beyond the paper) `multistart`, and ADD-S of
+//!   the certified instances;
 //! - (c) outlier-rate sweep at σ = 0.4: normalized ADD-S for no corrector (Naive), the
 //!   non-robust and the robust corrector.
 //!
@@ -20,11 +21,13 @@ use rayon::prelude::*;
 use super::overlay::{write_overlay, Overlay};
 use super::plot::{line_plot, Series};
 use super::stats::mean_std;
+use crate::backend::{correct_multistart, CpuBackend};
+use crate::batch::CorrectionBatch;
 use crate::certificate::{certify, CertificateParams};
-use crate::corrector::{correct, icp, naive_pose, CorrectorParams, IcpParams};
+use crate::corrector::{correct, icp, naive_pose, CorrectorParams, IcpParams, MultistartParams};
 use crate::error::{Error, Result};
 use crate::math::Pose;
-use crate::model::{load_models_dir, CadModel, CadModelOptions};
+use crate::model::{load_models_dir, CadModel, CadModelOptions, ModelLibrary};
 use crate::scene::simulate::{
     corrupt_view, render_depth, render_view, SimulatedInstance, SimulationParams,
 };
@@ -120,12 +123,15 @@ pub const ROBUST: &str = "robust";
 /// The robust corrector with a schedule that converges: momentum 0.9, 300 iterations, no
 /// early stop (the code's defaults stop after 3–27 iterations, DESIGN §5).
 pub const ROBUST_TUNED: &str = "robust (γ 0.9, 300 it)";
+/// Beyond the paper: `--method multistart` ([`crate::corrector::multistart`]).
+pub const MULTISTART: &str = "multistart";
 pub const NON_ROBUST: &str = "non-robust";
 pub const SIGMA_SWEEP: &str = "sigma";
 pub const OUTLIER_SWEEP: &str = "outliers";
 
 struct Setup {
     robust: CorrectorParams,
+    multistart: MultistartParams,
     robust_tuned: CorrectorParams,
     non_robust: CorrectorParams,
     icp: IcpParams,
@@ -149,12 +155,13 @@ fn score(
 }
 
 fn run_view(
-    model: &CadModel,
+    lib: &ModelLibrary,
     mi: usize,
     view_index: usize,
     opts: &CorrectorExperiment,
     setup: &Setup,
 ) -> Vec<Record> {
+    let model = &lib.models[mi];
     let base = SimulationParams::default();
     let seed = seed_of(opts.seed, model.id, view_index);
     let view = render_view(model, mi, &base, seed);
@@ -199,6 +206,18 @@ fn run_view(
                     sigma,
                     name,
                     score(model, &inst, &c.pose, &setup.cert),
+                );
+            }
+        }
+        let mut one = CorrectionBatch::new();
+        let base = vec![setup.robust; lib.models.len()];
+        if one.push(lib, mi, pts, &inst.keypoints).is_ok() {
+            if let Ok(c) = correct_multistart(&CpuBackend, lib, &base, &setup.multistart, &one) {
+                push(
+                    SIGMA_SWEEP,
+                    sigma,
+                    MULTISTART,
+                    score(model, &inst, &c[0].pose, &setup.cert),
                 );
             }
         }
@@ -308,6 +327,7 @@ pub fn run_corrector_experiment(opts: &CorrectorExperiment) -> Result<Experiment
     robust.validate("--c-bar")?;
     let setup = Setup {
         robust,
+        multistart: MultistartParams::default(),
         robust_tuned: CorrectorParams {
             tolerance: 0.0,
             momentum: 0.9,
@@ -336,7 +356,7 @@ pub fn run_corrector_experiment(opts: &CorrectorExperiment) -> Result<Experiment
     let mut records: Vec<Record> = jobs
         .par_iter()
         .flat_map_iter(|&(m, v)| {
-            let r = run_view(&lib.models[m], m, v, opts, &setup);
+            let r = run_view(&lib, m, v, opts, &setup);
             bar.inc(1);
             r
         })
@@ -373,7 +393,7 @@ pub fn run_corrector_experiment(opts: &CorrectorExperiment) -> Result<Experiment
         )?;
     }
     let mean_err = |a: &Aggregate| (a.adds_mean, Some(a.adds_std));
-    let mut adds_series: Vec<Series> = [NAIVE, NAIVE_ICP, ROBUST, ROBUST_TUNED]
+    let mut adds_series: Vec<Series> = [NAIVE, NAIVE_ICP, ROBUST, ROBUST_TUNED, MULTISTART]
         .iter()
         .map(|m| Series {
             name: m.to_string(),
@@ -395,7 +415,7 @@ pub fn run_corrector_experiment(opts: &CorrectorExperiment) -> Result<Experiment
         "ADD-S / D",
         &adds_series,
     )?;
-    let cert_series: Vec<Series> = [NAIVE, NAIVE_ICP, ROBUST, ROBUST_TUNED]
+    let cert_series: Vec<Series> = [NAIVE, NAIVE_ICP, ROBUST, ROBUST_TUNED, MULTISTART]
         .iter()
         .map(|m| Series {
             name: m.to_string(),
