@@ -33,7 +33,7 @@ for c in paper depth; do
   for m in raw robust multistart; do run p5 0.50 $m $c; run p5 0.80 $m $c; run h 1.20 $m $c; run mb 0.60 $m $c; done
 done
 for m in raw multistart; do run sl 0.60 $m depth noise_a.json; done
-for ds in mb sl; do
+for ds in h mb sl; do
   python3 "$here/gt_results.py" "$ds" "$ds/gt.csv"
   for c in paper depth; do
     "$B" certify --dataset "$ds" --masks mask_detected --predictions "$ds/gt.csv" --certificate $c --backend cpu --quiet --out "gt_${ds}_$c" >/dev/null
