@@ -44,8 +44,12 @@ pub fn read(path: &Path) -> Result<Vec<u8>> {
 
 /// Reads and parses a JSON file; parse errors carry line and column.
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let bytes = read(path)?;
-    serde_json::from_slice(&bytes).map_err(|e| {
+    parse_json(path, &read(path)?)
+}
+
+/// Parses the JSON text `bytes` of the file `path` (named in errors, with line and column).
+pub fn parse_json<T: serde::de::DeserializeOwned>(path: &Path, bytes: &[u8]) -> Result<T> {
+    serde_json::from_slice(bytes).map_err(|e| {
         Error::parse(
             path,
             format!("line {} column {}", e.line(), e.column()),

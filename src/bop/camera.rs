@@ -42,7 +42,12 @@ fn numbers(path: &Path, field: &str, v: &Value, n: usize) -> Result<Vec<f32>> {
 
 /// Reads `scene_camera.json` into a map from image id.
 pub fn read_scene_camera(path: &Path) -> Result<BTreeMap<u32, ImageCamera>> {
-    let raw: BTreeMap<String, Value> = crate::io::read_json(path)?;
+    parse_scene_camera(path, &crate::io::read(path)?)
+}
+
+/// Parses `scene_camera.json` content `bytes`; `path` names the file in errors.
+pub fn parse_scene_camera(path: &Path, bytes: &[u8]) -> Result<BTreeMap<u32, ImageCamera>> {
+    let raw: BTreeMap<String, Value> = crate::io::parse_json(path, bytes)?;
     let mut out = BTreeMap::new();
     for (key, entry) in raw {
         let im = parse_im_key(path, &key)?;

@@ -41,7 +41,17 @@ fn floats<const N: usize>(path: &Path, field: &str, v: Option<&Value>) -> Result
 
 /// Reads `scene_gt.json`; with `with_poses` the poses are parsed and validated too.
 pub fn read_scene_gt(path: &Path, with_poses: bool) -> Result<BTreeMap<u32, Vec<GtInstance>>> {
-    let raw: BTreeMap<String, Vec<Value>> = crate::io::read_json(path)?;
+    parse_scene_gt(path, &crate::io::read(path)?, with_poses)
+}
+
+/// Parses `scene_gt.json` content `bytes` (as [`read_scene_gt`]); `path` names the file in
+/// errors.
+pub fn parse_scene_gt(
+    path: &Path,
+    bytes: &[u8],
+    with_poses: bool,
+) -> Result<BTreeMap<u32, Vec<GtInstance>>> {
+    let raw: BTreeMap<String, Vec<Value>> = crate::io::parse_json(path, bytes)?;
     let mut out = BTreeMap::new();
     for (key, list) in raw {
         let im = parse_im_key(path, &key)?;

@@ -19,7 +19,17 @@ pub struct KeypointEntry {
 
 /// Reads a keypoints file and checks it lines up with `rows` (count and ids per row).
 pub fn read_keypoint_entries(path: &Path, rows: &[ResultRow]) -> Result<Vec<KeypointEntry>> {
-    let entries: Vec<KeypointEntry> = crate::io::read_json(path)?;
+    parse_keypoint_entries(path, &crate::io::read(path)?, rows)
+}
+
+/// Parses keypoints file content `bytes` (as [`read_keypoint_entries`]); `path` names it in
+/// errors.
+pub fn parse_keypoint_entries(
+    path: &Path,
+    bytes: &[u8],
+    rows: &[ResultRow],
+) -> Result<Vec<KeypointEntry>> {
+    let entries: Vec<KeypointEntry> = crate::io::parse_json(path, bytes)?;
     if entries.len() != rows.len() {
         return Err(Error::parse(
             path,

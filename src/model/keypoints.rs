@@ -19,7 +19,12 @@ pub struct KeypointsFile {
 
 /// Reads a keypoints file; at least 3 finite keypoints are required.
 pub fn read_keypoints(path: &Path) -> Result<Vec<Vec3>> {
-    let file: KeypointsFile = crate::io::read_json(path)?;
+    parse_keypoints(path, &crate::io::read(path)?)
+}
+
+/// Parses keypoints file content `bytes` (as [`read_keypoints`]); `path` names it in errors.
+pub fn parse_keypoints(path: &Path, bytes: &[u8]) -> Result<Vec<Vec3>> {
+    let file: KeypointsFile = crate::io::parse_json(path, bytes)?;
     if file.keypoints.len() < 3 {
         return Err(Error::parse(
             path,

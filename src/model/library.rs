@@ -28,9 +28,16 @@ pub fn load_mesh(path: &Path) -> Result<Mesh> {
     }
 }
 
-#[derive(Deserialize)]
-struct ModelInfo {
-    diameter: Option<f64>,
+/// One entry of `models_info.json`; only the diameter (mm) is used.
+#[derive(Clone, Debug, Deserialize)]
+pub struct ModelInfo {
+    pub diameter: Option<f64>,
+}
+
+/// Parses `models_info.json` content `bytes`: entries by object id as written (`"1"`);
+/// `path` names the file in errors.
+pub fn parse_models_info(path: &Path, bytes: &[u8]) -> Result<BTreeMap<String, ModelInfo>> {
+    crate::io::parse_json(path, bytes)
 }
 
 /// All models of a dataset, by BOP object id.
@@ -93,8 +100,8 @@ pub fn load_models_dir(dir: &Path, base: &CadModelOptions) -> Result<ModelLibrar
         ));
     }
     let info_path = dir.join("models_info.json");
-    let info: BTreeMap<String, ModelInfo> = if info_path.exists() {
-        crate::io::read_json(&info_path)?
+    let info = if info_path.exists() {
+        parse_models_info(&info_path, &crate::io::read(&info_path)?)?
     } else {
         BTreeMap::new()
     };
