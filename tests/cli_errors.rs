@@ -215,6 +215,29 @@ fn truncated_ply() {
 }
 
 #[test]
+fn ply_claiming_a_trillion_vertices() {
+    let dir = TempDir::new("huge-ply");
+    let ds = tiny_dataset(dir.path());
+    std::fs::write(
+        ds.join("models/obj_000001.ply"),
+        "ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000\nproperty float x\n\
+         property float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\n\
+         end_header\n",
+    )
+    .unwrap();
+    let out = correct(dir.path(), &ds, &kp_csv(&ds));
+    assert_error(
+        dir.path(),
+        &out,
+        &[
+            "obj_000001.ply",
+            "element vertex",
+            "count 1000000000000 is more than the file can hold",
+        ],
+    );
+}
+
+#[test]
 fn missing_predictions_file() {
     let dir = TempDir::new("missing");
     let ds = tiny_dataset(dir.path());
