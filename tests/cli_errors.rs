@@ -214,6 +214,54 @@ fn truncated_ply() {
     assert_error(dir.path(), &out, &["obj_000001.ply"]);
 }
 
+/// A PNG header (16-bit grayscale) claiming `width × height` pixels, with no pixel data.
+fn png_header(width: u32, height: u32) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut encoder = png::Encoder::new(&mut out, width, height);
+    encoder.set_color(png::ColorType::Grayscale);
+    encoder.set_depth(png::BitDepth::Sixteen);
+    drop(encoder.write_header().unwrap());
+    out
+}
+
+#[test]
+fn depth_png_claiming_100000_by_100000_pixels() {
+    let dir = TempDir::new("huge-depth");
+    let ds = tiny_dataset(dir.path());
+    std::fs::write(
+        scene(&ds).join("depth/000000.png"),
+        png_header(100_000, 100_000),
+    )
+    .unwrap();
+    let out = correct(dir.path(), &ds, &kp_csv(&ds));
+    assert_error(
+        dir.path(),
+        &out,
+        &["depth/000000.png", "size", "100000×100000 is more than the"],
+    );
+}
+
+#[test]
+fn mask_png_claiming_100000_by_100000_pixels() {
+    let dir = TempDir::new("huge-mask");
+    let ds = tiny_dataset(dir.path());
+    std::fs::write(
+        scene(&ds).join("mask_visib/000000_000000.png"),
+        png_header(100_000, 100_000),
+    )
+    .unwrap();
+    let out = correct(dir.path(), &ds, &kp_csv(&ds));
+    assert_error(
+        dir.path(),
+        &out,
+        &[
+            "mask_visib/000000_000000.png",
+            "size",
+            "mask is 100000×100000",
+        ],
+    );
+}
+
 #[test]
 fn ply_claiming_a_trillion_vertices() {
     let dir = TempDir::new("huge-ply");

@@ -1,9 +1,12 @@
 //! A file whose header claims a huge size is a one-line error naming the file and the field,
 //! raised before anything of that size is allocated (issue 10): PLY element counts are checked
-//! against the bytes after the header.
+//! against the bytes after the header, PNG sizes are read from the header before decoding.
 
 use std::path::{Path, PathBuf};
 
+use certipose::bop::depth::{parse_depth, MAX_IMAGE_PIXELS};
+use certipose::bop::mask::parse_mask;
+use certipose::bop::{read_depth, read_mask};
 use certipose::model::load_mesh;
 use certipose::model::ply::parse_ply;
 
@@ -30,6 +33,17 @@ fn ply(format: &str, vertices: u64, faces: u64, body: &[u8]) -> Vec<u8> {
     )
     .into_bytes();
     out.extend_from_slice(body);
+    out
+}
+
+/// A PNG that is only a signature, an IHDR chunk (16-bit grayscale) and IEND: a valid header
+/// for any size, with no pixel data.
+fn png_header(width: u32, height: u32) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut encoder = png::Encoder::new(&mut out, width, height);
+    encoder.set_color(png::ColorType::Grayscale);
+    encoder.set_depth(png::BitDepth::Sixteen);
+    drop(encoder.write_header().unwrap());
     out
 }
 
@@ -96,4 +110,43 @@ fn ply_parse_errors_are_one_line() {
     let bytes = ply("ascii", 3, 1, b"0 0 0\n1 zero 0\n0 1 0\n3 0 1 2\n");
     let err = parse_ply(Path::new("bad_number.ply"), &bytes).unwrap_err();
     assert_one_line(&err, &["bad_number.ply: payload: not a readable PLY file"]);
+}
+
+#[test]
+fn depth_png_claiming_100000_by_100000_pixels() {
+    let dir = temp_dir("depth");
+    let path = dir.join("000000.png");
+    std::fs::write(&path, png_header(100_000, 100_000)).unwrap();
+    let err = read_depth(&path).unwrap_err();
+    assert_one_line(
+        &err,
+        &[
+            "000000.png: size: 100000×100000 is more than the",
+            &format!("{MAX_IMAGE_PIXELS} pixels"),
+        ],
+    );
+    // Just over the limit in one dimension only.
+    let err = parse_depth(Path::new("wide.png"), &png_header(1 << 25, 2)).unwrap_err();
+    assert_one_line(&err, &["wide.png: size: 33554432×2"]);
+}
+
+#[test]
+fn mask_png_claiming_100000_by_100000_pixels() {
+    let dir = temp_dir("mask");
+    let path = dir.join("000000_000000.png");
+    std::fs::write(&path, png_header(100_000, 100_000)).unwrap();
+    let err = read_mask(&path, 640, 480).unwrap_err();
+    assert_one_line(
+        &err,
+        &["000000_000000.png: size: mask is 100000×100000 but the depth image is 640×480"],
+    );
+    // Even when a caller expects that size, the limit holds.
+    let err = parse_mask(
+        Path::new("m.png"),
+        &png_header(100_000, 100_000),
+        100_000,
+        100_000,
+    )
+    .unwrap_err();
+    assert_one_line(&err, &["m.png: size: 100000×100000 is more than the"]);
 }

@@ -1,5 +1,6 @@
 //! Depth PNGs: single-channel 16-bit (BOP); value × `depth_scale` = mm, 0 = missing. Anything
-//! else (8-bit, colour, undecodable) is rejected with the file and the reason.
+//! else (8-bit, colour, undecodable, larger than [`MAX_IMAGE_PIXELS`]) is rejected with the
+//! file and the reason.
 
 use std::io::Cursor;
 use std::path::Path;
@@ -24,16 +25,47 @@ impl DepthImage {
     }
 }
 
-/// Decodes a PNG file, naming the file on failure.
-pub(crate) fn decode_png(path: &Path) -> Result<image::DynamicImage> {
-    let bytes = crate::io::read(path)?;
-    image::load_from_memory_with_format(&bytes, ImageFormat::Png)
-        .map_err(|e| Error::parse(path, "png", format!("cannot decode image: {e}")))
+/// The most pixels a depth or mask PNG may have: 2²⁵ (e.g. 8192 × 4096, 64 MiB as uint16
+/// depth), some 16 times a 1920 × 1080 BOP image. Larger headers are rejected unread.
+pub const MAX_IMAGE_PIXELS: u64 = 1 << 25;
+
+fn undecodable(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::parse(path, "png", format!("cannot decode image: {e}"))
+}
+
+/// Width and height from a PNG's header, read without decoding anything else.
+pub(crate) fn png_size(path: &Path, bytes: &[u8]) -> Result<(u32, u32)> {
+    let mut decoder = png::Decoder::new(Cursor::new(bytes));
+    let info = decoder
+        .read_header_info()
+        .map_err(|e| undecodable(path, e))?;
+    Ok((info.width, info.height))
+}
+
+/// Decodes PNG file content `bytes` once its header's size is within [`MAX_IMAGE_PIXELS`];
+/// `path` names the file in errors.
+pub(crate) fn decode_png(path: &Path, bytes: &[u8]) -> Result<image::DynamicImage> {
+    let (width, height) = png_size(path, bytes)?;
+    if u64::from(width) * u64::from(height) > MAX_IMAGE_PIXELS {
+        return Err(Error::parse(
+            path,
+            "size",
+            format!(
+                "{width}×{height} is more than the {MAX_IMAGE_PIXELS} pixels an image may have"
+            ),
+        ));
+    }
+    image::load_from_memory_with_format(bytes, ImageFormat::Png).map_err(|e| undecodable(path, e))
 }
 
 /// Reads a uint16 depth PNG.
 pub fn read_depth(path: &Path) -> Result<DepthImage> {
-    let img = decode_png(path)?;
+    parse_depth(path, &crate::io::read(path)?)
+}
+
+/// Parses depth PNG file content `bytes` (as [`read_depth`]); `path` names the file in errors.
+pub fn parse_depth(path: &Path, bytes: &[u8]) -> Result<DepthImage> {
+    let img = decode_png(path, bytes)?;
     if img.color() != ColorType::L16 {
         return Err(Error::parse(
             path,
