@@ -56,7 +56,8 @@ class Engine:
             keypoints: detected keypoints ỹ, camera frame, mm: (B, N, 3) (or a list of (N_i, 3)).
             obj_ids: (B,) integer object ids.
             method: ``"robust"`` (TLS corrector), ``"nonrobust"`` (ρ = z²), ``"naive"``
-                (Kabsch of ỹ) or ``"icp"`` (naive + point-to-point ICP). For naive/icp the
+                (Kabsch of ỹ), ``"icp"`` (naive + point-to-point ICP) or ``"multistart"`` (beyond the
+                paper: 13 starts, run to convergence, TLS refinement). For naive/icp the
                 returned keypoints are the model's keypoints at the pose (R b + t), objective is
                 NaN and iterations 0.
             params: corrector parameters (robust/nonrobust only), keys of ``CorrectorParams``:
@@ -149,5 +150,7 @@ def load_observations(
     obj_ids: Optional[List[int]] = None,
     scenes: Optional[List[int]] = None,
     with_gt: bool = False,
+    detections: Optional[str] = None,
+    det_score_min: float = 0.0,
 ) -> Dict[str, Any]:
     """The raw loader behind :func:`certipose.bop.load_observations` (a dict of its fields)."""

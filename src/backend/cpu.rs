@@ -5,11 +5,13 @@ use rayon::prelude::*;
 
 use super::{Backend, BackendKind};
 use crate::batch::{CertificateBatch, CorrectionBatch};
-use crate::certificate::{certify, Certificate, CertificateParams};
+use crate::certificate::{certify_item, Certificate, CertificateParams};
 use crate::corrector::{correct, Correction, CorrectorParams};
 use crate::ensemble::terms::{evaluate_term, LossTermBatch, TermValue};
 use crate::error::Result;
+use crate::gpu::nn::{nearest_cpu, NnBatch, Samples};
 use crate::model::ModelLibrary;
+use crate::nn::Nearest;
 
 /// Runs on all cores with rayon.
 #[derive(Clone, Copy, Debug, Default)]
@@ -63,20 +65,23 @@ impl Backend for CpuBackend {
         params: &[CertificateParams],
         batch: &CertificateBatch,
     ) -> Result<Vec<Certificate>> {
-        Ok((0..batch.len())
+        (0..batch.len())
             .into_par_iter()
-            .map(|i| {
-                let m = batch.model[i] as usize;
-                certify(
-                    &library.models[m],
-                    &batch.cameras[i],
-                    &batch.masks[i],
-                    batch.points_of(i),
-                    &batch.poses[i],
-                    &params[m],
-                )
-            })
-            .collect())
+            .map(|i| certify_item(library, params, batch, i))
+            .collect()
+    }
+
+    fn nearest(
+        &self,
+        library: &ModelLibrary,
+        batch: &NnBatch,
+        samples: Samples,
+    ) -> Result<Vec<(Nearest, u64)>> {
+        let per: Vec<Vec<(Nearest, u64)>> = (0..batch.len())
+            .into_par_iter()
+            .map(|i| nearest_cpu(library, batch, samples, i))
+            .collect();
+        Ok(per.into_iter().flatten().collect())
     }
 
     fn loss_terms(&self, library: &ModelLibrary, batch: &LossTermBatch) -> Result<Vec<TermValue>> {

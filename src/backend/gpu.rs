@@ -5,13 +5,15 @@ use std::sync::{Arc, Mutex};
 
 use super::{Backend, BackendKind};
 use crate::batch::{CertificateBatch, CorrectionBatch};
-use crate::certificate::{Certificate, CertificateParams};
+use crate::certificate::{certify_item, Certificate, CertificateKind, CertificateParams};
 use crate::corrector::{Correction, CorrectorParams};
 use crate::ensemble::terms::{LossTermBatch, TermValue};
 use crate::error::Result;
 use crate::gpu::models::GpuModels;
-use crate::gpu::{certificate, corrector, loss_terms, GpuContext};
+use crate::gpu::nn::{NnBatch, Samples};
+use crate::gpu::{certificate, corrector, loss_terms, nn, GpuContext};
 use crate::model::ModelLibrary;
+use crate::nn::Nearest;
 
 /// Identifies a library by address and content (ids, diameters, samples, keypoints, mesh and
 /// grid sizes), so that a new library that happens to reuse a dropped one's address is not
@@ -100,7 +102,25 @@ impl Backend for GpuBackend {
         batch: &CertificateBatch,
     ) -> Result<Vec<Certificate>> {
         let models = self.models(library)?;
-        Ok(certificate::certify(&self.ctx, &models, library, params, batch, false)?.certificates)
+        let mut out =
+            certificate::certify(&self.ctx, &models, library, params, batch, false)?.certificates;
+        // The depth certificate has no kernel yet: its instances are scored by the CPU twin.
+        for (i, c) in out.iter_mut().enumerate() {
+            if params[batch.model[i] as usize].kind == CertificateKind::Depth {
+                *c = certify_item(library, params, batch, i)?;
+            }
+        }
+        Ok(out)
+    }
+
+    fn nearest(
+        &self,
+        library: &ModelLibrary,
+        batch: &NnBatch,
+        samples: Samples,
+    ) -> Result<Vec<(Nearest, u64)>> {
+        let models = self.models(library)?;
+        nn::nearest(&self.ctx, &models, library, batch, samples)
     }
 
     fn loss_terms(&self, library: &ModelLibrary, batch: &LossTermBatch) -> Result<Vec<TermValue>> {

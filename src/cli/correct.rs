@@ -5,22 +5,21 @@ use std::path::PathBuf;
 use clap::Args;
 
 use certipose::backend::BackendKind;
+use certipose::certificate::CertificateKind;
 use certipose::corrector::Method;
 use certipose::pipeline::{reporter, run as run_pipeline, Mode, ParamsConfig, RunOptions, Shard};
 use certipose::Result;
 
 use super::backend::choose_backend;
-use super::common::{load_library, optional_path, DatasetArgs};
+use super::common::{load_library, optional_path, DatasetArgs, MaskArgs};
 
 /// Options shared by `correct` and `certify`.
 #[derive(Debug, Args)]
 pub struct RunArgs {
     #[command(flatten)]
     pub dataset: DatasetArgs,
-    /// Mask folder in each scene: mask_visib (visible parts), mask (full silhouettes), or a
-    /// detector's folder with the same file names (<im_id:06>_<gt_index:06>.png).
-    #[arg(long, default_value = "mask_visib")]
-    pub masks: String,
+    #[command(flatten)]
+    pub masks: MaskArgs,
     /// An estimator's BOP results CSV; repeat for an ensemble (preference order).
     #[arg(long, value_name = "CSV", required = true)]
     pub predictions: Vec<PathBuf>,
@@ -44,6 +43,11 @@ pub struct RunArgs {
     /// Images per backend batch.
     #[arg(long, default_value_t = 16)]
     pub batch_images: usize,
+    /// paper (3D + 2D certificate, DESIGN §6) or depth (beyond the paper: the posed model's
+    /// rendered depth against the observed depth, robust to mask errors; docs/RESULTS.md).
+    /// Default: the config's, else paper.
+    #[arg(long, value_enum)]
+    pub certificate: Option<CertificateKind>,
     /// Output folder.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -60,8 +64,10 @@ pub struct CorrectArgs {
     /// estimator; missing trailing ones are pose-only: keypoints = pose · model keypoints).
     #[arg(long, value_name = "JSON", value_parser = optional_path)]
     pub keypoints: Vec<Option<PathBuf>>,
-    /// robust (TLS corrector), nonrobust (ρ = z²), naive (Kabsch of the keypoints) or icp
-    /// (naive + point-to-point ICP).
+    /// robust (TLS corrector, the authors' schedule), nonrobust (ρ = z²), naive (Kabsch of the
+    /// keypoints), icp (naive + point-to-point ICP), or multistart (beyond the paper: the robust
+    /// corrector from 13 starting hypotheses, the best run to convergence, then a TLS
+    /// point-to-point refinement; about 2× robust's cost, see docs/RESULTS.md).
     #[arg(long, value_enum, default_value_t = Method::Robust)]
     pub method: Method,
 }
@@ -75,7 +81,7 @@ pub fn options(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Re
     Ok(RunOptions {
         dataset: run.dataset.dataset.clone(),
         split: run.dataset.split.clone(),
-        masks: run.masks.clone(),
+        masks: run.masks.source()?,
         predictions: run.predictions.clone(),
         keypoints,
         mode,
@@ -85,6 +91,7 @@ pub fn options(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Re
         max_points: run.max_points,
         seed: run.seed,
         images_per_batch: run.batch_images,
+        certificate: run.certificate,
     })
 }
 

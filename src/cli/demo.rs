@@ -10,6 +10,7 @@ use clap::Args;
 use certipose::backend::{Backend, BackendKind};
 use certipose::corrector::Method;
 use certipose::evaluation::{evaluate, EvalOptions, Metrics};
+use certipose::pipeline::images::MaskSource;
 use certipose::pipeline::{run as run_pipeline, Mode, ParamsConfig, RunOptions, Silent};
 use certipose::synth::{
     keypoint_estimator_stem, pose_estimator_stem, synthesize, SynthOptions, DETECTED_MASKS,
@@ -153,7 +154,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
         let base = |mode: Mode, name: &str| RunOptions {
             dataset: dataset.clone(),
             split: synth.split.clone(),
-            masks: args.masks.clone(),
+            masks: MaskSource::Folder(args.masks.clone()),
             predictions: vec![kp_csv.clone(), pose_csv.clone()],
             keypoints: vec![Some(kp_json.clone()), None],
             mode,
@@ -163,6 +164,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
             max_points: None,
             seed: 0,
             images_per_batch: 16,
+            certificate: None,
         };
         let raw = run_pipeline(
             &base(Mode::Certify, "raw"),
@@ -188,6 +190,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
             (Method::Icp, "naive + ICP"),
             (Method::Nonrobust, "non-robust corrector"),
             (Method::Robust, "robust corrector"),
+            (Method::Multistart, "multistart corrector"),
         ] {
             if method == Method::Nonrobust
                 && backend.kind() == BackendKind::Gpu
@@ -216,9 +219,13 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
                 &eval(opts.out.join("corrected_0.csv"), certs.clone())?,
                 Some(s.compute_s),
             );
-            if method == Method::Robust {
+            if matches!(method, Method::Robust | Method::Multistart) {
                 line(
-                    "robust, ensemble of 2",
+                    if method == Method::Robust {
+                        "robust, ensemble of 2"
+                    } else {
+                        "multistart, ensemble of 2"
+                    },
                     on,
                     &eval(opts.out.join("ensemble.csv"), certs)?,
                     Some(s.compute_s),
@@ -226,6 +233,6 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
             }
         }
     }
-    println!("\ntime: correction + certification of both estimators, file I/O excluded (raw rows: certification only, shared by the two estimators; the ensemble shares the robust run); Naive and ICP run on the CPU in every row");
+    println!("\ntime: correction + certification of both estimators, file I/O excluded (raw rows: certification only, shared by the two estimators; each ensemble shares its corrector's run; multistart is beyond the paper, docs/RESULTS.md); Naive and ICP run on the CPU in every row");
     Ok(())
 }

@@ -11,6 +11,7 @@
 
 use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 use glam::Vec3;
@@ -18,21 +19,22 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::config::ParamsConfig;
-use super::images::{load_image, ImageData, SceneFiles};
+use super::images::{load_image, ImageData, MaskSource, SceneFiles};
 use super::inputs::{load_estimators, EstimatorInput};
 use super::progress::Progress;
 use super::records::{write_records, CertificateRecord};
 use super::shard::Shard;
-use crate::backend::Backend;
+use crate::backend::{correct_multistart, Backend};
 use crate::batch::{CertificateBatch, CorrectionBatch};
 use crate::bop::{assign_masks, observed_points, write_results, ResultRow};
+use crate::certificate::CertificateKind;
 use crate::corrector::solve::check_problem;
-use crate::corrector::{icp, keypoints_from_pose, naive_pose, IcpParams, Method};
+use crate::corrector::{icp, keypoints_from_pose, naive_pose, IcpParams, Method, MultistartParams};
 use crate::ensemble::select_output;
 use crate::error::Result;
 use crate::math::Pose;
 use crate::model::ModelLibrary;
-use crate::scene::{Camera, MaskRegion};
+use crate::scene::{Camera, DepthMap, MaskRegion};
 
 /// What a run does to the estimates.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -50,6 +52,7 @@ impl Mode {
             Mode::Correct(Method::Nonrobust) => "nonrobust",
             Mode::Correct(Method::Naive) => "naive",
             Mode::Correct(Method::Icp) => "icp",
+            Mode::Correct(Method::Multistart) => "multistart",
             Mode::Certify => "certify",
         }
     }
@@ -60,8 +63,9 @@ impl Mode {
 pub struct RunOptions {
     pub dataset: PathBuf,
     pub split: String,
-    /// Mask folder inside each scene (`mask_visib`, `mask`, a detector's folder).
-    pub masks: String,
+    /// Where the masks come from: a mask folder inside each scene (`mask_visib`, `mask`, a
+    /// detector's folder) or a detections file.
+    pub masks: MaskSource,
     pub predictions: Vec<PathBuf>,
     /// Keypoints per estimator (`None`: pose-only).
     pub keypoints: Vec<Option<PathBuf>>,
@@ -74,6 +78,8 @@ pub struct RunOptions {
     pub seed: u64,
     /// Images gathered into one backend batch.
     pub images_per_batch: usize,
+    /// The certificate for every object (`None`: the config's, by default the paper's).
+    pub certificate: Option<CertificateKind>,
 }
 
 /// Counts and timings of a run (also written as `summary.json`).
@@ -106,6 +112,8 @@ struct Pending {
     keypoints: Vec<Vec3>,
     mask: MaskRegion,
     camera: Camera,
+    /// The image's depth, when the depth certificate needs it.
+    depth: Option<Arc<DepthMap>>,
     input_pose: Pose,
 }
 
@@ -127,22 +135,13 @@ fn prepare(
         .map_err(|e| (None, e.to_string()))?;
     let candidates = candidates_of(image, r.obj_id);
     let Some(c) = assigned else {
-        return Err((
-            None,
-            format!(
-                "no instance of obj_id {} in scene_gt.json for this image",
-                r.obj_id
-            ),
-        ));
+        return Err((None, opts.masks.no_instance(r.obj_id)));
     };
     let (gt_index, mask) = candidates[c];
     if mask.count() == 0 {
         return Err((
             Some(gt_index),
-            format!(
-                "mask {}/{:06}_{gt_index:06}.png is empty",
-                opts.masks, r.im_id
-            ),
+            format!("{} is empty", opts.masks.mask_name(r.im_id, gt_index)),
         ));
     }
     let seed = crate::bop::points::subsample_seed(opts.seed, r.scene_id, r.im_id, gt_index);
@@ -172,6 +171,7 @@ fn prepare(
         keypoints,
         mask: mask.clone(),
         camera: image.camera,
+        depth: None,
         input_pose: pose,
     })
 }
@@ -249,6 +249,20 @@ fn skipped_record(
     }
 }
 
+/// The observed depth of an image in mm.
+fn depth_map(image: &ImageData) -> DepthMap {
+    DepthMap {
+        width: image.depth.width,
+        height: image.depth.height,
+        mm: image
+            .depth
+            .values
+            .iter()
+            .map(|&v| v as f32 * image.depth_scale)
+            .collect(),
+    }
+}
+
 /// Corrects (per `opts.mode`) and certifies a batch: `(pose, objective, iterations)` per item.
 fn compute(
     pending: &[Pending],
@@ -256,6 +270,7 @@ fn compute(
     library: &ModelLibrary,
     backend: &dyn Backend,
     corrector: &[crate::corrector::CorrectorParams],
+    multistart: &MultistartParams,
 ) -> Result<Vec<(Pose, Option<f32>, u32)>> {
     Ok(match mode {
         Mode::Certify => pending.iter().map(|p| (p.input_pose, None, 0)).collect(),
@@ -271,6 +286,16 @@ fn compute(
                 (icp(m, &p.points, init, &IcpParams::default()), None, 0)
             })
             .collect(),
+        Mode::Correct(Method::Multistart) => {
+            let mut batch = CorrectionBatch::new();
+            for p in pending {
+                batch.push(library, p.model, &p.points, &p.keypoints)?;
+            }
+            correct_multistart(backend, library, corrector, multistart, &batch)?
+                .into_iter()
+                .map(|c| (c.pose, Some(c.objective), c.iterations))
+                .collect()
+        }
         Mode::Correct(Method::Robust | Method::Nonrobust) => {
             let mut batch = CorrectionBatch::new();
             for p in pending {
@@ -294,7 +319,14 @@ pub fn run(
 ) -> Result<RunSummary> {
     let start = Instant::now();
     let estimators = load_estimators(&opts.predictions, &opts.keypoints, library)?;
-    let (mut corrector, certificate) = opts.config.resolve(library)?;
+    let (mut corrector, mut certificate) = opts.config.resolve(library)?;
+    if let Some(kind) = opts.certificate {
+        for c in &mut certificate {
+            c.kind = kind;
+        }
+    }
+    let needs_depth = certificate.iter().any(|c| c.kind == CertificateKind::Depth);
+    let multistart = opts.config.multistart()?;
     if let Mode::Correct(m) = opts.mode {
         for c in &mut corrector {
             c.robust = m != Method::Nonrobust;
@@ -323,11 +355,11 @@ pub fn run(
         let mut pending = Vec::new();
         for ((scene_id, im_id), ests) in chunk {
             if scene.as_ref().map(|s| s.dir.scene_id) != Some(*scene_id) {
-                scene = Some(SceneFiles::load(
+                scene = Some(SceneFiles::load_for(
                     &opts.dataset,
                     &opts.split,
                     *scene_id,
-                    false,
+                    &opts.masks,
                 )?);
             }
             let files = scene.as_ref().expect("loaded above");
@@ -337,9 +369,13 @@ pub fn run(
                 .collect();
             let image = load_image(files, *im_id, &opts.masks, &wanted)?;
             let assigned = assign_image(&image, ests, &estimators, library);
+            let depth = needs_depth.then(|| Arc::new(depth_map(&image)));
             for (&(k, i), a) in ests.iter().zip(assigned) {
                 match prepare(&estimators[k], k, i, &image, a, library, opts) {
-                    Ok(p) => pending.push(p),
+                    Ok(mut p) => {
+                        p.depth = depth.clone();
+                        pending.push(p)
+                    }
                     Err((g, reason)) => {
                         records[k][i] =
                             Some(skipped_record(&estimators[k].rows[i], k, i, g, reason));
@@ -348,10 +384,20 @@ pub fn run(
             }
         }
         let t = Instant::now();
-        let poses = compute(&pending, opts.mode, library, backend, &corrector)?;
+        let poses = compute(
+            &pending,
+            opts.mode,
+            library,
+            backend,
+            &corrector,
+            &multistart,
+        )?;
         let mut cert_batch = CertificateBatch::new();
         for (p, (pose, _, _)) in pending.iter().zip(&poses) {
             cert_batch.push(p.model, *pose, p.camera, p.mask.clone(), &p.points);
+            if let Some(d) = &p.depth {
+                cert_batch.with_depth(d.clone());
+            }
         }
         let certs = backend.certify(library, &certificate, &cert_batch)?;
         compute_s += t.elapsed().as_secs_f64();
