@@ -1,24 +1,13 @@
-//! `model::ply::parse_ply` (ASCII and binary PLY through ply-rs-bw) on arbitrary bytes; a mesh
-//! that parses is then assembled into a `CadModel` as `load_models_dir` does (diameter,
-//! keypoints, surface samples, grid, BVH, k-d tree), with few samples to keep runs fast.
+//! `model::ply::parse_ply` (ASCII and binary PLY through ply-rs-bw, then the mesh checks) on
+//! arbitrary bytes. `ply_cad_model` takes what parses one step further, at a tenth the speed.
 #![no_main]
 
 use std::path::Path;
 
 use certipose::model::ply::parse_ply;
-use certipose::model::{CadModel, CadModelOptions};
 use certipose_fuzz::{check, PATH};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    let mesh = parse_ply(Path::new(PATH), data);
-    check(&mesh);
-    if let Ok(mesh) = mesh {
-        let options = CadModelOptions {
-            dense_samples: 64,
-            certificate_samples: 64,
-            ..CadModelOptions::default()
-        };
-        check(&CadModel::new(1, mesh, options, PATH));
-    }
+    check(&parse_ply(Path::new(PATH), data));
 });
