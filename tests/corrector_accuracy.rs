@@ -6,7 +6,7 @@ mod common;
 
 use certipose::certificate::{certify, CertificateParams};
 use certipose::corrector::{correct, naive_pose, CorrectorParams};
-use certipose::nn::NnMethod;
+use certipose::nn::{nearest_one_brute, NnMethod};
 use certipose::scene::simulate::{simulate_instance, SimulationParams};
 
 /// Outcome of one method over a set of instances.
@@ -158,6 +158,23 @@ fn candidate_grid_gives_the_brute_force_correction() {
             assert_eq!(a.iterations, 100);
             assert_eq!(a.keypoints, b.keypoints, "model {} seed {s}", model.id);
             assert_eq!(a.objective, b.objective);
+            // The inlier fraction is that of the returned pose: points within c̄·D of the
+            // posed samples (up to points that rounding puts on the other side of c̄).
+            let points = &inst.observation.points;
+            let within = points
+                .iter()
+                .filter(|x| {
+                    let q = a.pose.inverse_transform_point(**x) / model.diameter;
+                    let nn = nearest_one_brute(&model.samples_normalized, q, &mut 0);
+                    nn.distance_sq < grid.c_bar * grid.c_bar
+                })
+                .count();
+            let expected = within as f32 / points.len() as f32;
+            assert!(
+                (a.inlier_fraction - expected).abs() <= 0.01 && expected > 0.5,
+                "inlier fraction {} vs {expected}",
+                a.inlier_fraction
+            );
             pairs_grid += a.pairs;
             pairs_brute += b.pairs;
             n += 1;
@@ -241,4 +258,29 @@ fn ensemble_losses_vanish_at_the_truth_and_grow_with_error() {
         far_sup > 10.0 * sup && far_sup <= 2.0 * 0.25 + 1e-5,
         "{far_sup}"
     );
+}
+
+#[test]
+fn naive_pose_inverts_keypoints_from_pose() {
+    use certipose::corrector::keypoints_from_pose;
+    use certipose::math::{Pose, Rng};
+    let lib = common::bundled_models();
+    let mut rng = Rng::new(21);
+    for model in &lib.models {
+        for _ in 0..10 {
+            let truth = Pose::new(rng.rotation(), rng.in_cube(200.0) + glam::Vec3::Z * 800.0);
+            let y = keypoints_from_pose(model, &truth);
+            assert_eq!(y.len(), model.keypoints.len());
+            for (b, y) in model.keypoints.iter().zip(&y) {
+                assert!((truth.transform_point(*b) - *y).length() < 1e-3);
+            }
+            let naive = naive_pose(model, &y);
+            assert!(naive.rotation_angle_to(&truth) < 1e-4, "model {}", model.id);
+            assert!(
+                (naive.translation - truth.translation).length() < 1e-3 * model.diameter,
+                "model {}",
+                model.id
+            );
+        }
+    }
 }

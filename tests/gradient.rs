@@ -115,6 +115,16 @@ fn analytic_gradient_matches_finite_differences() {
             .collect();
         let b64: Vec<V> = b.iter().map(|p| v64(*p)).collect();
         let y64: Vec<V> = y.iter().map(|p| v64(*p)).collect();
+        // The objective itself (the stopping rule and the reported F use it), and the inliers.
+        let f64_ref = frozen_objective(&b64, &y64, &frozen, c2, &params);
+        assert!(
+            (e.objective as f64 - f64_ref).abs() <= 1e-4 * f64_ref.abs().max(1.0),
+            "case {case}: F = {} vs f64 {f64_ref}",
+            e.objective
+        );
+        let inliers = frozen.iter().filter(|p| p.2).count() as u32;
+        assert_eq!(e.inliers, inliers, "case {case}");
+        assert!(inliers < points.len() as u32 && inliers > points.len() as u32 / 2);
         let h = 1e-6;
         let mut max_err = 0.0f64;
         let mut max_g = 0.0f64;

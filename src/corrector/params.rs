@@ -98,3 +98,104 @@ impl CorrectorParams {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stopping_rules_compare_the_change_with_the_tolerance() {
+        let abs = CorrectorParams {
+            tolerance: 0.5,
+            ..Default::default()
+        };
+        // Never before a first step, whatever F is.
+        assert!(!abs.converged(1.0, f32::INFINITY));
+        assert!(!abs.converged(f32::INFINITY, f32::INFINITY));
+        // |F − F_prev| ≤ tol, in either direction; the bound itself stops.
+        assert!(abs.converged(1.0, 1.5));
+        assert!(abs.converged(1.5, 1.0));
+        assert!(abs.converged(1.0, 1.25));
+        assert!(!abs.converged(1.0, 1.75));
+        assert!(!abs.converged(-1.0, 1.0));
+
+        let rel = CorrectorParams {
+            stop: StopRule::Relative,
+            tolerance: 0.25,
+            ..Default::default()
+        };
+        assert!(!rel.converged(3.0, f32::INFINITY));
+        // |F − F_prev| ≤ tol·|F_prev|: 1 ≤ 0.25·4, 1.5 > 0.25·4.
+        assert!(rel.converged(3.0, 4.0));
+        assert!(!rel.converged(2.5, 4.0));
+        assert!(rel.converged(-3.0, -4.0));
+        // The absolute rule at the same numbers disagrees: the rules are not interchangeable.
+        let abs_quarter = CorrectorParams {
+            tolerance: 0.25,
+            ..Default::default()
+        };
+        assert!(!abs_quarter.converged(3.0, 4.0));
+        assert!(abs_quarter.converged(0.1, 0.2) && !rel.converged(0.1, 0.2));
+    }
+
+    #[test]
+    fn validation_accepts_the_range_ends_and_names_the_field_beyond_them() {
+        let d = CorrectorParams::default();
+        assert!(d.validate("t").is_ok());
+        let nr = CorrectorParams::non_robust();
+        assert!(!nr.robust && nr.validate("t").is_ok());
+        assert_eq!(CorrectorParams { robust: true, ..nr }, d);
+        // Zero weights, momentum and tolerance are allowed ...
+        let ends = CorrectorParams {
+            kappa: 0.0,
+            theta: 0.0,
+            momentum: 0.0,
+            tolerance: 0.0,
+            ..d
+        };
+        assert!(ends.validate("t").is_ok());
+        // ... a zero truncation or step, momentum 1, negative, NaN and infinite values are not.
+        for (field, bad) in [
+            ("kappa", CorrectorParams { kappa: -1.0, ..d }),
+            (
+                "kappa",
+                CorrectorParams {
+                    kappa: f32::NAN,
+                    ..d
+                },
+            ),
+            ("theta", CorrectorParams { theta: -1.0, ..d }),
+            ("c_bar", CorrectorParams { c_bar: 0.0, ..d }),
+            (
+                "c_bar",
+                CorrectorParams {
+                    c_bar: f32::INFINITY,
+                    ..d
+                },
+            ),
+            ("lr", CorrectorParams { lr: 0.0, ..d }),
+            ("lr", CorrectorParams { lr: -0.1, ..d }),
+            ("momentum", CorrectorParams { momentum: 1.0, ..d }),
+            (
+                "momentum",
+                CorrectorParams {
+                    momentum: -0.1,
+                    ..d
+                },
+            ),
+            (
+                "tolerance",
+                CorrectorParams {
+                    tolerance: -1e-3,
+                    ..d
+                },
+            ),
+        ] {
+            let err = bad.validate("obj_id 7").unwrap_err().to_string();
+            assert!(
+                err.contains("obj_id 7") && err.contains(field),
+                "{field}: {err}"
+            );
+        }
+    }
+}

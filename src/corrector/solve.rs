@@ -142,3 +142,26 @@ pub fn keypoints_from_pose(model: &CadModel, pose: &Pose) -> Vec<Vec3> {
 pub fn backward_delta(grad_delta: &[Vec3]) -> Vec<Vec3> {
     grad_delta.iter().map(|g| -*g).collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn backward_through_delta_negates_the_incoming_gradient() {
+        let g = [
+            Vec3::new(1.0, -2.0, 0.5),
+            Vec3::ZERO,
+            Vec3::new(-3.0, 4.0, 1e-3),
+        ];
+        assert_eq!(
+            backward_delta(&g),
+            vec![
+                Vec3::new(-1.0, 2.0, -0.5),
+                Vec3::ZERO,
+                Vec3::new(3.0, -4.0, -1e-3)
+            ]
+        );
+        assert!(backward_delta(&[]).is_empty());
+    }
+}
