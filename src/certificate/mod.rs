@@ -115,3 +115,198 @@ pub fn certify(
         mask_pixels: mask.count(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::cert3d::explained_points;
+    use super::*;
+    use crate::model::{CadModelOptions, Mesh};
+    use glam::Mat3;
+
+    /// A 100 mm cube centred on the model origin, its corners as keypoints.
+    fn cube() -> CadModel {
+        let v: Vec<Vec3> = (0..8)
+            .map(|i| {
+                let c = |bit: u32| if i & bit == 0 { -50.0 } else { 50.0 };
+                Vec3::new(c(1), c(2), c(4))
+            })
+            .collect();
+        let faces = [
+            [0, 1, 3, 2],
+            [4, 5, 7, 6],
+            [0, 1, 5, 4],
+            [2, 3, 7, 6],
+            [0, 2, 6, 4],
+            [1, 3, 7, 5],
+        ];
+        let triangles = faces
+            .iter()
+            .flat_map(|f| [[f[0], f[1], f[2]], [f[0], f[2], f[3]]])
+            .collect();
+        let options = CadModelOptions {
+            keypoints: Some(v.clone()),
+            ..Default::default()
+        };
+        CadModel::new(
+            1,
+            Mesh {
+                vertices: v,
+                triangles,
+            },
+            options,
+            "cube",
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn certify_needs_both_certificates_and_measures_in_units_of_d() {
+        let model = cube();
+        let d = model.diameter;
+        assert!((d - 100.0 * 3f32.sqrt()).abs() < 1e-3);
+        let k = [600.0, 0.0, 319.5, 0.0, 600.0, 239.5, 0.0, 0.0, 1.0];
+        let camera = Camera::from_k(k, 640, 480);
+        let pose = Pose::new(Mat3::IDENTITY, Vec3::new(0.0, 0.0, 600.0));
+        let params = CertificateParams::default();
+        // Samples of the face towards the camera (z = −50), away from its edges: the nearest
+        // sample of such a sample moved by o along the normal is the sample itself, o away.
+        let front: Vec<Vec3> = model
+            .certificate_samples_normalized
+            .iter()
+            .map(|s| *s * d)
+            .filter(|s| (s.z + 50.0).abs() < 1e-3 && s.x.abs() < 30.0 && s.y.abs() < 30.0)
+            .map(|s| pose.transform_point(s))
+            .collect();
+        let n = front.len() as u32;
+        assert!(n > 100, "{n}");
+        let moved = |o: f32| -> Vec<Vec3> { front.iter().map(|x| *x - Vec3::Z * o * d).collect() };
+        let mut pairs = 0;
+        let eps = params.eps_3d;
+        assert_eq!(
+            explained_points(&model, &moved(0.0), &pose, eps, &mut pairs),
+            n
+        );
+        assert_eq!(
+            explained_points(&model, &moved(0.03), &pose, eps, &mut pairs),
+            n
+        );
+        assert_eq!(
+            explained_points(&model, &moved(0.05), &pose, eps, &mut pairs),
+            0
+        );
+        assert_eq!(
+            explained_points(&model, &moved(0.05), &pose, 0.06, &mut pairs),
+            n
+        );
+        assert!(pairs >= 4 * n as u64);
+        // Half of the cloud explained.
+        let mut half = moved(0.0);
+        half.truncate((n / 2) as usize);
+        half.extend(moved(0.05).into_iter().take((n - n / 2) as usize));
+        assert_eq!(
+            certificate_3d(&model, &half, &pose, &params),
+            params.decide_3d(n / 2, n)
+        );
+
+        // A mask equal to the rendered silhouette: everything certifies.
+        let mut full = MaskRegion::empty(0, 0, 640, 480);
+        rasterize_silhouette(&model.mesh, &pose, &camera, &mut full);
+        assert!(full.count() > 1000);
+        let points = moved(0.0);
+        let c = certify(&model, &camera, &full, &points, &pose, &params);
+        assert_eq!(
+            (c.frac3d, c.oc3d, c.ratio2d, c.oc2d, c.oc),
+            (1.0, true, 1.0, true, true)
+        );
+        assert_eq!((c.points, c.mask_pixels), (n, full.count()));
+        // A mask beside the object: the 3D certificate alone is not enough.
+        let mut beside = MaskRegion::empty(0, 0, 20, 20);
+        for v in 0..20 {
+            for u in 0..20 {
+                beside.set(u, v);
+            }
+        }
+        let c = certify(&model, &camera, &beside, &points, &pose, &params);
+        assert!(c.oc3d && !c.oc2d && !c.oc && c.ratio2d == 0.0, "{c:?}");
+        assert_eq!(c.mask_pixels, 400);
+        // Points off the surface: the 2D certificate alone is not enough.
+        let c = certify(&model, &camera, &full, &moved(0.05), &pose, &params);
+        assert!(!c.oc3d && c.oc2d && !c.oc && c.frac3d == 0.0, "{c:?}");
+        // An empty mask or an empty cloud certifies nothing.
+        let empty = MaskRegion::empty(0, 0, 0, 0);
+        assert!(!certify(&model, &camera, &empty, &points, &pose, &params).oc);
+        assert!(!certify(&model, &camera, &full, &[], &pose, &params).oc);
+    }
+
+    #[test]
+    fn decisions_at_and_around_the_thresholds() {
+        let p = CertificateParams::default();
+        assert_eq!((p.p_3d, p.tau_2d), (0.9, 0.9));
+        // 3D: frac ≥ p certifies, the bound included.
+        assert_eq!(p.decide_3d(9, 10), (0.9, true));
+        assert_eq!(p.decide_3d(10, 10), (1.0, true));
+        assert_eq!(p.decide_3d(8, 10), (0.8, false));
+        assert_eq!(p.decide_3d(3, 4), (0.75, false));
+        assert_eq!(p.decide_3d(0, 0), (0.0, false));
+        // 2D: ratio > τ certifies, the bound excluded.
+        assert_eq!(p.decide_2d(9, 10), (0.9, false));
+        assert_eq!(p.decide_2d(19, 20), (0.95, true));
+        assert_eq!(p.decide_2d(20, 20), (1.0, true));
+        assert_eq!(p.decide_2d(3, 4), (0.75, false));
+        assert_eq!(p.decide_2d(0, 0), (0.0, false));
+        // p = 0 certifies any non-empty cloud, τ = 0 any overlap.
+        let lax = CertificateParams {
+            p_3d: 0.0,
+            tau_2d: 0.0,
+            ..p
+        };
+        assert_eq!(lax.decide_3d(0, 5), (0.0, true));
+        assert_eq!(lax.decide_2d(0, 5), (0.0, false));
+        assert_eq!(lax.decide_2d(1, 5), (0.2, true));
+    }
+
+    #[test]
+    fn thresholds_out_of_range_are_errors_naming_the_field() {
+        let d = CertificateParams::default();
+        assert!(d.validate("t").is_ok());
+        // The ends of p, τ ∈ [0, 1] are allowed.
+        for (p_3d, tau_2d) in [(0.0, 1.0), (1.0, 0.0)] {
+            let ends = CertificateParams { p_3d, tau_2d, ..d };
+            assert!(ends.validate("t").is_ok(), "{ends:?}");
+        }
+        for (field, bad) in [
+            ("eps_3d", CertificateParams { eps_3d: 0.0, ..d }),
+            ("eps_3d", CertificateParams { eps_3d: -0.01, ..d }),
+            (
+                "eps_3d",
+                CertificateParams {
+                    eps_3d: f32::INFINITY,
+                    ..d
+                },
+            ),
+            (
+                "eps_3d",
+                CertificateParams {
+                    eps_3d: f32::NAN,
+                    ..d
+                },
+            ),
+            ("p_3d", CertificateParams { p_3d: 1.01, ..d }),
+            ("p_3d", CertificateParams { p_3d: -0.01, ..d }),
+            ("tau_2d", CertificateParams { tau_2d: 1.5, ..d }),
+            (
+                "tau_2d",
+                CertificateParams {
+                    tau_2d: f32::NAN,
+                    ..d
+                },
+            ),
+        ] {
+            let err = bad.validate("obj_id 7").unwrap_err().to_string();
+            assert!(
+                err.contains("obj_id 7") && err.contains(field),
+                "{field}: {err}"
+            );
+        }
+    }
+}
