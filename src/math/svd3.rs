@@ -189,4 +189,94 @@ mod tests {
         check(Mat3::IDENTITY * 3.0); // triple singular value
         check(Mat3::from_diagonal(Vec3::new(1.0, 1.0, -1.0))); // reflection
     }
+
+    #[test]
+    fn any_orthogonal_crosses_with_the_axis_of_the_smallest_component() {
+        for (u, axis) in [
+            (Vec3::X, Vec3::Y),
+            (Vec3::Y, Vec3::X),
+            (Vec3::Z, Vec3::X),
+            (Vec3::new(3.0, 2.0, 1.0), Vec3::Z),
+            (Vec3::new(1.0, -3.0, 2.0), Vec3::X),
+            (Vec3::new(-2.0, 1.0, 3.0), Vec3::Y),
+            (Vec3::new(1.0, 1.0, 1.0), Vec3::X),
+        ] {
+            let u = u.normalize();
+            let o = any_orthogonal(u);
+            assert_eq!(o, u.cross(axis).normalize(), "{u}");
+            assert!(
+                o.dot(u).abs() < 1e-6 && (o.length() - 1.0).abs() < 1e-6,
+                "{u}: {o}"
+            );
+        }
+    }
+
+    /// `a bᵀ`.
+    fn outer(a: Vec3, b: Vec3) -> Mat3 {
+        Mat3::from_cols(a * b.x, a * b.y, a * b.z)
+    }
+
+    #[test]
+    fn rank_one_input_completes_both_factors_from_their_first_columns() {
+        let a = Vec3::new(1.0, 2.0, 3.0);
+        let b = Vec3::new(-0.5, 0.25, 2.0);
+        let ones = Vec3::ONE.normalize();
+        let across = Vec3::new(1.0, -1.0, 0.0).normalize();
+        let completed = |f: &Svd3| {
+            f.u.y_axis == any_orthogonal(f.u.x_axis)
+                && f.v.y_axis == any_orthogonal(f.v.x_axis)
+                && f.v.z_axis == f.v.x_axis.cross(f.v.y_axis)
+        };
+        // Exactly rank 1, and s2 = RANK_EPS·s1 / 2, with a first column of norm 3 after
+        // scaling (so that `RANK_EPS · l1` is not `RANK_EPS / l1`): completed.
+        let near = outer(ones, ones) * 3.0 + outer(across, across) * (1.5 * RANK_EPS);
+        let max_abs = |m: Mat3| {
+            m.to_cols_array()
+                .into_iter()
+                .fold(0.0f32, |a, x| a.max(x.abs()))
+        };
+        for (m, dropped) in [
+            (outer(a, b), 0.0),
+            (outer(b, a) * 1e-3, 0.0),
+            (near, 1.5 * RANK_EPS),
+        ] {
+            let f = svd3(m);
+            assert!(completed(&f), "{m:?}: {f:?}");
+            assert!(f.s.y.abs() <= RANK_EPS * f.s.x, "{m:?}: {f:?}");
+            // Exact for rank 1; off by about s2 where s2 was dropped.
+            let recon = f.u * Mat3::from_diagonal(f.s) * f.v.transpose();
+            assert!(max_abs(recon - m) <= 2e-5 * f.s.x + dropped, "{m:?}: {f:?}");
+            for q in [f.u, f.v] {
+                assert!(max_abs(q.transpose() * q - Mat3::IDENTITY) < 1e-5);
+                assert!((q.determinant() - 1.0).abs() < 1e-5);
+            }
+        }
+        // s2 = 2·RANK_EPS·s1 is rank 2: U's second column is the true singular vector.
+        let m = outer(ones, ones) * 3.0 + outer(across, across) * (6.0 * RANK_EPS);
+        check(m);
+        let f = svd3(m);
+        assert!(!completed(&f), "{f:?}");
+        assert!(f.u.y_axis.dot(across).abs() > 0.999, "{f:?}");
+        assert!(
+            (f.s.y - 6.0 * RANK_EPS).abs() < 1e-2 * 6.0 * RANK_EPS,
+            "{f:?}"
+        );
+    }
+
+    #[test]
+    fn nearly_orthogonal_columns_of_different_norms_take_the_large_zeta_rotation() {
+        // γ ≈ 1e-21 against β − α ≈ 0.3 after scaling: ζ ≈ 1.5e20, beyond the 1e15 cut-over
+        // where ζ² would overflow f32.
+        let m = Mat3::from_cols(
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(1e-20, 2.0, 0.0),
+            Vec3::new(0.0, 0.0, 3.0),
+        );
+        check(m);
+        let f = svd3(m);
+        assert!(
+            (f.s - Vec3::new(3.0, 2.0, 1.0)).abs().max_element() < 1e-6,
+            "{f:?}"
+        );
+    }
 }
