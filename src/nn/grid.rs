@@ -231,5 +231,27 @@ mod tests {
         }
         assert!(within > 2000, "{within}");
         assert!(pg * 20 < pb, "grid evaluated {pg} pairs, brute {pb}");
+
+        // The size figures, counted here from the lists themselves.
+        let lens: Vec<usize> = grid
+            .cell_start
+            .windows(2)
+            .map(|w| (w[1] - w[0]) as usize)
+            .collect();
+        let cells = (grid.dims.x * grid.dims.y * grid.dims.z) as usize;
+        assert_eq!(lens.len(), cells);
+        assert_eq!(lens.iter().sum::<usize>(), grid.candidates.len());
+        assert_eq!(grid.max_list_len(), *lens.iter().max().unwrap());
+        assert!(grid.max_list_len() > 0);
+        let non_empty = lens.iter().filter(|l| **l > 0).count();
+        assert!(non_empty < cells);
+        assert_eq!(
+            grid.mean_list_len(),
+            grid.candidates.len() as f32 / non_empty as f32
+        );
+        assert_eq!(
+            grid.size_bytes(),
+            4 * (cells + 1) + 4 * grid.candidates.len()
+        );
     }
 }

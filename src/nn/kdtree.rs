@@ -95,6 +95,11 @@ mod tests {
         let mut rng = Rng::new(1);
         let pts: Vec<Vec3> = (0..2000).map(|_| rng.in_cube(1.0)).collect();
         let tree = KdTree::new(&pts);
+        assert_eq!(tree.len(), 2000);
+        assert!(!tree.is_empty());
+        let empty = KdTree::new(&[]);
+        assert_eq!((empty.len(), empty.is_empty()), (0, true));
+        assert_eq!(empty.nearest_one(Vec3::ONE), Nearest::NONE);
         let mut pairs = 0;
         for _ in 0..2000 {
             let q = rng.in_cube(3.0);

@@ -80,3 +80,62 @@ impl SampleIndex<'_> {
         nearest_one_brute(self.samples, q, pairs)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::Rng;
+    use glam::Vec3;
+
+    #[test]
+    fn sample_index_uses_the_grid_only_where_it_is_exact() {
+        let mut rng = Rng::new(2);
+        let samples: Vec<Vec3> = (0..1000).map(|_| rng.unit_vector() * 0.5).collect();
+        let grid = CandidateGrid::build(&samples, 0.1).expect("grid");
+        let index = SampleIndex {
+            samples: &samples,
+            grid: Some(&grid),
+        };
+        let brute = SampleIndex {
+            samples: &samples,
+            grid: None,
+        };
+        let (mut near, mut far) = (0, 0);
+        for k in 0..3000 {
+            let q = if k % 2 == 0 {
+                rng.in_cube(0.7)
+            } else {
+                rng.unit_vector() * rng.range(0.0, 3.0)
+            };
+            let all = nearest_one_brute(&samples, q, &mut 0);
+            let list = grid.candidates_of(q).len() as u64;
+            // Truncated at the grid's radius: the cell's list alone.
+            let mut p_in = 0;
+            let truncated = index.nearest_one_with_max_dist(q, 0.1, &mut p_in);
+            assert_eq!(p_in, list);
+            // Truncated beyond the grid's radius, or without a grid: every sample.
+            let mut p_far = 0;
+            assert_eq!(index.nearest_one_with_max_dist(q, 0.2, &mut p_far), all);
+            assert_eq!(p_far, 1000);
+            assert_eq!(brute.nearest_one_with_max_dist(q, 0.1, &mut 0), all);
+            // Exact at any distance: the grid's answer within its radius, else all samples.
+            let mut p_exact = 0;
+            assert_eq!(
+                index.nearest_one_exact(q, &mut p_exact),
+                all,
+                "query {k} at {q}"
+            );
+            assert_eq!(brute.nearest_one_exact(q, &mut 0), all);
+            if all.distance_sq <= 0.1 * 0.1 {
+                near += 1;
+                assert_eq!(truncated, all, "query {k} at {q}");
+                assert_eq!(p_exact, list);
+            } else {
+                far += 1;
+                assert!(truncated.distance_sq > 0.1 * 0.1, "query {k} at {q}");
+                assert_eq!(p_exact, list + 1000);
+            }
+        }
+        assert!(near > 300 && far > 300, "{near} near, {far} far");
+    }
+}

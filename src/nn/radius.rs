@@ -60,3 +60,39 @@ impl<'a> PointHash<'a> {
         best
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::Rng;
+    use crate::nn::nearest_one_brute;
+
+    #[test]
+    fn equals_brute_force_within_the_radius_and_none_beyond() {
+        let mut rng = Rng::new(8);
+        let mut points: Vec<Vec3> = (0..2000).map(|_| rng.in_cube(1.0)).collect();
+        // A duplicate of point 5 with a higher index: ties go to the lower index.
+        points.push(points[5]);
+        let r = 0.1;
+        let hash = PointHash::new(&points, r);
+        let (mut ph, mut pb) = (0u64, 0u64);
+        let (mut within, mut beyond) = (0, 0);
+        for k in 0..5000 {
+            let q = if k == 0 { points[5] } else { rng.in_cube(1.3) };
+            let h = hash.nearest_one_with_max_dist(q, &mut ph);
+            let b = nearest_one_brute(&points, q, &mut pb);
+            if b.distance_sq <= r * r {
+                within += 1;
+                assert_eq!(h, b, "query {k} at {q}");
+            } else {
+                beyond += 1;
+                assert_eq!(h, Nearest::NONE, "query {k} at {q}");
+            }
+        }
+        assert!(
+            within > 1000 && beyond > 500,
+            "{within} within, {beyond} beyond"
+        );
+        assert!(ph > 0 && ph * 10 < pb, "hash {ph} pairs, brute {pb}");
+    }
+}
