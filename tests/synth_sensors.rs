@@ -191,7 +191,7 @@ fn default_options_write_what_they_wrote_before() {
             .unwrap_or_else(|| panic!("{path} not written"));
         assert_eq!(fnv1a(bytes), *hash, "{path} differs from before");
     }
-    // The only new file is synth_info.json.
+    // The only new files are synth_info.json and the detector masks as RLE detections.
     let new: Vec<_> = written
         .keys()
         .filter(|p| !p.starts_with("models"))
@@ -201,7 +201,10 @@ fn default_options_write_what_they_wrote_before() {
                 .any(|(q, _)| Path::new(q) == p.as_path())
         })
         .collect();
-    assert_eq!(new, vec![Path::new(SYNTH_INFO)]);
+    assert_eq!(
+        new,
+        vec![Path::new("detections_test.json"), Path::new(SYNTH_INFO)]
+    );
     let info = info(&ds);
     assert_eq!(info["sensor"]["model"], "default");
     assert_eq!(info["detector"]["model"], "default");
