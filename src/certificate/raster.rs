@@ -79,3 +79,82 @@ pub fn rasterize_silhouette(mesh: &Mesh, pose: &Pose, camera: &Camera, region: &
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::Vec3;
+
+    /// f = 1000 px, principal point at the origin: at z = 1000 mm a point (x, y) mm lands on
+    /// pixel (x, y).
+    fn camera() -> Camera {
+        Camera::from_k([1000.0, 0.0, 0.0, 0.0, 1000.0, 0.0, 0.0, 0.0, 1.0], 64, 64)
+    }
+
+    /// One triangle with vertex k at (u, v, z[k]) mm in the camera frame: at z = 1000 mm,
+    /// on pixel (u, v).
+    fn triangle(uv: [(f32, f32); 3], z: [f32; 3]) -> Mesh {
+        Mesh {
+            vertices: uv
+                .iter()
+                .zip(z)
+                .map(|(&(u, v), z)| Vec3::new(u, v, z))
+                .collect(),
+            triangles: vec![[0, 1, 2]],
+        }
+    }
+
+    fn render(mesh: &Mesh, region: MaskRegion) -> MaskRegion {
+        let mut r = region;
+        rasterize_silhouette(mesh, &Pose::IDENTITY, &camera(), &mut r);
+        r
+    }
+
+    #[test]
+    fn one_pixel_wide_triangles_are_rendered() {
+        // A sliver whose bounding box holds a single pixel column, u = 10, from v = 2 down.
+        let column = triangle([(9.8, 2.0), (10.3, 2.0), (10.05, 20.0)], [1000.0; 3]);
+        let r = render(&column, MaskRegion::empty(0, 0, 32, 32));
+        assert!(r.count() >= 10, "{}", r.count());
+        assert!(r.pixels().all(|(u, _)| u == 10));
+        assert!(r.get(10, 2) && r.get(10, 12));
+        // The same along a row.
+        let row = triangle([(2.0, 9.8), (2.0, 10.3), (20.0, 10.05)], [1000.0; 3]);
+        let r = render(&row, MaskRegion::empty(0, 0, 32, 32));
+        assert!(r.count() >= 10, "{}", r.count());
+        assert!(r.pixels().all(|(_, v)| v == 10));
+    }
+
+    #[test]
+    fn a_triangle_with_any_vertex_at_the_near_plane_is_skipped() {
+        let uv = [(2.0, 2.0), (30.0, 2.0), (16.0, 30.0)];
+        let front = render(&triangle(uv, [1000.0; 3]), MaskRegion::empty(0, 0, 32, 32));
+        assert!(front.count() > 100);
+        for z in [
+            [NEAR_PLANE_MM, 1000.0, 1000.0],
+            [1000.0, 0.5, 1000.0],
+            [1000.0, 1000.0, 0.5],
+            [1000.0, -5.0, -5.0],
+            [-5.0, -5.0, -5.0],
+        ] {
+            let r = render(&triangle(uv, z), MaskRegion::empty(0, 0, 32, 32));
+            assert_eq!(r.count(), 0, "depths {z:?}");
+        }
+    }
+
+    #[test]
+    fn a_region_fills_to_its_last_row_and_column_and_empty_ones_stay_empty() {
+        // A triangle over the whole image, into a region away from the origin.
+        let big = triangle(
+            [(-100.0, -100.0), (300.0, -100.0), (-100.0, 300.0)],
+            [1000.0; 3],
+        );
+        let r = render(&big, MaskRegion::empty(5, 7, 10, 6));
+        assert_eq!(r.count(), 60);
+        assert!(r.get(5, 7) && r.get(14, 12));
+        // Regions without pixels, also at the image origin (no u0 + width − 1 underflow).
+        for (w, h) in [(0, 0), (0, 6), (10, 0)] {
+            assert_eq!(render(&big, MaskRegion::empty(0, 0, w, h)).count(), 0);
+        }
+    }
+}
