@@ -149,3 +149,59 @@ fn analytic_gradient_matches_finite_differences() {
     }
     assert!(reflections >= 6, "only {reflections} reflected cases");
 }
+
+/// `Kabsch::vjp` is the gradient with respect to the registered keypoints of a function of the
+/// pose: for the linear `f = ⟨G_R, R⟩ + ⟨g_t, t⟩`, against central differences of the f64
+/// registration, ordinary and reflected (`is_reflected` tells which).
+#[test]
+fn kabsch_vjp_matches_finite_differences() {
+    let mut rng = Rng::new(43);
+    for case in 0..12 {
+        let nk = 8 + case % 4;
+        let b: Vec<Vec3> = (0..nk).map(|_| rng.in_cube(0.5)).collect();
+        let truth_r = rng.rotation();
+        let mut y: Vec<Vec3> = b
+            .iter()
+            .map(|p| truth_r * *p + Vec3::new(0.2, 0.1, 2.5) + rng.in_cube(0.05))
+            .collect();
+        if case % 3 == 2 {
+            for p in &mut y {
+                p.y = -p.y;
+            }
+        }
+        let g_t = rng.in_cube(1.0);
+        let g_r = glam::Mat3::from_cols(rng.in_cube(1.0), rng.in_cube(1.0), rng.in_cube(1.0));
+        let reg = kabsch(&b, &y);
+        assert_eq!(reg.is_reflected(), case % 3 == 2, "case {case}");
+        let analytic = reg.vjp(&b, g_t, g_r);
+        assert_eq!(analytic.len(), nk);
+        let b64: Vec<V> = b.iter().map(|p| v64(*p)).collect();
+        let f = |y: &[V]| {
+            let (r, t) = kabsch64(&b64, y);
+            let mut s = v64(g_t).dot(&t);
+            for i in 0..3 {
+                for j in 0..3 {
+                    s += g_r.col(j)[i] as f64 * r[(i, j)];
+                }
+            }
+            s
+        };
+        let y64: Vec<V> = y.iter().map(|p| v64(*p)).collect();
+        let h = 1e-6;
+        let (mut max_err, mut max_g) = (0.0f64, 0.0f64);
+        for k in 0..nk {
+            for a in 0..3 {
+                let (mut yp, mut ym) = (y64.clone(), y64.clone());
+                yp[k][a] += h;
+                ym[k][a] -= h;
+                let fd = (f(&yp) - f(&ym)) / (2.0 * h);
+                max_err = max_err.max((fd - analytic[k][a] as f64).abs());
+                max_g = max_g.max(fd.abs());
+            }
+        }
+        assert!(
+            max_err <= 2e-3 * max_g.max(1.0) && max_g > 0.1,
+            "case {case}: max |fd − vjp| = {max_err:.3e} (max |g| = {max_g:.3e})"
+        );
+    }
+}

@@ -117,6 +117,38 @@ mod tests {
     }
 
     #[test]
+    fn the_vjp_drops_the_rotation_terms_of_degenerate_axes() {
+        // Collinear keypoints: s2, s3 are round-off, so every K_ab but those with a = 1 or
+        // b = 1 has |S'_a + S'_b| < SINGULAR_EPS and is dropped; what is left is bounded by
+        // ‖Z‖ / s1 (‖Q − Qᵀ‖_F ≤ 2‖K‖_F).
+        let mut rng = Rng::new(4);
+        let dir = Vec3::new(1.0, 2.0, -0.5).normalize();
+        let b: Vec<Vec3> = (0..8).map(|i| dir * (i as f32 - 3.5) * 0.1).collect();
+        let r = rng.rotation();
+        let y: Vec<Vec3> = b
+            .iter()
+            .map(|p| r * *p + Vec3::new(0.1, 0.2, 3.0))
+            .collect();
+        let k = kabsch(&b, &y);
+        let s = k.s_signed;
+        assert!(s.x > 0.1 && s.y.abs() + s.z.abs() < SINGULAR_EPS, "{s}");
+        let fro = |m: Mat3| m.to_cols_array().iter().map(|x| x * x).sum::<f32>().sqrt();
+        for _ in 0..20 {
+            let g_t = rng.in_cube(1.0);
+            let g_r = Mat3::from_cols(rng.in_cube(1.0), rng.in_cube(1.0), rng.in_cube(1.0));
+            let z = k.rotation.transpose() * (g_r - outer(g_t, k.b_mean));
+            let skew = k.vjp_skew(g_t, g_r);
+            assert!(skew.is_finite());
+            assert!(
+                fro(skew) <= 2.01 * fro(z) / s.x,
+                "|Q − Qᵀ| = {} vs |Z| / s1 = {}",
+                fro(skew),
+                fro(z) / s.x
+            );
+        }
+    }
+
+    #[test]
     fn degenerate_keypoints_give_a_finite_rotation() {
         let line: Vec<Vec3> = (0..6)
             .map(|i| Vec3::new(i as f32, 2.0 * i as f32, 0.0))
