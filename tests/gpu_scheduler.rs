@@ -76,30 +76,45 @@ fn many_small_chunks_equal_one_chunk() {
 
 #[test]
 fn more_keypoints_than_the_kernel_holds_is_a_limit_error() {
+    use certipose::backend::{Backend, CpuBackend};
+    use certipose::gpu::corrector::MAX_KEYPOINTS;
     let Some(ctx) = gpu() else { return };
     let path = std::path::Path::new("assets/models/obj_000003.ply");
     let mesh = certipose::model::load_mesh(path).unwrap();
-    let n = certipose::gpu::corrector::MAX_KEYPOINTS + 1;
-    let keypoints = certipose::model::keypoints::farthest_point_keypoints(&mesh.vertices, n);
-    let model = certipose::model::CadModel::new(
-        3,
-        mesh,
-        certipose::model::CadModelOptions {
-            keypoints: Some(keypoints.clone()),
-            ..Default::default()
-        },
-        "mug",
-    )
-    .unwrap();
-    let lib = certipose::model::ModelLibrary::new(vec![model]);
-    let mut batch = CorrectionBatch::new();
-    batch.push(&lib, 0, &keypoints, &keypoints).unwrap();
-    let models = GpuModels::new(&ctx.device, &lib).unwrap();
-    let err = correct(&ctx, &models, &lib, &[CorrectorParams::default()], &batch).unwrap_err();
-    assert!(
-        matches!(err, certipose::Error::Limit { requested, max, .. } if requested == n as u64 && max == n as u64 - 1),
-        "{err}"
-    );
+    // MAX_KEYPOINTS is what the kernel holds: exactly that many run (as on the CPU), one more
+    // is a limit error.
+    for n in [MAX_KEYPOINTS, MAX_KEYPOINTS + 1] {
+        let keypoints = certipose::model::keypoints::farthest_point_keypoints(&mesh.vertices, n);
+        let model = certipose::model::CadModel::new(
+            3,
+            mesh.clone(),
+            certipose::model::CadModelOptions {
+                keypoints: Some(keypoints.clone()),
+                ..Default::default()
+            },
+            "mug",
+        )
+        .unwrap();
+        let lib = certipose::model::ModelLibrary::new(vec![model]);
+        let mut batch = CorrectionBatch::new();
+        batch.push(&lib, 0, &keypoints, &keypoints).unwrap();
+        let models = GpuModels::new(&ctx.device, &lib).unwrap();
+        let params = [CorrectorParams::default()];
+        let result = correct(&ctx, &models, &lib, &params, &batch);
+        if n == MAX_KEYPOINTS {
+            let g = result.unwrap();
+            let c = CpuBackend.correct(&lib, &params, &batch).unwrap();
+            assert_eq!(g[0].keypoints.len(), n);
+            assert!(g[0].pose.rotation_angle_to(&c[0].pose) < 1e-3);
+            assert!((g[0].pose.translation - c[0].pose.translation).length() < 1e-3 * 100.0);
+        } else {
+            let err = result.unwrap_err();
+            assert!(
+                matches!(err, certipose::Error::Limit { requested, max, .. } if requested == n as u64 && max == n as u64 - 1),
+                "{err}"
+            );
+        }
+    }
 }
 
 /// A brute-force run long enough to hit a software rasterizer's loop cap (lavapipe stops

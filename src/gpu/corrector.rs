@@ -297,5 +297,16 @@ mod tests {
         assert!((s - 1) * k <= 100 && s * k > 100);
         // A small grid loop fits in one dispatch.
         assert_eq!(segment_steps(true, 1000, 12, 20, 100), u32::MAX);
+        // Segments are as long as the budget allows: one more step would not fit.
+        let per_step = 1000u64.div_ceil(WORKGROUP) * 1001 + 8 * 12 + 64;
+        assert!(per_step * (k as u64 + 1) > SOFTWARE_LOOP_BUDGET);
+        // When the budget holds exactly max_iterations steps, the final evaluation still
+        // needs a dispatch of its own: two segments, not one.
+        assert_eq!(segment_steps(true, 1000, 12, 1000, k), k);
+        assert_eq!(segments_for(k, k), 2);
+        assert_eq!(segment_steps(true, 1000, 12, 1000, k - 1), u32::MAX);
+        // One point per invocation or fewer.
+        let small = segment_steps(true, 100, 12, 1000, 1000);
+        assert_eq!(small as u64, SOFTWARE_LOOP_BUDGET / (1001 + 8 * 12 + 64));
     }
 }

@@ -162,4 +162,53 @@ mod tests {
         ));
         assert!(plan_chunks(0, 1, &limits, |_, _| ()).unwrap().is_empty());
     }
+
+    #[test]
+    fn limits_are_inclusive_and_an_instance_that_fits_nowhere_is_an_error() {
+        let limits = ChunkLimits {
+            max_binding_bytes: 100,
+            max_workgroups: 3,
+            memory_budget: 150,
+        };
+        // Exactly max_binding_bytes in a buffer and exactly the budget in all: one chunk.
+        let exact = plan_chunks(2, 2, &limits, |_, b| {
+            b[0] = 50;
+            b[1] = 25;
+        })
+        .unwrap();
+        assert_eq!(exact, vec![0..2]);
+        // Exactly max_workgroups instances per chunk.
+        let counted = plan_chunks(7, 1, &limits, |_, b| b[0] = 1).unwrap();
+        assert_eq!(counted, vec![0..3, 3..6, 6..7]);
+        // One instance over the budget (each buffer within the binding limit).
+        let over_budget = plan_chunks(1, 2, &limits, |_, b| {
+            b[0] = 90;
+            b[1] = 90;
+        });
+        assert!(matches!(
+            over_budget,
+            Err(Error::Limit {
+                requested: 180,
+                max: 150,
+                ..
+            })
+        ));
+        // An instance that fits no chunk after others were packed: an error, not an empty
+        // chunk or a chunk over the limits.
+        let late = plan_chunks(3, 2, &limits, |i, b| {
+            b[0] = [10, 10, 101][i];
+            b[1] = 10;
+        });
+        assert!(
+            matches!(
+                late,
+                Err(Error::Limit {
+                    requested: 111,
+                    max: 100,
+                    ..
+                })
+            ),
+            "{late:?}"
+        );
+    }
 }
