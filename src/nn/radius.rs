@@ -95,4 +95,21 @@ mod tests {
         );
         assert!(ph > 0 && ph * 10 < pb, "hash {ph} pairs, brute {pb}");
     }
+
+    #[test]
+    fn a_tie_across_buckets_goes_to_the_lower_index() {
+        // q in cell x = 1 (cells of 1/8), two points exactly 3/32 from it in cells x = 0 and
+        // x = 2. Cell 0 is visited first and holds the higher index.
+        let q = Vec3::new(0.1875, 0.0625, 0.0625);
+        let points = [
+            Vec3::new(0.9, 0.9, 0.9),
+            Vec3::new(0.28125, 0.0625, 0.0625),
+            Vec3::new(0.09375, 0.0625, 0.0625),
+        ];
+        let hash = PointHash::new(&points, 0.125);
+        let nn = hash.nearest_one_with_max_dist(q, &mut 0);
+        assert_eq!(nn, nearest_one_brute(&points, q, &mut 0));
+        assert_eq!(nn.item, 1);
+        assert_eq!(nn.distance_sq, 0.09375 * 0.09375);
+    }
 }
