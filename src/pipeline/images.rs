@@ -95,16 +95,9 @@ pub struct SceneFiles {
 impl SceneFiles {
     /// Reads `scene_camera.json` and `scene_gt.json` (obj_ids; poses with `with_poses`).
     pub fn load(dataset: &Path, split: &str, scene_id: u32, with_poses: bool) -> Result<Self> {
-        let dir = SceneDir::new(dataset, split, scene_id);
-        if !dir.path.is_dir() {
-            return Err(Error::io(
-                &dir.path,
-                std::io::Error::new(std::io::ErrorKind::NotFound, "scene folder not found"),
-            ));
-        }
-        let cameras = read_scene_camera(&dir.scene_camera())?;
-        let gt = read_scene_gt(&dir.scene_gt(), with_poses)?;
-        Ok(SceneFiles { dir, cameras, gt })
+        let mut files = Self::cameras_only(dataset, split, scene_id)?;
+        files.gt = read_scene_gt(&files.dir.scene_gt(), with_poses)?;
+        Ok(files)
     }
 
     /// What `source` needs: with a mask folder as [`SceneFiles::load`] (no poses); with
@@ -116,8 +109,14 @@ impl SceneFiles {
         source: &MaskSource,
     ) -> Result<Self> {
         if source.uses_scene_gt() {
-            return Self::load(dataset, split, scene_id, false);
+            Self::load(dataset, split, scene_id, false)
+        } else {
+            Self::cameras_only(dataset, split, scene_id)
         }
+    }
+
+    /// The scene folder (which must exist) with its `scene_camera.json`.
+    fn cameras_only(dataset: &Path, split: &str, scene_id: u32) -> Result<Self> {
         let dir = SceneDir::new(dataset, split, scene_id);
         if !dir.path.is_dir() {
             return Err(Error::io(
