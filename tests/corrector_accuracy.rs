@@ -6,6 +6,7 @@ mod common;
 
 use certipose::certificate::{certify, CertificateParams};
 use certipose::corrector::{correct, naive_pose, CorrectorParams};
+use certipose::math::Pose;
 use certipose::nn::{nearest_one_brute, NnMethod};
 use certipose::scene::simulate::{simulate_instance, SimulationParams};
 
@@ -342,4 +343,148 @@ fn naive_pose_inverts_keypoints_from_pose() {
             );
         }
     }
+}
+
+/// A check that knows the truth: passes poses within 0.05·D ADD-S of it, scores by closeness.
+struct Oracle<'a> {
+    lib: &'a certipose::model::ModelLibrary,
+    model: Vec<usize>,
+    truth: Vec<Pose>,
+    /// `Some(b)`: pass (or fail) everything, score everything alike.
+    always: Option<bool>,
+    /// Fail exactly these poses (one per instance), pass the others.
+    reject: Option<Vec<Pose>>,
+    calls: std::cell::Cell<usize>,
+}
+
+impl certipose::backend::PoseCheck for Oracle<'_> {
+    fn check(&self, candidates: &[(usize, Pose)]) -> certipose::Result<Vec<bool>> {
+        self.calls.set(self.calls.get() + 1);
+        Ok(candidates
+            .iter()
+            .map(|(i, p)| {
+                let m = &self.lib.models[self.model[*i]];
+                if let Some(r) = &self.reject {
+                    return r[*i] != *p;
+                }
+                self.always
+                    .unwrap_or(m.add_s(p, &self.truth[*i]) < 0.05 * m.diameter)
+            })
+            .collect())
+    }
+
+    fn score(&self, candidates: &[(usize, Pose)], _eps: f32) -> certipose::Result<Vec<f32>> {
+        Ok(candidates
+            .iter()
+            .map(|(i, p)| {
+                let m = &self.lib.models[self.model[*i]];
+                match self.always {
+                    Some(_) => 0.5,
+                    None => 1.0 / (1.0 + m.add_s(p, &self.truth[*i]) / m.diameter),
+                }
+            })
+            .collect())
+    }
+}
+
+/// The multi-start corrector's pose check: a winner that passes is kept as it is; one that
+/// fails is replaced by an alternate that passes; with a check that passes (or fails)
+/// everything the poses are those of the unchecked corrector. (Simulated full views rarely
+/// have a wrong basin that fits better than the truth, so whether alternates fix real
+/// failures is measured on synth views: docs/RESULTS.md.)
+#[test]
+fn multistart_check_replaces_only_failing_winners() {
+    use certipose::backend::{correct_multistart, correct_multistart_checked, CpuBackend};
+    use certipose::batch::CorrectionBatch;
+    use certipose::corrector::MultistartParams;
+    let lib = common::bundled_models();
+    let sim = SimulationParams {
+        sigma: 2.0,
+        outlier_rate: 0.1,
+        max_points: 400,
+        ..Default::default()
+    };
+    let mut batch = CorrectionBatch::new();
+    let (mut truth, mut model) = (Vec::new(), Vec::new());
+    for (mi, m) in lib.models.iter().enumerate() {
+        for s in 0..8 {
+            let inst = simulate_instance(m, mi, &sim, 9100 + 100 * mi as u64 + s);
+            batch
+                .push(&lib, mi, &inst.observation.points, &inst.keypoints)
+                .unwrap();
+            truth.push(inst.truth);
+            model.push(mi);
+        }
+    }
+    let base = vec![CorrectorParams::default(); lib.models.len()];
+    let params = MultistartParams::default();
+    let plain = correct_multistart(&CpuBackend, &lib, &base, &params, &batch).unwrap();
+    let oracle = |always, reject| Oracle {
+        lib: &lib,
+        model: model.clone(),
+        truth: truth.clone(),
+        always,
+        reject,
+        calls: Default::default(),
+    };
+    for always in [true, false] {
+        let check = oracle(Some(always), None);
+        let same =
+            correct_multistart_checked(&CpuBackend, &lib, &base, &params, &batch, Some(&check))
+                .unwrap();
+        for (a, b) in plain.iter().zip(&same) {
+            assert_eq!(a.pose, b.pose, "always {always}");
+            assert_eq!(a.objective, b.objective);
+            // Failing winners cost their alternates' work; passing ones cost nothing more.
+            if always {
+                assert_eq!(a.iterations, b.iterations);
+            } else {
+                assert!(b.iterations > a.iterations);
+            }
+        }
+        assert_eq!(check.calls.get(), if always { 1 } else { 2 });
+    }
+    // Every winner rejected: each instance takes an alternate (another basin) when it has one.
+    let winners: Vec<Pose> = plain.iter().map(|c| c.pose).collect();
+    let check = oracle(None, Some(winners.clone()));
+    let other = correct_multistart_checked(&CpuBackend, &lib, &base, &params, &batch, Some(&check))
+        .unwrap();
+    let moved = other
+        .iter()
+        .zip(&winners)
+        .filter(|(c, w)| c.pose != **w)
+        .count();
+    assert!(
+        moved * 10 >= batch.len() * 9,
+        "{moved} of {} replaced",
+        batch.len()
+    );
+    let check = oracle(None, None);
+    let checked =
+        correct_multistart_checked(&CpuBackend, &lib, &base, &params, &batch, Some(&check))
+            .unwrap();
+    let accurate = |c: &certipose::corrector::Correction, i: usize| {
+        let m = &lib.models[model[i]];
+        m.add_s(&c.pose, &truth[i]) < 0.05 * m.diameter
+    };
+    let (mut failed, mut fixed) = (0, 0);
+    for i in 0..batch.len() {
+        if accurate(&plain[i], i) {
+            assert_eq!(
+                plain[i].pose, checked[i].pose,
+                "instance {i}: a passing winner stays"
+            );
+        } else {
+            failed += 1;
+            fixed += accurate(&checked[i], i) as usize;
+        }
+    }
+    println!(
+        "multistart check: {failed} of {} winners inaccurate, {fixed} fixed by alternates",
+        batch.len()
+    );
+    assert!(
+        failed >= 2,
+        "the set should be hard enough to test the alternates"
+    );
 }

@@ -7,7 +7,7 @@ pub mod multistart;
 
 pub use cpu::CpuBackend;
 pub use gpu::GpuBackend;
-pub use multistart::correct_multistart;
+pub use multistart::{correct_multistart, correct_multistart_checked, PoseCheck};
 
 use crate::batch::{CertificateBatch, CorrectionBatch};
 use crate::certificate::{Certificate, CertificateParams};

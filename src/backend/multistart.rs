@@ -1,22 +1,35 @@
 //! The multi-start corrector's stages as backend batches ([`crate::corrector::multistart`]
 //! explains the method): one corrector batch of every start of every instance, one of the
-//! winners on all points, then one nearest-neighbour batch per TLS refinement step over the
-//! instances still moving. The same code drives the GPU and the CPU backend, so the two agree
-//! as far as their corrector and nearest-neighbour kernels do.
+//! winners on (a subsample of) their points, then one nearest-neighbour batch per TLS
+//! refinement step over the instances still moving; with a [`PoseCheck`], the winners that fail
+//! it are re-run from their next distinct starts and the first one that passes is kept. The same
+//! code drives the GPU and the CPU backend, so the two agree as far as their kernels do.
 
 use glam::Vec3;
 
 use super::Backend;
 use crate::batch::CorrectionBatch;
 use crate::corrector::multistart::{
-    best_start, best_starts, rotate_about_centroid, settled, strided_subsample, tls_step,
+    best_starts, distinct_starts, rotate_about_centroid, settled, strided_subsample, tls_step,
     MultistartParams,
 };
 use crate::corrector::{Correction, CorrectorParams};
 use crate::error::Result;
 use crate::gpu::nn::{NnBatch, Samples};
+use crate::math::Pose;
 use crate::model::ModelLibrary;
 use crate::nn::NnMethod;
+
+/// Evidence the corrector's objective does not see, to choose among its hypotheses: the
+/// pipeline checks candidate poses against the depth image ([`crate::certificate::depth`]).
+pub trait PoseCheck {
+    /// Whether each `(instance, pose)` is consistent with the instance's observation.
+    fn check(&self, candidates: &[(usize, Pose)]) -> Result<Vec<bool>>;
+
+    /// How consistent each `(instance, pose)` is, in [0, 1] (higher is better), with
+    /// tolerance `eps`·D: coarse, to rank hypotheses that have not been refined yet.
+    fn score(&self, candidates: &[(usize, Pose)], eps: f32) -> Result<Vec<f32>>;
+}
 
 /// Corrects every instance of `batch` with the multi-start corrector; `base[m]` are model
 /// `m`'s corrector parameters (κ, θ; the stages set their own schedules and truncations).
@@ -28,6 +41,20 @@ pub fn correct_multistart(
     base: &[CorrectorParams],
     params: &MultistartParams,
     batch: &CorrectionBatch,
+) -> Result<Vec<Correction>> {
+    correct_multistart_checked(backend, library, base, params, batch, None)
+}
+
+/// [`correct_multistart`], and where `check` is given, each winner that fails it is re-run
+/// from its next [`MultistartParams::alternates`] distinct starts (by probe objective) and
+/// replaced by the first of them that passes (the winner stays when none does).
+pub fn correct_multistart_checked(
+    backend: &dyn Backend,
+    library: &ModelLibrary,
+    base: &[CorrectorParams],
+    params: &MultistartParams,
+    batch: &CorrectionBatch,
+    check: Option<&dyn PoseCheck>,
 ) -> Result<Vec<Correction>> {
     params.validate("multistart corrector")?;
     let n = batch.len();
@@ -72,39 +99,147 @@ pub fn correct_multistart(
     }
     let probed = backend.correct(library, &round(params.probe_iterations), &probe)?;
 
-    // Converge: each instance's best start on all its points.
-    let mut winners = CorrectionBatch::new();
-    for i in 0..n {
-        let tried = &probed[i * keep..(i + 1) * keep];
-        let objectives: Vec<f32> = tried.iter().map(|c| c.objective).collect();
-        let best = &tried[best_start(&objectives)];
-        for c in tried {
-            spent[i].0 += c.iterations;
-            spent[i].1 += c.pairs;
-        }
-        winners.push(
-            library,
-            batch.model[i] as usize,
-            batch.points_of(i),
-            &best.keypoints,
+    // Each instance's hypotheses in order of preference, one per basin: the kept starts by
+    // their second-round objective, then the others by their first-round one.
+    let ranked: Vec<Vec<&Correction>> = (0..n)
+        .map(|i| {
+            let tried = &probed[i * keep..(i + 1) * keep];
+            for c in tried {
+                spent[i].0 += c.iterations;
+                spent[i].1 += c.pairs;
+            }
+            let objectives: Vec<f32> = (0..h_count)
+                .map(|h| screened[h * n + i].objective)
+                .collect();
+            let kept = best_starts(&objectives, keep);
+            let mut order: Vec<&Correction> =
+                best_starts(&tried.iter().map(|c| c.objective).collect::<Vec<_>>(), keep)
+                    .into_iter()
+                    .map(|k| &tried[k])
+                    .collect();
+            order.extend(
+                best_starts(&objectives, h_count)
+                    .into_iter()
+                    .filter(|h| !kept.contains(h))
+                    .map(|h| &screened[h * n + i]),
+            );
+            let model = &library.models[batch.model[i] as usize];
+            let poses: Vec<Pose> = order.iter().map(|c| c.pose).collect();
+            distinct_starts(model.diameter, &poses, params.distinct)
+                .into_iter()
+                .map(|k| order[k])
+                .collect()
+        })
+        .collect();
+
+    // Converge and refine each instance's best start.
+    let winners: Vec<(usize, &[Vec3])> = (0..n)
+        .map(|i| (i, ranked[i][0].keypoints.as_slice()))
+        .collect();
+    let mut out = finish(backend, library, base, params, batch, &winners)?;
+
+    // Where the winner fails the check: its other hypotheses scored against the evidence, the
+    // `alternates` best converged and refined, and the first of them that passes kept.
+    if let Some(check) = check.filter(|_| params.alternates > 0) {
+        let poses: Vec<(usize, Pose)> = out.iter().enumerate().map(|(i, c)| (i, c.pose)).collect();
+        let passed = check.check(&poses)?;
+        let others: Vec<(usize, &Correction)> = (0..n)
+            .filter(|&i| !passed[i])
+            .flat_map(|i| ranked[i].iter().skip(1).map(move |c| (i, *c)))
+            .collect();
+        let scores = check.score(
+            &others.iter().map(|(i, c)| (*i, c.pose)).collect::<Vec<_>>(),
+            params.score_eps,
         )?;
+        // `others` holds each failing instance's hypotheses contiguously, in instance order.
+        let mut tries: Vec<(usize, &[Vec3])> = Vec::new();
+        let mut offset = 0;
+        for i in (0..n).filter(|&i| !passed[i]) {
+            let count = ranked[i].len() - 1;
+            let mut mine: Vec<(f32, &Correction)> = others[offset..offset + count]
+                .iter()
+                .zip(&scores[offset..offset + count])
+                .map(|((_, c), s)| (*s, *c))
+                .collect();
+            offset += count;
+            // Best score first, NaN last; the sort is stable, so ties keep the objective order.
+            mine.sort_by(|a, b| a.0.is_nan().cmp(&b.0.is_nan()).then(b.0.total_cmp(&a.0)));
+            tries.extend(
+                mine.iter()
+                    .take(params.alternates)
+                    .map(|(_, c)| (i, c.keypoints.as_slice())),
+            );
+        }
+        if !tries.is_empty() {
+            let tried = finish(backend, library, base, params, batch, &tries)?;
+            let poses: Vec<(usize, Pose)> = tries
+                .iter()
+                .zip(&tried)
+                .map(|((i, _), c)| (*i, c.pose))
+                .collect();
+            let passed = check.check(&poses)?;
+            let mut replaced = vec![false; n];
+            for (((i, _), c), ok) in tries.iter().zip(tried).zip(passed) {
+                if ok && !replaced[*i] {
+                    replaced[*i] = true;
+                    let (iterations, pairs) = (out[*i].iterations, out[*i].pairs);
+                    out[*i] = Correction {
+                        iterations: iterations + c.iterations,
+                        pairs: pairs + c.pairs,
+                        ..c
+                    };
+                } else {
+                    spent[*i].0 += c.iterations;
+                    spent[*i].1 += c.pairs;
+                }
+            }
+        }
+    }
+
+    for (i, c) in out.iter_mut().enumerate() {
+        c.iterations += spent[i].0;
+        c.pairs += spent[i].1;
+    }
+    Ok(out)
+}
+
+/// The converge stage and the TLS refinement of `starts` (instance, keypoints to start from):
+/// one result per start, with its iterations and pairs.
+fn finish(
+    backend: &dyn Backend,
+    library: &ModelLibrary,
+    base: &[CorrectorParams],
+    params: &MultistartParams,
+    batch: &CorrectionBatch,
+    starts: &[(usize, &[Vec3])],
+) -> Result<Vec<Correction>> {
+    let mut converge = CorrectionBatch::new();
+    for &(i, keypoints) in starts {
+        let all = batch.points_of(i);
+        if params.refine_points == 0 {
+            converge.push(library, batch.model[i] as usize, all, keypoints)?;
+        } else {
+            let points = strided_subsample(all, params.refine_points);
+            converge.push(library, batch.model[i] as usize, &points, keypoints)?;
+        }
     }
     let converge_params: Vec<CorrectorParams> = base.iter().map(|p| params.converge(p)).collect();
-    let mut out = backend.correct(library, &converge_params, &winners)?;
+    let mut out = backend.correct(library, &converge_params, &converge)?;
 
-    // TLS refinement against the certificate samples, the instances still moving per step.
-    let mut active: Vec<usize> = (0..n).collect();
-    let mut inliers: Vec<Option<f32>> = vec![None; n];
+    // TLS refinement against the certificate samples, the starts still moving per step.
+    let mut active: Vec<usize> = (0..starts.len()).collect();
+    let mut inliers: Vec<Option<f32>> = vec![None; starts.len()];
     for _ in 0..params.tls_iterations {
         if active.is_empty() {
             break;
         }
         let mut nn = NnBatch::new();
-        for &i in &active {
+        for &j in &active {
+            let i = starts[j].0;
             let m = batch.model[i] as usize;
             nn.push(
                 m,
-                out[i].pose,
+                out[j].pose,
                 params.tls_c,
                 NnMethod::Auto,
                 batch.points_of(i),
@@ -113,35 +248,34 @@ pub fn correct_multistart(
         let nearest = backend.nearest(library, &nn, Samples::Certificate)?;
         let mut offset = 0;
         let mut still = Vec::new();
-        for (j, &i) in active.iter().enumerate() {
-            let points = nn.points_of(j);
+        for (a, &j) in active.iter().enumerate() {
+            let i = starts[j].0;
+            let points = nn.points_of(a);
             let found = &nearest[offset..offset + points.len()];
             offset += points.len();
             let model = &library.models[batch.model[i] as usize];
             let pairs: Vec<_> = found.iter().map(|(nn, _)| *nn).collect();
-            spent[i].1 += found.iter().map(|(_, p)| p).sum::<u64>();
-            spent[i].0 += 1;
+            out[j].pairs += found.iter().map(|(_, p)| p).sum::<u64>();
+            out[j].iterations += 1;
             let (pose, count) = tls_step(model, points, &pairs, params.tls_c);
-            inliers[i] = Some(count as f32 / points.len() as f32);
+            inliers[j] = Some(count as f32 / points.len() as f32);
             let Some(pose) = pose else { continue };
-            let done = settled(model, &out[i].pose, &pose);
-            out[i].pose = pose;
+            let done = settled(model, &out[j].pose, &pose);
+            out[j].pose = pose;
             if !done {
-                still.push(i);
+                still.push(j);
             }
         }
         active = still;
     }
-    for (i, c) in out.iter_mut().enumerate() {
-        let model = &library.models[batch.model[i] as usize];
+    for (j, c) in out.iter_mut().enumerate() {
+        let model = &library.models[batch.model[starts[j].0] as usize];
         c.keypoints = model
             .keypoints
             .iter()
             .map(|b| c.pose.transform_point(*b))
             .collect::<Vec<Vec3>>();
-        c.iterations += spent[i].0;
-        c.pairs += spent[i].1;
-        if let Some(f) = inliers[i] {
+        if let Some(f) = inliers[j] {
             c.inlier_fraction = f;
         }
     }

@@ -67,7 +67,8 @@ pub struct CorrectArgs {
     /// robust (TLS corrector, the authors' schedule), nonrobust (ρ = z²), naive (Kabsch of the
     /// keypoints), icp (naive + point-to-point ICP), or multistart (beyond the paper: the robust
     /// corrector from 13 starting hypotheses, the best run to convergence, then a TLS
-    /// point-to-point refinement; about 2× robust's cost, see docs/RESULTS.md).
+    /// point-to-point refinement; a result the depth image contradicts is replaced by the next
+    /// hypotheses that agree with it; 3–9× robust's time, see docs/RESULTS.md).
     #[arg(long, value_enum, default_value_t = Method::Robust)]
     pub method: Method,
 }

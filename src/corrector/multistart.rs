@@ -23,6 +23,16 @@
 //! 4. **TLS refinement.** [`tls_step`]: each observed point within
 //!    [`MultistartParams::tls_c`]·D of the 4000 certificate samples pairs with its nearest one
 //!    and the pose is the Kabsch fit of the pairs, repeated until it stops moving.
+//! 5. **Pose check** (where the caller has evidence the objective does not see; the pipeline
+//!    passes the depth certificate against the depth image). The objective alone cannot pick
+//!    the right basin when a wrong pose fits the visible surface better than the true one (the
+//!    remaining failures of steps 1–4 on partial views). So a winner that fails the check has
+//!    its other hypotheses (one per basin: [`distinct_starts`]) scored against the evidence at
+//!    a looser tolerance ([`MultistartParams::score_eps`]); the
+//!    [`MultistartParams::alternates`] best go through steps 3–4 and the first that passes the
+//!    check replaces the winner (the winner stays when none does). Ranking alternates by the
+//!    probe objective instead needed all 12 to recover the same failures (their true basin
+//!    ranked 1st–9th), at three times the cost.
 //!
 //! Every stage is a batch on the backend (corrector and nearest-neighbour kernels on the GPU,
 //! their twins on the CPU); this file holds the stages' host-side arithmetic. What was tried and
@@ -60,6 +70,16 @@ pub struct MultistartParams {
     pub refine_c_bar: f32,
     /// Iteration cap of the converge stage.
     pub refine_iterations: u32,
+    /// Points per instance in the converge stage (an evenly strided subsample; 0: all).
+    pub refine_points: usize,
+    /// With a pose check (the pipeline's: the depth image), how many further distinct starts
+    /// are converged and refined for an instance whose winner fails it (0: none).
+    pub alternates: usize,
+    /// Tolerance of the pose check's score of unrefined hypotheses, fraction of D.
+    pub score_eps: f32,
+    /// Probe results closer than this (fraction of D: translation plus rotation angle · D/2)
+    /// to a better one count as the same basin and are not tried as alternates.
+    pub distinct: f32,
     /// Correspondence gate of the TLS refinement, fraction of D.
     pub tls_c: f32,
     /// Iteration cap of the TLS refinement (0: none).
@@ -78,6 +98,10 @@ impl Default for MultistartParams {
             momentum: 0.9,
             refine_c_bar: 0.05,
             refine_iterations: 300,
+            refine_points: 0,
+            alternates: 2,
+            score_eps: 0.05,
+            distinct: 0.05,
             tls_c: 0.03,
             tls_iterations: 15,
         }
@@ -153,6 +177,13 @@ impl MultistartParams {
                 ),
                 ("refine_c_bar", self.refine_c_bar, self.refine_c_bar > 0.0),
                 ("tls_c", self.tls_c, self.tls_c > 0.0),
+                (
+                    "refine_points",
+                    self.refine_points as f32,
+                    self.refine_points == 0 || self.refine_points >= 3,
+                ),
+                ("distinct", self.distinct, self.distinct >= 0.0),
+                ("score_eps", self.score_eps, self.score_eps > 0.0),
             ],
         )
     }
@@ -188,6 +219,23 @@ pub fn best_starts(objectives: &[f32], k: usize) -> Vec<usize> {
 /// The index of the lowest objective (NaN never wins; ties go to the lower index).
 pub fn best_start(objectives: &[f32]) -> usize {
     best_starts(objectives, 1).first().copied().unwrap_or(0)
+}
+
+/// The indices of `poses` (in order of preference) that lie at least `apart`·`d` from every
+/// earlier one kept, in that order, for an object of diameter `d`; the distance is translation
+/// plus rotation angle · d/2 (a point on the object's bounding sphere moves about that far).
+pub fn distinct_starts(d: f32, poses: &[Pose], apart: f32) -> Vec<usize> {
+    let mut kept: Vec<usize> = Vec::new();
+    for (k, p) in poses.iter().enumerate() {
+        let far = kept.iter().all(|&j| {
+            let q = &poses[j];
+            (p.translation - q.translation).length() + q.rotation_angle_to(p) * d * 0.5 >= apart * d
+        });
+        if far {
+            kept.push(k);
+        }
+    }
+    kept
 }
 
 /// One TLS refinement step: the Kabsch fit of the pairs (nearest certificate sample, observed
@@ -269,6 +317,29 @@ mod tests {
             vec![4, 2, 3]
         );
         assert_eq!(best_starts(&[f32::NAN, 2.0], 5), vec![1, 0]);
+    }
+
+    #[test]
+    fn distinct_starts_drop_near_duplicates_in_order() {
+        let at = |x: f32, deg: f32| {
+            Pose::new(
+                Mat3::from_axis_angle(Vec3::Z, deg.to_radians()),
+                Vec3::new(x, 0.0, 500.0),
+            )
+        };
+        // D = 100, apart 0.05 → 5 mm; 0.1 rad of rotation counts 5 mm.
+        let poses = [
+            at(0.0, 0.0),
+            at(4.0, 0.0),   // 4 mm from the first: same basin
+            at(6.0, 0.0),   // 6 mm: distinct
+            at(0.0, 2.0),   // 1.7 mm of rotation: same as the first
+            at(0.0, 10.0),  // 8.7 mm: distinct
+            at(10.0, 10.0), // 10 mm from the last kept, 11.5 from #2: distinct
+        ];
+        assert_eq!(distinct_starts(100.0, &poses, 0.05), vec![0, 2, 4, 5]);
+        assert_eq!(distinct_starts(100.0, &poses, 0.0), vec![0, 1, 2, 3, 4, 5]);
+        assert_eq!(distinct_starts(100.0, &poses[..1], 1.0), vec![0]);
+        assert!(distinct_starts(100.0, &[], 0.05).is_empty());
     }
 
     #[test]

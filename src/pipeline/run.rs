@@ -24,10 +24,10 @@ use super::inputs::{load_estimators, EstimatorInput};
 use super::progress::Progress;
 use super::records::{write_records, CertificateRecord};
 use super::shard::Shard;
-use crate::backend::{correct_multistart, Backend};
+use crate::backend::{correct_multistart_checked, Backend, PoseCheck};
 use crate::batch::{CertificateBatch, CorrectionBatch};
 use crate::bop::{assign_masks, observed_points, write_results, ResultRow};
-use crate::certificate::CertificateKind;
+use crate::certificate::{CertificateKind, CertificateParams};
 use crate::corrector::solve::check_problem;
 use crate::corrector::{icp, keypoints_from_pose, naive_pose, IcpParams, Method, MultistartParams};
 use crate::ensemble::select_output;
@@ -263,13 +263,62 @@ fn depth_map(image: &ImageData) -> DepthMap {
     }
 }
 
-/// Corrects (per `opts.mode`) and certifies a batch: `(pose, objective, iterations)` per item.
+/// The multi-start corrector's choice among its hypotheses: the depth certificate of a
+/// candidate pose against the instance's depth image, whichever certificate the run reports.
+struct DepthCheck<'a> {
+    pending: &'a [Pending],
+    library: &'a ModelLibrary,
+    backend: &'a dyn Backend,
+    params: Vec<CertificateParams>,
+}
+
+impl DepthCheck<'_> {
+    fn certify(
+        &self,
+        candidates: &[(usize, Pose)],
+        params: &[CertificateParams],
+    ) -> Result<Vec<crate::certificate::Certificate>> {
+        let mut batch = CertificateBatch::new();
+        for &(i, pose) in candidates {
+            let p = &self.pending[i];
+            batch.push(p.model, pose, p.camera, p.mask.clone(), &p.points);
+            if let Some(d) = &p.depth {
+                batch.with_depth(d.clone());
+            }
+        }
+        self.backend.certify(self.library, params, &batch)
+    }
+}
+
+impl PoseCheck for DepthCheck<'_> {
+    fn check(&self, candidates: &[(usize, Pose)]) -> Result<Vec<bool>> {
+        let certs = self.certify(candidates, &self.params)?;
+        Ok(certs.iter().map(|c| c.oc).collect())
+    }
+
+    /// The depth agreement fraction times the share of the mask explained, at depth ε `eps`.
+    fn score(&self, candidates: &[(usize, Pose)], eps: f32) -> Result<Vec<f32>> {
+        let params: Vec<CertificateParams> = self
+            .params
+            .iter()
+            .map(|c| CertificateParams {
+                depth_eps: eps,
+                ..*c
+            })
+            .collect();
+        let certs = self.certify(candidates, &params)?;
+        Ok(certs.iter().map(|c| c.frac3d * c.ratio2d).collect())
+    }
+}
+
+/// Corrects (per `opts.mode`) a batch: `(pose, objective, iterations)` per item.
 fn compute(
     pending: &[Pending],
     mode: Mode,
     library: &ModelLibrary,
     backend: &dyn Backend,
     corrector: &[crate::corrector::CorrectorParams],
+    certificate: &[CertificateParams],
     multistart: &MultistartParams,
 ) -> Result<Vec<(Pose, Option<f32>, u32)>> {
     Ok(match mode {
@@ -291,7 +340,23 @@ fn compute(
             for p in pending {
                 batch.push(library, p.model, &p.points, &p.keypoints)?;
             }
-            correct_multistart(backend, library, corrector, multistart, &batch)?
+            let check = DepthCheck {
+                pending,
+                library,
+                backend,
+                params: certificate
+                    .iter()
+                    .map(|c| CertificateParams {
+                        kind: CertificateKind::Depth,
+                        ..*c
+                    })
+                    .collect(),
+            };
+            let check = pending
+                .iter()
+                .all(|p| p.depth.is_some())
+                .then_some(&check as &dyn PoseCheck);
+            correct_multistart_checked(backend, library, corrector, multistart, &batch, check)?
                 .into_iter()
                 .map(|c| (c.pose, Some(c.objective), c.iterations))
                 .collect()
@@ -325,8 +390,11 @@ pub fn run(
             c.kind = kind;
         }
     }
-    let needs_depth = certificate.iter().any(|c| c.kind == CertificateKind::Depth);
     let multistart = opts.config.multistart()?;
+    // The depth certificate reads the depth image; so does the multi-start corrector's choice
+    // among its hypotheses.
+    let needs_depth = certificate.iter().any(|c| c.kind == CertificateKind::Depth)
+        || (opts.mode == Mode::Correct(Method::Multistart) && multistart.alternates > 0);
     if let Mode::Correct(m) = opts.mode {
         for c in &mut corrector {
             c.robust = m != Method::Nonrobust;
@@ -390,6 +458,7 @@ pub fn run(
             library,
             backend,
             &corrector,
+            &certificate,
             &multistart,
         )?;
         let mut cert_batch = CertificateBatch::new();
