@@ -175,4 +175,65 @@ fn correct_and_certify_write_the_same_files_on_both_backends() {
     assert!(compare_certificates(&cpu, &gpu, false) >= 4);
 }
 
-gpu_test_main!(gpu: [correct_and_certify_write_the_same_files_on_both_backends]);
+/// `--method multistart` with its depth check (and the cascade) on both backends: the same
+/// instances processed, and poses and decisions that agree on nearly all of them (a start can
+/// win on one backend and lose on the other when objectives differ in the last bits).
+fn multistart_with_its_depth_check_agrees_on_both_backends() {
+    let dir = TempDir::new("backends_ms");
+    let ds = synth(
+        dir.path(),
+        &[
+            "--scenes", "1", "--images", "3", "--width", "160", "--height", "120", "--focal",
+            "150", "--sigmas", "0.8",
+        ],
+    );
+    let p = ds.join("predictions");
+    let (kp, kpj) = (p.join("kp_s0.80.csv"), p.join("kp_s0.80.keypoints.json"));
+    let args = [
+        "correct",
+        "--dataset",
+        s(&ds),
+        "--masks",
+        "mask_detected",
+        "--predictions",
+        s(&kp),
+        "--keypoints",
+        s(&kpj),
+        "--method",
+        "multistart",
+        "--certificate",
+        "depth",
+    ];
+    let Some((cpu, gpu)) = both(&dir.path().join("correct"), &args) else {
+        return;
+    };
+    let (c, g) = (
+        lines(&cpu.join("certificates.jsonl")),
+        lines(&gpu.join("certificates.jsonl")),
+    );
+    assert_eq!(c.len(), g.len());
+    let (mut processed, mut agree) = (0, 0);
+    for (a, b) in c.iter().zip(&g) {
+        assert_eq!(a["skipped"], b["skipped"]);
+        if !a["skipped"].is_null() {
+            continue;
+        }
+        processed += 1;
+        let close = floats(a, "R")
+            .iter()
+            .zip(floats(b, "R"))
+            .all(|(x, y)| (x - y).abs() <= 2e-3)
+            && floats(a, "t")
+                .iter()
+                .zip(floats(b, "t"))
+                .all(|(x, y)| (x - y).abs() <= 0.5);
+        agree += (close && a["oc"] == b["oc"]) as usize;
+    }
+    assert!(processed >= 8, "only {processed} estimates processed");
+    assert!(agree * 10 >= processed * 9, "{agree} of {processed} agree");
+}
+
+gpu_test_main!(gpu: [
+    correct_and_certify_write_the_same_files_on_both_backends,
+    multistart_with_its_depth_check_agrees_on_both_backends,
+]);

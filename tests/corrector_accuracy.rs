@@ -417,7 +417,10 @@ fn multistart_check_replaces_only_failing_winners() {
         }
     }
     let base = vec![CorrectorParams::default(); lib.models.len()];
-    let params = MultistartParams::default();
+    let params = MultistartParams {
+        cascade: false,
+        ..Default::default()
+    };
     let plain = correct_multistart(&CpuBackend, &lib, &base, &params, &batch).unwrap();
     let oracle = |always, reject| Oracle {
         lib: &lib,
@@ -443,6 +446,24 @@ fn multistart_check_replaces_only_failing_winners() {
             }
         }
         assert_eq!(check.calls.get(), if always { 1 } else { 2 });
+    }
+    // The cascade: ỹ's own result where it passes; the full search where it fails.
+    let cascade = MultistartParams::default();
+    assert!(cascade.cascade);
+    let alone = MultistartParams {
+        angles_deg: Vec::new(),
+        ..params.clone()
+    };
+    let only_y = correct_multistart(&CpuBackend, &lib, &base, &alone, &batch).unwrap();
+    for (always, expect, calls) in [(true, &only_y, 1), (false, &plain, 3)] {
+        let check = oracle(Some(always), None);
+        let got =
+            correct_multistart_checked(&CpuBackend, &lib, &base, &cascade, &batch, Some(&check))
+                .unwrap();
+        for (a, b) in expect.iter().zip(&got) {
+            assert_eq!(a.pose, b.pose, "cascade, always {always}");
+        }
+        assert_eq!(check.calls.get(), calls);
     }
     // Every winner rejected: each instance takes an alternate (another basin) when it has one.
     let winners: Vec<Pose> = plain.iter().map(|c| c.pose).collect();
@@ -487,4 +508,68 @@ fn multistart_check_replaces_only_failing_winners() {
         failed >= 2,
         "the set should be hard enough to test the alternates"
     );
+}
+
+/// The TLS refinement's point-to-plane step reaches a pose off by 2° and 0.01·D within a few
+/// steps, where the point-to-point step (pairs with the 4000 certificate samples) is still
+/// further off after the same number; both keep the truth where it is.
+#[test]
+fn tls_point_to_plane_converges_faster_than_point_to_point() {
+    use certipose::corrector::multistart::{tls_step, tls_step_plane};
+    use glam::{Mat3, Vec3};
+    let lib = common::bundled_models();
+    for model in &lib.models {
+        let d = model.diameter;
+        let truth = Pose::new(
+            Mat3::from_euler(glam::EulerRot::XYZ, 0.3, -0.5, 0.8),
+            Vec3::new(20.0, -10.0, 4.0 * d),
+        );
+        // Observed: the dense samples (not the certificate samples) posed by the truth.
+        let points: Vec<Vec3> = model
+            .dense_samples
+            .iter()
+            .map(|p| truth.transform_point(*p))
+            .collect();
+        let index = model.certificate_index();
+        let run = |plane: bool, start: Pose, steps: usize| {
+            let mut pose = start;
+            for _ in 0..steps {
+                let nearest: Vec<_> = points
+                    .iter()
+                    .map(|x| {
+                        let y = pose.inverse_transform_point(*x) / d;
+                        index.nearest_one_exact(y, &mut 0)
+                    })
+                    .collect();
+                let (next, _) = if plane {
+                    tls_step_plane(model, &points, &nearest, 0.03, &pose)
+                } else {
+                    tls_step(model, &points, &nearest, 0.03)
+                };
+                pose = next.expect("enough pairs");
+            }
+            model.add_s(&pose, &truth) / d
+        };
+        let off = Pose::new(
+            truth.rotation * Mat3::from_axis_angle(Vec3::new(1.0, 1.0, 0.0).normalize(), 0.035),
+            truth.translation + Vec3::new(0.01 * d, 0.0, 0.0),
+        );
+        let start = model.add_s(&off, &truth) / d;
+        let (plane, point) = (run(true, off, 4), run(false, off, 4));
+        println!(
+            "obj {}: start {start:.4}·D, after 4 steps point-to-plane {plane:.5}·D, point-to-point {point:.5}·D",
+            model.id
+        );
+        assert!(
+            plane < 0.2 * start && plane < 0.002,
+            "obj {}: {plane}",
+            model.id
+        );
+        assert!(plane < point, "obj {}: {plane} vs {point}", model.id);
+        assert!(
+            run(true, truth, 2) < 0.002,
+            "obj {}: the truth moved",
+            model.id
+        );
+    }
 }

@@ -11,7 +11,7 @@ use super::Backend;
 use crate::batch::CorrectionBatch;
 use crate::corrector::multistart::{
     best_starts, distinct_starts, rotate_about_centroid, settled, strided_subsample, tls_step,
-    MultistartParams,
+    tls_step_plane, MultistartParams,
 };
 use crate::corrector::{Correction, CorrectorParams};
 use crate::error::Result;
@@ -60,6 +60,9 @@ pub fn correct_multistart_checked(
     let n = batch.len();
     if n == 0 {
         return Ok(Vec::new());
+    }
+    if let Some(check) = check.filter(|_| params.cascade) {
+        return cascade(backend, library, base, params, batch, check);
     }
     let rotations = params.rotations();
     let h_count = rotations.len();
@@ -257,7 +260,11 @@ fn finish(
             let pairs: Vec<_> = found.iter().map(|(nn, _)| *nn).collect();
             out[j].pairs += found.iter().map(|(_, p)| p).sum::<u64>();
             out[j].iterations += 1;
-            let (pose, count) = tls_step(model, points, &pairs, params.tls_c);
+            let (pose, count) = if params.tls_plane {
+                tls_step_plane(model, points, &pairs, params.tls_c, &out[j].pose)
+            } else {
+                tls_step(model, points, &pairs, params.tls_c)
+            };
             inliers[j] = Some(count as f32 / points.len() as f32);
             let Some(pose) = pose else { continue };
             let done = settled(model, &out[j].pose, &pose);
@@ -280,4 +287,82 @@ fn finish(
         }
     }
     Ok(out)
+}
+
+/// The check first: ỹ alone is probed, converged and refined; the instances whose result passes
+/// keep it, the others run the full search (all starts, alternates).
+fn cascade(
+    backend: &dyn Backend,
+    library: &ModelLibrary,
+    base: &[CorrectorParams],
+    params: &MultistartParams,
+    batch: &CorrectionBatch,
+    check: &dyn PoseCheck,
+) -> Result<Vec<Correction>> {
+    let n = batch.len();
+    let alone = MultistartParams {
+        angles_deg: Vec::new(),
+        alternates: 0,
+        cascade: false,
+        ..params.clone()
+    };
+    let mut out = correct_multistart_checked(backend, library, base, &alone, batch, None)?;
+    let poses: Vec<(usize, Pose)> = out.iter().enumerate().map(|(i, c)| (i, c.pose)).collect();
+    let passed = check.check(&poses)?;
+    let failed: Vec<usize> = (0..n).filter(|&i| !passed[i]).collect();
+    if failed.is_empty() {
+        return Ok(out);
+    }
+    let mut rest = CorrectionBatch::new();
+    for &i in &failed {
+        rest.push(
+            library,
+            batch.model[i] as usize,
+            batch.points_of(i),
+            batch.keypoints_of(i),
+        )?;
+    }
+    let full = MultistartParams {
+        cascade: false,
+        ..params.clone()
+    };
+    let sub = Remapped {
+        inner: check,
+        index: &failed,
+    };
+    let searched = correct_multistart_checked(backend, library, base, &full, &rest, Some(&sub))?;
+    for (&i, c) in failed.iter().zip(searched) {
+        let (iterations, pairs) = (out[i].iterations, out[i].pairs);
+        out[i] = Correction {
+            iterations: iterations + c.iterations,
+            pairs: pairs + c.pairs,
+            ..c
+        };
+    }
+    Ok(out)
+}
+
+/// A check over a sub-batch: instance `j` of it is instance `index[j]` of the whole.
+struct Remapped<'a> {
+    inner: &'a dyn PoseCheck,
+    index: &'a [usize],
+}
+
+impl Remapped<'_> {
+    fn map(&self, candidates: &[(usize, Pose)]) -> Vec<(usize, Pose)> {
+        candidates
+            .iter()
+            .map(|&(j, p)| (self.index[j], p))
+            .collect()
+    }
+}
+
+impl PoseCheck for Remapped<'_> {
+    fn check(&self, candidates: &[(usize, Pose)]) -> Result<Vec<bool>> {
+        self.inner.check(&self.map(candidates))
+    }
+
+    fn score(&self, candidates: &[(usize, Pose)], eps: f32) -> Result<Vec<f32>> {
+        self.inner.score(&self.map(candidates), eps)
+    }
 }

@@ -66,6 +66,8 @@ pub struct CadModel {
     pub grid: Option<CandidateGrid>,
     /// The 3D certificate's denser samples / D, and their grid.
     pub certificate_samples_normalized: Vec<Vec3>,
+    /// Unit normal of the triangle each certificate sample lies on (model frame).
+    pub certificate_normals: Vec<Vec3>,
     pub certificate_grid: Option<CandidateGrid>,
     /// BVH over the triangles, for CPU ray casting.
     pub bvh: MeshBvh,
@@ -124,13 +126,15 @@ impl CadModel {
         let samples_normalized: Vec<Vec3> = dense_samples.iter().map(|p| *p * inv).collect();
         let keypoints_normalized = keypoints.iter().map(|p| *p * inv).collect();
         let grid = CandidateGrid::build(&samples_normalized, options.grid_radius);
-        let certificate_samples_normalized: Vec<Vec3> = mesh
-            .sample_surface(
-                options.certificate_samples.max(1),
-                !(options.sample_seed ^ id as u64),
-            )
+        let certificate_faces = mesh.sample_surface_faces(
+            options.certificate_samples.max(1),
+            !(options.sample_seed ^ id as u64),
+        );
+        let certificate_samples_normalized: Vec<Vec3> =
+            certificate_faces.iter().map(|(p, _)| *p * inv).collect();
+        let certificate_normals: Vec<Vec3> = certificate_faces
             .iter()
-            .map(|p| *p * inv)
+            .map(|(_, f)| mesh.triangle_normal(*f))
             .collect();
         let certificate_grid =
             CandidateGrid::build(&certificate_samples_normalized, options.grid_radius);
@@ -146,6 +150,7 @@ impl CadModel {
             keypoints_normalized,
             grid,
             certificate_samples_normalized,
+            certificate_normals,
             certificate_grid,
             bvh,
             vertex_tree,

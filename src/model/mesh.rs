@@ -82,6 +82,14 @@ impl Mesh {
 
     /// `m` points on the surface, area-weighted, from `seed`: the dense samples C.
     pub fn sample_surface(&self, m: usize, seed: u64) -> Vec<Vec3> {
+        self.sample_surface_faces(m, seed)
+            .into_iter()
+            .map(|(p, _)| p)
+            .collect()
+    }
+
+    /// [`Mesh::sample_surface`]'s points with the index of the triangle each lies on.
+    pub fn sample_surface_faces(&self, m: usize, seed: u64) -> Vec<(Vec3, usize)> {
         let mut cdf = Vec::with_capacity(self.triangles.len());
         let mut total = 0.0f64;
         for i in 0..self.triangles.len() {
@@ -99,9 +107,15 @@ impl Mesh {
                     r1 = 1.0 - r1;
                     r2 = 1.0 - r2;
                 }
-                a + (b - a) * r1 + (c - a) * r2
+                (a + (b - a) * r1 + (c - a) * r2, i)
             })
             .collect()
+    }
+
+    /// The unit normal of triangle `i` (zero for a degenerate one).
+    pub fn triangle_normal(&self, i: usize) -> Vec3 {
+        let [a, b, c] = self.triangle(i);
+        (b - a).cross(c - a).normalize_or_zero()
     }
 
     /// Axis-aligned bounds `(min, max)` of the vertices.
