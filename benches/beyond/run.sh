@@ -61,3 +61,12 @@ for ds_s in "p5 0.80" "h 1.20"; do
     done
   done
 done
+# Per object (the paper's Table 5 chooses ε per object): certified · precision · recall of the
+# σ = 1.2 set's corrected poses at each ε.
+for m in robust multistart; do
+  for c in "paper 0.04" "paper 0.06" "paper 0.08" "depth 0.02" "depth 0.03" "depth 0.04"; do
+    set -- $c
+    echo "h σ=1.20 $m, $1 certificate, ε = $2, per object (obj_id certified% precision% recall% n):"
+    python3 "$here/per_object.py" h "eps_h_${m}_$1_$2"
+  done
+done
