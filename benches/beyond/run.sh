@@ -67,6 +67,6 @@ for m in robust multistart; do
   for c in "paper 0.04" "paper 0.06" "paper 0.08" "depth 0.02" "depth 0.03" "depth 0.04"; do
     set -- $c
     echo "h σ=1.20 $m, $1 certificate, ε = $2, per object (obj_id certified% precision% recall% n):"
-    python3 "$here/per_object.py" h "eps_h_${m}_$1_$2"
+    python3 "$here/adds_certified.py" h "eps_h_${m}_$1_$2" 0 per-object
   done
 done
