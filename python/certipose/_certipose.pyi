@@ -57,7 +57,8 @@ class Engine:
             obj_ids: (B,) integer object ids.
             method: ``"robust"`` (TLS corrector), ``"nonrobust"`` (ρ = z²), ``"naive"``
                 (Kabsch of ỹ), ``"icp"`` (naive + point-to-point ICP) or ``"multistart"`` (beyond the
-                paper: 13 starts, run to convergence, TLS refinement). For naive/icp the
+                paper: 13 starts, the best converged, point-to-plane TLS refinement; without a
+                depth image, so without the depth check ``certipose correct`` adds). For naive/icp the
                 returned keypoints are the model's keypoints at the pose (R b + t), objective is
                 NaN and iterations 0.
             params: corrector parameters (robust/nonrobust only), keys of ``CorrectorParams``:
