@@ -66,9 +66,10 @@ pub struct CorrectArgs {
     pub keypoints: Vec<Option<PathBuf>>,
     /// robust (TLS corrector, the authors' schedule), nonrobust (ρ = z²), naive (Kabsch of the
     /// keypoints), icp (naive + point-to-point ICP), or multistart (beyond the paper: the robust
-    /// corrector from 13 starting hypotheses, the best run to convergence, then a TLS
-    /// point-to-point refinement; a result the depth image contradicts is replaced by the next
-    /// hypotheses that agree with it; 3–9× robust's time, see docs/RESULTS.md).
+    /// corrector from ỹ and, where the depth image contradicts ỹ's result, from 12 more
+    /// starting hypotheses; the best converged, refined by point-to-plane truncated least
+    /// squares, and replaced by the next hypotheses that agree with the depth image when it
+    /// does not; about 2.5–4× robust's time, see docs/RESULTS.md).
     #[arg(long, value_enum, default_value_t = Method::Robust)]
     pub method: Method,
 }
