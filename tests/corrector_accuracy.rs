@@ -261,13 +261,35 @@ fn ensemble_losses_vanish_at_the_truth_and_grow_with_error() {
     );
 }
 
+/// `per_model` simulated views of every model (seeds `seed + 100·model + view`) as one
+/// correction batch, with each instance's true pose and model index.
+fn simulated_batch(
+    lib: &certipose::model::ModelLibrary,
+    sim: &SimulationParams,
+    seed: u64,
+    per_model: u64,
+) -> (certipose::batch::CorrectionBatch, Vec<Pose>, Vec<usize>) {
+    let mut batch = certipose::batch::CorrectionBatch::new();
+    let (mut truth, mut model) = (Vec::new(), Vec::new());
+    for (mi, m) in lib.models.iter().enumerate() {
+        for s in 0..per_model {
+            let inst = simulate_instance(m, mi, sim, seed + 100 * mi as u64 + s);
+            batch
+                .push(lib, mi, &inst.observation.points, &inst.keypoints)
+                .unwrap();
+            truth.push(inst.truth);
+            model.push(mi);
+        }
+    }
+    (batch, truth, model)
+}
+
 /// Beyond the paper: at σ = 1.2 with 5% outliers the multi-start corrector (13 starts, run to
 /// convergence, TLS refinement) is more often accurate than the robust corrector with the
 /// code's stopping rule and than Naive + ICP, and its mean error is lower.
 #[test]
 fn multistart_beats_robust_and_icp_at_high_noise() {
     use certipose::backend::{correct_multistart, CpuBackend};
-    use certipose::batch::CorrectionBatch;
     use certipose::corrector::{icp, IcpParams, MultistartParams};
     let lib = common::bundled_models();
     let sim = SimulationParams {
@@ -276,17 +298,7 @@ fn multistart_beats_robust_and_icp_at_high_noise() {
         max_points: 500,
         ..Default::default()
     };
-    let mut batch = CorrectionBatch::new();
-    let mut truth = Vec::new();
-    for (mi, model) in lib.models.iter().enumerate() {
-        for s in 0..10 {
-            let inst = simulate_instance(model, mi, &sim, 7000 + 100 * mi as u64 + s);
-            batch
-                .push(&lib, mi, &inst.observation.points, &inst.keypoints)
-                .unwrap();
-            truth.push(inst.truth);
-        }
-    }
+    let (batch, truth, _) = simulated_batch(&lib, &sim, 7000, 10);
     let base = vec![CorrectorParams::default(); lib.models.len()];
     let ms = correct_multistart(
         &CpuBackend,
@@ -395,7 +407,6 @@ impl certipose::backend::PoseCheck for Oracle<'_> {
 #[test]
 fn multistart_check_replaces_only_failing_winners() {
     use certipose::backend::{correct_multistart, correct_multistart_checked, CpuBackend};
-    use certipose::batch::CorrectionBatch;
     use certipose::corrector::MultistartParams;
     let lib = common::bundled_models();
     let sim = SimulationParams {
@@ -404,18 +415,7 @@ fn multistart_check_replaces_only_failing_winners() {
         max_points: 400,
         ..Default::default()
     };
-    let mut batch = CorrectionBatch::new();
-    let (mut truth, mut model) = (Vec::new(), Vec::new());
-    for (mi, m) in lib.models.iter().enumerate() {
-        for s in 0..8 {
-            let inst = simulate_instance(m, mi, &sim, 9100 + 100 * mi as u64 + s);
-            batch
-                .push(&lib, mi, &inst.observation.points, &inst.keypoints)
-                .unwrap();
-            truth.push(inst.truth);
-            model.push(mi);
-        }
-    }
+    let (batch, truth, model) = simulated_batch(&lib, &sim, 9100, 8);
     let base = vec![CorrectorParams::default(); lib.models.len()];
     let params = MultistartParams {
         cascade: false,

@@ -5,6 +5,8 @@
 //! it are re-run from their next distinct starts and the first one that passes is kept. The same
 //! code drives the GPU and the CPU backend, so the two agree as far as their kernels do.
 
+use std::borrow::Cow;
+
 use glam::Vec3;
 
 use super::Backend;
@@ -91,14 +93,18 @@ pub fn correct_multistart_checked(
     // Second round: the `keep` best starts of each instance continue.
     let keep = params.keep.min(h_count);
     let mut probe = CorrectionBatch::new();
+    // Each instance's starts by first-round objective, best first.
+    let mut by_screen: Vec<Vec<usize>> = Vec::with_capacity(n);
     for (i, points) in subsets.iter().enumerate() {
         let objectives: Vec<f32> = (0..h_count)
             .map(|h| screened[h * n + i].objective)
             .collect();
-        for h in best_starts(&objectives, keep) {
+        let order = best_starts(&objectives, h_count);
+        for &h in &order[..keep] {
             let from = &screened[h * n + i].keypoints;
             probe.push(library, batch.model[i] as usize, points, from)?;
         }
+        by_screen.push(order);
     }
     let probed = backend.correct(library, &round(params.probe_iterations), &probe)?;
 
@@ -111,21 +117,12 @@ pub fn correct_multistart_checked(
                 spent[i].0 += c.iterations;
                 spent[i].1 += c.pairs;
             }
-            let objectives: Vec<f32> = (0..h_count)
-                .map(|h| screened[h * n + i].objective)
-                .collect();
-            let kept = best_starts(&objectives, keep);
             let mut order: Vec<&Correction> =
                 best_starts(&tried.iter().map(|c| c.objective).collect::<Vec<_>>(), keep)
                     .into_iter()
                     .map(|k| &tried[k])
                     .collect();
-            order.extend(
-                best_starts(&objectives, h_count)
-                    .into_iter()
-                    .filter(|h| !kept.contains(h))
-                    .map(|h| &screened[h * n + i]),
-            );
+            order.extend(by_screen[i][keep..].iter().map(|&h| &screened[h * n + i]));
             let model = &library.models[batch.model[i] as usize];
             let poses: Vec<Pose> = order.iter().map(|c| c.pose).collect();
             distinct_starts(model.diameter, &poses, params.distinct)
@@ -219,12 +216,11 @@ fn finish(
     let mut converge = CorrectionBatch::new();
     for &(i, keypoints) in starts {
         let all = batch.points_of(i);
-        if params.refine_points == 0 {
-            converge.push(library, batch.model[i] as usize, all, keypoints)?;
-        } else {
-            let points = strided_subsample(all, params.refine_points);
-            converge.push(library, batch.model[i] as usize, &points, keypoints)?;
-        }
+        let points = match params.refine_points {
+            0 => Cow::Borrowed(all),
+            n => Cow::Owned(strided_subsample(all, n)),
+        };
+        converge.push(library, batch.model[i] as usize, &points, keypoints)?;
     }
     let converge_params: Vec<CorrectorParams> = base.iter().map(|p| params.converge(p)).collect();
     let mut out = backend.correct(library, &converge_params, &converge)?;

@@ -394,7 +394,8 @@ pub fn run(
     // The depth certificate reads the depth image; so does the multi-start corrector's choice
     // among its hypotheses.
     let needs_depth = certificate.iter().any(|c| c.kind == CertificateKind::Depth)
-        || (opts.mode == Mode::Correct(Method::Multistart) && multistart.alternates > 0);
+        || (opts.mode == Mode::Correct(Method::Multistart)
+            && (multistart.alternates > 0 || multistart.cascade));
     if let Mode::Correct(m) = opts.mode {
         for c in &mut corrector {
             c.robust = m != Method::Nonrobust;
