@@ -17,6 +17,7 @@ pub mod bench;
 pub mod bop;
 pub mod centroid;
 pub mod certificate;
+pub mod correction;
 pub mod corrector;
 pub mod ensemble;
 pub mod error;

@@ -2,14 +2,12 @@
 //! numpy batches (DESIGN §13). Every call converts and checks its inputs with the GIL held,
 //! then releases the GIL while the engine works; an `Engine` may be shared between threads.
 
-use certipose::backend::{
-    correct_multistart, make_backend, Backend, BackendKind, CpuBackend, GpuBackend,
-};
-use certipose::batch::{CertificateBatch, CorrectionBatch};
+use certipose::backend::{make_backend, Backend, BackendKind, CpuBackend, GpuBackend};
+use certipose::batch::CertificateBatch;
 use certipose::certificate::{Certificate, CertificateKind, CertificateParams};
-use certipose::corrector::{
-    icp, keypoints_from_pose, naive_pose, CorrectorParams, IcpParams, Method, MultistartParams,
-};
+use certipose::correction::{self, Instance, Settings, View};
+use certipose::corrector::solve::check_problem;
+use certipose::corrector::{CorrectorParams, IcpParams, Method, MultistartParams};
 use certipose::math::Pose;
 use certipose::model::{load_models_dir, CadModelOptions, ModelLibrary};
 use certipose::training::{
@@ -29,21 +27,6 @@ use crate::params;
 pub struct Engine {
     library: ModelLibrary,
     backend: Box<dyn Backend>,
-}
-
-fn parse_method(method: &str) -> PyResult<Method> {
-    Ok(match method {
-        "robust" => Method::Robust,
-        "nonrobust" => Method::Nonrobust,
-        "naive" => Method::Naive,
-        "icp" => Method::Icp,
-        "multistart" => Method::Multistart,
-        other => {
-            return Err(value_error(format!(
-                "method: unknown method {other:?} (expected \"robust\", \"nonrobust\", \"naive\", \"icp\" or \"multistart\")"
-            )))
-        }
-    })
 }
 
 fn row_major(p: &Pose) -> [f32; 9] {
@@ -208,8 +191,15 @@ impl Engine {
         )
     }
 
-    /// Corrects detected keypoints against observed points (DESIGN §5).
-    #[pyo3(signature = (points, keypoints, obj_ids, method = "robust", params = None))]
+    /// Corrects detected keypoints against observed points (DESIGN §5) through the engine's
+    /// one correction path (`certipose::correction::correct`, as `certipose correct`).
+    /// `method="multistart"` with `masks`, `K` and `depth` checks its hypotheses against the
+    /// depth images (the cascade and depth-checked alternates); without them it runs
+    /// unchecked. `certificate` sets the depth check's parameters (as in `certify`).
+    #[pyo3(signature = (points, keypoints, obj_ids, method = "robust", params = None,
+                        masks = None, K = None, depth = None, certificate = None,
+                        multistart = None))]
+    #[allow(non_snake_case)]
     fn correct<'py>(
         &self,
         py: Python<'py>,
@@ -218,81 +208,89 @@ impl Engine {
         obj_ids: &Bound<'py, PyAny>,
         method: &str,
         params: Option<&Bound<'py, PyAny>>,
+        masks: Option<&Bound<'py, PyAny>>,
+        K: Option<&Bound<'py, PyAny>>,
+        depth: Option<&Bound<'py, PyAny>>,
+        certificate: Option<&Bound<'py, PyAny>>,
+        multistart: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let method = parse_method(method)?;
+        let method: Method = method
+            .parse()
+            .map_err(|e: String| value_error(format!("method: {e}")))?;
         let points = convert::point_sets(points, "points")?;
         let b = points.len();
         let keypoints = convert::keypoint_sets(keypoints, "keypoints", b)?;
         let models = self.model_indices(obj_ids, b)?;
         self.check_keypoints(&models, &keypoints, "keypoints")?;
         let lib = &self.library;
-        // (corrected keypoints, pose, objective, iterations) per observation.
-        let results: Vec<(Vec<Vec3>, Pose, f32, u32)> = match method {
-            Method::Robust | Method::Nonrobust | Method::Multistart => {
-                let mut corrector: Vec<CorrectorParams> =
-                    params::resolve(params, "params", lib, |p: &CorrectorParams, w| {
-                        p.validate(w)
-                    })?;
-                for c in &mut corrector {
-                    c.robust = method != Method::Nonrobust;
-                }
-                let mut batch = CorrectionBatch::new();
-                for (i, ((m, p), k)) in models.iter().zip(&points).zip(&keypoints).enumerate() {
-                    batch
-                        .push(lib, *m, p, k)
-                        .map_err(|e| value_error(format!("observation {i}: {}", to_py(e))))?;
-                }
-                let out = py
-                    .detach(|| {
-                        if method == Method::Multistart {
-                            correct_multistart(
-                                self.backend.as_ref(),
-                                lib,
-                                &corrector,
-                                &MultistartParams::default(),
-                                &batch,
-                            )
-                        } else {
-                            self.backend.correct(lib, &corrector, &batch)
-                        }
-                    })
-                    .map_err(to_py)?;
-                out.into_iter()
-                    .map(|c| (c.keypoints, c.pose, c.objective, c.iterations))
-                    .collect()
-            }
-            Method::Naive | Method::Icp => {
-                if params.is_some_and(|p| !p.is_none()) {
-                    return Err(value_error(format!(
-                        "params: not used by method {:?} (pass None)",
-                        if method == Method::Naive {
-                            "naive"
-                        } else {
-                            "icp"
-                        }
-                    )));
-                }
-                py.detach(|| {
-                    models
-                        .iter()
-                        .zip(&points)
-                        .zip(&keypoints)
-                        .map(|((m, p), k)| {
-                            let model = &lib.models[*m];
-                            let mut pose = naive_pose(model, k);
-                            if method == Method::Icp {
-                                pose = icp(model, p, pose, &IcpParams::default());
-                            }
-                            (keypoints_from_pose(model, &pose), pose, f32::NAN, 0)
+        let given = |o: Option<&Bound<'py, PyAny>>| o.is_some_and(|o| !o.is_none());
+        if matches!(method, Method::Naive | Method::Icp) && given(params) {
+            return Err(value_error(format!(
+                "params: not used by method {:?} (pass None)",
+                method.name()
+            )));
+        }
+        let corrector: Vec<CorrectorParams> =
+            params::resolve(params, "params", lib, |p: &CorrectorParams, w| p.validate(w))?;
+        let certificate: Vec<CertificateParams> = params::resolve(
+            certificate,
+            "certificate",
+            lib,
+            |p: &CertificateParams, w| p.validate(w),
+        )?;
+        let multistart: MultistartParams = params::resolve_one(multistart, "multistart", |p: &MultistartParams, w| {
+            p.validate(w)
+        })?;
+        let views = match (given(masks), given(K), given(depth)) {
+            (false, false, false) => None,
+            (true, true, true) => {
+                let masks = convert::masks(masks.expect("given"), "masks", b)?;
+                let cameras = convert::cameras(K.expect("given"), "K", &masks)?;
+                let depth = convert::depth_maps(depth.expect("given"), "depth", &masks)?;
+                Some(
+                    (0..b)
+                        .map(|i| View {
+                            camera: cameras[i],
+                            mask: masks[i].region(),
+                            depth: depth[i].clone(),
                         })
-                        .collect()
-                })
+                        .collect::<Vec<View>>(),
+                )
+            }
+            _ => {
+                return Err(value_error(
+                    "masks, K, depth: the depth check needs all three (or none of them)",
+                ))
             }
         };
+        let icp_params = IcpParams::default();
+        let settings = Settings {
+            method,
+            corrector: &corrector,
+            certificate: &certificate,
+            multistart: &multistart,
+            icp: &icp_params,
+        };
+        let mut instances = Vec::with_capacity(b);
+        for (i, ((m, p), k)) in models.iter().zip(&points).zip(&keypoints).enumerate() {
+            if !matches!(method, Method::Naive | Method::Icp) {
+                check_problem(&lib.models[*m], p, k)
+                    .map_err(|e| value_error(format!("observation {i}: {}", to_py(e))))?;
+            }
+            instances.push(Instance {
+                model: *m,
+                points: p,
+                keypoints: k,
+                view: views.as_ref().map(|v| &v[i]),
+            });
+        }
+        let results = py
+            .detach(|| correction::correct(self.backend.as_ref(), lib, &settings, &instances))
+            .map_err(to_py)?;
         let d = PyDict::new(py);
-        let poses: Vec<Pose> = results.iter().map(|r| r.1).collect();
+        let poses: Vec<Pose> = results.iter().map(|r| r.pose).collect();
         put_poses(&d, &poses)?;
-        let corrected: Vec<Vec<Vec3>> = results.iter().map(|r| r.0.clone()).collect();
+        let corrected: Vec<Vec<Vec3>> = results.iter().map(|r| r.keypoints.clone()).collect();
         let delta: Vec<Vec<Vec3>> = corrected
             .iter()
             .zip(&keypoints)
@@ -302,11 +300,15 @@ impl Engine {
         d.set_item("delta", keypoint_output(py, &delta)?)?;
         d.set_item(
             "objective",
-            array(py, results.iter().map(|r| r.2).collect(), &[b])?,
+            array(
+                py,
+                results.iter().map(|r| r.objective.unwrap_or(f32::NAN)).collect(),
+                &[b],
+            )?,
         )?;
         d.set_item(
             "iterations",
-            array(py, results.iter().map(|r| r.3).collect(), &[b])?,
+            array(py, results.iter().map(|r| r.iterations).collect(), &[b])?,
         )?;
         Ok(d)
     }

@@ -94,3 +94,20 @@ pub fn resolve<T: Serialize + DeserializeOwned + Clone + Default>(
     }
     Ok(out)
 }
+
+/// One parameter set for all objects from the dict `obj` (None: the defaults).
+pub fn resolve_one<T: Serialize + DeserializeOwned + Default>(
+    obj: Option<&Bound<'_, PyAny>>,
+    field: &str,
+    validate: impl Fn(&T, &str) -> certipose::Result<()>,
+) -> PyResult<T> {
+    let Some(obj) = obj.filter(|o| !o.is_none()) else {
+        return Ok(T::default());
+    };
+    if !obj.is_instance_of::<PyDict>() {
+        return Err(value_error(format!("{field}: expected a dict or None")));
+    }
+    let p = overlay(T::default(), &to_json(obj, field)?, field)?;
+    validate(&p, field).map_err(to_py)?;
+    Ok(p)
+}

@@ -31,3 +31,43 @@ pub enum Method {
     /// convergence, then a TLS point-to-point refinement ([`multistart`]).
     Multistart,
 }
+
+impl Method {
+    /// Every method, in the order `--help` lists them.
+    pub const ALL: [Method; 5] = [
+        Method::Robust,
+        Method::Nonrobust,
+        Method::Naive,
+        Method::Icp,
+        Method::Multistart,
+    ];
+
+    /// The method's name on the command line, in configs and in Python.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Method::Robust => "robust",
+            Method::Nonrobust => "nonrobust",
+            Method::Naive => "naive",
+            Method::Icp => "icp",
+            Method::Multistart => "multistart",
+        }
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+
+    /// The method [`Method::name`] names; the error lists them all.
+    fn from_str(s: &str) -> Result<Self, String> {
+        Method::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<String> = Method::ALL
+                    .iter()
+                    .map(|m| format!("{:?}", m.name()))
+                    .collect();
+                format!("unknown method {s:?} (expected one of {})", names.join(", "))
+            })
+    }
+}

@@ -21,10 +21,12 @@ use rayon::prelude::*;
 use super::overlay::{write_overlay, Overlay};
 use super::plot::{line_plot, Series};
 use super::stats::mean_std;
-use crate::backend::{correct_multistart, CpuBackend};
-use crate::batch::CorrectionBatch;
+use glam::Vec3;
+
+use crate::backend::CpuBackend;
 use crate::certificate::{certify, CertificateParams};
-use crate::corrector::{correct, icp, naive_pose, CorrectorParams, IcpParams, MultistartParams};
+use crate::correction::{self, Instance, Settings};
+use crate::corrector::{correct, naive_pose, CorrectorParams, IcpParams, Method, MultistartParams};
 use crate::error::{Error, Result};
 use crate::math::Pose;
 use crate::model::{load_models_dir, CadModel, CadModelOptions, ModelLibrary};
@@ -154,6 +156,36 @@ fn score(
     (adds, oc)
 }
 
+/// One instance through the engine's one correction path ([`crate::correction::correct`],
+/// CPU twin, no depth check): `None` when it cannot be corrected (too few points).
+fn corrected(
+    lib: &ModelLibrary,
+    mi: usize,
+    setup: &Setup,
+    method: Method,
+    params: &CorrectorParams,
+    points: &[Vec3],
+    keypoints: &[Vec3],
+) -> Option<Pose> {
+    let n = lib.models.len();
+    let settings = Settings {
+        method,
+        corrector: &vec![*params; n],
+        certificate: &vec![setup.cert; n],
+        multistart: &setup.multistart,
+        icp: &setup.icp,
+    };
+    let one = Instance {
+        model: mi,
+        points,
+        keypoints,
+        view: None,
+    };
+    correction::correct(&CpuBackend, lib, &settings, &[one])
+        .ok()
+        .map(|c| c[0].pose)
+}
+
 fn run_view(
     lib: &ModelLibrary,
     mi: usize,
@@ -185,40 +217,16 @@ fn run_view(
         };
         let inst = corrupt_view(&view, model, &sim, seed ^ (k as u64 + 1) << 48);
         let pts = &inst.observation.points;
-        let naive = naive_pose(model, &inst.keypoints);
-        push(
-            SIGMA_SWEEP,
-            sigma,
-            NAIVE,
-            score(model, &inst, &naive, &setup.cert),
-        );
-        let refined = icp(model, pts, naive, &setup.icp);
-        push(
-            SIGMA_SWEEP,
-            sigma,
-            NAIVE_ICP,
-            score(model, &inst, &refined, &setup.cert),
-        );
-        for (name, p) in [(ROBUST, &setup.robust), (ROBUST_TUNED, &setup.robust_tuned)] {
-            if let Ok(c) = correct(model, pts, &inst.keypoints, p) {
-                push(
-                    SIGMA_SWEEP,
-                    sigma,
-                    name,
-                    score(model, &inst, &c.pose, &setup.cert),
-                );
-            }
-        }
-        let mut one = CorrectionBatch::new();
-        let base = vec![setup.robust; lib.models.len()];
-        if one.push(lib, mi, pts, &inst.keypoints).is_ok() {
-            if let Ok(c) = correct_multistart(&CpuBackend, lib, &base, &setup.multistart, &one) {
-                push(
-                    SIGMA_SWEEP,
-                    sigma,
-                    MULTISTART,
-                    score(model, &inst, &c[0].pose, &setup.cert),
-                );
+        let runs = [
+            (NAIVE, Method::Naive, &setup.robust),
+            (NAIVE_ICP, Method::Icp, &setup.robust),
+            (ROBUST, Method::Robust, &setup.robust),
+            (ROBUST_TUNED, Method::Robust, &setup.robust_tuned),
+            (MULTISTART, Method::Multistart, &setup.robust),
+        ];
+        for (name, method, params) in runs {
+            if let Some(pose) = corrected(lib, mi, setup, method, params, pts, &inst.keypoints) {
+                push(SIGMA_SWEEP, sigma, name, score(model, &inst, &pose, &setup.cert));
             }
         }
     }
@@ -230,21 +238,14 @@ fn run_view(
         };
         let inst = corrupt_view(&view, model, &sim, seed ^ (k as u64 + 101) << 48);
         let pts = &inst.observation.points;
-        let naive = naive_pose(model, &inst.keypoints);
-        push(
-            OUTLIER_SWEEP,
-            rate,
-            NAIVE,
-            score(model, &inst, &naive, &setup.cert),
-        );
-        for (name, p) in [(NON_ROBUST, &setup.non_robust), (ROBUST, &setup.robust)] {
-            if let Ok(c) = correct(model, pts, &inst.keypoints, p) {
-                push(
-                    OUTLIER_SWEEP,
-                    rate,
-                    name,
-                    score(model, &inst, &c.pose, &setup.cert),
-                );
+        let runs = [
+            (NAIVE, Method::Naive, &setup.robust),
+            (NON_ROBUST, Method::Nonrobust, &setup.non_robust),
+            (ROBUST, Method::Robust, &setup.robust),
+        ];
+        for (name, method, params) in runs {
+            if let Some(pose) = corrected(lib, mi, setup, method, params, pts, &inst.keypoints) {
+                push(OUTLIER_SWEEP, rate, name, score(model, &inst, &pose, &setup.cert));
             }
         }
     }

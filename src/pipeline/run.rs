@@ -15,7 +15,6 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use glam::Vec3;
-use rayon::prelude::*;
 use serde::Serialize;
 
 use super::config::ParamsConfig;
@@ -24,12 +23,13 @@ use super::inputs::{load_estimators, EstimatorInput};
 use super::progress::Progress;
 use super::records::{write_records, CertificateRecord};
 use super::shard::Shard;
-use crate::backend::{correct_multistart_checked, Backend, PoseCheck};
-use crate::batch::{CertificateBatch, CorrectionBatch};
+use crate::backend::Backend;
+use crate::batch::CertificateBatch;
 use crate::bop::{assign_masks, observed_points, write_results, ResultRow};
-use crate::certificate::{CertificateKind, CertificateParams};
+use crate::certificate::CertificateKind;
 use crate::corrector::solve::check_problem;
-use crate::corrector::{icp, keypoints_from_pose, naive_pose, IcpParams, Method, MultistartParams};
+use crate::correction::{correct, Instance, Settings, View};
+use crate::corrector::{keypoints_from_pose, IcpParams, Method};
 use crate::ensemble::select_output;
 use crate::error::Result;
 use crate::math::Pose;
@@ -48,11 +48,7 @@ pub enum Mode {
 impl Mode {
     pub fn name(&self) -> &'static str {
         match self {
-            Mode::Correct(Method::Robust) => "robust",
-            Mode::Correct(Method::Nonrobust) => "nonrobust",
-            Mode::Correct(Method::Naive) => "naive",
-            Mode::Correct(Method::Icp) => "icp",
-            Mode::Correct(Method::Multistart) => "multistart",
+            Mode::Correct(m) => m.name(),
             Mode::Certify => "certify",
         }
     }
@@ -263,116 +259,43 @@ fn depth_map(image: &ImageData) -> DepthMap {
     }
 }
 
-/// The multi-start corrector's choice among its hypotheses: the depth certificate of a
-/// candidate pose against the instance's depth image, whichever certificate the run reports.
-struct DepthCheck<'a> {
-    pending: &'a [Pending],
-    library: &'a ModelLibrary,
-    backend: &'a dyn Backend,
-    params: Vec<CertificateParams>,
-}
-
-impl DepthCheck<'_> {
-    fn certify(
-        &self,
-        candidates: &[(usize, Pose)],
-        params: &[CertificateParams],
-    ) -> Result<Vec<crate::certificate::Certificate>> {
-        let mut batch = CertificateBatch::new();
-        for &(i, pose) in candidates {
-            let p = &self.pending[i];
-            batch.push(p.model, pose, p.camera, p.mask.clone(), &p.points);
-            if let Some(d) = &p.depth {
-                batch.with_depth(d.clone());
-            }
-        }
-        self.backend.certify(self.library, params, &batch)
-    }
-}
-
-impl PoseCheck for DepthCheck<'_> {
-    fn check(&self, candidates: &[(usize, Pose)]) -> Result<Vec<bool>> {
-        let certs = self.certify(candidates, &self.params)?;
-        Ok(certs.iter().map(|c| c.oc).collect())
-    }
-
-    /// The depth agreement fraction times the share of the mask explained, at depth ε `eps`.
-    fn score(&self, candidates: &[(usize, Pose)], eps: f32) -> Result<Vec<f32>> {
-        let params: Vec<CertificateParams> = self
-            .params
-            .iter()
-            .map(|c| CertificateParams {
-                depth_eps: eps,
-                ..*c
-            })
-            .collect();
-        let certs = self.certify(candidates, &params)?;
-        Ok(certs.iter().map(|c| c.frac3d * c.ratio2d).collect())
-    }
-}
-
-/// Corrects (per `opts.mode`) a batch: `(pose, objective, iterations)` per item.
+/// Corrects (per `opts.mode`) a batch through [`crate::correction::correct`]: `(pose,
+/// objective, iterations)` per item.
 fn compute(
     pending: &[Pending],
     mode: Mode,
     library: &ModelLibrary,
     backend: &dyn Backend,
-    corrector: &[crate::corrector::CorrectorParams],
-    certificate: &[CertificateParams],
-    multistart: &MultistartParams,
+    settings: &Settings<'_>,
 ) -> Result<Vec<(Pose, Option<f32>, u32)>> {
-    Ok(match mode {
-        Mode::Certify => pending.iter().map(|p| (p.input_pose, None, 0)).collect(),
-        Mode::Correct(Method::Naive) => pending
-            .iter()
-            .map(|p| (naive_pose(&library.models[p.model], &p.keypoints), None, 0))
-            .collect(),
-        Mode::Correct(Method::Icp) => pending
-            .par_iter()
-            .map(|p| {
-                let m = &library.models[p.model];
-                let init = naive_pose(m, &p.keypoints);
-                (icp(m, &p.points, init, &IcpParams::default()), None, 0)
+    let Mode::Correct(method) = mode else {
+        return Ok(pending.iter().map(|p| (p.input_pose, None, 0)).collect());
+    };
+    let views: Vec<Option<View>> = pending
+        .iter()
+        .map(|p| {
+            p.depth.as_ref().map(|d| View {
+                camera: p.camera,
+                mask: p.mask.clone(),
+                depth: d.clone(),
             })
-            .collect(),
-        Mode::Correct(Method::Multistart) => {
-            let mut batch = CorrectionBatch::new();
-            for p in pending {
-                batch.push(library, p.model, &p.points, &p.keypoints)?;
-            }
-            let check = DepthCheck {
-                pending,
-                library,
-                backend,
-                params: certificate
-                    .iter()
-                    .map(|c| CertificateParams {
-                        kind: CertificateKind::Depth,
-                        ..*c
-                    })
-                    .collect(),
-            };
-            let check = pending
-                .iter()
-                .all(|p| p.depth.is_some())
-                .then_some(&check as &dyn PoseCheck);
-            correct_multistart_checked(backend, library, corrector, multistart, &batch, check)?
-                .into_iter()
-                .map(|c| (c.pose, Some(c.objective), c.iterations))
-                .collect()
-        }
-        Mode::Correct(Method::Robust | Method::Nonrobust) => {
-            let mut batch = CorrectionBatch::new();
-            for p in pending {
-                batch.push(library, p.model, &p.points, &p.keypoints)?;
-            }
-            backend
-                .correct(library, corrector, &batch)?
-                .into_iter()
-                .map(|c| (c.pose, Some(c.objective), c.iterations))
-                .collect()
-        }
-    })
+        })
+        .collect();
+    let instances: Vec<Instance> = pending
+        .iter()
+        .zip(&views)
+        .map(|(p, v)| Instance {
+            model: p.model,
+            points: &p.points,
+            keypoints: &p.keypoints,
+            view: v.as_ref(),
+        })
+        .collect();
+    let settings = Settings { method, ..*settings };
+    Ok(correct(backend, library, &settings, &instances)?
+        .into_iter()
+        .map(|c| (c.pose, c.objective, c.iterations))
+        .collect())
 }
 
 /// Runs `opts` with `library` on `backend`, reporting per image to `progress`.
@@ -384,7 +307,7 @@ pub fn run(
 ) -> Result<RunSummary> {
     let start = Instant::now();
     let estimators = load_estimators(&opts.predictions, &opts.keypoints, library)?;
-    let (mut corrector, mut certificate) = opts.config.resolve(library)?;
+    let (corrector, mut certificate) = opts.config.resolve(library)?;
     if let Some(kind) = opts.certificate {
         for c in &mut certificate {
             c.kind = kind;
@@ -396,11 +319,6 @@ pub fn run(
     let needs_depth = certificate.iter().any(|c| c.kind == CertificateKind::Depth)
         || (opts.mode == Mode::Correct(Method::Multistart)
             && (multistart.alternates > 0 || multistart.cascade));
-    if let Mode::Correct(m) = opts.mode {
-        for c in &mut corrector {
-            c.robust = m != Method::Nonrobust;
-        }
-    }
     let mut by_image: BTreeMap<(u32, u32), Vec<(usize, usize)>> = BTreeMap::new();
     for (k, e) in estimators.iter().enumerate() {
         for (i, r) in e.rows.iter().enumerate() {
@@ -412,6 +330,14 @@ pub fn run(
             }
         }
     }
+    let icp_params = IcpParams::default();
+    let settings = Settings {
+        method: Method::Robust,
+        corrector: &corrector,
+        certificate: &certificate,
+        multistart: &multistart,
+        icp: &icp_params,
+    };
     let mut records: Vec<Vec<Option<CertificateRecord>>> = estimators
         .iter()
         .map(|e| vec![None; e.rows.len()])
@@ -453,15 +379,7 @@ pub fn run(
             }
         }
         let t = Instant::now();
-        let poses = compute(
-            &pending,
-            opts.mode,
-            library,
-            backend,
-            &corrector,
-            &certificate,
-            &multistart,
-        )?;
+        let poses = compute(&pending, opts.mode, library, backend, &settings)?;
         let mut cert_batch = CertificateBatch::new();
         for (p, (pose, _, _)) in pending.iter().zip(&poses) {
             cert_batch.push(p.model, *pose, p.camera, p.mask.clone(), &p.points);
