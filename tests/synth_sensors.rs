@@ -290,6 +290,18 @@ fn ideal_depth_is_the_rendered_depth_quantized() {
     assert_eq!(info["summary"]["mean_wrong_fract"], 0.0);
 }
 
+/// A pinhole camera over a `w`×`h` image (f = 600 px, centred).
+fn camera(w: u32, h: u32) -> certipose::scene::Camera {
+    certipose::scene::Camera {
+        fx: 600.0,
+        fy: 600.0,
+        cx: w as f32 / 2.0,
+        cy: h as f32 / 2.0,
+        width: w,
+        height: h,
+    }
+}
+
 /// Standard deviation of the sensed depth of a fronto-parallel plane at `z` mm.
 fn plane_noise_std(p: &StructuredLight, z: f32, seed: u64) -> (f64, f64) {
     let (w, h, scale) = (100u32, 100u32, 0.1f32);
@@ -299,8 +311,7 @@ fn plane_noise_std(p: &StructuredLight, z: f32, seed: u64) -> (f64, f64) {
         &Sensor::StructuredLight(*p),
         &depth,
         &labels,
-        w,
-        h,
+        &camera(w, h),
         scale,
         &mut Rng::new(seed),
     );
@@ -359,8 +370,7 @@ fn flying_pixels_lie_between_foreground_and_background() {
         &Sensor::StructuredLight(p),
         &depth,
         &labels,
-        w as u32,
-        h as u32,
+        &camera(w as u32, h as u32),
         0.1,
         &mut Rng::new(9),
     );

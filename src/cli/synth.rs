@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 
+use certipose::synth::tof::Tof;
 use certipose::synth::{
     detections_file, synthesize, Detector, Sensor, StructuredLight, SynthOptions, SYNTH_INFO,
 };
@@ -21,6 +22,8 @@ pub enum SensorArg {
     Ideal,
     /// σ_z = a·z² (--depth-noise-a), edge dropouts and flying pixels, 2 % dropouts ("real")
     StructuredLight,
+    /// σ = (0.5 mm + 3e-6·z²)·(1 + 0.5·tan²θ), θ the incidence angle; whole millimetres
+    Tof,
 }
 
 /// Segmentation models writing mask_detected/ (`--detector`).
@@ -122,7 +125,9 @@ pub struct SynthArgs {
 impl SynthArgs {
     pub fn options(&self) -> Result<SynthOptions> {
         let sensor = match self.sensor {
-            SensorArg::Default | SensorArg::Ideal if self.depth_noise_a.is_some() => {
+            SensorArg::Default | SensorArg::Ideal | SensorArg::Tof
+                if self.depth_noise_a.is_some() =>
+            {
                 return Err(Error::invalid(
                     "synth",
                     "--depth-noise-a",
@@ -138,6 +143,7 @@ impl SynthArgs {
                 }
                 Sensor::StructuredLight(p)
             }
+            SensorArg::Tof => Sensor::Tof(Tof::default()),
         };
         let detector = match self.detector {
             DetectorArg::Default => Detector::Default,

@@ -71,6 +71,13 @@ fn sensor_json(sensor: &Sensor, depth_scale: f32) -> Value {
             "edge_jump_mm": EDGE_JUMP_MM, "flying": p.flying, "flying_t": [FLYING_T.0, FLYING_T.1],
             "edge_drop": p.edge_drop, "background_band_px": 1,
         }),
+        Sensor::Tof(p) => json!({
+            "model": "tof", "depth_scale": depth_scale, "quantization_mm": 1.0,
+            "sigma_mm": "(c + a z^2)(1 + k tan^2 theta)", "noise_c": p.noise_c,
+            "noise_a": p.noise_a, "incidence_k": p.incidence_k,
+            "max_incidence_deg": p.max_incidence_deg, "dropout": p.dropout,
+            "edge_jump_mm": EDGE_JUMP_MM, "edge_drop": p.edge_drop, "flying": p.flying,
+        }),
     }
 }
 

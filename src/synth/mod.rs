@@ -17,6 +17,7 @@ pub mod layout;
 pub mod render;
 pub mod sensor;
 pub mod structured_light;
+pub mod tof;
 pub mod write;
 
 pub use detect::Detector;

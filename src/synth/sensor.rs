@@ -5,10 +5,14 @@
 //!   depth jumps by more than 15 mm);
 //! - [`Sensor::Ideal`]: the rendered depth, quantized only — the "sim" sensor;
 //! - [`Sensor::StructuredLight`]: σ_z = a·z², missing depth at edges, flying pixels and random
-//!   dropouts (see [`super::structured_light`]).
+//!   dropouts (see [`super::structured_light`]);
+//! - [`Sensor::Tof`]: noise growing with depth and the incidence angle, whole millimetres
+//!   (see [`super::tof`]).
 
 use super::structured_light::{sense_structured_light, StructuredLight};
+use super::tof::{sense_tof, Tof};
 use crate::math::Rng;
+use crate::scene::Camera;
 
 /// Jumps in rendered depth larger than this (mm) are depth discontinuities.
 pub const EDGE_JUMP_MM: f32 = 15.0;
@@ -23,6 +27,8 @@ pub enum Sensor {
     Ideal,
     /// A structured-light RGB-D camera.
     StructuredLight(StructuredLight),
+    /// A time-of-flight-like camera: σ grows with depth and the incidence angle.
+    Tof(Tof),
 }
 
 impl Sensor {
@@ -32,6 +38,7 @@ impl Sensor {
             Sensor::Default => "default",
             Sensor::Ideal => "ideal",
             Sensor::StructuredLight(_) => "structured-light",
+            Sensor::Tof(_) => "tof",
         }
     }
 }
@@ -73,11 +80,11 @@ pub fn sense(
     sensor: &Sensor,
     depth_mm: &[f32],
     labels: &[u16],
-    width: u32,
-    height: u32,
+    camera: &Camera,
     depth_scale: f32,
     rng: &mut Rng,
 ) -> SensedDepth {
+    let (width, height) = (camera.width, camera.height);
     let values = match sensor {
         Sensor::Default => sense_depth(depth_mm, width, height, depth_scale, rng),
         Sensor::Ideal => depth_mm
@@ -87,6 +94,7 @@ pub fn sense(
         Sensor::StructuredLight(p) => {
             return sense_structured_light(p, depth_mm, labels, width, height, depth_scale, rng)
         }
+        Sensor::Tof(p) => return sense_tof(p, depth_mm, camera, depth_scale, rng),
     };
     let missing = depth_mm
         .iter()

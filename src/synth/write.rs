@@ -225,8 +225,7 @@ pub fn synthesize(
                 &opts.sensor,
                 &view.depth,
                 &view.visible,
-                w,
-                h,
+                &camera,
                 opts.depth_scale,
                 &mut sensor_rng,
             );
