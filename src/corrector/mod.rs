@@ -67,7 +67,10 @@ impl std::str::FromStr for Method {
                     .iter()
                     .map(|m| format!("{:?}", m.name()))
                     .collect();
-                format!("unknown method {s:?} (expected one of {})", names.join(", "))
+                format!(
+                    "unknown method {s:?} (expected one of {})",
+                    names.join(", ")
+                )
             })
     }
 }

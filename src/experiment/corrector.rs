@@ -226,7 +226,12 @@ fn run_view(
         ];
         for (name, method, params) in runs {
             if let Some(pose) = corrected(lib, mi, setup, method, params, pts, &inst.keypoints) {
-                push(SIGMA_SWEEP, sigma, name, score(model, &inst, &pose, &setup.cert));
+                push(
+                    SIGMA_SWEEP,
+                    sigma,
+                    name,
+                    score(model, &inst, &pose, &setup.cert),
+                );
             }
         }
     }
@@ -245,7 +250,12 @@ fn run_view(
         ];
         for (name, method, params) in runs {
             if let Some(pose) = corrected(lib, mi, setup, method, params, pts, &inst.keypoints) {
-                push(OUTLIER_SWEEP, rate, name, score(model, &inst, &pose, &setup.cert));
+                push(
+                    OUTLIER_SWEEP,
+                    rate,
+                    name,
+                    score(model, &inst, &pose, &setup.cert),
+                );
             }
         }
     }
