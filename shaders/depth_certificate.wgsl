@@ -18,7 +18,8 @@ const EMPTY: u32 = 0xffffffffu;
 struct DepthInstance {
     rotation: mat3x3<f32>,
     translation: vec3<f32>,
-    // Tolerance ε·D + tol_quad·z², mm.
+    // Tolerance τ(z) = tol_base + (tol_lin + tol_quad·z)·z, mm (tolerance_at in
+    // src/certificate/depth.rs).
     tol_base: f32,
     model: u32,
     pixel_offset: u32,
@@ -32,6 +33,10 @@ struct DepthInstance {
     cx: f32,
     cy: f32,
     tol_quad: f32,
+    tol_lin: f32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 @group(0) @binding(0) var<storage, read> models: array<ModelDesc>;
@@ -187,7 +192,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         if bits != EMPTY {
             let zr = bitcast<f32>(bits);
             let zo = observed[inst.pixel_offset + p];
-            let tol = inst.tol_base + inst.tol_quad * zr * zr;
+            let tol = inst.tol_base + (inst.tol_lin + inst.tol_quad * zr) * zr;
             c[0] += 1u;
             if zo <= 0.0 {
                 c[4] += 1u;

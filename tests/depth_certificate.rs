@@ -103,7 +103,7 @@ fn view(
 fn params(a: f32) -> CertificateParams {
     CertificateParams {
         kind: CertificateKind::Depth,
-        depth_noise_a: a,
+        depth_noise_a: Some(a),
         ..Default::default()
     }
 }
@@ -284,7 +284,13 @@ fn gpu_kernel_matches_cpu_twin() {
     let lib = common::bundled_models();
     let camera = default_camera();
     let mut rng = Rng::new(21);
-    let p = vec![params(2e-6); lib.models.len()];
+    // Every term of σ_z(z) = c + b·z + a·z² in use: the kernel evaluates the same polynomial.
+    let noise = CertificateParams {
+        depth_noise_c: Some(0.3),
+        depth_noise_b: Some(4e-4),
+        ..params(2e-6)
+    };
+    let p = vec![noise; lib.models.len()];
     let mut batch = CertificateBatch::new();
     for (mi, model) in lib.models.iter().enumerate() {
         let d = model.diameter;

@@ -10,11 +10,11 @@ Conventions, everywhere in this package:
 * ``K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``; pixel (u, v) = (column, row) has its centre
   at integer coordinates; masks are (H, W) bool arrays of the full image.
 
-Public names: :class:`Engine`, :func:`robust_centroid`, :func:`auc`, :mod:`certipose.bop` and, when PyTorch
+Public names: :class:`Engine`, :func:`robust_centroid`, :func:`auc`, :func:`estimate_depth_noise`, :mod:`certipose.bop` and, when PyTorch
 is installed, :mod:`certipose.torch` (imported on demand: ``import certipose.torch``).
 """
 
 from . import bop
-from ._certipose import Engine, __version__, auc, robust_centroid
+from ._certipose import Engine, __version__, auc, estimate_depth_noise, robust_centroid
 
-__all__ = ["Engine", "robust_centroid", "auc", "bop", "__version__"]
+__all__ = ["Engine", "robust_centroid", "auc", "estimate_depth_noise", "bop", "__version__"]

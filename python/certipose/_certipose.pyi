@@ -48,8 +48,14 @@ class Engine:
         obj_ids: ArrayLike,
         method: str = "robust",
         params: Params = None,
+        masks: Optional[Sequence[ArrayLike]] = None,
+        K: Optional[ArrayLike] = None,
+        depth: Optional[Sequence[ArrayLike]] = None,
+        certificate: Params = None,
+        multistart: Optional[Dict[str, Any]] = None,
     ) -> Dict[str, Any]:
-        """Corrects detected keypoints against the observed points (DESIGN §5).
+        """Corrects detected keypoints against the observed points (DESIGN §5), through the same
+        correction path as ``certipose correct`` (same inputs, same poses).
 
         Args:
             points: B arrays (n_i, 3), observed points, camera frame, mm.
@@ -57,18 +63,27 @@ class Engine:
             obj_ids: (B,) integer object ids.
             method: ``"robust"`` (TLS corrector), ``"nonrobust"`` (ρ = z²), ``"naive"``
                 (Kabsch of ỹ), ``"icp"`` (naive + point-to-point ICP) or ``"multistart"`` (beyond the
-                paper: 13 starts, the best converged, point-to-plane TLS refinement; without a
-                depth image, so without the depth check ``certipose correct`` adds). For naive/icp the
+                paper: 13 starts, the best converged, point-to-plane TLS refinement; given ``masks``,
+                ``K`` and ``depth``, the depth check of ``certipose correct``: only the
+                instances whose first result the depth image contradicts search all starts, and a
+                contradicted winner is replaced by the next hypotheses that agree). For naive/icp the
                 returned keypoints are the model's keypoints at the pose (R b + t), objective is
                 NaN and iterations 0.
             params: corrector parameters (robust/nonrobust only), keys of ``CorrectorParams``:
                 kappa, theta, c_bar, lr, momentum, max_iterations, tolerance, stop
                 ("absolute" | "relative"); ``robust`` is set by ``method``.
+            masks, K, depth: multistart's depth check (all three or none): B (H, W) bool masks,
+                (3, 3) or (B, 3, 3) camera matrices, B (H, W) depth arrays in mm (as ``certify``).
+            certificate: the depth check's depth-certificate parameters (as ``certify``'s
+                ``params``); its noise is ``auto`` (estimated from ``depth``) unless set.
+            multistart: the stages of multistart (the ``"multistart"`` keys of ``--config``).
 
         Returns:
             ``R`` (B, 3, 3), ``t`` (B, 3) mm: T̂ = Kabsch(b → ŷ); ``keypoints`` (B, N, 3) the
             corrected ŷ = ỹ + Δ; ``delta`` (B, N, 3) Δ mm; ``objective`` (B,) F at Δ;
-            ``iterations`` (B,) uint32. Keypoint outputs are lists when N differs.
+            ``iterations`` (B,) uint32. Keypoint outputs are lists when N differs. With the
+            depth check and ``auto`` noise, ``depth_noise``: the estimate it used (as
+            :func:`estimate_depth_noise`).
         """
     def adds(
         self, R: ArrayLike, t: ArrayLike, gt_R: ArrayLike, gt_t: ArrayLike, obj_ids: ArrayLike
@@ -96,14 +111,19 @@ class Engine:
             obj_ids: (B,) object ids.
             params: certificate thresholds: eps_3d, p_3d, tau_2d; ``kind`` = ``"depth"`` (beyond
                 the paper: rendered vs observed depth, robust to mask errors) with depth_eps,
-                depth_noise_a (σ_z = a·z²), depth_k, p_depth, tau_mask.
+                depth_noise_a, depth_noise_b, depth_noise_c (the sensor's σ_z(z) = c + b·z + a·z² mm;
+                none set: ``auto``, estimated from ``depth`` as :func:`estimate_depth_noise` does),
+                depth_k (tolerance ε·D + k·σ_z), depth_bias, p_depth, tau_mask.
             depth: with the depth certificate, B (H, W) arrays of observed depth, mm (0 = missing),
                 e.g. ``Observations.depth``; observations of one image may share one array.
 
         Returns:
             ``frac3d`` (B,) fraction of points within ε3D·D; ``oc3d`` (B,) bool;
             ``ratio2d`` (B,) |M ∩ M̂|/|M|; ``oc2d`` (B,) bool; ``oc`` (B,) bool = oc3d ∧ oc2d;
-            ``points`` (B,) n; ``mask_pixels`` (B,) |M|.
+            ``points`` (B,) n; ``mask_pixels`` (B,) |M|. With the depth certificate and ``auto``
+            noise, ``depth_noise``: ``{"c", "b", "a", "source", "images", "reason"}``, the model
+            used (``source`` "fallback" with a ``reason`` when the images allow no estimate: the
+            tolerance is then ε·D alone).
         """
     def training_step(
         self,
@@ -142,6 +162,25 @@ class Engine:
 def robust_centroid(points: ArrayLike, diameter: float) -> np.ndarray:
     """GNC-TLS robust centre (DESIGN §8) of (n, 3) points (mm, any frame) for an object of
     diameter ``diameter`` mm: (3,) float32."""
+
+def estimate_depth_noise(
+    depth: Sequence[ArrayLike], K: ArrayLike, depth_unit: Optional[float] = None
+) -> Dict[str, Any]:
+    """The depth sensor's noise σ_z(z) = c + b·z + a·z² (mm) from depth images alone (no labels,
+    no models): residuals of local quadratic-surface fits on smooth 7×7 patches, a robust
+    (median, χ²-unbiased) σ per depth bin, a non-negative fit on relative error. What the depth
+    certificate's ``auto`` noise uses.
+
+    Args:
+        depth: (H, W) float arrays, mm (0 = missing), e.g. ``Observations.depth``.
+        K: (3, 3) or (len(depth), 3, 3) camera matrices.
+        depth_unit: the quantisation step of the stored depth, mm (None: inferred from the values).
+
+    Returns:
+        ``c``, ``b``, ``a``; ``source`` ("auto", or "fallback" with a one-line ``reason`` when the
+        images allow no estimate, the model then zero); ``images``; ``depth_unit``; with an
+        estimate ``patches``, ``z_range`` and ``bins`` (``z_mm``, ``patches``, ``sigma_mm`` each).
+    """
 
 def auc(errors: ArrayLike, threshold: float) -> float:
     """VOCap AUC (DESIGN §9, YCB-Video toolbox) of (B,) pose errors in mm up to ``threshold`` mm

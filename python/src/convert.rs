@@ -111,7 +111,7 @@ pub fn point_set(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<Vec<Vec3>> {
 }
 
 /// The items of a list-like argument (not a string, not None).
-fn items<'py>(
+pub fn items<'py>(
     obj: &Bound<'py, PyAny>,
     field: &str,
     what: &str,

@@ -10,6 +10,7 @@ use certipose::corrector::solve::check_problem;
 use certipose::corrector::{CorrectorParams, IcpParams, Method, MultistartParams};
 use certipose::math::Pose;
 use certipose::model::{load_models_dir, CadModelOptions, ModelLibrary};
+use certipose::pipeline::noise::{resolve_auto_noise, NoiseReport};
 use certipose::training::{
     training_step, EstimateInput, GradientRule, TrainingBatch, TrainingParams,
 };
@@ -53,6 +54,20 @@ fn put_certificates(d: &Bound<'_, PyDict>, certs: &[Certificate]) -> PyResult<()
         array(py, certs.iter().map(|c| c.mask_pixels).collect(), &[b])?,
     )?;
     Ok(())
+}
+
+/// `depth_noise` of a result dict: the `auto` noise model the depth certificate used
+/// (`{"c", "b", "a", "source", "reason"}`; σ_z(z) = c + b·z + a·z² mm), when it estimated one.
+fn put_noise(d: &Bound<'_, PyDict>, noise: Option<&NoiseReport>) -> PyResult<()> {
+    let Some(n) = noise else { return Ok(()) };
+    let e = PyDict::new(d.py());
+    e.set_item("c", n.model.c)?;
+    e.set_item("b", n.model.b)?;
+    e.set_item("a", n.model.a)?;
+    e.set_item("source", &n.source)?;
+    e.set_item("images", n.images)?;
+    e.set_item("reason", n.reason.as_deref())?;
+    d.set_item("depth_noise", e)
 }
 
 /// The pose columns (R (B,3,3) row-major, t (B,3)) of a result dict.
@@ -231,16 +246,19 @@ impl Engine {
             )));
         }
         let corrector: Vec<CorrectorParams> =
-            params::resolve(params, "params", lib, |p: &CorrectorParams, w| p.validate(w))?;
-        let certificate: Vec<CertificateParams> = params::resolve(
+            params::resolve(params, "params", lib, |p: &CorrectorParams, w| {
+                p.validate(w)
+            })?;
+        let mut certificate: Vec<CertificateParams> = params::resolve(
             certificate,
             "certificate",
             lib,
             |p: &CertificateParams, w| p.validate(w),
         )?;
-        let multistart: MultistartParams = params::resolve_one(multistart, "multistart", |p: &MultistartParams, w| {
-            p.validate(w)
-        })?;
+        let multistart: MultistartParams =
+            params::resolve_one(multistart, "multistart", |p: &MultistartParams, w| {
+                p.validate(w)
+            })?;
         let views = match (given(masks), given(K), given(depth)) {
             (false, false, false) => None,
             (true, true, true) => {
@@ -262,6 +280,14 @@ impl Engine {
                     "masks, K, depth: the depth check needs all three (or none of them)",
                 ))
             }
+        };
+        // The depth check is the depth certificate: its `auto` noise from these depth images.
+        let noise = match &views {
+            Some(v) if method == Method::Multistart => {
+                let pairs: Vec<_> = v.iter().map(|v| (&v.depth, v.camera)).collect();
+                resolve_auto_noise(&mut certificate, &pairs)
+            }
+            _ => None,
         };
         let icp_params = IcpParams::default();
         let settings = Settings {
@@ -302,7 +328,10 @@ impl Engine {
             "objective",
             array(
                 py,
-                results.iter().map(|r| r.objective.unwrap_or(f32::NAN)).collect(),
+                results
+                    .iter()
+                    .map(|r| r.objective.unwrap_or(f32::NAN))
+                    .collect(),
                 &[b],
             )?,
         )?;
@@ -310,6 +339,7 @@ impl Engine {
             "iterations",
             array(py, results.iter().map(|r| r.iterations).collect(), &[b])?,
         )?;
+        put_noise(&d, noise.as_ref())?;
         Ok(d)
     }
 
@@ -402,7 +432,7 @@ impl Engine {
         let masks = convert::masks(masks, "masks", b)?;
         let cameras = convert::cameras(K, "K", &masks)?;
         let models = self.model_indices(obj_ids, b)?;
-        let certificate: Vec<CertificateParams> = params::resolve(
+        let mut certificate: Vec<CertificateParams> = params::resolve(
             params,
             "params",
             &self.library,
@@ -417,6 +447,14 @@ impl Engine {
                 "depth: the depth certificate (params kind = \"depth\") needs the observed depth images",
             ));
         }
+        let uses_depth = certificate.iter().any(|c| c.kind == CertificateKind::Depth);
+        let noise = match &depth {
+            Some(d) if uses_depth => {
+                let views: Vec<_> = d.iter().zip(&cameras).map(|(d, c)| (d, *c)).collect();
+                resolve_auto_noise(&mut certificate, &views)
+            }
+            _ => None,
+        };
         let mut batch = CertificateBatch::new();
         for i in 0..b {
             let pose = Pose::from_row_major(rs[i], ts[i]);
@@ -431,6 +469,7 @@ impl Engine {
             .map_err(to_py)?;
         let d = PyDict::new(py);
         put_certificates(&d, &certs)?;
+        put_noise(&d, noise.as_ref())?;
         Ok(d)
     }
 

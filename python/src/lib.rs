@@ -10,6 +10,7 @@ mod bop;
 mod convert;
 mod engine;
 mod errors;
+mod noise;
 mod params;
 
 use pyo3::prelude::*;
@@ -61,6 +62,7 @@ fn _certipose(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(robust_centroid, m)?)?;
     m.add_function(wrap_pyfunction!(auc, m)?)?;
     m.add_function(wrap_pyfunction!(bop::load_observations, m)?)?;
+    m.add_function(wrap_pyfunction!(noise::estimate_depth_noise, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

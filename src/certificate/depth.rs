@@ -3,8 +3,9 @@
 //! BOP's visible-surface discrepancy does, instead of trusting every mask pixel.
 //!
 //! Each pixel the posed model covers (z-buffered, perspective-correct depth z_r) is, against
-//! the observed depth z_o and the tolerance τ(z_r) = ε·D + k·a·z_r² (a sensor whose noise
-//! grows as σ_z = a·z²; a = 0 for a flat ε·D):
+//! the observed depth z_o and the tolerance τ(z_r) = ε·D + k·σ_z(z_r), where σ_z(z) = c + b·z +
+//! a·z² is the sensor's noise: set in the parameters, or by default (`auto`) estimated from the
+//! run's depth images without labels ([`crate::scene::depth_noise`]):
 //!
 //! - *agree*: |z_o − z_r| ≤ τ — the surface is where the pose puts it;
 //! - *occluded*: z_o < z_r − τ — something lies in front: no evidence either way;
@@ -147,12 +148,22 @@ pub fn render_region(model: &CadModel, pose: &Pose, camera: &Camera) -> (u32, u3
     )
 }
 
-/// The tolerance's terms `(ε·D, k·a)`: τ(z) = ε·D + k·a·z², mm.
-pub fn tolerance(model: &CadModel, params: &super::CertificateParams) -> (f32, f32) {
-    (
-        params.depth_eps * model.diameter,
-        params.depth_k * params.depth_noise_a,
-    )
+/// The tolerance's terms `[ε·D + k·c, k·b, k·a]`: τ(z) = ε·D + k·σ_z(z) with
+/// σ_z(z) = c + b·z + a·z² ([`super::CertificateParams::noise`]), mm.
+pub fn tolerance(model: &CadModel, params: &super::CertificateParams) -> [f32; 3] {
+    let noise = params.noise();
+    let k = params.depth_k;
+    [
+        params.depth_eps * model.diameter + k * noise.c,
+        k * noise.b,
+        k * noise.a,
+    ]
+}
+
+/// τ(z) from the terms of [`tolerance`] (the GPU kernel evaluates it in this order).
+#[inline]
+pub fn tolerance_at(terms: &[f32; 3], z: f32) -> f32 {
+    terms[0] + (terms[1] + terms[2] * z) * z
 }
 
 /// Mask pixels with observed depth (the denominator of the mask fraction).
@@ -174,8 +185,8 @@ pub fn depth_counts(
     let region = render_region(model, pose, camera);
     let zr = render_depth(model, pose, camera, region);
     let (u0, v0, w, _) = region;
-    let (tol_base, tol_quad) = tolerance(model, params);
-    let tol = |z: f32| tol_base + tol_quad * z * z;
+    let terms = tolerance(model, params);
+    let tol = |z: f32| tolerance_at(&terms, z);
     let mut c = DepthCounts::default();
     for (j, &z) in zr.iter().enumerate() {
         if z == 0.0 {

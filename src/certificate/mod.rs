@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::math::Pose;
 use crate::model::CadModel;
+use crate::scene::depth_noise::NoiseModel;
 use crate::scene::{Camera, MaskRegion};
 use glam::Vec3;
 
@@ -44,8 +45,20 @@ pub struct CertificateParams {
     pub tau_2d: f32,
     /// Depth certificate: base tolerance ε, fraction of D.
     pub depth_eps: f32,
-    /// Depth certificate: the sensor's noise σ_z = a·z² (z in mm, a in 1/mm; 0: none).
-    pub depth_noise_a: f32,
+    /// Depth certificate: the sensor's noise σ_z(z) = c + b·z + a·z² (z in mm): its z² term a
+    /// (1/mm). When none of `depth_noise_a`, `depth_noise_b`, `depth_noise_c` is set (`null`,
+    /// the default), the noise is `auto`: estimated from the run's depth images
+    /// ([`crate::scene::depth_noise`]) and held in [`CertificateParams::estimated_noise`]; any
+    /// of them set fixes the model (the unset terms are 0).
+    pub depth_noise_a: Option<f32>,
+    /// Depth certificate: the noise's linear term b (mm per mm of depth); see `depth_noise_a`.
+    pub depth_noise_b: Option<f32>,
+    /// Depth certificate: the noise's constant term c (mm); see `depth_noise_a`.
+    pub depth_noise_c: Option<f32>,
+    /// The `auto` noise estimate in force when no term is set (not a config key; zero until a
+    /// run or a call estimates it: the tolerance is then ε·D alone).
+    #[serde(skip, default = "no_noise")]
+    pub estimated_noise: NoiseModel,
     /// Depth certificate: the tolerance is ε·D + k·σ_z.
     pub depth_k: f32,
     /// Depth certificate: |mean residual over the agreeing pixels| must be ≤ this, fraction of D.
@@ -64,7 +77,10 @@ impl Default for CertificateParams {
             p_3d: 0.9,
             tau_2d: 0.9,
             depth_eps: 0.02,
-            depth_noise_a: 0.0,
+            depth_noise_a: None,
+            depth_noise_b: None,
+            depth_noise_c: None,
+            estimated_noise: NoiseModel::ZERO,
             depth_k: 3.0,
             depth_bias: 0.01,
             p_depth: 0.9,
@@ -93,6 +109,23 @@ impl CertificateParams {
         (ratio, ratio > self.tau_2d)
     }
 
+    /// Whether the depth noise is `auto` (no term set): the run estimates it.
+    pub fn noise_is_auto(&self) -> bool {
+        self.depth_noise_a.is_none() && self.depth_noise_b.is_none() && self.depth_noise_c.is_none()
+    }
+
+    /// The noise model the depth certificate uses: the terms set, else the `auto` estimate.
+    pub fn noise(&self) -> NoiseModel {
+        if self.noise_is_auto() {
+            return self.estimated_noise;
+        }
+        NoiseModel {
+            c: self.depth_noise_c.unwrap_or(0.0),
+            b: self.depth_noise_b.unwrap_or(0.0),
+            a: self.depth_noise_a.unwrap_or(0.0),
+        }
+    }
+
     /// Rejects thresholds outside their ranges (ε3D > 0, p and τ2D in [0, 1]).
     pub fn validate(&self, what: &str) -> crate::error::Result<()> {
         let checks = [
@@ -100,11 +133,9 @@ impl CertificateParams {
             ("p_3d", self.p_3d, (0.0..=1.0).contains(&self.p_3d)),
             ("tau_2d", self.tau_2d, (0.0..=1.0).contains(&self.tau_2d)),
             ("depth_eps", self.depth_eps, self.depth_eps > 0.0),
-            (
-                "depth_noise_a",
-                self.depth_noise_a,
-                self.depth_noise_a >= 0.0,
-            ),
+            noise_check("depth_noise_a", self.depth_noise_a),
+            noise_check("depth_noise_b", self.depth_noise_b),
+            noise_check("depth_noise_c", self.depth_noise_c),
             ("depth_k", self.depth_k, self.depth_k >= 0.0),
             ("depth_bias", self.depth_bias, self.depth_bias > 0.0),
             ("p_depth", self.p_depth, (0.0..=1.0).contains(&self.p_depth)),
@@ -125,6 +156,16 @@ impl CertificateParams {
         }
         Ok(())
     }
+}
+
+fn no_noise() -> NoiseModel {
+    NoiseModel::ZERO
+}
+
+/// A noise term: unset, or finite and ≥ 0 (`(name, value, ok)` for [`CertificateParams::validate`]).
+fn noise_check(name: &'static str, term: Option<f32>) -> (&'static str, f32, bool) {
+    let v = term.unwrap_or(0.0);
+    (name, v, v >= 0.0)
 }
 
 /// Both certificates of one pose against one observation.

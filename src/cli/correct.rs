@@ -104,6 +104,9 @@ pub fn execute(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Re
     let backend = choose_backend(run.backend)?;
     let mut progress = reporter(run.quiet);
     let s = run_pipeline(&opts, &library, backend.as_ref(), progress.as_mut())?;
+    if let Some(noise) = &s.depth_noise {
+        say!("{}", noise.describe());
+    }
     say!(
         "{}: {} estimates from {} estimator(s) in {} images on {}: {} certified, {} skipped; {:.2} s compute, {:.2} s total",
         s.mode, s.estimates, s.estimators, s.images, s.backend, s.certified, s.skipped, s.compute_s, s.total_s

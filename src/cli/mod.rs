@@ -22,6 +22,7 @@ mod demo;
 mod eval;
 mod experiment;
 mod merge;
+mod noise;
 mod render;
 mod synth;
 
@@ -62,6 +63,9 @@ pub enum Command {
     /// Merge the output folders of `correct --shard i/N` (or `certify --shard`) runs into
     /// the output one unsharded run would have written.
     Merge(merge::MergeArgs),
+    /// Estimate the depth sensor's noise σ_z(z) = c + b·z + a·z² from a dataset's depth images
+    /// alone (no labels, no models): what the depth certificate's `auto` noise uses.
+    Noise(noise::NoiseArgs),
     /// Overlay pictures of chosen estimates of a `correct` run (depth, mask, silhouettes
     /// before and after correction, inlier and outlier points) as PNG.
     Render(render::RenderArgs),
@@ -78,6 +82,7 @@ pub fn run(cli: Cli) -> certipose::Result<()> {
     match cli.command {
         Command::Demo(a) => demo::run(a),
         Command::Synth(a) => synth::run(a),
+        Command::Noise(a) => noise::run(a),
         Command::Correct(a) => correct::run(a),
         Command::Certify(a) => certify::run(a),
         Command::Eval(a) => eval::run(a),

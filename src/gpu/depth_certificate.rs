@@ -56,7 +56,7 @@ pub fn certify_depth(
             let (pose, cam) = (&batch.poses[i], &batch.cameras[i]);
             let depth = batch.depth[i].as_ref().expect("checked above");
             let (u0, v0, w, h) = regions[j];
-            let (tol_base, tol_quad) = tolerance(&library.models[m], &params[m]);
+            let [tol_base, tol_lin, tol_quad] = tolerance(&library.models[m], &params[m]);
             instances.push(DepthInstance {
                 rotation: mat3_cols(pose.rotation),
                 translation: pose.translation.to_array(),
@@ -73,6 +73,8 @@ pub fn certify_depth(
                 cx: cam.cx,
                 cy: cam.cy,
                 tol_quad,
+                tol_lin,
+                _pad: [0; 3],
             });
             let mut crop = MaskRegion::empty(u0, v0, w, h);
             let mask = &batch.masks[i];

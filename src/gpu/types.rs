@@ -139,8 +139,10 @@ pub struct DepthInstance {
     pub cx: f32,
     pub cy: f32,
     pub tol_quad: f32,
+    pub tol_lin: f32,
+    pub _pad: [u32; 3],
 }
-const _: () = assert!(std::mem::size_of::<DepthInstance>() == 112);
+const _: () = assert!(std::mem::size_of::<DepthInstance>() == 128);
 
 /// `NnInstance`: one posed point cloud of batched NN queries.
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]

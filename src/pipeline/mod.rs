@@ -7,6 +7,7 @@ pub mod config;
 pub mod images;
 pub mod inputs;
 pub mod merge;
+pub mod noise;
 pub mod progress;
 pub mod pseudo_labels;
 pub mod records;

@@ -20,6 +20,7 @@ use serde::Serialize;
 use super::config::ParamsConfig;
 use super::images::{load_image, ImageData, MaskSource, SceneFiles};
 use super::inputs::{load_estimators, EstimatorInput};
+use super::noise::{estimate_run_noise, NoiseReport};
 use super::progress::Progress;
 use super::records::{write_records, CertificateRecord};
 use super::shard::Shard;
@@ -27,8 +28,8 @@ use crate::backend::Backend;
 use crate::batch::CertificateBatch;
 use crate::bop::{assign_masks, observed_points, write_results, ResultRow};
 use crate::certificate::CertificateKind;
-use crate::corrector::solve::check_problem;
 use crate::correction::{correct, Instance, Settings, View};
+use crate::corrector::solve::check_problem;
 use crate::corrector::{keypoints_from_pose, IcpParams, Method};
 use crate::ensemble::select_output;
 use crate::error::Result;
@@ -96,6 +97,9 @@ pub struct RunSummary {
     /// Seconds for the whole run.
     pub total_s: f64,
     pub shard: Option<String>,
+    /// The depth certificate's noise model and where it came from (runs that read depth and
+    /// estimate it: `auto` noise).
+    pub depth_noise: Option<NoiseReport>,
     pub outputs: Vec<PathBuf>,
 }
 
@@ -291,7 +295,10 @@ fn compute(
             view: v.as_ref(),
         })
         .collect();
-    let settings = Settings { method, ..*settings };
+    let settings = Settings {
+        method,
+        ..*settings
+    };
     Ok(correct(backend, library, &settings, &instances)?
         .into_iter()
         .map(|c| (c.pose, c.objective, c.iterations))
@@ -320,8 +327,10 @@ pub fn run(
         || (opts.mode == Mode::Correct(Method::Multistart)
             && (multistart.alternates > 0 || multistart.cascade));
     let mut by_image: BTreeMap<(u32, u32), Vec<(usize, usize)>> = BTreeMap::new();
+    let mut every_image: BTreeMap<(u32, u32), ()> = BTreeMap::new();
     for (k, e) in estimators.iter().enumerate() {
         for (i, r) in e.rows.iter().enumerate() {
+            every_image.insert((r.scene_id, r.im_id), ());
             if opts.shard.is_none_or(|s| s.contains(r.scene_id, r.im_id)) {
                 by_image
                     .entry((r.scene_id, r.im_id))
@@ -330,6 +339,18 @@ pub fn run(
             }
         }
     }
+    // The noise is estimated over every image of the run, not the shard's: shards then certify
+    // as one run does.
+    let depth_noise = if needs_depth && certificate.iter().any(|c| c.noise_is_auto()) {
+        let all: Vec<(u32, u32)> = every_image.into_keys().collect();
+        let report = estimate_run_noise(&opts.dataset, &opts.split, &opts.masks, &all)?;
+        for c in &mut certificate {
+            c.estimated_noise = report.model;
+        }
+        Some(report)
+    } else {
+        None
+    };
     let icp_params = IcpParams::default();
     let settings = Settings {
         method: Method::Robust,
@@ -427,6 +448,7 @@ pub fn run(
         certified: all.iter().filter(|r| r.oc).count(),
         compute_s,
         shard: opts.shard.map(|s| format!("{}/{}", s.index, s.count)),
+        depth_noise,
         ..Default::default()
     };
     let out = &opts.out;

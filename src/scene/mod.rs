@@ -2,6 +2,7 @@
 
 pub mod camera;
 pub mod depth_map;
+pub mod depth_noise;
 pub mod observation;
 pub mod raycast;
 pub mod simulate;
