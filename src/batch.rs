@@ -10,6 +10,7 @@ use crate::corrector::solve::check_problem;
 use crate::error::Result;
 use crate::math::Pose;
 use crate::model::ModelLibrary;
+use crate::nn::NnMethod;
 use crate::scene::{Camera, DepthMap, MaskRegion};
 
 /// Variable-length rows in one buffer: row `i` is `values[offsets[i]..offsets[i + 1]]`.
@@ -152,4 +153,58 @@ impl CertificateBatch {
     pub fn points_of(&self, i: usize) -> &[Vec3] {
         self.points.row(i)
     }
+}
+
+/// Posed point clouds to query (CSR, like the other batches).
+#[derive(Clone, Debug, Default)]
+pub struct NnBatch {
+    pub model: Vec<u32>,
+    pub poses: Vec<Pose>,
+    /// Exactness radius in units of D (∞ → brute force).
+    pub max_dist: Vec<f32>,
+    pub method: Vec<NnMethod>,
+    /// Camera frame, mm.
+    pub points: Csr<Vec3>,
+}
+
+impl NnBatch {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    pub fn push(
+        &mut self,
+        model: usize,
+        pose: Pose,
+        max_dist: f32,
+        method: NnMethod,
+        points: &[Vec3],
+    ) {
+        self.model.push(model as u32);
+        self.poses.push(pose);
+        self.max_dist.push(max_dist);
+        self.method.push(method);
+        self.points.push(points);
+    }
+
+    pub fn len(&self) -> usize {
+        self.model.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.model.is_empty()
+    }
+
+    pub fn points_of(&self, i: usize) -> &[Vec3] {
+        self.points.row(i)
+    }
+}
+
+/// Which samples of each model the queries are answered against.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Samples {
+    /// The corrector's dense samples ([`crate::model::CadModel::sample_index`]).
+    Corrector,
+    /// The 3D certificate's samples ([`crate::model::CadModel::certificate_index`]).
+    Certificate,
 }

@@ -18,15 +18,16 @@ use std::sync::Arc;
 use glam::Vec3;
 use rayon::prelude::*;
 
-use crate::backend::{correct_multistart_checked, Backend, PoseCheck};
+use crate::backend::Backend;
 use crate::batch::{CertificateBatch, CorrectionBatch};
 use crate::certificate::{Certificate, CertificateKind, CertificateParams};
 use crate::corrector::{
-    icp, keypoints_from_pose, naive_pose, CorrectorParams, IcpParams, Method, MultistartParams,
+    icp, keypoints_from_pose, naive_pose, Correction, CorrectorParams, IcpParams, Method,
 };
 use crate::error::Result;
 use crate::math::Pose;
 use crate::model::ModelLibrary;
+use crate::multistart::{correct_multistart_checked, MultistartParams, PoseCheck};
 use crate::scene::{Camera, DepthMap, MaskRegion};
 
 /// What the depth check needs of an instance's observation.
@@ -62,30 +63,24 @@ pub struct Settings<'a> {
     pub icp: &'a IcpParams,
 }
 
-/// A corrected estimate.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Corrected {
-    pub pose: Pose,
-    /// The corrected keypoints y (for Naive and ICP: the model's keypoints at the pose).
-    pub keypoints: Vec<Vec3>,
-    /// The corrector's final objective (`None` for Naive and ICP).
-    pub objective: Option<f32>,
-    pub iterations: u32,
-}
-
 /// Corrects every instance of `instances` by `settings.method` on `backend` (see the module
-/// docs); results in input order.
+/// docs); results in input order. For Naive and ICP the corrected keypoints are the model's
+/// keypoints at the pose, the objective and inlier fraction NaN, the iterations 0
+/// ([`Method::runs_corrector`] tells them apart).
 pub fn correct(
     backend: &dyn Backend,
     library: &ModelLibrary,
     settings: &Settings<'_>,
     instances: &[Instance<'_>],
-) -> Result<Vec<Corrected>> {
-    let baseline = |pose: Pose, model: usize| Corrected {
+) -> Result<Vec<Correction>> {
+    let baseline = |pose: Pose, model: usize| Correction {
         keypoints: keypoints_from_pose(&library.models[model], &pose),
         pose,
-        objective: None,
+        objective: f32::NAN,
         iterations: 0,
+        converged: true,
+        inlier_fraction: f32::NAN,
+        pairs: 0,
     };
     Ok(match settings.method {
         Method::Naive => instances
@@ -113,7 +108,7 @@ pub fn correct(
                     ..*c
                 })
                 .collect();
-            let out = if settings.method == Method::Multistart {
+            if settings.method == Method::Multistart {
                 let check = DepthCheck::new(instances, library, backend, settings.certificate);
                 let check = check.as_ref().map(|c| c as &dyn PoseCheck);
                 correct_multistart_checked(
@@ -126,15 +121,7 @@ pub fn correct(
                 )?
             } else {
                 backend.correct(library, &corrector, &batch)?
-            };
-            out.into_iter()
-                .map(|c| Corrected {
-                    pose: c.pose,
-                    keypoints: c.keypoints,
-                    objective: Some(c.objective),
-                    iterations: c.iterations,
-                })
-                .collect()
+            }
         }
     })
 }

@@ -28,6 +28,7 @@ pub mod io;
 pub mod math;
 pub mod metrics;
 pub mod model;
+pub mod multistart;
 pub mod nn;
 pub mod pipeline;
 pub mod scene;

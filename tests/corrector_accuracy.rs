@@ -289,8 +289,9 @@ fn simulated_batch(
 /// code's stopping rule and than Naive + ICP, and its mean error is lower.
 #[test]
 fn multistart_beats_robust_and_icp_at_high_noise() {
-    use certipose::backend::{correct_multistart, CpuBackend};
-    use certipose::corrector::{icp, IcpParams, MultistartParams};
+    use certipose::backend::CpuBackend;
+    use certipose::corrector::{icp, IcpParams};
+    use certipose::multistart::{correct_multistart, MultistartParams};
     let lib = common::bundled_models();
     let sim = SimulationParams {
         sigma: 1.2,
@@ -369,7 +370,7 @@ struct Oracle<'a> {
     calls: std::cell::Cell<usize>,
 }
 
-impl certipose::backend::PoseCheck for Oracle<'_> {
+impl certipose::multistart::PoseCheck for Oracle<'_> {
     fn check(&self, candidates: &[(usize, Pose)]) -> certipose::Result<Vec<bool>> {
         self.calls.set(self.calls.get() + 1);
         Ok(candidates
@@ -406,8 +407,8 @@ impl certipose::backend::PoseCheck for Oracle<'_> {
 /// failures is measured on synth views: docs/RESULTS.md.)
 #[test]
 fn multistart_check_replaces_only_failing_winners() {
-    use certipose::backend::{correct_multistart, correct_multistart_checked, CpuBackend};
-    use certipose::corrector::MultistartParams;
+    use certipose::backend::CpuBackend;
+    use certipose::multistart::{correct_multistart, correct_multistart_checked, MultistartParams};
     let lib = common::bundled_models();
     let sim = SimulationParams {
         sigma: 2.0,
@@ -515,7 +516,7 @@ fn multistart_check_replaces_only_failing_winners() {
 /// further off after the same number; both keep the truth where it is.
 #[test]
 fn tls_point_to_plane_converges_faster_than_point_to_point() {
-    use certipose::corrector::multistart::{tls_step, tls_step_plane};
+    use certipose::corrector::refine::{tls_step, tls_step_plane};
     use glam::{Mat3, Vec3};
     let lib = common::bundled_models();
     for model in &lib.models {

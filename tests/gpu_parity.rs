@@ -5,14 +5,16 @@
 
 mod gpu_support;
 
+use certipose::backend::cpu::nearest_cpu;
 use certipose::backend::{Backend, CpuBackend};
 use certipose::batch::{CertificateBatch, CorrectionBatch};
+use certipose::batch::{NnBatch, Samples};
 use certipose::bench::bench_camera;
 use certipose::certificate::{rasterize_silhouette, CertificateParams};
 use certipose::corrector::CorrectorParams;
 use certipose::gpu::certificate::certify;
 use certipose::gpu::models::GpuModels;
-use certipose::gpu::nn::{nearest, nearest_cpu, NnBatch, Samples};
+use certipose::gpu::nn::nearest;
 use certipose::nn::NnMethod;
 use certipose::scene::MaskRegion;
 use gpu_support::{close, compare, gpu, gpu_backend, instances, library, Twist};
@@ -421,8 +423,7 @@ fn corrector_iterations_keypoints_and_stopping_rules_match_cpu_with_mirrored_est
 /// through the same host code on both backends: the GPU's poses must match the CPU's, on
 /// instances including the adversarial ones, and be bit-identical from run to run.
 fn multistart_corrector_matches_cpu() {
-    use certipose::backend::correct_multistart;
-    use certipose::corrector::MultistartParams;
+    use certipose::multistart::{correct_multistart, MultistartParams};
     let Some(gpu) = gpu_backend() else { return };
     let lib = library();
     // 12 instances × 13 starts × 200 points × ≤ 60 iterations plus the converge and TLS

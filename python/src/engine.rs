@@ -7,9 +7,10 @@ use certipose::batch::CertificateBatch;
 use certipose::certificate::{Certificate, CertificateKind, CertificateParams};
 use certipose::correction::{self, Instance, Settings, View};
 use certipose::corrector::solve::check_problem;
-use certipose::corrector::{CorrectorParams, IcpParams, Method, MultistartParams};
+use certipose::corrector::{CorrectorParams, IcpParams, Method};
 use certipose::math::Pose;
 use certipose::model::{load_models_dir, CadModelOptions, ModelLibrary};
+use certipose::multistart::MultistartParams;
 use certipose::pipeline::noise::{resolve_auto_noise, NoiseReport};
 use certipose::training::{
     training_step, EstimateInput, GradientRule, TrainingBatch, TrainingParams,
@@ -326,14 +327,7 @@ impl Engine {
         d.set_item("delta", keypoint_output(py, &delta)?)?;
         d.set_item(
             "objective",
-            array(
-                py,
-                results
-                    .iter()
-                    .map(|r| r.objective.unwrap_or(f32::NAN))
-                    .collect(),
-                &[b],
-            )?,
+            array(py, results.iter().map(|r| r.objective).collect(), &[b])?,
         )?;
         d.set_item(
             "iterations",

@@ -5,13 +5,45 @@ use rayon::prelude::*;
 
 use super::{Backend, BackendKind};
 use crate::batch::{CertificateBatch, CorrectionBatch};
+use crate::batch::{NnBatch, Samples};
 use crate::certificate::{certify_item, Certificate, CertificateParams};
 use crate::corrector::{correct, Correction, CorrectorParams};
 use crate::ensemble::terms::{evaluate_term, LossTermBatch, TermValue};
 use crate::error::Result;
-use crate::gpu::nn::{nearest_cpu, NnBatch, Samples};
 use crate::model::ModelLibrary;
-use crate::nn::Nearest;
+use crate::nn::{Nearest, NnMethod};
+
+/// The CPU twin of the batched nearest-neighbour kernel (`shaders/nn_batch.wgsl`) for one
+/// instance (per point: nearest, and distance evaluations).
+pub fn nearest_cpu(
+    library: &ModelLibrary,
+    batch: &NnBatch,
+    samples: Samples,
+    i: usize,
+) -> Vec<(Nearest, u64)> {
+    let m = &library.models[batch.model[i] as usize];
+    let inv_d = 1.0 / m.diameter;
+    let pose = &batch.poses[i];
+    let rt = pose.rotation.transpose();
+    let t = pose.translation * inv_d;
+    let mut index = match samples {
+        Samples::Corrector => m.sample_index(),
+        Samples::Certificate => m.certificate_index(),
+    };
+    if batch.method[i] == NnMethod::Brute {
+        index.grid = None;
+    }
+    batch
+        .points_of(i)
+        .iter()
+        .map(|x| {
+            let mut pairs = 0;
+            let q = rt * (*x * inv_d - t);
+            let nn = index.nearest_one_with_max_dist(q, batch.max_dist[i], &mut pairs);
+            (nn, pairs)
+        })
+        .collect()
+}
 
 /// Runs on all cores with rayon.
 #[derive(Clone, Copy, Debug, Default)]

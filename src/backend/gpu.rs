@@ -5,12 +5,12 @@ use std::sync::{Arc, Mutex};
 
 use super::{Backend, BackendKind};
 use crate::batch::{CertificateBatch, CorrectionBatch};
+use crate::batch::{NnBatch, Samples};
 use crate::certificate::{Certificate, CertificateKind, CertificateParams};
 use crate::corrector::{Correction, CorrectorParams};
 use crate::ensemble::terms::{LossTermBatch, TermValue};
 use crate::error::Result;
 use crate::gpu::models::GpuModels;
-use crate::gpu::nn::{NnBatch, Samples};
 use crate::gpu::{certificate, corrector, depth_certificate, loss_terms, nn, GpuContext};
 use crate::model::ModelLibrary;
 use crate::nn::Nearest;

@@ -3,18 +3,15 @@
 
 pub mod cpu;
 pub mod gpu;
-pub mod multistart;
 
 pub use cpu::CpuBackend;
 pub use gpu::GpuBackend;
-pub use multistart::{correct_multistart, correct_multistart_checked, PoseCheck};
 
-use crate::batch::{CertificateBatch, CorrectionBatch};
+use crate::batch::{CertificateBatch, CorrectionBatch, NnBatch, Samples};
 use crate::certificate::{Certificate, CertificateParams};
 use crate::corrector::{Correction, CorrectorParams};
 use crate::ensemble::terms::{LossTermBatch, TermValue};
 use crate::error::Result;
-use crate::gpu::nn::{NnBatch, Samples};
 use crate::model::ModelLibrary;
 use crate::nn::Nearest;
 

@@ -2,13 +2,12 @@
 //! and the non-robust corrector (`CorrectorParams::non_robust`).
 
 pub mod icp;
-pub mod multistart;
 pub mod objective;
 pub mod params;
+pub mod refine;
 pub mod solve;
 
 pub use icp::{icp, IcpParams};
-pub use multistart::MultistartParams;
 pub use params::{CorrectorParams, StopRule};
 pub use solve::{backward_delta, correct, keypoints_from_pose, naive_pose, Correction};
 
@@ -28,7 +27,8 @@ pub enum Method {
     /// Naive followed by point-to-point ICP.
     Icp,
     /// Beyond the paper: the robust corrector from 13 starting hypotheses, the best run to
-    /// convergence, then a TLS point-to-point refinement ([`multistart`]).
+    /// convergence, then a TLS point-to-plane refinement; with a depth image, depth-checked
+    /// ([`crate::multistart`]).
     Multistart,
 }
 
@@ -41,6 +41,11 @@ impl Method {
         Method::Icp,
         Method::Multistart,
     ];
+
+    /// Whether the method runs the corrector (and so has an objective): not Naive nor ICP.
+    pub fn runs_corrector(&self) -> bool {
+        !matches!(self, Method::Naive | Method::Icp)
+    }
 
     /// The method's name on the command line, in configs and in Python.
     pub fn name(&self) -> &'static str {

@@ -26,10 +26,11 @@ use glam::Vec3;
 use crate::backend::CpuBackend;
 use crate::certificate::{certify, CertificateParams};
 use crate::correction::{self, Instance, Settings};
-use crate::corrector::{correct, naive_pose, CorrectorParams, IcpParams, Method, MultistartParams};
+use crate::corrector::{correct, naive_pose, CorrectorParams, IcpParams, Method};
 use crate::error::{Error, Result};
 use crate::math::Pose;
 use crate::model::{load_models_dir, CadModel, CadModelOptions, ModelLibrary};
+use crate::multistart::MultistartParams;
 use crate::scene::simulate::{
     corrupt_view, render_depth, render_view, SimulatedInstance, SimulationParams,
 };
@@ -125,7 +126,7 @@ pub const ROBUST: &str = "robust";
 /// The robust corrector with a schedule that converges: momentum 0.9, 300 iterations, no
 /// early stop (the code's defaults stop after 3–27 iterations, DESIGN §5).
 pub const ROBUST_TUNED: &str = "robust (γ 0.9, 300 it)";
-/// Beyond the paper: `--method multistart` ([`crate::corrector::multistart`]).
+/// Beyond the paper: `--method multistart` ([`crate::multistart`]).
 pub const MULTISTART: &str = "multistart";
 pub const NON_ROBUST: &str = "non-robust";
 pub const SIGMA_SWEEP: &str = "sigma";

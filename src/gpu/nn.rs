@@ -1,104 +1,17 @@
 //! Host side of `shaders/nn_batch.wgsl`: batched nearest neighbours of posed point clouds
 //! against the dense samples of their models, many models per dispatch. The CPU twin is
-//! [`crate::nn::SampleIndex::nearest_one_with_max_dist`] on `q = Rᵀ(x/D − t/D)`.
-
-use glam::Vec3;
+//! [`crate::backend::cpu::nearest_cpu`] ([`crate::nn::SampleIndex::nearest_one_with_max_dist`]
+//! on `q = Rᵀ(x/D − t/D)`).
 
 use super::models::GpuModels;
 use super::readback::{output, upload};
 use super::scheduler::{plan_chunks, run_chunks, InFlight};
 use super::types::{mat3_cols, vec4, NnInstance, FLAG_GRID};
 use super::GpuContext;
-use crate::batch::Csr;
+use crate::batch::{NnBatch, Samples};
 use crate::error::{Error, Result};
-use crate::math::Pose;
 use crate::model::ModelLibrary;
 use crate::nn::{Nearest, NnMethod};
-
-/// Posed point clouds to query (CSR, like the other batches).
-#[derive(Clone, Debug, Default)]
-pub struct NnBatch {
-    pub model: Vec<u32>,
-    pub poses: Vec<Pose>,
-    /// Exactness radius in units of D (∞ → brute force).
-    pub max_dist: Vec<f32>,
-    pub method: Vec<NnMethod>,
-    /// Camera frame, mm.
-    pub points: Csr<Vec3>,
-}
-
-impl NnBatch {
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    pub fn push(
-        &mut self,
-        model: usize,
-        pose: Pose,
-        max_dist: f32,
-        method: NnMethod,
-        points: &[Vec3],
-    ) {
-        self.model.push(model as u32);
-        self.poses.push(pose);
-        self.max_dist.push(max_dist);
-        self.method.push(method);
-        self.points.push(points);
-    }
-
-    pub fn len(&self) -> usize {
-        self.model.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.model.is_empty()
-    }
-
-    pub fn points_of(&self, i: usize) -> &[Vec3] {
-        self.points.row(i)
-    }
-}
-
-/// Which samples of each model the queries are answered against.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Samples {
-    /// The corrector's dense samples ([`crate::model::CadModel::sample_index`]).
-    Corrector,
-    /// The 3D certificate's samples ([`crate::model::CadModel::certificate_index`]).
-    Certificate,
-}
-
-/// The CPU twin for one instance (per point: nearest, and distance evaluations).
-pub fn nearest_cpu(
-    library: &ModelLibrary,
-    batch: &NnBatch,
-    samples: Samples,
-    i: usize,
-) -> Vec<(Nearest, u64)> {
-    let m = &library.models[batch.model[i] as usize];
-    let inv_d = 1.0 / m.diameter;
-    let pose = &batch.poses[i];
-    let rt = pose.rotation.transpose();
-    let t = pose.translation * inv_d;
-    let mut index = match samples {
-        Samples::Corrector => m.sample_index(),
-        Samples::Certificate => m.certificate_index(),
-    };
-    if batch.method[i] == NnMethod::Brute {
-        index.grid = None;
-    }
-    batch
-        .points_of(i)
-        .iter()
-        .map(|x| {
-            let mut pairs = 0;
-            let q = rt * (*x * inv_d - t);
-            let nn = index.nearest_one_with_max_dist(q, batch.max_dist[i], &mut pairs);
-            (nn, pairs)
-        })
-        .collect()
-}
 
 /// Per point of every instance, in order: the nearest sample and its distance evaluations.
 pub fn nearest(

@@ -21,9 +21,10 @@ use serde::Deserialize;
 use serde_json::{Map, Value};
 
 use crate::certificate::CertificateParams;
-use crate::corrector::{CorrectorParams, MultistartParams};
+use crate::corrector::CorrectorParams;
 use crate::error::{Error, Result};
 use crate::model::ModelLibrary;
+use crate::multistart::MultistartParams;
 
 #[derive(Clone, Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]

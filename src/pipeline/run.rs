@@ -301,7 +301,13 @@ fn compute(
     };
     Ok(correct(backend, library, &settings, &instances)?
         .into_iter()
-        .map(|c| (c.pose, c.objective, c.iterations))
+        .map(|c| {
+            (
+                c.pose,
+                method.runs_corrector().then_some(c.objective),
+                c.iterations,
+            )
+        })
         .collect())
 }
 

@@ -1,5 +1,4 @@
-//! The multi-start corrector's stages as backend batches ([`crate::corrector::multistart`]
-//! explains the method): one corrector batch of every start of every instance, one of the
+//! The multi-start corrector's stages as backend batches ([`super`] explains the method): one corrector batch of every start of every instance, one of the
 //! winners on (a subsample of) their points, then one nearest-neighbour batch per TLS
 //! refinement step over the instances still moving; with a [`PoseCheck`], the winners that fail
 //! it are re-run from their next distinct starts and the first one that passes is kept. The same
@@ -9,15 +8,15 @@ use std::borrow::Cow;
 
 use glam::Vec3;
 
-use super::Backend;
-use crate::batch::CorrectionBatch;
-use crate::corrector::multistart::{
-    best_starts, distinct_starts, rotate_about_centroid, settled, strided_subsample, tls_step,
-    tls_step_plane, MultistartParams,
+use super::params::MultistartParams;
+use super::starts::{
+    best_starts, distinct_starts, rotate_about_centroid, settled, strided_subsample,
 };
+use crate::backend::Backend;
+use crate::batch::{CorrectionBatch, NnBatch, Samples};
+use crate::corrector::refine::{tls_step, tls_step_plane};
 use crate::corrector::{Correction, CorrectorParams};
 use crate::error::Result;
-use crate::gpu::nn::{NnBatch, Samples};
 use crate::math::Pose;
 use crate::model::ModelLibrary;
 use crate::nn::NnMethod;

@@ -1,0 +1,117 @@
+//! Truncated least-squares (TLS) refinement of a pose against the model's certificate samples:
+//! point-to-point ([`tls_step`], the Kabsch fit of the pairs) and point-to-plane
+//! ([`tls_step_plane`], a Gauss–Newton step on the distances along the normals of the samples'
+//! triangles). The multi-start corrector ([`crate::multistart`]) ends with these steps.
+
+use glam::{Mat3, Vec3};
+
+use crate::math::{kabsch, Pose};
+use crate::model::CadModel;
+use crate::nn::Nearest;
+
+/// One TLS refinement step: the Kabsch fit of the pairs (nearest certificate sample, observed
+/// point) closer than `c`·D, given `nearest[j]` of each observed point `points[j]` posed by
+/// the current pose into the model frame (in units of D). `None` with fewer than 3 pairs. Also
+/// returns the number of pairs.
+pub fn tls_step(
+    model: &CadModel,
+    points: &[Vec3],
+    nearest: &[Nearest],
+    c: f32,
+) -> (Option<Pose>, usize) {
+    let d = model.diameter;
+    let (mut src, mut dst) = (Vec::new(), Vec::new());
+    for (x, nn) in points.iter().zip(nearest) {
+        if nn.distance_sq < c * c && nn.item != u32::MAX {
+            src.push(model.certificate_samples_normalized[nn.item as usize] * d);
+            dst.push(*x);
+        }
+    }
+    if src.len() < 3 {
+        return (None, src.len());
+    }
+    let k = kabsch(&src, &dst);
+    (Some(Pose::new(k.rotation, k.translation)), src.len())
+}
+
+/// One TLS point-to-plane step (Gauss–Newton on Σ ((T⁻¹x − q)·n)², linearized about `pose`):
+/// the same pairs as [`tls_step`], each observed point's distance measured along the normal of
+/// the triangle its nearest certificate sample lies on. It converges in a few steps where the
+/// point-to-point step slides slowly along flat faces. A slightly damped solve keeps the
+/// directions a flat or round surface does not constrain where they are. `None` with fewer
+/// than 6 pairs or a singular system. Also returns the number of pairs.
+pub fn tls_step_plane(
+    model: &CadModel,
+    points: &[Vec3],
+    nearest: &[Nearest],
+    c: f32,
+    pose: &Pose,
+) -> (Option<Pose>, usize) {
+    let inv_d = 1.0 / model.diameter as f64;
+    let r_t = pose.rotation.transpose();
+    let mut a = [[0.0f64; 6]; 6];
+    let mut b = [0.0f64; 6];
+    let mut count = 0;
+    for (x, nn) in points.iter().zip(nearest) {
+        if !(nn.distance_sq < c * c && nn.item != u32::MAX) {
+            continue;
+        }
+        count += 1;
+        let y = (r_t * (*x - pose.translation)).as_dvec3() * inv_d;
+        let q = model.certificate_samples_normalized[nn.item as usize].as_dvec3();
+        let n = model.certificate_normals[nn.item as usize].as_dvec3();
+        let j = {
+            let w = y.cross(n);
+            [w.x, w.y, w.z, n.x, n.y, n.z]
+        };
+        let r0 = (y - q).dot(n);
+        for (u, ju) in j.iter().enumerate() {
+            for (v, jv) in j.iter().enumerate() {
+                a[u][v] += ju * jv;
+            }
+            b[u] -= ju * r0;
+        }
+    }
+    if count < 6 {
+        return (None, count);
+    }
+    let damping = 1e-6 * (0..6).map(|k| a[k][k]).sum::<f64>() / 6.0 + 1e-12;
+    for (k, row) in a.iter_mut().enumerate() {
+        row[k] += damping;
+    }
+    let Some(delta) = solve6(a, b) else {
+        return (None, count);
+    };
+    let omega = glam::DVec3::new(delta[0], delta[1], delta[2]);
+    let v = glam::DVec3::new(delta[3], delta[4], delta[5]) * model.diameter as f64;
+    // y' = R_δ y + v in the model frame: x = R R_δᵀ (y' − v) + t.
+    let r_delta = Mat3::from_axis_angle(omega.normalize_or_zero().as_vec3(), omega.length() as f32);
+    let rotation = pose.rotation * r_delta.transpose();
+    let translation = pose.translation - rotation * v.as_vec3();
+    (Some(Pose::new(rotation, translation)), count)
+}
+
+/// `a x = b` by Gaussian elimination with partial pivoting; `None` when a pivot vanishes.
+fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
+    for col in 0..6 {
+        let pivot = (col..6).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if a[pivot][col].abs() < 1e-300 || !a[pivot][col].is_finite() {
+            return None;
+        }
+        a.swap(col, pivot);
+        b.swap(col, pivot);
+        for row in col + 1..6 {
+            let f = a[row][col] / a[col][col];
+            for k in col..6 {
+                a[row][k] -= f * a[col][k];
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = [0.0f64; 6];
+    for row in (0..6).rev() {
+        let s: f64 = (row + 1..6).map(|k| a[row][k] * x[k]).sum();
+        x[row] = (b[row] - s) / a[row][row];
+    }
+    Some(x)
+}

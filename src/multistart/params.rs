@@ -1,0 +1,185 @@
+//! The multi-start corrector's settings and the corrector parameters of its stages
+//! ([`super`] explains the method).
+
+use glam::{Mat3, Vec3};
+use serde::{Deserialize, Serialize};
+
+use crate::corrector::{CorrectorParams, StopRule};
+
+/// Settings of the multi-start corrector (see the module docs).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MultistartParams {
+    /// Rotation angles of the extra starts, degrees; each gives 6 starts (± about x, y, z).
+    pub angles_deg: Vec<f32>,
+    /// Points per start in the probe stage (an evenly strided subsample).
+    pub probe_points: usize,
+    /// Iteration cap of the probe stage's first round (every start).
+    pub screen_iterations: u32,
+    /// Starts kept after the first round.
+    pub keep: usize,
+    /// Iteration cap of the probe stage's second round (the kept starts, restarted from
+    /// their first-round keypoints).
+    pub probe_iterations: u32,
+    /// Relative stopping tolerance of the probe stage.
+    pub probe_tolerance: f32,
+    /// Momentum of the probe and converge stages.
+    pub momentum: f32,
+    /// TLS truncation c̄ of the converge stage, fraction of D.
+    pub refine_c_bar: f32,
+    /// Iteration cap of the converge stage.
+    pub refine_iterations: u32,
+    /// Points per instance in the converge stage (an evenly strided subsample; 0: all).
+    pub refine_points: usize,
+    /// With a pose check (the pipeline's: the depth image), how many further distinct starts
+    /// are converged and refined for an instance whose winner fails it (0: none).
+    pub alternates: usize,
+    /// With a pose check: check ỹ's own result (probed, converged, refined) first and search
+    /// the other starts only for the instances where it fails.
+    pub cascade: bool,
+    /// Tolerance of the pose check's score of unrefined hypotheses, fraction of D.
+    pub score_eps: f32,
+    /// Probe results closer than this (fraction of D: translation plus rotation angle · D/2)
+    /// to a better one count as the same basin and are not tried as alternates.
+    pub distinct: f32,
+    /// Correspondence gate of the TLS refinement, fraction of D.
+    pub tls_c: f32,
+    /// Iteration cap of the TLS refinement (0: none).
+    pub tls_iterations: u32,
+    /// Point-to-plane TLS steps ([`tls_step_plane`]) instead of point-to-point ([`tls_step`]).
+    pub tls_plane: bool,
+}
+
+impl Default for MultistartParams {
+    fn default() -> Self {
+        MultistartParams {
+            angles_deg: vec![30.0, 60.0],
+            probe_points: 400,
+            screen_iterations: 60,
+            keep: 1,
+            probe_iterations: 0,
+            probe_tolerance: 1e-4,
+            momentum: 0.9,
+            refine_c_bar: 0.05,
+            refine_iterations: 45,
+            refine_points: 0,
+            alternates: 2,
+            cascade: true,
+            score_eps: 0.05,
+            distinct: 0.05,
+            tls_c: 0.03,
+            tls_iterations: 15,
+            tls_plane: true,
+        }
+    }
+}
+
+impl MultistartParams {
+    /// The starts' rotations about the keypoints' centroid; the identity first.
+    pub fn rotations(&self) -> Vec<Mat3> {
+        let mut out = vec![Mat3::IDENTITY];
+        for a in &self.angles_deg {
+            for axis in [Vec3::X, Vec3::Y, Vec3::Z] {
+                for sign in [1.0f32, -1.0] {
+                    out.push(Mat3::from_axis_angle(axis, sign * a.to_radians()));
+                }
+            }
+        }
+        out
+    }
+
+    /// The probe stage's corrector parameters, from a model's `base` ones, for a round capped
+    /// at `iterations`.
+    pub fn probe(&self, base: &CorrectorParams, iterations: u32) -> CorrectorParams {
+        CorrectorParams {
+            momentum: self.momentum,
+            max_iterations: iterations,
+            tolerance: self.probe_tolerance,
+            stop: StopRule::Relative,
+            robust: true,
+            ..*base
+        }
+    }
+
+    /// The converge stage's corrector parameters: run until F stops changing in f32.
+    pub fn converge(&self, base: &CorrectorParams) -> CorrectorParams {
+        CorrectorParams {
+            momentum: self.momentum,
+            max_iterations: self.refine_iterations,
+            tolerance: 0.0,
+            stop: StopRule::Absolute,
+            c_bar: self.refine_c_bar,
+            robust: true,
+            ..*base
+        }
+    }
+
+    /// Rejects settings the stages cannot run with; `what` names the source.
+    pub fn validate(&self, what: &str) -> crate::error::Result<()> {
+        let bad_angle = self
+            .angles_deg
+            .iter()
+            .copied()
+            .find(|a| !a.is_finite())
+            .unwrap_or(0.0);
+        crate::error::check_ranges(
+            what,
+            &[
+                ("angles_deg", bad_angle, true),
+                (
+                    "probe_points",
+                    self.probe_points as f32,
+                    self.probe_points >= 3,
+                ),
+                (
+                    "probe_tolerance",
+                    self.probe_tolerance,
+                    self.probe_tolerance >= 0.0,
+                ),
+                (
+                    "momentum",
+                    self.momentum,
+                    (0.0..1.0).contains(&self.momentum),
+                ),
+                ("refine_c_bar", self.refine_c_bar, self.refine_c_bar > 0.0),
+                ("tls_c", self.tls_c, self.tls_c > 0.0),
+                (
+                    "refine_points",
+                    self.refine_points as f32,
+                    self.refine_points == 0 || self.refine_points >= 3,
+                ),
+                ("distinct", self.distinct, self.distinct >= 0.0),
+                ("score_eps", self.score_eps, self.score_eps > 0.0),
+            ],
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stage_params_keep_the_model_weights() {
+        let base = CorrectorParams {
+            kappa: 3.0,
+            theta: 7.0,
+            ..Default::default()
+        };
+        let p = MultistartParams::default();
+        let probe = p.probe(&base, p.screen_iterations);
+        assert_eq!(
+            (probe.kappa, probe.theta, probe.c_bar),
+            (3.0, 7.0, base.c_bar)
+        );
+        assert_eq!((probe.stop, probe.max_iterations), (StopRule::Relative, 60));
+        let conv = p.converge(&base);
+        assert_eq!((conv.kappa, conv.c_bar, conv.tolerance), (3.0, 0.05, 0.0));
+        assert!(p.validate("x").is_ok());
+        let bad = MultistartParams {
+            tls_c: 0.0,
+            ..Default::default()
+        };
+        assert!(bad.validate("x").unwrap_err().to_string().contains("tls_c"));
+    }
+}
