@@ -328,6 +328,7 @@ fn straight_through_gradients_match_finite_differences() {
     let params = TrainingParams {
         rule: GradientRule::StraightThrough,
         weight: 1.0,
+        ..Default::default()
     };
     let mut tally = Tally {
         keypoint: 0,
@@ -391,6 +392,60 @@ fn straight_through_gradients_match_finite_differences() {
     );
 }
 
+/// Naive, ICP and multistart choose (a start, ICP's pairs) without a derivative: their
+/// gradient is taken at the pose they return with that choice held fixed (Δ frozen at
+/// ŷ − ỹ, ŷ the model's keypoints at the pose), which is what the finite differences of
+/// [`check`] measure; and each method's poses are its own, not the robust corrector's.
+#[test]
+fn methods_without_a_derivative_take_the_gradient_at_their_pose() {
+    use certipose::corrector::Method;
+    let lib = common::bundled_models();
+    let cert = vec![CertificateParams::default(); lib.models.len()];
+    let corrector = vec![CorrectorParams::default(); lib.models.len()];
+    let (batch, _) = simulated_batch(&lib, 6, &[kp(0.1), pose(0.3)], &sim(), 41).unwrap();
+    let robust = training_step(
+        &CpuBackend,
+        &lib,
+        &corrector,
+        &cert,
+        &batch,
+        &TrainingParams::default(),
+    )
+    .unwrap();
+    let mut tally = Tally {
+        keypoint: 0,
+        pose: 0,
+        certified: 0,
+        uncertified: 0,
+        supervised: 0,
+        reflected: 0,
+        worst: 0.0,
+    };
+    for method in [Method::Naive, Method::Icp, Method::Multistart] {
+        let params = TrainingParams {
+            method,
+            ..Default::default()
+        };
+        let step = training_step(&CpuBackend, &lib, &corrector, &cert, &batch, &params).unwrap();
+        check(&lib, &batch, &step, &corrector, params.weight, &mut tally);
+        let moved = (0..batch.len())
+            .filter(|&o| {
+                step.estimates[0][o].correction.pose != robust.estimates[0][o].correction.pose
+            })
+            .count();
+        assert!(
+            moved > 0,
+            "{method:?} returned the robust corrector's poses"
+        );
+    }
+    eprintln!(
+        "naive / icp / multistart: {} keypoint and {} pose estimates checked, {} certified; \
+         worst relative error {:.2e}",
+        tally.keypoint, tally.pose, tally.certified, tally.worst
+    );
+    assert!(tally.keypoint >= 18 && tally.pose >= 18 && tally.certified >= 6);
+}
+
 #[test]
 fn implicit_rule_is_the_closed_form_and_ignores_the_terms() {
     let lib = common::bundled_models();
@@ -407,6 +462,7 @@ fn implicit_rule_is_the_closed_form_and_ignores_the_terms() {
         &TrainingParams {
             rule: GradientRule::Implicit,
             weight,
+            ..Default::default()
         },
     )
     .unwrap();
@@ -419,6 +475,7 @@ fn implicit_rule_is_the_closed_form_and_ignores_the_terms() {
         &TrainingParams {
             rule: GradientRule::StraightThrough,
             weight,
+            ..Default::default()
         },
     )
     .unwrap();
@@ -510,6 +567,7 @@ fn shares_add_up_to_the_paper_loss_and_nothing_certified_means_no_terms() {
         &TrainingParams {
             rule: GradientRule::StraightThrough,
             weight: 0.0,
+            ..Default::default()
         },
     )
     .unwrap();
@@ -577,6 +635,7 @@ fn bad_training_input_is_a_clear_error() {
         &TrainingParams {
             rule: GradientRule::Implicit,
             weight: f32::NAN,
+            ..Default::default()
         },
     )
     .unwrap_err();

@@ -147,6 +147,7 @@ fn training_step_matches_cpu_with_reflected_fits() {
         let params = TrainingParams {
             rule: GradientRule::StraightThrough,
             weight: 1.0,
+            ..Default::default()
         };
         let c = training_step(&CpuBackend, &lib, &corrector, &cert, &batch, &params).unwrap();
         let g = training_step(&gpu, &lib, &corrector, &cert, &batch, &params).unwrap();

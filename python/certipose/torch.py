@@ -52,7 +52,7 @@ def _numpy(x: Any) -> Any:
 class _TrainingStep(torch.autograd.Function):
     @staticmethod
     def forward(ctx, loss: "SelfTrainingLoss", observations: tuple, kinds: Tuple[str, ...], *tensors):  # type: ignore[override]
-        points, masks, K, obj_ids = observations
+        points, masks, K, obj_ids, depth = observations
         estimates: List[Dict[str, np.ndarray]] = []
         it = iter(tensors)
         for kind in kinds:
@@ -70,6 +70,8 @@ class _TrainingStep(torch.autograd.Function):
             weight=loss.weight,
             corrector=loss.corrector,
             certificate=loss.certificate,
+            method=loss.method,
+            depth=depth,
         )
         loss.last = steps
         b = len(points)
@@ -101,7 +103,12 @@ class SelfTrainingLoss(torch.nn.Module):
         weight: λ, the weight of the correction term ``λ Σ_k ‖Δ_k‖²/(N·D²)`` (0: the paper's
             equation alone).
         corrector, certificate: parameter dicts for the corrector and the certificates (see
-            :meth:`Engine.training_step`).
+            :meth:`Engine.training_step`); ``certificate={"kind": "depth"}`` certifies against
+            the depth images passed to :meth:`forward`.
+        method: how each output is corrected: ``"robust"`` (default), ``"multistart"`` (with
+            its depth check when :meth:`forward` gets ``depth``), ``"nonrobust"``, ``"naive"``,
+            ``"icp"``; for methods that choose without a derivative the gradient is taken at the
+            pose they return (DESIGN §12 in ``src/training/step.rs``).
         reduction: ``"mean"`` over observations (default) or ``"sum"``; estimators are summed.
 
     After each forward, :attr:`last` holds the engine's per-estimator result dicts (losses,
@@ -117,6 +124,7 @@ class SelfTrainingLoss(torch.nn.Module):
         corrector: Optional[dict] = None,
         certificate: Optional[dict] = None,
         reduction: str = "mean",
+        method: str = "robust",
     ) -> None:
         super().__init__()
         if rule not in ("straight_through", "implicit"):
@@ -129,6 +137,7 @@ class SelfTrainingLoss(torch.nn.Module):
         self.corrector = corrector
         self.certificate = certificate
         self.reduction = reduction
+        self.method = method
         self.last: Optional[List[Dict[str, Any]]] = None
 
     def forward(
@@ -138,6 +147,7 @@ class SelfTrainingLoss(torch.nn.Module):
         K: Any,
         obj_ids: Any,
         outputs: Sequence[Output],
+        depth: Optional[Sequence[Any]] = None,
     ) -> torch.Tensor:
         """The loss of one batch.
 
@@ -149,6 +159,8 @@ class SelfTrainingLoss(torch.nn.Module):
             outputs: per estimator, either a (B, N, 3) keypoint tensor (camera frame, mm) or a
                 tuple ``(R (B, 3, 3), t (B, 3))``. All B observations share N, so a batch mixes
                 objects only when they have the same keypoint count.
+            depth: B (H, W) depth images, mm (0 = missing), for the depth certificate and
+                multistart's depth check (e.g. ``Observations.depth``).
 
         Returns:
             A scalar tensor (on the outputs' device and dtype) whose backward pass fills the
@@ -169,5 +181,11 @@ class SelfTrainingLoss(torch.nn.Module):
                 tensors.extend(out)
             else:
                 raise ValueError(f"outputs[{k}]: expected a (B, N, 3) tensor or an (R, t) tuple of tensors")
-        observations = (_numpy(list(points)), _numpy(list(masks)), _numpy(K), _numpy(obj_ids))
+        observations = (
+            _numpy(list(points)),
+            _numpy(list(masks)),
+            _numpy(K),
+            _numpy(obj_ids),
+            None if depth is None else _numpy(list(depth)),
+        )
         return _TrainingStep.apply(self, observations, tuple(kinds), *tensors)

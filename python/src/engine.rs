@@ -356,7 +356,7 @@ impl Engine {
         weight: f64,
     ) -> PyResult<f64> {
         let (batch, _, corrector, certificate, tp) = self.training_inputs(
-            points, masks, K, obj_ids, estimates, rule, weight, None, None,
+            points, masks, K, obj_ids, estimates, rule, weight, None, None, "robust", None,
         )?;
         let lib = &self.library;
         let repeats = repeats.max(1);
@@ -467,9 +467,12 @@ impl Engine {
         Ok(d)
     }
 
-    /// One training step of ensemble self-training (DESIGN §12).
+    /// One training step of ensemble self-training (DESIGN §12); `method` corrects each
+    /// estimate as `correct` does, `depth` (per observation, mm) feeds the depth certificate
+    /// (`certificate={"kind": "depth"}`) and multistart's depth check.
     #[pyo3(signature = (points, masks, K, obj_ids, estimates, rule = "straight_through",
-                        weight = 1.0, corrector = None, certificate = None))]
+                        weight = 1.0, corrector = None, certificate = None,
+                        method = "robust", depth = None))]
     #[allow(non_snake_case)]
     fn training_step<'py>(
         &self,
@@ -483,6 +486,8 @@ impl Engine {
         weight: f64,
         corrector: Option<&Bound<'py, PyAny>>,
         certificate: Option<&Bound<'py, PyAny>>,
+        method: &str,
+        depth: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyList>> {
         let (batch, inputs, corrector, certificate, tp) = self.training_inputs(
             points,
@@ -494,6 +499,8 @@ impl Engine {
             weight,
             corrector,
             certificate,
+            method,
+            depth,
         )?;
         let lib = &self.library;
         let b = batch.len();
@@ -565,6 +572,8 @@ impl Engine {
         weight: f64,
         corrector: Option<&Bound<'_, PyAny>>,
         certificate: Option<&Bound<'_, PyAny>>,
+        method: &str,
+        depth: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<(
         TrainingBatch,
         Vec<Vec<EstimateInput>>,
@@ -573,6 +582,9 @@ impl Engine {
         TrainingParams,
     )> {
         let rule = GradientRule::parse(rule).map_err(to_py)?;
+        let method: Method = method
+            .parse()
+            .map_err(|e: String| value_error(format!("method: {e}")))?;
         if !(weight.is_finite() && weight >= 0.0) {
             return Err(value_error(format!(
                 "weight: {weight} is out of range (λ ≥ 0)"
@@ -588,12 +600,29 @@ impl Engine {
             params::resolve(corrector, "corrector", lib, |p: &CorrectorParams, w| {
                 p.validate(w)
             })?;
-        let certificate: Vec<CertificateParams> = params::resolve(
+        let mut certificate: Vec<CertificateParams> = params::resolve(
             certificate,
             "certificate",
             lib,
             |p: &CertificateParams, w| p.validate(w),
         )?;
+        let depth = match depth.filter(|d| !d.is_none()) {
+            Some(d) => Some(convert::depth_maps(d, "depth", &masks)?),
+            None => None,
+        };
+        let uses_depth = certificate.iter().any(|c| c.kind == CertificateKind::Depth);
+        match &depth {
+            None if uses_depth => {
+                return Err(value_error(
+                    "depth: the depth certificate (certificate kind = \"depth\") needs the observed depth images",
+                ))
+            }
+            Some(d) if uses_depth || method == Method::Multistart => {
+                let views: Vec<_> = d.iter().zip(&cameras).map(|(d, c)| (d, *c)).collect();
+                resolve_auto_noise(&mut certificate, &views);
+            }
+            _ => {}
+        }
         let inputs = self.estimates(estimates, &models, b)?;
         let mut batch = TrainingBatch::new(inputs.len());
         for o in 0..b {
@@ -608,9 +637,13 @@ impl Engine {
                     ests,
                 )
                 .map_err(to_py)?;
+            if let Some(d) = &depth {
+                batch.with_depth(d[o].clone());
+            }
         }
         let tp = TrainingParams {
             rule,
+            method,
             weight: weight as f32,
         };
         Ok((batch, inputs, corrector, certificate, tp))

@@ -108,3 +108,26 @@ def test_bad_outputs_are_value_errors(engine, batch):
         cpt.SelfTrainingLoss(engine, rule="exact")
     with pytest.raises(ValueError, match=r"estimates\[0\]\[\"keypoints\"\]"):
         loss_fn(*obs, [torch.zeros(3, 2, 3, requires_grad=True)])
+
+
+def test_the_loss_takes_the_method_and_the_depth_certificate(engine, obs, batch, by_object):
+    """`method="multistart"` with the depth certificate corrects and certifies against the depth
+    images (as `certipose correct --method multistart --certificate depth`); the depth kind
+    without depth is a clear error."""
+    obj, idx = by_object
+    depth = [obs.depth[i] for i in idx[:3]]
+    kp = torch.tensor(batch["kp"], dtype=torch.float32, requires_grad=True)
+    args = (batch["points"], batch["masks"], batch["K"], batch["obj_ids"], [kp])
+    new = cpt.SelfTrainingLoss(engine, method="multistart", certificate={"kind": "depth"})
+    loss = new(*args, depth=depth)
+    loss.backward()
+    assert torch.isfinite(kp.grad).all()
+    # Near-true keypoints: the depth certificate passes them.
+    assert new.last[0]["oc"].all(), new.last[0]
+    direct = engine.correct(batch["points"], batch["kp"].astype(np.float32), batch["obj_ids"], method="multistart",
+                            masks=batch["masks"], K=batch["K"], depth=depth, certificate={"kind": "depth"})
+    np.testing.assert_allclose(new.last[0]["R"], direct["R"], atol=1e-6)
+    with pytest.raises(ValueError, match="depth"):
+        new(*args)
+    with pytest.raises(ValueError, match="method"):
+        cpt.SelfTrainingLoss(engine, method="best")(*args, depth=depth)

@@ -1,6 +1,8 @@
 //! The input of a training step: observations (points, mask, camera, model) and, per
 //! estimator, one estimate of each observation.
 
+use std::sync::Arc;
+
 use glam::Vec3;
 
 use crate::batch::Csr;
@@ -8,7 +10,7 @@ use crate::corrector::solve::check_problem;
 use crate::error::{Error, Result};
 use crate::math::Pose;
 use crate::model::{CadModel, ModelLibrary};
-use crate::scene::{Camera, MaskRegion};
+use crate::scene::{Camera, DepthMap, MaskRegion};
 
 /// What one estimator outputs for one observation (camera frame, mm).
 #[derive(Clone, Debug, PartialEq)]
@@ -50,6 +52,9 @@ pub struct TrainingBatch {
     pub masks: Vec<MaskRegion>,
     /// Observed points, camera frame, mm.
     pub points: Csr<Vec3>,
+    /// The observed depth of each observation's image (shared by its observations), for the
+    /// depth certificate and the multi-start corrector's depth check; `None` where not given.
+    pub depth: Vec<Option<Arc<DepthMap>>>,
     pub estimates: Vec<Vec<EstimateInput>>,
 }
 
@@ -110,10 +115,18 @@ impl TrainingBatch {
         self.cameras.push(camera);
         self.masks.push(mask);
         self.points.push(points);
+        self.depth.push(None);
         for (slot, e) in self.estimates.iter_mut().zip(estimates) {
             slot.push(e);
         }
         Ok(())
+    }
+
+    /// Sets the observed depth of the last observation pushed.
+    pub fn with_depth(&mut self, depth: Arc<DepthMap>) {
+        if let Some(slot) = self.depth.last_mut() {
+            *slot = Some(depth);
+        }
     }
 
     /// Observations.
@@ -146,6 +159,7 @@ impl TrainingBatch {
             cameras: self.cameras[..n].to_vec(),
             masks: self.masks[..n].to_vec(),
             points,
+            depth: self.depth[..n].to_vec(),
             estimates: self.estimates.iter().map(|e| e[..n].to_vec()).collect(),
         }
     }

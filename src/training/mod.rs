@@ -49,6 +49,9 @@ impl GradientRule {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainingParams {
     pub rule: GradientRule,
+    /// How each estimate is corrected ([`crate::correction::correct`]); multistart runs its
+    /// default stages, with the depth check where the batch has depth.
+    pub method: crate::corrector::Method,
     /// λ, the weight of the correction term `λ Σ_k ‖Δ_k‖²/(N·D²)` (authors' code: 1; 0 gives
     /// the paper's equation alone).
     pub weight: f32,
@@ -58,6 +61,7 @@ impl Default for TrainingParams {
     fn default() -> Self {
         TrainingParams {
             rule: GradientRule::StraightThrough,
+            method: crate::corrector::Method::Robust,
             weight: 1.0,
         }
     }

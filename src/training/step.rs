@@ -1,7 +1,10 @@
 //! One training step (DESIGN §12) over a whole batch, on any backend.
 //!
-//! 1. correct every estimate (one backend call for all observations × estimators);
-//! 2. certify every corrected pose (one backend call);
+//! 1. correct every estimate by [`TrainingParams::method`] through
+//!    [`crate::correction::correct`] (one batch for all observations × estimators; the robust
+//!    corrector by default, multistart with its depth check where the batch has depth);
+//! 2. certify every corrected pose (one backend call; the depth certificate where the
+//!    parameters ask for it, which needs the batch's depth);
 //! 3. evaluate the loss terms on the corrected poses (one backend call): `L_self(X, T̂_k)` for
 //!    every certified k, and for every trained k and certified k' ≠ k the two directions of
 //!    `L_sup(T̂_k, T̂_k')`, each differentiated with respect to T̂_k only (the certified
@@ -24,6 +27,13 @@
 //!   (the authors' code takes it against detached corrected keypoints). With λ = 0 the rule
 //!   is exactly "Δ frozen".
 //!
+//! **Methods without a gradient of their own.** Naive, ICP and multistart make choices (a
+//! start, ICP's pairs) that have no derivative. For them the gradient is taken at the pose
+//! they return, as if it came from the corrector: `Δ_k = ŷ_k − ỹ_k` with ŷ_k the model's
+//! keypoints at that pose, the straight-through rule through Kabsch at ŷ_k, and the
+//! correction term's `−2λ Δ_k/(N·D²)` (tested against finite differences with the choice
+//! held fixed, in `tests/training_gradient.rs`).
+//!
 //! A pose-only estimator (ỹ = R̃ b + t̃) gets `∂L/∂t̃ = Σ_j g_j` and `∂L/∂R̃ = Σ_j g_j b_jᵀ`.
 
 use glam::{Mat3, Vec3};
@@ -31,14 +41,16 @@ use glam::{Mat3, Vec3};
 use super::batch::{EstimateInput, TrainingBatch};
 use super::{GradientRule, TrainingParams};
 use crate::backend::Backend;
-use crate::batch::{CertificateBatch, CorrectionBatch};
+use crate::batch::CertificateBatch;
 use crate::certificate::{Certificate, CertificateParams};
-use crate::corrector::{Correction, CorrectorParams};
+use crate::correction::{correct, Instance, Settings, View};
+use crate::corrector::{Correction, CorrectorParams, IcpParams};
 use crate::ensemble::terms::{LossTerm, LossTermBatch, Queries, Wrt};
 use crate::error::{Error, Result};
 use crate::math::kabsch;
 use crate::math::kabsch::outer;
 use crate::model::ModelLibrary;
+use crate::multistart::MultistartParams;
 
 /// What a training step returns for one (observation, estimator).
 #[derive(Clone, Debug, PartialEq)]
@@ -104,18 +116,44 @@ pub fn training_step(
     let (big_k, big_b) = (batch.estimators(), batch.len());
     let idx = |k: usize, o: usize| k * big_b + o;
 
-    // 1. Correct.
+    // 1. Correct, through the engine's one correction path.
     let mut inputs = Vec::with_capacity(big_k * big_b);
-    let mut cb = CorrectionBatch::new();
     for k in 0..big_k {
         for o in 0..big_b {
             let m = batch.model[o] as usize;
-            let y_tilde = batch.estimates[k][o].keypoints(&library.models[m]);
-            cb.push(library, m, batch.points_of(o), &y_tilde)?;
-            inputs.push(y_tilde);
+            inputs.push(batch.estimates[k][o].keypoints(&library.models[m]));
         }
     }
-    let corrections = backend.correct(library, corrector, &cb)?;
+    let views: Vec<Option<View>> = (0..big_b)
+        .map(|o| {
+            batch.depth[o].as_ref().map(|d| View {
+                camera: batch.cameras[o],
+                mask: batch.masks[o].clone(),
+                depth: d.clone(),
+            })
+        })
+        .collect();
+    let instances: Vec<Instance> = (0..big_k * big_b)
+        .map(|i| {
+            let o = i % big_b;
+            Instance {
+                model: batch.model[o] as usize,
+                points: batch.points_of(o),
+                keypoints: &inputs[i],
+                view: views[o].as_ref(),
+            }
+        })
+        .collect();
+    let icp = IcpParams::default();
+    let multistart = MultistartParams::default();
+    let settings = Settings {
+        method: params.method,
+        corrector,
+        certificate,
+        multistart: &multistart,
+        icp: &icp,
+    };
+    let corrections = correct(backend, library, &settings, &instances)?;
 
     // 2. Certify.
     let mut certs = CertificateBatch::new();
@@ -128,6 +166,9 @@ pub fn training_step(
                 batch.masks[o].clone(),
                 batch.points_of(o),
             );
+            if let Some(d) = &batch.depth[o] {
+                certs.with_depth(d.clone());
+            }
         }
     }
     let certificates = backend.certify(library, certificate, &certs)?;

@@ -49,6 +49,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-every", type=int, default=50)
     p.add_argument("--eval-every", type=int, default=0, help="evaluate on --eval every N iterations (0: only at the end)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/obj_XXXXXX/checkpoint.pt (and reuse pretrained.pt)")
+    p.add_argument("--method", choices=["robust", "multistart", "nonrobust", "naive", "icp"], default="robust",
+                   help="how each estimate is corrected inside the loss and in evaluation")
+    p.add_argument("--certificate", choices=["paper", "depth"], default="paper",
+                   help="paper: the 3D and 2D certificates; depth: rendered vs observed depth (noise estimated from the depth images)")
     p.add_argument("--p-3d", type=float, default=None, help="3D certificate threshold p (default: the engine's 0.9)")
     p.add_argument("--tau-2d", type=float, default=None, help="2D certificate threshold τ2D (default: the engine's 0.9)")
     p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")
@@ -75,7 +79,10 @@ def run(args: argparse.Namespace) -> None:
         rule=args.rule,
         weight=args.weight,
         corrector={"max_iterations": 0} if args.no_corrector else None,
-        certificate={k: v for k, v in [("p_3d", args.p_3d), ("tau_2d", args.tau_2d)] if v is not None} or None,
+        certificate={
+            k: v for k, v in [("kind", "depth" if args.certificate == "depth" else None), ("p_3d", args.p_3d), ("tau_2d", args.tau_2d)] if v is not None
+        } or None,
+        method=args.method,
         checkpoint_every=args.checkpoint_every,
         eval_every=args.eval_every if test is not None else 0,
         seed=args.seed,
@@ -102,12 +109,12 @@ def run(args: argparse.Namespace) -> None:
         report = {}
         evaluator = None
         if test_data is not None:
-            report["sim_only"] = evaluate(engine, estimators, test_data, corrector=config.corrector, certificate=config.certificate).summary()
-            evaluator = lambda: evaluate(engine, estimators, test_data, corrector=config.corrector, certificate=config.certificate).summary()
+            report["sim_only"] = evaluate(engine, estimators, test_data, config=config).summary()
+            evaluator = lambda: evaluate(engine, estimators, test_data, config=config).summary()
         log = self_train(engine, estimators, real_data, config, out=out, resume=args.resume and (out / "checkpoint.pt").exists(), evaluator=evaluator, progress=not args.quiet)
         torch.save([e.state_dict() for e in estimators], out / "final.pt")
         if test_data is not None:
-            report["self_trained"] = evaluate(engine, estimators, test_data, corrector=config.corrector, certificate=config.certificate).summary()
+            report["self_trained"] = evaluate(engine, estimators, test_data, config=config).summary()
         report["certified_first"] = log[0]["certified_ensemble"] if log else None
         report["certified_last"] = log[-1]["certified_ensemble"] if log else None
         (out / "eval.json").write_text(json.dumps(report, indent=2))

@@ -96,9 +96,11 @@ def certificate_check(engine: Engine, test, cert: Dict[str, float], seed: int = 
     rng = np.random.default_rng(seed)
     wrong = np.stack([_rotated(r, 20.0, rng) for r in test.gt_R])
     out = {}
-    for name, params in [("default", None), ("chosen", cert)]:
-        gt = engine.certify(test.gt_R, test.gt_t, test.points, test.masks, test.K, test.obj_ids, params=params)
-        off = engine.certify(wrong, test.gt_t, test.points, test.masks, test.K, test.obj_ids, params=params)
+    default = {"kind": "depth"} if cert.get("kind") == "depth" else None
+    for name, params in [("default", default), ("chosen", cert)]:
+        depth = test.depth if params and params.get("kind") == "depth" else None
+        gt = engine.certify(test.gt_R, test.gt_t, test.points, test.masks, test.K, test.obj_ids, params=params, depth=depth)
+        off = engine.certify(wrong, test.gt_t, test.points, test.masks, test.K, test.obj_ids, params=params, depth=depth)
         out[f"gt_{name}"] = 100 * float(np.mean(gt["oc"]))
         out[f"rotated20_{name}"] = 100 * float(np.mean(off["oc"]))
     return out
@@ -114,7 +116,9 @@ def run(args) -> Dict:
     synth(binary, data_dir / "real", args.seed + 2, *sizes["train"], "structured-light", "leaky", "train")
     synth(binary, data_dir / "real", args.seed + 3, *sizes["test"], "structured-light", "leaky", "test")
     engine = Engine(data_dir / "sim" / "models", backend=args.backend)
-    cert = {"p_3d": args.p_3d, "tau_2d": args.tau_2d}
+    # The pair: how estimates are corrected and certified, in the loss and in evaluation.
+    cert = {"kind": "depth"} if args.certificate == "depth" else {"p_3d": args.p_3d, "tau_2d": args.tau_2d}
+    pair = SelfTrainConfig(method=args.method, certificate=cert)
     objects = args.objects
     load = lambda d, split, masks, gt: bop.load_observations(d, split, masks=masks, max_points=args.max_points, seed=args.seed, obj_ids=objects, with_gt=gt)
     sim = load(data_dir / "sim", "train", "mask_visib", True)
@@ -133,25 +137,26 @@ def run(args) -> Dict:
         t_pre = time.monotonic() - t0
         runs: Dict[str, Dict] = {}
         evals = {}
-        evals["sim-only"] = evaluate(engine, base, td, certificate=cert)
+        evals["sim-only"] = evaluate(engine, base, td, config=pair)
         curves: Dict[str, list] = {}
-        for name, corrector in [("self-trained", None), ("self-trained, no corrector", {"max_iterations": 0})]:
+        # Without the corrector: Δ = 0, the pose is the Kabsch fit of the outputs (Naive).
+        for name, method in [("self-trained", args.method), ("self-trained, no corrector", "naive")]:
             est = copy.deepcopy(base)
-            config = SelfTrainConfig(iterations=args.iterations, batch_size=args.batch_size, lr=args.lr,
-                                     corrector=corrector, certificate=cert, checkpoint_every=0, eval_every=args.eval_every, seed=args.seed)
-            ev = lambda: evaluate(engine, est, td, certificate=cert).summary()
+            config = SelfTrainConfig(iterations=args.iterations, batch_size=args.batch_size, lr=args.lr, method=method,
+                                     certificate=cert, checkpoint_every=0, eval_every=args.eval_every, seed=args.seed)
+            ev = lambda: evaluate(engine, est, td, config=pair).summary()
             t0 = time.monotonic()
             log = self_train(engine, est, rd, config, out=out / "runs" / f"obj_{obj:06d}" / name.replace(", ", "_").replace(" ", "_"),
                              evaluator=ev, progress=not args.quiet)
             runs[name] = {"seconds": time.monotonic() - t0}
             curves[name] = log
-            evals[name] = evaluate(engine, est, td, certificate=cert)
+            evals[name] = evaluate(engine, est, td, config=pair)
         est = copy.deepcopy(base)
         t0 = time.monotonic()
         supervise(est, rl, steps=args.iterations, batch_size=args.batch_size, lr=args.supervised_lr, seed=args.seed,
                   progress=not args.quiet, label="supervised")
         runs["supervised on real"] = {"seconds": time.monotonic() - t0}
-        evals["supervised on real"] = evaluate(engine, est, td, certificate=cert)
+        evals["supervised on real"] = evaluate(engine, est, td, config=pair)
         results["objects"][obj] = {
             "labels": [type(e).__name__ for e in base],
             "counts": {"sim": len(sd), "real_train": len(rd), "real_test": len(td)},
@@ -190,6 +195,8 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
         f"    {command}",
         "",
         f"in {results['seconds'] / 60:.1f} min on this machine ({results['backend_name']}). "
+        f"Corrector and certificate, in the loss and in evaluation: `{results['settings'].get('method', 'robust')}` + "
+        f"`{results['settings'].get('certificate', 'paper')}`. "
         "Datasets from `certipose synth` (objects upright on a table): *sim* = ideal sensor + perfect "
         "masks (pre-training, labelled); *real-train* / *real-test* = structured-light sensor "
         "(σ_z = a·z², edge dropouts, flying pixels) + the leaky detector's masks (they bleed into "
@@ -306,6 +313,10 @@ def main(argv=None) -> int:
     p.add_argument("--eval-every", type=int, default=100)
     p.add_argument("--p-3d", type=float, default=0.8, help="3D certificate: fraction of explained points needed")
     p.add_argument("--tau-2d", type=float, default=0.8, help="2D certificate: mask coverage needed")
+    p.add_argument("--method", choices=["robust", "multistart"], default="robust",
+                   help="the corrector in the loss and in evaluation")
+    p.add_argument("--certificate", choices=["paper", "depth"], default="paper",
+                   help="the certificate in the loss and in evaluation (depth: --p-3d/--tau-2d unused)")
     p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quiet", action="store_true")

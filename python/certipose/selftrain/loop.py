@@ -128,6 +128,7 @@ class SelfTrainConfig:
     weight: float = 1.0
     corrector: Optional[dict] = None
     certificate: Optional[dict] = None
+    method: str = "robust"
     checkpoint_every: int = 50
     eval_every: int = 0
     seed: int = 0
@@ -162,9 +163,11 @@ def self_train(
     """
     # Self-training must not see labels: only the observations go on (the poses are not read).
     o = data.obs
-    unlabeled = Observations(points=o.points, masks=o.masks, K=o.K, obj_ids=o.obj_ids, keys=o.keys, skipped=o.skipped)
+    unlabeled = Observations(points=o.points, masks=o.masks, K=o.K, obj_ids=o.obj_ids, keys=o.keys, skipped=o.skipped, depth=o.depth)
     data = Prepared(**{**data.__dict__, "obs": unlabeled})
-    loss_fn = SelfTrainingLoss(engine, rule=config.rule, weight=config.weight, corrector=config.corrector, certificate=config.certificate)
+    loss_fn = SelfTrainingLoss(
+        engine, rule=config.rule, weight=config.weight, corrector=config.corrector, certificate=config.certificate, method=config.method
+    )
     opts = [torch.optim.Adam(e.parameters(), lr=config.lr) for e in estimators]
     log: List[dict] = []
     start = 0
@@ -202,6 +205,7 @@ def self_train(
                 obs.K[index],
                 obs.obj_ids[index],
                 outputs,
+                depth=[obs.depth[i] for i in index] if obs.depth else None,
             )
             for o in opts:
                 o.zero_grad()
@@ -280,8 +284,14 @@ def evaluate(
     corrector: Optional[dict] = None,
     certificate: Optional[dict] = None,
     chunk: int = 256,
+    config: Optional[SelfTrainConfig] = None,
 ) -> Evaluation:
-    """Raw and corrected ADD-S and certificates of every estimator and of the ensemble."""
+    """Raw and corrected ADD-S and certificates of every estimator and of the ensemble, corrected
+    and certified as the self-training run ``config`` does (its method, corrector and certificate;
+    without it: ``corrector``, ``certificate`` and the robust corrector)."""
+    method = "robust"
+    if config is not None:
+        corrector, certificate, method = config.corrector, config.certificate, config.method
     obs = data.obs
     if obs.gt_R is None:
         raise ValueError("evaluation needs ground-truth poses (load with with_gt=True)")
@@ -305,8 +315,17 @@ def evaluate(
         else:
             naive = engine.correct(obs.points, kp, obs.obj_ids, method="naive")
             r_raw, t_raw = naive["R"], naive["t"]
-        corr = engine.correct(obs.points, kp, obs.obj_ids, method="robust", params=corrector)
-        cert = engine.certify(corr["R"], corr["t"], obs.points, obs.masks, obs.K, obs.obj_ids, params=certificate)
+        depth = obs.depth if obs.depth else None
+        if method == "multistart" and depth is not None:
+            corr = engine.correct(obs.points, kp, obs.obj_ids, method=method, params=corrector, masks=obs.masks, K=obs.K, depth=depth, certificate=certificate)
+        elif method in ("naive", "icp"):
+            corr = engine.correct(obs.points, kp, obs.obj_ids, method=method)
+        else:
+            corr = engine.correct(obs.points, kp, obs.obj_ids, method=method, params=corrector)
+        uses_depth = bool(certificate) and certificate.get("kind") == "depth"
+        cert = engine.certify(
+            corr["R"], corr["t"], obs.points, obs.masks, obs.K, obs.obj_ids, params=certificate, depth=depth if uses_depth else None
+        )
         adds_raw.append(engine.adds(r_raw, t_raw, obs.gt_R, obs.gt_t, obs.obj_ids))
         adds.append(engine.adds(corr["R"], corr["t"], obs.gt_R, obs.gt_t, obs.obj_ids))
         ocs.append(np.asarray(cert["oc"], bool))
