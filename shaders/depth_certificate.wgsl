@@ -9,10 +9,9 @@
 
 #import structs
 #import pose
+#import rasterize
 
 const WG: u32 = 256u;
-// Keep in sync with NEAR_PLANE_MM (src/certificate/raster.rs).
-const NEAR_PLANE_MM: f32 = 1.0;
 const EMPTY: u32 = 0xffffffffu;
 
 struct DepthInstance {
@@ -58,13 +57,6 @@ const RESIDUAL_SCALE: f32 = 16.0;
 var<workgroup> wg_counts: array<atomic<u32>, 7>;
 var<workgroup> wg_residual: atomic<i32>;
 
-fn edge(a: vec2<f32>, b: vec2<f32>, p: vec2<f32>) -> f32 {
-    return (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x);
-}
-
-fn project(inst: DepthInstance, p: vec3<f32>) -> vec2<f32> {
-    return vec2<f32>(inst.fx * p.x / p.z + inst.cx, inst.fy * p.y / p.z + inst.cy);
-}
 
 @compute @workgroup_size(256)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
@@ -103,6 +95,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     let has_region = pixels > 0u;
     let lo = vec2<f32>(f32(inst.u0), f32(inst.v0));
     let hi = vec2<f32>(f32(inst.u0 + inst.width) - 1.0, f32(inst.v0 + inst.height) - 1.0);
+    let k = vec4<f32>(inst.fx, inst.fy, inst.cx, inst.cy);
     var tri = lid;
     loop {
         if !(has_region && tri < model.triangle_count) {
@@ -115,26 +108,15 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
                                  vertices[model.vertex_offset + triangles[base + 1u]].xyz);
         let pc = transform_point(inst.rotation, inst.translation,
                                  vertices[model.vertex_offset + triangles[base + 2u]].xyz);
-        if pa.z <= NEAR_PLANE_MM || pb.z <= NEAR_PLANE_MM || pc.z <= NEAR_PLANE_MM {
-            continue;
-        }
-        let t0 = project(inst, pa);
-        let t1 = project(inst, pb);
-        let t2 = project(inst, pc);
-        let area = edge(t0, t1, t2);
-        if area == 0.0 {
+        let s = screen_triangle(pa, pb, pc, k, lo, hi);
+        if !s.visible {
             continue;
         }
         let inv = vec3<f32>(1.0 / pa.z, 1.0 / pb.z, 1.0 / pc.z);
-        let bmin = min(min(t0, t1), t2);
-        let bmax = max(max(t0, t1), t2);
-        let u0 = max(ceil(bmin.x), lo.x);
-        let v0 = max(ceil(bmin.y), lo.y);
-        let u1 = min(floor(bmax.x), hi.x);
-        let v1 = min(floor(bmax.y), hi.y);
-        if u0 > u1 || v0 > v1 {
-            continue;
-        }
+        let u0 = s.box.x;
+        let v0 = s.box.y;
+        let u1 = s.box.z;
+        let v1 = s.box.w;
         var v = u32(v0);
         loop {
             if v > u32(v1) {
@@ -145,13 +127,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
                 if u > u32(u1) {
                     break;
                 }
-                let q = vec2<f32>(f32(u), f32(v));
-                let w0 = edge(t1, t2, q);
-                let w1 = edge(t2, t0, q);
-                let w2 = edge(t0, t1, q);
-                if (w0 >= 0.0 && w1 >= 0.0 && w2 >= 0.0) || (w0 <= 0.0 && w1 <= 0.0 && w2 <= 0.0) {
-                    let l0 = w0 / area;
-                    let l1 = w1 / area;
+                let w = edge_weights(s, vec2<f32>(f32(u), f32(v)));
+                if covered(w) {
+                    let l0 = w.x / s.area;
+                    let l1 = w.y / s.area;
                     let l2 = 1.0 - l0 - l1;
                     let z = 1.0 / (l0 * inv.x + l1 * inv.y + l2 * inv.z);
                     let cell = inst.pixel_offset + (v - inst.v0) * inst.width + (u - inst.u0);

@@ -2,15 +2,14 @@
 // workgroup per instance, its invocations sharing the triangles. Coverage is written into a
 // bitset restricted to the instance's mask region with atomicOr (OR is order-independent, so
 // the result is deterministic); then the workgroup counts |M ∩ M̂|. CPU twin:
-// src/certificate/raster.rs + cert2d.rs: same projection, edge functions, coverage rule, and
-// triangles with a vertex at z ≤ NEAR_PLANE_MM skipped.
+// src/certificate/raster.rs + cert2d.rs; projection, near-plane skip, pixel box and coverage
+// rule are shared/rasterize.wgsl, as in the depth-certificate kernel.
 
 #import structs
 #import pose
+#import rasterize
 
 const WG: u32 = 256u;
-// Keep in sync with NEAR_PLANE_MM (src/certificate/raster.rs).
-const NEAR_PLANE_MM: f32 = 1.0;
 
 @group(0) @binding(0) var<storage, read> models: array<ModelDesc>;
 @group(0) @binding(1) var<storage, read> vertices: array<vec4<f32>>;
@@ -28,13 +27,6 @@ var<workgroup> wg_cut: atomic<u32>;
 // RASTER_CUT (src/gpu/certificate.rs).
 const RASTER_CUT: u32 = 0xffffffffu;
 
-fn edge(a: vec2<f32>, b: vec2<f32>, p: vec2<f32>) -> f32 {
-    return (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x);
-}
-
-fn project(inst: CertInstance, p: vec3<f32>) -> vec2<f32> {
-    return vec2<f32>(inst.fx * p.x / p.z + inst.cx, inst.fy * p.y / p.z + inst.cy);
-}
 
 @compute @workgroup_size(256)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
@@ -53,6 +45,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     let has_region = inst.width > 0u && inst.height > 0u;
     let lo = vec2<f32>(f32(inst.u0), f32(inst.v0));
     let hi = vec2<f32>(f32(inst.u0 + inst.width - 1u), f32(inst.v0 + inst.height - 1u));
+    let k = vec4<f32>(inst.fx, inst.fy, inst.cx, inst.cy);
     // Software rasterizers cap loop iterations per invocation (lavapipe: 65,535); a loop that
     // ends short of its bound marks the instance as cut, which the host reports as an error.
     var cut = 0u;
@@ -68,25 +61,14 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
                                  vertices[model.vertex_offset + triangles[base + 1u]].xyz);
         let pc = transform_point(inst.rotation, inst.translation,
                                  vertices[model.vertex_offset + triangles[base + 2u]].xyz);
-        if pa.z <= NEAR_PLANE_MM || pb.z <= NEAR_PLANE_MM || pc.z <= NEAR_PLANE_MM {
+        let s = screen_triangle(pa, pb, pc, k, lo, hi);
+        if !s.visible {
             continue;
         }
-        let t0 = project(inst, pa);
-        let t1 = project(inst, pb);
-        let t2 = project(inst, pc);
-        let area = edge(t0, t1, t2);
-        if area == 0.0 {
-            continue;
-        }
-        let bmin = min(min(t0, t1), t2);
-        let bmax = max(max(t0, t1), t2);
-        let u0 = max(ceil(bmin.x), lo.x);
-        let v0 = max(ceil(bmin.y), lo.y);
-        let u1 = min(floor(bmax.x), hi.x);
-        let v1 = min(floor(bmax.y), hi.y);
-        if u0 > u1 || v0 > v1 {
-            continue;
-        }
+        let u0 = s.box.x;
+        let v0 = s.box.y;
+        let u1 = s.box.z;
+        let v1 = s.box.w;
         var v = u32(v0);
         loop {
             if v > u32(v1) {
@@ -97,11 +79,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
                 if u > u32(u1) {
                     break;
                 }
-                let p = vec2<f32>(f32(u), f32(v));
-                let w0 = edge(t1, t2, p);
-                let w1 = edge(t2, t0, p);
-                let w2 = edge(t0, t1, p);
-                if (w0 >= 0.0 && w1 >= 0.0 && w2 >= 0.0) || (w0 <= 0.0 && w1 <= 0.0 && w2 <= 0.0) {
+                if covered(edge_weights(s, vec2<f32>(f32(u), f32(v)))) {
                     let bit = (v - inst.v0) * inst.width + (u - inst.u0);
                     atomicOr(&silhouette_bits[inst.word_offset + bit / 32u], 1u << (bit % 32u));
                 }

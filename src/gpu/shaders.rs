@@ -12,6 +12,10 @@ const SHARED: &[(&str, &str)] = &[
     ("kabsch", include_str!("../../shaders/shared/kabsch.wgsl")),
     ("pose", include_str!("../../shaders/shared/pose.wgsl")),
     ("nn", include_str!("../../shaders/shared/nn.wgsl")),
+    (
+        "rasterize",
+        include_str!("../../shaders/shared/rasterize.wgsl"),
+    ),
 ];
 
 /// Kernel entry files (entry point `main` each).
