@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use certipose::bop::layout::list_scenes;
 use certipose::bop::observed_points;
+use certipose::bop::{MaskSource, SceneReader};
 use certipose::math::Pose;
-use certipose::pipeline::images::{load_image, MaskSource, SceneFiles};
 use glam::Vec3;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
@@ -70,18 +70,20 @@ fn load(
     let mut out = Vec::new();
     let mut skipped = Vec::new();
     let mut depths: Vec<Depth> = Vec::new();
+    let mut reader = SceneReader::new(dataset, split, masks).with_poses(with_gt);
     for scene_id in scene_ids {
-        let files = if masks.uses_scene_gt() {
-            SceneFiles::load(dataset, split, scene_id, with_gt)?
-        } else {
-            SceneFiles::load_for(dataset, split, scene_id, masks)?
+        let im_ids: Vec<u32> = match masks.image_ids(scene_id) {
+            Some(ids) => ids,
+            None => reader.scene(scene_id)?.gt.keys().copied().collect(),
         };
-        let im_ids: Vec<u32> = masks
-            .image_ids(scene_id)
-            .unwrap_or_else(|| files.gt.keys().copied().collect());
         for im_id in im_ids {
             let image_ids: Vec<u32> = match masks {
-                MaskSource::Folder(_) => files.instances(im_id)?.iter().map(|g| g.obj_id).collect(),
+                MaskSource::Folder(_) => reader
+                    .scene(scene_id)?
+                    .instances(im_id)?
+                    .iter()
+                    .map(|g| g.obj_id)
+                    .collect(),
                 MaskSource::Detections { set, .. } => set.images[&(scene_id, im_id)]
                     .iter()
                     .map(|d| d.obj_id)
@@ -94,7 +96,7 @@ fn load(
             if wanted.is_empty() {
                 continue;
             }
-            let image = load_image(&files, im_id, masks, &wanted)?;
+            let image = reader.image(scene_id, im_id, &wanted)?;
             let image_index = depths.len();
             let mut used = false;
             for (g, (inst, mask)) in image.instances.iter().zip(&image.masks).enumerate() {
@@ -143,13 +145,8 @@ fn load(
                 used = true;
             }
             if used {
-                let mm = image
-                    .depth
-                    .values
-                    .iter()
-                    .map(|&v| v as f32 * image.depth_scale)
-                    .collect();
-                depths.push((image.depth.width, image.depth.height, mm));
+                let d = image.depth_mm();
+                depths.push((d.width, d.height, d.mm));
             }
         }
     }

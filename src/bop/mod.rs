@@ -14,6 +14,7 @@ pub mod matching;
 pub mod points;
 pub mod results;
 pub mod rle;
+pub mod scene;
 
 pub use camera::{read_scene_camera, write_scene_camera, ImageCamera};
 pub use depth::{read_depth, write_depth, DepthImage};
@@ -25,3 +26,4 @@ pub use mask::{read_mask, write_mask};
 pub use matching::{assign_masks, match_mask};
 pub use points::observed_points;
 pub use results::{read_results, write_results, ResultRow};
+pub use scene::{load_image, ImageData, MaskSource, SceneFiles, SceneReader};

@@ -4,8 +4,8 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 
+use certipose::bop::MaskSource;
 use certipose::model::{load_models_dir, CadModelOptions, ModelLibrary};
-use certipose::pipeline::images::MaskSource;
 use certipose::Result;
 
 /// Where the dataset is.

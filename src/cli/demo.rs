@@ -8,10 +8,10 @@ use std::time::Instant;
 use clap::Args;
 
 use certipose::backend::{Backend, BackendKind};
+use certipose::bop::MaskSource;
 use certipose::certificate::CertificateKind;
 use certipose::corrector::Method;
 use certipose::evaluation::{evaluate, EvalOptions, Metrics};
-use certipose::pipeline::images::MaskSource;
 use certipose::pipeline::{run as run_pipeline, Mode, ParamsConfig, RunOptions, Silent};
 use certipose::synth::{
     keypoint_estimator_stem, pose_estimator_stem, synthesize, SynthOptions, DETECTED_MASKS,

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use certipose::bop::layout::list_scenes;
-use certipose::pipeline::images::{MaskSource, SceneFiles};
+use certipose::bop::{MaskSource, SceneFiles};
 use certipose::pipeline::noise::estimate_run_noise;
 use certipose::Result;
 use clap::Args;

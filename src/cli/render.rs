@@ -3,16 +3,16 @@
 //! before (red) and after (cyan) correction, and the observed points coloured inlier (yellow)
 //! or outlier (magenta) of the corrected pose.
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::HashSet;
 use std::path::PathBuf;
 
 use clap::Args;
 
 use certipose::bop::points::observed_points;
 use certipose::bop::results::read_results;
+use certipose::bop::SceneReader;
 use certipose::experiment::overlay::{write_overlay, Overlay};
 use certipose::math::Pose;
-use certipose::pipeline::images::{load_image, SceneFiles};
 use certipose::pipeline::records::read_records;
 use certipose::{Error, Result};
 
@@ -69,7 +69,7 @@ pub fn run(a: RenderArgs) -> Result<()> {
             "no processed estimate matches",
         ));
     }
-    let mut scenes: BTreeMap<u32, SceneFiles> = BTreeMap::new();
+    let mut reader = SceneReader::new(&a.dataset.dataset, &a.dataset.split, &source);
     for rec in chosen {
         let what = format!("{} row {}", a.certificates.display(), rec.row);
         let before = predictions
@@ -97,16 +97,7 @@ pub fn run(a: RenderArgs) -> Result<()> {
                 format!("{} is not in the models folder", rec.obj_id),
             )
         })?;
-        let scene = match scenes.entry(rec.scene_id) {
-            std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::btree_map::Entry::Vacant(e) => e.insert(SceneFiles::load_for(
-                &a.dataset.dataset,
-                &a.dataset.split,
-                rec.scene_id,
-                &source,
-            )?),
-        };
-        let image = load_image(scene, rec.im_id, &source, &HashSet::from([rec.obj_id]))?;
+        let image = reader.image(rec.scene_id, rec.im_id, &HashSet::from([rec.obj_id]))?;
         let mask = image
             .masks
             .get(g)
@@ -121,12 +112,7 @@ pub fn run(a: RenderArgs) -> Result<()> {
             None,
             0,
         );
-        let depth: Vec<f32> = image
-            .depth
-            .values
-            .iter()
-            .map(|v| *v as f32 * image.depth_scale)
-            .collect();
+        let depth: Vec<f32> = image.depth_mm().mm;
         let path = a.out.join(format!(
             "overlay_s{:06}_im{:06}_obj{:06}_row{}_est{}_{}.png",
             rec.scene_id,

@@ -11,10 +11,10 @@ use std::path::PathBuf;
 use serde::Serialize;
 
 use crate::bop::read_results;
+use crate::bop::SceneFiles;
 use crate::error::Result;
 use crate::metrics::{accuracy, auc_vocap};
 use crate::model::ModelLibrary;
-use crate::pipeline::images::SceneFiles;
 use crate::pipeline::records::read_records;
 
 /// A certified record's pose: R row-major, t, oc.

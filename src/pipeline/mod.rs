@@ -4,7 +4,6 @@
 //! the ensemble output, and write BOP results plus `certificates.jsonl` (DESIGN §7, §11).
 
 pub mod config;
-pub mod images;
 pub mod inputs;
 pub mod merge;
 pub mod noise;

@@ -10,7 +10,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::images::{load_image, MaskSource, SceneFiles};
+use crate::bop::{MaskSource, SceneReader};
 use crate::error::Result;
 use crate::scene::depth_noise::{estimate_noise, NoiseEstimate, NoiseModel, NoiseOptions};
 use crate::scene::{Camera, DepthMap};
@@ -82,27 +82,12 @@ pub fn estimate_run_noise(
 ) -> Result<NoiseReport> {
     let mut maps: Vec<(DepthMap, Camera)> = Vec::new();
     let mut unit = 0.0f32;
-    let mut scene: Option<SceneFiles> = None;
+    let mut reader = SceneReader::new(dataset, split, masks);
     for i in spread(images.len(), NOISE_IMAGES) {
         let (scene_id, im_id) = images[i];
-        if scene.as_ref().map(|s| s.dir.scene_id) != Some(scene_id) {
-            scene = Some(SceneFiles::load_for(dataset, split, scene_id, masks)?);
-        }
-        let files = scene.as_ref().expect("loaded above");
-        let image = load_image(files, im_id, masks, &HashSet::new())?;
+        let image = reader.image(scene_id, im_id, &HashSet::new())?;
         unit = unit.max(image.depth_scale);
-        let mm = image
-            .depth
-            .values
-            .iter()
-            .map(|&v| v as f32 * image.depth_scale)
-            .collect();
-        let map = DepthMap {
-            width: image.depth.width,
-            height: image.depth.height,
-            mm,
-        };
-        maps.push((map, image.camera));
+        maps.push((image.depth_mm(), image.camera));
     }
     let refs: Vec<(&DepthMap, &Camera)> = maps.iter().map(|(d, c)| (d, c)).collect();
     Ok(report(&refs, unit, maps.len()))

@@ -18,7 +18,6 @@ use glam::Vec3;
 use serde::Serialize;
 
 use super::config::ParamsConfig;
-use super::images::{load_image, ImageData, MaskSource, SceneFiles};
 use super::inputs::{load_estimators, EstimatorInput};
 use super::noise::{estimate_run_noise, NoiseReport};
 use super::progress::Progress;
@@ -26,7 +25,9 @@ use super::records::{write_records, CertificateRecord};
 use super::shard::Shard;
 use crate::backend::Backend;
 use crate::batch::CertificateBatch;
-use crate::bop::{assign_masks, observed_points, write_results, ResultRow};
+use crate::bop::{
+    assign_masks, observed_points, write_results, ImageData, MaskSource, ResultRow, SceneReader,
+};
 use crate::certificate::CertificateKind;
 use crate::correction::{correct, Instance, Settings, View};
 use crate::corrector::solve::check_problem;
@@ -249,20 +250,6 @@ fn skipped_record(
     }
 }
 
-/// The observed depth of an image in mm.
-fn depth_map(image: &ImageData) -> DepthMap {
-    DepthMap {
-        width: image.depth.width,
-        height: image.depth.height,
-        mm: image
-            .depth
-            .values
-            .iter()
-            .map(|&v| v as f32 * image.depth_scale)
-            .collect(),
-    }
-}
-
 /// Corrects (per `opts.mode`) a batch through [`crate::correction::correct`]: `(pose,
 /// objective, iterations)` per item.
 fn compute(
@@ -371,27 +358,18 @@ pub fn run(
         .collect();
     let images: Vec<_> = by_image.into_iter().collect();
     progress.start(opts.mode.name(), images.len() as u64);
-    let mut scene: Option<SceneFiles> = None;
+    let mut reader = SceneReader::new(&opts.dataset, &opts.split, &opts.masks);
     let mut compute_s = 0.0;
     for chunk in images.chunks(opts.images_per_batch.max(1)) {
         let mut pending = Vec::new();
         for ((scene_id, im_id), ests) in chunk {
-            if scene.as_ref().map(|s| s.dir.scene_id) != Some(*scene_id) {
-                scene = Some(SceneFiles::load_for(
-                    &opts.dataset,
-                    &opts.split,
-                    *scene_id,
-                    &opts.masks,
-                )?);
-            }
-            let files = scene.as_ref().expect("loaded above");
             let wanted: HashSet<u32> = ests
                 .iter()
                 .map(|&(k, i)| estimators[k].rows[i].obj_id)
                 .collect();
-            let image = load_image(files, *im_id, &opts.masks, &wanted)?;
+            let image = reader.image(*scene_id, *im_id, &wanted)?;
             let assigned = assign_image(&image, ests, &estimators, library);
-            let depth = needs_depth.then(|| Arc::new(depth_map(&image)));
+            let depth = needs_depth.then(|| Arc::new(image.depth_mm()));
             for (&(k, i), a) in ests.iter().zip(assigned) {
                 match prepare(&estimators[k], k, i, &image, a, library, opts) {
                     Ok(mut p) => {

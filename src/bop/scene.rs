@@ -3,17 +3,21 @@
 //! file (instances are the detections; `scene_gt.json` is not read). Scene-level files are
 //! read once per scene and cached. Missing or inconsistent files are errors naming the file
 //! and field; an empty mask is not an error here (the estimate matched to it is skipped).
+//!
+//! [`SceneReader`] is the one way through a split: `certipose correct`/`certify`, `render`,
+//! the depth-noise estimate and the Python loader read images through it, and
+//! [`ImageData::depth_mm`] is the one conversion of stored depth to millimetres.
 
 use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
 use std::sync::Arc;
 
-use crate::bop::{
+use super::{
     read_depth, read_detections, read_mask, read_scene_camera, read_scene_gt, DepthImage,
     DetectionSet, GtInstance, ImageCamera, SceneDir,
 };
 use crate::error::{Error, Result};
-use crate::scene::{Camera, MaskRegion};
+use crate::scene::{Camera, DepthMap, MaskRegion};
 
 /// Where the masks come from.
 #[derive(Clone, Debug)]
@@ -149,6 +153,73 @@ pub struct ImageData {
     pub instances: Vec<GtInstance>,
     /// Masks of the instances whose obj_id is wanted (`None` for the others).
     pub masks: Vec<Option<MaskRegion>>,
+}
+
+impl ImageData {
+    /// The observed depth in millimetres (stored value × `depth_scale`; 0 = missing).
+    pub fn depth_mm(&self) -> DepthMap {
+        DepthMap {
+            width: self.depth.width,
+            height: self.depth.height,
+            mm: self
+                .depth
+                .values
+                .iter()
+                .map(|&v| v as f32 * self.depth_scale)
+                .collect(),
+        }
+    }
+}
+
+/// Reads the images of one split of a dataset, in any order, with the masks of one source;
+/// the annotation files of the last scene read are kept (runs go scene by scene).
+pub struct SceneReader<'a> {
+    dataset: &'a Path,
+    split: &'a str,
+    source: &'a MaskSource,
+    with_poses: bool,
+    scene: Option<SceneFiles>,
+}
+
+impl<'a> SceneReader<'a> {
+    /// A reader of `dataset/split` with the masks of `source` (ground-truth poses not read).
+    pub fn new(dataset: &'a Path, split: &'a str, source: &'a MaskSource) -> Self {
+        SceneReader {
+            dataset,
+            split,
+            source,
+            with_poses: false,
+            scene: None,
+        }
+    }
+
+    /// Also reads the ground-truth poses of `scene_gt.json` (mask folders only: detections
+    /// have no ground truth).
+    pub fn with_poses(mut self, with_poses: bool) -> Self {
+        self.with_poses = with_poses;
+        self
+    }
+
+    /// The annotation files of scene `scene_id`.
+    pub fn scene(&mut self, scene_id: u32) -> Result<&SceneFiles> {
+        if self.scene.as_ref().map(|s| s.dir.scene_id) != Some(scene_id) {
+            let (d, s) = (self.dataset, self.split);
+            self.scene = Some(if self.source.uses_scene_gt() {
+                SceneFiles::load(d, s, scene_id, self.with_poses)?
+            } else {
+                SceneFiles::load_for(d, s, scene_id, self.source)?
+            });
+        }
+        Ok(self.scene.as_ref().expect("loaded above"))
+    }
+
+    /// Image `im_id` of scene `scene_id` with the masks of the instances whose obj_id is in
+    /// `wanted` ([`load_image`]).
+    pub fn image(&mut self, scene_id: u32, im_id: u32, wanted: &HashSet<u32>) -> Result<ImageData> {
+        let source = self.source;
+        let files = self.scene(scene_id)?;
+        load_image(files, im_id, source, wanted)
+    }
 }
 
 /// Loads image `im_id` of `scene` with the masks from `source` of the instances whose obj_id
