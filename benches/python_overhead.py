@@ -1,4 +1,4 @@
-"""The cost of calling the training step from Python (DESIGN §13, issue 8): `Engine.training_step`
+"""The cost of calling the training step from Python (docs/ARCHITECTURE.md §13, issue 8): `Engine.training_step`
 (numpy in, conversions and checks, the engine, numpy out) against the same step timed inside
 Rust on inputs converted once (`Engine._time_training_step`). Reports numbers; asserts nothing.
 

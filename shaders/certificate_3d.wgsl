@@ -1,4 +1,4 @@
-// 3D certificate counts (DESIGN §6): per instance, the number of observed points within
+// 3D certificate counts (docs/ARCHITECTURE.md §6): per instance, the number of observed points within
 // ε3D·D of the posed certificate samples (bound as the shared sample set, see
 // src/gpu/models.rs), one workgroup per instance. CPU twin:
 // src/certificate/cert3d.rs (`explained_points`). Integer counts only, so the workgroup

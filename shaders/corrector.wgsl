@@ -1,4 +1,4 @@
-// The robust (TLS) and non-robust corrector (DESIGN §5): one workgroup per (observation,
+// The robust (TLS) and non-robust corrector (docs/ARCHITECTURE.md §5): one workgroup per (observation,
 // estimate), the whole accelerated gradient descent inside one dispatch. CPU twin:
 // src/corrector/{objective,solve}.rs — same loop, same constants, same reduction order.
 //

@@ -1,4 +1,4 @@
-// Self-training loss terms with their pose derivatives (DESIGN §12): one workgroup per term,
+// Self-training loss terms with their pose derivatives (docs/ARCHITECTURE.md §12): one workgroup per term,
 // each invocation a share of the queries (i ≡ lid mod WG), then a fixed-order tree reduction
 // in workgroup memory. No float atomics: bit-identical run to run. CPU twin:
 // src/ensemble/terms.rs (`evaluate_term`) — same NN rule, same lanes, same reduction order.

@@ -1,4 +1,4 @@
-// Batched nearest neighbours (DESIGN §4): many instances of different models in one dispatch,
+// Batched nearest neighbours (docs/ARCHITECTURE.md §4): many instances of different models in one dispatch,
 // one workgroup per instance, its points (mm, camera frame, CSR) moved into the model frame
 // and answered by brute force or by the candidate grid. CPU twin: src/nn/{brute,grid}.rs via
 // `SampleIndex::nearest_one_with_max_dist`.

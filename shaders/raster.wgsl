@@ -1,4 +1,4 @@
-// Posed-mesh silhouettes for many instances per dispatch (DESIGN §6, 2D certificate), one
+// Posed-mesh silhouettes for many instances per dispatch (docs/ARCHITECTURE.md §6, 2D certificate), one
 // workgroup per instance, its invocations sharing the triangles. Coverage is written into a
 // bitset restricted to the instance's mask region with atomicOr (OR is order-independent, so
 // the result is deterministic); then the workgroup counts |M ∩ M̂|. CPU twin:

@@ -1,5 +1,5 @@
 //! Batches of instances in structure-of-arrays form with CSR offsets for the variable-length
-//! parts (point clouds, keypoints), as the GPU consumes them (DESIGN §2). No padding
+//! parts (point clouds, keypoints), as the GPU consumes them (docs/ARCHITECTURE.md §2). No padding
 //! sentinels: instance `i` owns `points[point_offsets[i]..point_offsets[i + 1]]`.
 
 use std::sync::Arc;

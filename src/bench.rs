@@ -1,4 +1,4 @@
-//! The engine benchmark behind `certipose bench` (DESIGN §11, issue 3): times the corrector
+//! The engine benchmark behind `certipose bench` (docs/ARCHITECTURE.md §11, issue 3): times the corrector
 //! and the certificates on the chosen backends for setting S1 — n = 1000 observed points (20%
 //! outliers), m = 1000 dense samples, N = 12 keypoints, exactly 100 iterations (tolerance 0),
 //! c̄ = 0.1 — at the chosen batch sizes, and the 2D + 3D certificates at 640×480 on the bundled
@@ -51,7 +51,7 @@ pub struct BenchOptions {
     pub training_batches: Vec<usize>,
 }
 
-/// One timed configuration (DESIGN §11 field names; extra keys are welcome).
+/// One timed configuration (docs/ARCHITECTURE.md §11 field names; extra keys are welcome).
 #[derive(Clone, Debug, Serialize)]
 pub struct BenchRow {
     pub backend: String,

@@ -1,4 +1,4 @@
-//! Pose-error metrics (DESIGN §9): ADD, ADD-S (bop_toolkit `adi`), accuracy@k·D and the VOCap
+//! Pose-error metrics (docs/ARCHITECTURE.md §9): ADD, ADD-S (bop_toolkit `adi`), accuracy@k·D and the VOCap
 //! AUC of the YCB-Video toolbox.
 
 use glam::Vec3;

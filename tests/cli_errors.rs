@@ -1,4 +1,4 @@
-//! Bad input at the command line (DESIGN §11): each case exits non-zero with one line
+//! Bad input at the command line (docs/ARCHITECTURE.md §11): each case exits non-zero with one line
 //! `error: …` naming the file and the field and leaves no output file, or — for one bad
 //! estimate — succeeds with a `skipped` record giving the reason. Never a panic.
 

@@ -85,7 +85,7 @@ fn robust_corrector_improves_accuracy_and_certificates_select_accurate_estimates
     );
     let n = robust["n"].as_u64().unwrap();
     assert!(n >= 30, "{robust}");
-    // The JSON shape of DESIGN §11: overall and per object, the same keys.
+    // The JSON shape of docs/ARCHITECTURE.md §11: overall and per object, the same keys.
     let full: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("robust.json")).unwrap())
             .unwrap();

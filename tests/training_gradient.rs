@@ -1,4 +1,4 @@
-//! The training step's gradients (DESIGN §12) against central finite differences of an
+//! The training step's gradients (docs/ARCHITECTURE.md §12) against central finite differences of an
 //! independent f64 reference: nalgebra's SVD for Kabsch, brute-force f64 nearest neighbours
 //! (true minima, not frozen assignments), the certificates and the corrector's Δ frozen at the
 //! step's values.

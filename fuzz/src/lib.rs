@@ -1,5 +1,5 @@
 //! What every target asserts besides "no panic, no hang, no OOM": an error is one line that
-//! starts with the file it is about (DESIGN §11), so the command line prints it as
+//! starts with the file it is about (docs/ARCHITECTURE.md §11), so the command line prints it as
 //! `error: <file>: <field>: <message>`.
 
 /// The file name the targets pass to the parsers; every error must start with it.

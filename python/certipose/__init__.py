@@ -1,4 +1,4 @@
-"""certipose: correct object pose estimates against depth and certify them (DESIGN §13).
+"""certipose: correct object pose estimates against depth and certify them (docs/ARCHITECTURE.md §13).
 
 Conventions, everywhere in this package:
 

@@ -1,4 +1,4 @@
-"""Type stubs of the compiled module ``certipose._certipose`` (DESIGN §13).
+"""Type stubs of the compiled module ``certipose._certipose`` (docs/ARCHITECTURE.md §13).
 
 Units: mm. Frames: observed points and estimates in the camera frame, CAD keypoints in the
 model frame; poses ``x_cam = R @ x_model + t`` with R (3, 3) row-major. Every input error
@@ -54,7 +54,7 @@ class Engine:
         certificate: Params = None,
         multistart: Optional[Dict[str, Any]] = None,
     ) -> Dict[str, Any]:
-        """Corrects detected keypoints against the observed points (DESIGN §5), through the same
+        """Corrects detected keypoints against the observed points (docs/ARCHITECTURE.md §5), through the same
         correction path as ``certipose correct`` (same inputs, same poses).
 
         Args:
@@ -88,7 +88,7 @@ class Engine:
     def adds(
         self, R: ArrayLike, t: ArrayLike, gt_R: ArrayLike, gt_t: ArrayLike, obj_ids: ArrayLike
     ) -> np.ndarray:
-        """ADD-S (DESIGN §9, bop_toolkit ``adi`` over the model's vertices) of estimated poses
+        """ADD-S (docs/ARCHITECTURE.md §9, bop_toolkit ``adi`` over the model's vertices) of estimated poses
         (R (B, 3, 3), t (B, 3) mm) against ground truth (gt_R, gt_t): (B,) float32, mm."""
     def certify(
         self,
@@ -101,7 +101,7 @@ class Engine:
         params: Params = None,
         depth: Optional[Sequence[ArrayLike]] = None,
     ) -> Dict[str, np.ndarray]:
-        """Certificates of observable correctness of poses (DESIGN §6).
+        """Certificates of observable correctness of poses (docs/ARCHITECTURE.md §6).
 
         Args:
             R, t: (B, 3, 3) rotations (orthonormal, det +1) and (B, 3) translations, mm.
@@ -136,8 +136,10 @@ class Engine:
         weight: float = 1.0,
         corrector: Params = None,
         certificate: Params = None,
+        method: str = "robust",
+        depth: Optional[Sequence[ArrayLike]] = None,
     ) -> List[Dict[str, Any]]:
-        """One training step of ensemble self-training (DESIGN §12): correct, certify, loss,
+        """One training step of ensemble self-training (docs/ARCHITECTURE.md §12): correct, certify, loss,
         gradients, for K estimators over B observations.
 
         Args:
@@ -148,6 +150,11 @@ class Engine:
             rule: ``"straight_through"`` (Δ held constant) or ``"implicit"`` (Prop. 1).
             weight: λ ≥ 0, weight of the correction term λ‖Δ‖²/(N·D²).
             corrector, certificate: parameter dicts, as for :meth:`correct` / :meth:`certify`.
+            method: how each estimate is corrected, as for :meth:`correct` (``"multistart"``
+                runs its depth check where ``depth`` is given). Naive, ICP and multistart take
+                the gradient at the pose they return, Δ held there.
+            depth: B (H, W) depth arrays, mm: needed by ``certificate={"kind": "depth"}`` (its
+                noise ``auto`` from these images unless set) and multistart's depth check.
 
         Returns:
             Per estimator a dict: ``loss`` (B,) its share of L = ``loss_self`` + ``loss_sup`` +
@@ -160,7 +167,7 @@ class Engine:
         """
 
 def robust_centroid(points: ArrayLike, diameter: float) -> np.ndarray:
-    """GNC-TLS robust centre (DESIGN §8) of (n, 3) points (mm, any frame) for an object of
+    """GNC-TLS robust centre (docs/ARCHITECTURE.md §8) of (n, 3) points (mm, any frame) for an object of
     diameter ``diameter`` mm: (3,) float32."""
 
 def estimate_depth_noise(
@@ -183,7 +190,7 @@ def estimate_depth_noise(
     """
 
 def auc(errors: ArrayLike, threshold: float) -> float:
-    """VOCap AUC (DESIGN §9, YCB-Video toolbox) of (B,) pose errors in mm up to ``threshold`` mm
+    """VOCap AUC (docs/ARCHITECTURE.md §9, YCB-Video toolbox) of (B,) pose errors in mm up to ``threshold`` mm
     (e.g. 0.1·D): in [0, 1]. NaN and ∞ errors count as misses."""
 
 def load_observations(

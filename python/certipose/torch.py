@@ -1,4 +1,4 @@
-"""PyTorch integration: the ensemble self-training loss of DESIGN §12 as an ``nn.Module``.
+"""PyTorch integration: the ensemble self-training loss of docs/ARCHITECTURE.md §12 as an ``nn.Module``.
 
 Importing this module imports torch (the core package needs numpy alone)::
 
@@ -15,8 +15,8 @@ pass hands every estimator the engine's gradient of *its own* share with respect
 output (times ``grad_output``, divided by B for ``"mean"``): certificates are constants, the
 corrector's Δ follows the chosen ``rule`` (``straight_through``: Δ held constant;
 ``implicit``: the paper's Prop. 1), and in a cross-supervision term ``L_sup(T̂_k, T̂_k')`` only
-the estimate being supervised moves — the certified one supervises and is not moved (DESIGN
-§12). With a single estimator, ``weight=0``, ``rule="straight_through"`` and a frozen corrector
+the estimate being supervised moves — the certified one supervises and is not moved
+(docs/ARCHITECTURE.md §12). With a single estimator, ``weight=0``, ``rule="straight_through"`` and a frozen corrector
 (corrector params ``{"max_iterations": 0}``) the gradient is exactly the derivative of the
 forward value.
 
@@ -99,7 +99,7 @@ class SelfTrainingLoss(torch.nn.Module):
 
     Args:
         engine: the :class:`certipose.Engine` to run on.
-        rule: ``"straight_through"`` or ``"implicit"`` (DESIGN §12).
+        rule: ``"straight_through"`` or ``"implicit"`` (docs/ARCHITECTURE.md §12).
         weight: λ, the weight of the correction term ``λ Σ_k ‖Δ_k‖²/(N·D²)`` (0: the paper's
             equation alone).
         corrector, certificate: parameter dicts for the corrector and the certificates (see
@@ -108,7 +108,7 @@ class SelfTrainingLoss(torch.nn.Module):
         method: how each output is corrected: ``"robust"`` (default), ``"multistart"`` (with
             its depth check when :meth:`forward` gets ``depth``), ``"nonrobust"``, ``"naive"``,
             ``"icp"``; for methods that choose without a derivative the gradient is taken at the
-            pose they return (DESIGN §12 in ``src/training/step.rs``).
+            pose they return (docs/ARCHITECTURE.md §12 in ``src/training/step.rs``).
         reduction: ``"mean"`` over observations (default) or ``"sum"``; estimators are summed.
 
     After each forward, :attr:`last` holds the engine's per-estimator result dicts (losses,

@@ -1,5 +1,5 @@
 //! `Engine`: a model library and a backend, with `correct`, `certify` and `training_step` over
-//! numpy batches (DESIGN §13). Every call converts and checks its inputs with the GIL held,
+//! numpy batches (docs/ARCHITECTURE.md §13). Every call converts and checks its inputs with the GIL held,
 //! then releases the GIL while the engine works; an `Engine` may be shared between threads.
 
 use certipose::backend::{make_backend, Backend, BackendKind, CpuBackend, GpuBackend};
@@ -207,7 +207,7 @@ impl Engine {
         )
     }
 
-    /// Corrects detected keypoints against observed points (DESIGN §5) through the engine's
+    /// Corrects detected keypoints against observed points (docs/ARCHITECTURE.md §5) through the engine's
     /// one correction path (`certipose::correction::correct`, as `certipose correct`).
     /// `method="multistart"` with `masks`, `K` and `depth` checks its hypotheses against the
     /// depth images (the cascade and depth-checked alternates); without them it runs
@@ -370,7 +370,7 @@ impl Engine {
         .map_err(to_py)
     }
 
-    /// ADD-S (DESIGN §9, bop_toolkit `adi`, over the model's vertices) of estimated poses
+    /// ADD-S (docs/ARCHITECTURE.md §9, bop_toolkit `adi`, over the model's vertices) of estimated poses
     /// against ground-truth poses, mm: (B,) float32.
     #[pyo3(signature = (R, t, gt_R, gt_t, obj_ids))]
     #[allow(non_snake_case)]
@@ -403,7 +403,7 @@ impl Engine {
         array(py, errors, &[b])
     }
 
-    /// Scores poses with the certificates of observable correctness (DESIGN §6; `params` kind
+    /// Scores poses with the certificates of observable correctness (docs/ARCHITECTURE.md §6; `params` kind
     /// "depth": the depth certificate, which needs `depth`).
     #[pyo3(signature = (R, t, points, masks, K, obj_ids, params = None, depth = None))]
     #[allow(non_snake_case)]
@@ -467,7 +467,7 @@ impl Engine {
         Ok(d)
     }
 
-    /// One training step of ensemble self-training (DESIGN §12); `method` corrects each
+    /// One training step of ensemble self-training (docs/ARCHITECTURE.md §12); `method` corrects each
     /// estimate as `correct` does, `depth` (per observation, mm) feeds the depth certificate
     /// (`certificate={"kind": "depth"}`) and multistart's depth check.
     #[pyo3(signature = (points, masks, K, obj_ids, estimates, rule = "straight_through",

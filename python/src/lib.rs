@@ -1,4 +1,4 @@
-//! `certipose._certipose`: the compiled module of the `certipose` Python package (DESIGN §13).
+//! `certipose._certipose`: the compiled module of the `certipose` Python package (docs/ARCHITECTURE.md §13).
 //!
 //! This crate only converts and forwards: numpy arrays in (checked once at the boundary, every
 //! error naming the argument), the engine's batches and backends in the middle (with the GIL
@@ -15,7 +15,7 @@ mod params;
 
 use pyo3::prelude::*;
 
-/// The GNC-TLS robust centre (DESIGN §8) of `points` ((n, 3), mm, any frame) for an object of
+/// The GNC-TLS robust centre (docs/ARCHITECTURE.md §8) of `points` ((n, 3), mm, any frame) for an object of
 /// diameter `diameter` (mm); (3,) float32.
 #[pyfunction]
 fn robust_centroid<'py>(
@@ -33,7 +33,7 @@ fn robust_centroid<'py>(
     convert::array(py, c.to_array().to_vec(), &[3])
 }
 
-/// The VOCap AUC (DESIGN §9, YCB-Video toolbox) of pose errors `errors` (mm) up to
+/// The VOCap AUC (docs/ARCHITECTURE.md §9, YCB-Video toolbox) of pose errors `errors` (mm) up to
 /// `threshold` (mm, e.g. 0.1·D): a float in [0, 1]. Errors may be NaN or ∞ (counted as misses).
 #[pyfunction]
 fn auc(errors: &Bound<'_, PyAny>, threshold: f64) -> PyResult<f64> {

@@ -1,5 +1,5 @@
 //! Corrector and certificate parameters from Python dicts, through the engine's serde structs
-//! (DESIGN §5–6; the keys are the struct fields, e.g. `{"max_iterations": 200}` or
+//! (docs/ARCHITECTURE.md §5–6; the keys are the struct fields, e.g. `{"max_iterations": 200}` or
 //! `{"eps_3d": 0.03}`). A dict applies to every model; a dict keyed by integer obj_ids
 //! (`{3: {"tau_2d": 0.8}}`) applies per object over the defaults. Unknown keys, unknown obj_ids
 //! and out-of-range values are `ValueError`s naming the key.

@@ -277,7 +277,7 @@ def test_adds_and_auc(engine, obs, gt):
     # A shift by s mm along x: ADD-S is positive and at most s (nearest posed vertex).
     shifted = engine.adds(gt_R, gt_t + np.array([10.0, 0, 0], np.float32), gt_R, gt_t, obs.obj_ids)
     assert np.all(shifted > 0.5) and np.all(shifted <= 10.0 + 1e-3)
-    # The DESIGN §9 example: errors [0.01, 0.02, 0.2], threshold 0.1 → 0.6333.
+    # The docs/ARCHITECTURE.md §9 example: errors [0.01, 0.02, 0.2], threshold 0.1 → 0.6333.
     assert abs(cp.auc([0.01, 0.02, 0.2], 0.1) - 0.63333) < 1e-4
     assert cp.auc([np.nan, 0.01], 0.1) == pytest.approx(cp.auc([np.inf, 0.01], 0.1))
     with pytest.raises(ValueError, match="threshold"):

@@ -1,4 +1,4 @@
-"""The self-training loop (DESIGN §14) on tiny datasets written by `certipose synth`: the
+"""The self-training loop (docs/ARCHITECTURE.md §14) on tiny datasets written by `certipose synth`: the
 command line's help and errors, checkpoints and an exact resume, labels never read while
 self-training, and the evaluation's ensemble rule."""
 

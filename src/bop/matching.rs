@@ -1,4 +1,4 @@
-//! Matching an estimate to a mask (DESIGN §11): among the masks of instances with the
+//! Matching an estimate to a mask (docs/ARCHITECTURE.md §11): among the masks of instances with the
 //! estimate's obj_id in its image, the one nearest the projection of the estimate's
 //! translation — distance 0 inside a mask, else the distance to its nearest pixel; ties go to
 //! the lower instance index. Empty masks are only chosen when no other candidate exists.

@@ -1,5 +1,5 @@
 //! Observed points of an instance: every pixel of its mask with depth > 0, back-projected in
-//! row-major order (DESIGN §2). An optional seeded subsample keeps at most `max_points` of
+//! row-major order (docs/ARCHITECTURE.md §2). An optional seeded subsample keeps at most `max_points` of
 //! them, still in row-major order; off unless the user asks.
 
 use glam::Vec3;

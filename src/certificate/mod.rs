@@ -1,4 +1,4 @@
-//! Certificates of observable correctness (DESIGN §6): the 3D certificate (fraction of observed
+//! Certificates of observable correctness (docs/ARCHITECTURE.md §6): the 3D certificate (fraction of observed
 //! points near the posed model), the 2D certificate (how much of the detected mask the rendered
 //! silhouette covers) and their conjunction.
 

@@ -43,7 +43,7 @@ pub struct RunArgs {
     /// Images per backend batch.
     #[arg(long, default_value_t = 16)]
     pub batch_images: usize,
-    /// paper (3D + 2D certificate, DESIGN §6) or depth (beyond the paper: the posed model's
+    /// paper (3D + 2D certificate, docs/ARCHITECTURE.md §6) or depth (beyond the paper: the posed model's
     /// rendered depth against the observed depth, robust to mask errors; docs/RESULTS.md).
     /// Default: the config's, else paper.
     #[arg(long, value_enum)]

@@ -1,8 +1,9 @@
 //! The Naive + ICP baseline: point-to-point ICP from the naive pose, correspondences within
 //! 0.05·D (authors' code), 30 iterations.
 //!
-//! Deviation from DESIGN §5 ("dense samples → observed points"): each *observed point* is
-//! paired with its nearest model sample, not each model sample with its nearest observed point.
+//! Pairing direction (docs/ARCHITECTURE.md §5; the original specification said "dense samples →
+//! observed points"): each *observed point* is paired with its nearest model sample, not each
+//! model sample with its nearest observed point.
 //! A depth image sees one side of the object: pairing every model sample, including the
 //! self-occluded back side, with a visible point pulls the model toward the camera (measured on
 //! our simulated views: at σ = 0.2 that direction made ADD-S 3× worse than Naive). The

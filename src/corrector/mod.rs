@@ -1,4 +1,4 @@
-//! The robust corrector (DESIGN §5) and the baselines it is compared with: Naive, Naive + ICP,
+//! The robust corrector (docs/ARCHITECTURE.md §5) and the baselines it is compared with: Naive, Naive + ICP,
 //! and the non-robust corrector (`CorrectorParams::non_robust`).
 
 pub mod icp;

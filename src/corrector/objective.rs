@@ -1,4 +1,4 @@
-//! The corrector's objective and its analytic gradient (DESIGN §5), in coordinates divided by D.
+//! The corrector's objective and its analytic gradient (docs/ARCHITECTURE.md §5), in coordinates divided by D.
 //! CPU twin of the evaluation step of `shaders/corrector.wgsl`.
 //!
 //! `F(Δ) = κ/n Σ ρ(d_i) + θ/N Σ ‖y_k − (R b_k + t)‖²` with `y = ỹ + Δ`, `(R, t) = Kabsch(b → y)`

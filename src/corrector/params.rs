@@ -1,4 +1,4 @@
-//! Corrector parameters (DESIGN §5). Defaults are the authors' released code.
+//! Corrector parameters (docs/ARCHITECTURE.md §5). Defaults are the authors' released code.
 
 use serde::{Deserialize, Serialize};
 

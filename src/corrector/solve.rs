@@ -1,4 +1,4 @@
-//! The corrector's accelerated gradient descent (DESIGN §5). CPU twin of the iteration loop of
+//! The corrector's accelerated gradient descent (docs/ARCHITECTURE.md §5). CPU twin of the iteration loop of
 //! `shaders/corrector.wgsl`: same update, same stopping rule, same outputs.
 //!
 //! ```text

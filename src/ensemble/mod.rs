@@ -1,4 +1,4 @@
-//! The ensemble of estimators (paper §IV, DESIGN §7): selection of the output among K corrected
+//! The ensemble of estimators (paper §IV, docs/ARCHITECTURE.md §7): selection of the output among K corrected
 //! estimates, the self-training losses, pseudo-labels, and the outlier-robust point-cloud
 //! processing (robust pooling) of §V.
 

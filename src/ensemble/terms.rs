@@ -1,4 +1,4 @@
-//! The terms of the self-training loss with their pose derivatives (DESIGN §12), in
+//! The terms of the self-training loss with their pose derivatives (docs/ARCHITECTURE.md §12), in
 //! coordinates divided by D. CPU twin of `shaders/loss_terms.wgsl`: same nearest-neighbour
 //! rule, same 128-lane fixed-order reduction.
 //!

@@ -1,5 +1,5 @@
 //! `certipose eval`: ADD-S of BOP results against `scene_gt.json`, summarized as accuracy at
-//! 0.05·D, VOCap AUC at 0.1·D and at 100 mm, per object and overall (DESIGN §9, §11), with the
+//! 0.05·D, VOCap AUC at 0.1·D and at 100 mm, per object and overall (docs/ARCHITECTURE.md §9, §11), with the
 //! certified fraction and the accuracy of certified estimates when a `certificates.jsonl` is
 //! given. ADD-S uses the models' vertex k-d trees ([`crate::model::CadModel::add_s`]).
 

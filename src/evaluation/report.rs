@@ -55,7 +55,7 @@ pub struct Metrics {
     pub adds_acc_005d_uncertified: Option<Option<f32>>,
 }
 
-/// Overall and per-object scores (JSON shape of DESIGN §11).
+/// Overall and per-object scores (JSON shape of docs/ARCHITECTURE.md §11).
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct EvalReport {
     pub overall: Metrics,

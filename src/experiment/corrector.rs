@@ -124,7 +124,7 @@ pub const NAIVE: &str = "naive";
 pub const NAIVE_ICP: &str = "naive+icp";
 pub const ROBUST: &str = "robust";
 /// The robust corrector with a schedule that converges: momentum 0.9, 300 iterations, no
-/// early stop (the code's defaults stop after 3–27 iterations, DESIGN §5).
+/// early stop (the code's defaults stop after 3–27 iterations, docs/ARCHITECTURE.md §5).
 pub const ROBUST_TUNED: &str = "robust (γ 0.9, 300 it)";
 /// Beyond the paper: `--method multistart` ([`crate::multistart`]).
 pub const MULTISTART: &str = "multistart";

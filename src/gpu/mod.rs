@@ -1,4 +1,4 @@
-//! The GPU engine on wgpu (DESIGN §10): device creation, WGSL kernels equal to their CPU twins,
+//! The GPU engine on wgpu (docs/ARCHITECTURE.md §10): device creation, WGSL kernels equal to their CPU twins,
 //! and a scheduler that packs any number of instances into chunks within the adapter's limits.
 
 pub mod certificate;

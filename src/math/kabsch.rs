@@ -50,7 +50,7 @@ pub fn kabsch(b: &[Vec3], y: &[Vec3]) -> Kabsch {
 pub const SINGULAR_EPS: f32 = 1e-6;
 
 impl Kabsch {
-    /// `Q − Qᵀ` of the vector-Jacobian product of this registration (DESIGN §5/§12): for a
+    /// `Q − Qᵀ` of the vector-Jacobian product of this registration (docs/ARCHITECTURE.md §5/§12): for a
     /// function of the pose with `g_t = ∂/∂t` and `G_R = ∂/∂R`, `Z = Rᵀ (G_R − g_t b̄ᵀ)`,
     /// `K_ab = (Vᵀ Z V)_ab / (S'_a + S'_b)`, `Q = V K Vᵀ`.
     pub fn vjp_skew(&self, g_t: Vec3, g_r: Mat3) -> Mat3 {

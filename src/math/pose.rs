@@ -1,4 +1,4 @@
-//! Rigid poses `x_cam = R x_model + t` (DESIGN §1) and pose checks on user input.
+//! Rigid poses `x_cam = R x_model + t` (docs/ARCHITECTURE.md §1) and pose checks on user input.
 
 use glam::{Mat3, Vec3};
 

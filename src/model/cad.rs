@@ -1,4 +1,4 @@
-//! The CAD model the corrector and certificates work with (DESIGN §2): mesh, keypoints, dense
+//! The CAD model the corrector and certificates work with (docs/ARCHITECTURE.md §2): mesh, keypoints, dense
 //! samples, diameter, and the model-frame acceleration structures (candidate grid, BVH) built
 //! once per model.
 

@@ -1,5 +1,5 @@
 //! Semantic keypoints `b` of a CAD model: read from `obj_XXXXXX.keypoints.json`, or chosen by
-//! farthest-point sampling over the mesh vertices (DESIGN §2).
+//! farthest-point sampling over the mesh vertices (docs/ARCHITECTURE.md §2).
 
 use std::path::Path;
 

@@ -1,4 +1,5 @@
-//! Brute-force nearest neighbour over all samples. CPU twin of `shaders/nn_brute.wgsl`.
+//! Brute-force nearest neighbour over all samples. CPU twin of the brute-force search in
+//! `shaders/shared/nn.wgsl`.
 
 use glam::Vec3;
 

@@ -1,4 +1,4 @@
-//! The model-frame candidate grid of DESIGN §4: exact nearest neighbours within a truncation
+//! The model-frame candidate grid of docs/ARCHITECTURE.md §4: exact nearest neighbours within a truncation
 //! radius `r`, with short candidate lists.
 //!
 //! A uniform grid covers the samples' bounds grown by `r`. For a cell `c`, `u(c)` is an upper

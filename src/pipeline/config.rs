@@ -10,7 +10,7 @@
 //! objects' corrector κ and θ still apply).
 //!
 //! Every key is optional. An object's values override `default`, which overrides the built-in
-//! defaults (the authors' code, DESIGN §5–6). Unknown keys and unknown obj_ids are errors, so
+//! defaults (the authors' code, docs/ARCHITECTURE.md §5–6). Unknown keys and unknown obj_ids are errors, so
 //! a typo never silently falls back to a default. The corrector's `robust` flag is set by
 //! `--method` (robust / nonrobust), whatever the file says.
 

@@ -1,7 +1,7 @@
 //! The batch pipeline behind `certipose correct`, `certify` and `merge`: read a BOP split and
 //! one or more estimators' predictions, match each estimate to its mask, back-project the
 //! observed points, correct (or not) and certify through a [`crate::backend::Backend`], pick
-//! the ensemble output, and write BOP results plus `certificates.jsonl` (DESIGN §7, §11).
+//! the ensemble output, and write BOP results plus `certificates.jsonl` (docs/ARCHITECTURE.md §7, §11).
 
 pub mod config;
 pub mod inputs;

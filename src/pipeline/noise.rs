@@ -21,8 +21,8 @@ pub const NOISE_IMAGES: usize = 8;
 /// Where the noise model in force comes from (`summary.json`'s `depth_noise`).
 #[derive(Clone, Debug, Serialize)]
 pub struct NoiseReport {
-    /// `"auto"` (estimated), `"fallback"` (no estimate possible: no noise term) or `"config"`
-    /// (set in `--config`; objects without a set term still use the estimate).
+    /// `"auto"` (estimated) or `"fallback"` (no estimate possible: no noise term). Objects
+    /// whose noise is set in `--config` use their own terms whatever this says.
     pub source: String,
     /// The model used where the noise is `auto`.
     pub model: NoiseModel,

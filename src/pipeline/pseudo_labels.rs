@@ -1,4 +1,4 @@
-//! Pseudo-labels (DESIGN §7): the certified ensemble outputs written as BOP ground truth, so
+//! Pseudo-labels (docs/ARCHITECTURE.md §7): the certified ensemble outputs written as BOP ground truth, so
 //! any BOP-trained estimator can be retrained on them. `pseudo_labels/<scene_id:06>/
 //! scene_gt.json` holds, per image, `{"obj_id", "cam_R_m2c", "cam_t_m2c"}` entries (BOP keys)
 //! plus `"certificate": {"estimator", "row", "gt_index", "frac3d", "ratio2d"}`, which BOP

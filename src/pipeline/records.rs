@@ -1,4 +1,4 @@
-//! `certificates.jsonl`: one JSON object per estimate (DESIGN §11), with the keys the spec
+//! `certificates.jsonl`: one JSON object per estimate (docs/ARCHITECTURE.md §11), with the keys the spec
 //! requires plus `row` (the estimate's row in its predictions file), `gt_index` (the matched
 //! mask), the certified pose `R`/`t`, point and mask counts, and `skipped` (null, or the
 //! reason the estimate could not be processed).

@@ -1,4 +1,4 @@
-//! One `correct` or `certify` run over a BOP split (DESIGN §7, §11).
+//! One `correct` or `certify` run over a BOP split (docs/ARCHITECTURE.md §7, §11).
 //!
 //! Images are processed in order of `(scene_id, im_id)`, a few at a time: each estimate is
 //! matched to its mask, its observed points are back-projected, and the batch is corrected
@@ -474,7 +474,7 @@ fn corrected_row(row: &ResultRow, rec: &CertificateRecord) -> ResultRow {
     }
 }
 
-/// DESIGN §7: per observation (image, matched instance), the first certified estimate in
+/// docs/ARCHITECTURE.md §7: per observation (image, matched instance), the first certified estimate in
 /// estimator order, else the first estimator's (or, when it has none, the first available).
 /// Ordered by `(scene_id, im_id, gt_index)`; within an estimator only its first estimate of
 /// an observation takes part.

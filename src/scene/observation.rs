@@ -1,4 +1,4 @@
-//! One object instance in one image (DESIGN §2): camera, the detected mask (cropped to its
+//! One object instance in one image (docs/ARCHITECTURE.md §2): camera, the detected mask (cropped to its
 //! bounding box) and the observed points back-projected from the depth under the mask.
 
 use glam::Vec3;

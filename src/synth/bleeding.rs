@@ -1,5 +1,5 @@
 //! A segmentation model whose masks bleed and miss chunks (`--detector bleeding`), the "real"
-//! detector of the self-training experiment (DESIGN §14). For the visible mask M of instance g:
+//! detector of the self-training experiment (docs/ARCHITECTURE.md §14). For the visible mask M of instance g:
 //! 1. **dilation** by a disk of radius r, r uniform in {2, …, 6} px: background and occluder
 //!    pixels leak in;
 //! 2. **bleeding into neighbours**: every other instance whose visible pixels touch M

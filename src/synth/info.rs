@@ -1,7 +1,7 @@
 //! `synth_info.json` at the dataset root: the sensor and detector settings, per image the
 //! depth statistics and per instance how wrong its detected mask is
 //! (|M_det Δ M_visib| / |M_visib|, `null` for an empty visible mask), as the self-training
-//! experiment (DESIGN §14) reports them.
+//! experiment (docs/ARCHITECTURE.md §14) reports them.
 
 use serde_json::{json, Value};
 

@@ -2,10 +2,10 @@
 //! several objects that occlude each other on a table plane, depth by ray casting (obvhs) with
 //! sensor noise and missing depth, `mask/` (full silhouettes), `mask_visib/` (visible parts),
 //! `mask_detected/` (visible masks with segmentation errors, so back-projected clouds contain
-//! real outliers) and two estimators' predictions per noise level σ (DESIGN §11 formats).
+//! real outliers) and two estimators' predictions per noise level σ (docs/ARCHITECTURE.md §11 formats).
 //! The depth sensor ([`Sensor`]) and the segmentation model ([`Detector`]) are options, so a
 //! "sim" dataset (ideal depth, perfect masks) and a "real" one (structured-light depth,
-//! bleeding masks) differ on purpose (DESIGN §14); `synth_info.json` records both and each
+//! bleeding masks) differ on purpose (docs/ARCHITECTURE.md §14); `synth_info.json` records both and each
 //! detected mask's wrong-pixel fraction. Everything is a pure function of the options and the
 //! seed.
 

@@ -1,5 +1,5 @@
 //! A structured-light RGB-D sensor (`--sensor structured-light`), the "real" sensor of the
-//! self-training experiment (DESIGN §14). Per pixel with rendered depth z, in this order:
+//! self-training experiment (docs/ARCHITECTURE.md §14). Per pixel with rendered depth z, in this order:
 //! 1. random dropout with probability [`StructuredLight::dropout`] (2 %);
 //! 2. at a depth discontinuity (a 4-neighbour with no depth or a jump > 15 mm), with
 //!    probability [`StructuredLight::flying`] (15 %) a **flying pixel**: depth

@@ -1,4 +1,4 @@
-//! The engine side of ensemble self-training (DESIGN §12): one batched *training step* that
+//! The engine side of ensemble self-training (docs/ARCHITECTURE.md §12): one batched *training step* that
 //! corrects every estimator's output, certifies it, forms the paper's ensemble loss
 //! (eq. loss-train in its K-estimator form) and returns, per estimator, its share of the loss
 //! and the gradient of that share with respect to the estimator's own output.
@@ -18,7 +18,7 @@ pub use step::{training_step, EstimateStep, TrainingStep};
 
 use serde::{Deserialize, Serialize};
 
-/// How the gradient passes through the corrector (DESIGN §12, "Which gradient").
+/// How the gradient passes through the corrector (docs/ARCHITECTURE.md §12, "Which gradient").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum GradientRule {

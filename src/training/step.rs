@@ -1,4 +1,4 @@
-//! One training step (DESIGN §12) over a whole batch, on any backend.
+//! One training step (docs/ARCHITECTURE.md §12) over a whole batch, on any backend.
 //!
 //! 1. correct every estimate by [`TrainingParams::method`] through
 //!    [`crate::correction::correct`] (one batch for all observations × estimators; the robust
@@ -22,8 +22,9 @@
 //! - `implicit`: `−2λ Δ_k/(N·D²)` alone (Prop. 1 makes every term on T̂_k constant in ỹ_k).
 //! - `straight_through`: with Δ_k held constant the terms on T̂_k pass through Kabsch,
 //!   `R (Q − Qᵀ)(b_k − b̄) + g_t/N` (divided by D for mm), **plus** the correction term's
-//!   `−2λ Δ_k/(N·D²)`. DESIGN §12 leaves the correction term under this rule open; holding Δ
-//!   constant there as well would make λ train nothing, so it keeps its implicit-rule gradient
+//!   `−2λ Δ_k/(N·D²)`. docs/ARCHITECTURE.md §12 records the choice for the correction term under this
+//!   rule: holding Δ constant there as well would make λ train nothing, so it keeps its
+//!   implicit-rule gradient
 //!   (the authors' code takes it against detached corrected keypoints). With λ = 0 the rule
 //!   is exactly "Δ frozen".
 //!

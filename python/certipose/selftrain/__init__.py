@@ -1,4 +1,4 @@
-"""Ensemble self-training through certipose (DESIGN §14).
+"""Ensemble self-training through certipose (docs/ARCHITECTURE.md §14).
 
 A reusable loop — :func:`pretrain` on labelled synthetic data, :func:`self_train` on unlabeled
 data with the engine's correct-and-certify loss, :func:`evaluate` on a labelled set — for any K

@@ -1,7 +1,7 @@
 """Observations of one object turned into the tensors the example estimators read.
 
 :func:`prepare` computes, once per observation, the robust centroid of its points (the
-engine's GNC-TLS, DESIGN §8), a fixed seeded subsample of the points centred on it and divided
+engine's GNC-TLS, docs/ARCHITECTURE.md §8), a fixed seeded subsample of the points centred on it and divided
 by the diameter, and a square depth/mask crop around its mask. Everything pose-related stays in
 the camera frame and in mm; the tensors are D-normalized.
 """

@@ -1,4 +1,4 @@
-"""Two complementary example estimators for the self-training loop (DESIGN §14), small enough
+"""Two complementary example estimators for the self-training loop (docs/ARCHITECTURE.md §14), small enough
 to train on two CPU cores in minutes. Both implement the loop's estimator interface: a
 ``torch.nn.Module`` with ``kind`` (``"keypoints"`` or ``"pose"``) whose ``forward(data, index)``
 maps the observations ``index`` of a :class:`~certipose.selftrain.data.Prepared` set to

@@ -1,10 +1,10 @@
-"""The self-training loop (DESIGN §14): supervised pre-training on labelled (synthetic) data,
+"""The self-training loop (docs/ARCHITECTURE.md §14): supervised pre-training on labelled (synthetic) data,
 then self-training on unlabeled data with the engine's ensemble loss (§12) by SGD, with a log
 per iteration, checkpoints and resuming, and the evaluation of estimators and their ensemble.
 
 Estimators are any ``torch.nn.Module`` with ``kind`` = ``"keypoints"`` or ``"pose"`` and
 ``forward(data, index)`` → (B, N, 3) keypoints or ``(R (B, 3, 3), t (B, 3))`` (camera frame,
-mm), in preference order (the ensemble's output is the first certified estimate, DESIGN §7).
+mm), in preference order (the ensemble's output is the first certified estimate, docs/ARCHITECTURE.md §7).
 Self-training reads only the observations (points, masks, K, obj_ids) of the unlabeled set;
 its poses are read by :func:`evaluate` alone.
 """
