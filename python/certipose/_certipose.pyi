@@ -27,13 +27,18 @@ class Engine:
     def __init__(self, models: Union[str, os.PathLike[str]], backend: str = "auto") -> None:
         """Loads ``obj_XXXXXX.ply|obj`` (+ ``models_info.json`` diameters and
         ``obj_XXXXXX.keypoints.json`` keypoints) and opens ``backend``: ``"gpu"`` (RuntimeError
-        when no adapter exists), ``"cpu"`` or ``"auto"`` (the GPU when available, else the CPU)."""
+        when no adapter exists), ``"cpu"`` or ``"auto"`` (a hardware GPU when one exists, else the
+        CPU twin, also over a software adapter such as lavapipe, which is slower than the CPU;
+        :attr:`backend_reason` says why)."""
     @property
     def obj_ids(self) -> List[int]:
         """BOP object ids of the models, sorted."""
     @property
     def backend(self) -> str:
         """``"gpu"`` or ``"cpu"``: the backend in use."""
+    @property
+    def backend_reason(self) -> str:
+        """Why this backend: ``"asked for"``, or what ``backend="auto"`` found."""
     @property
     def device(self) -> str:
         """Human-readable device name (GPU adapter or CPU model)."""

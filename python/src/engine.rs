@@ -2,7 +2,7 @@
 //! numpy batches (docs/ARCHITECTURE.md §13). Every call converts and checks its inputs with the GIL held,
 //! then releases the GIL while the engine works; an `Engine` may be shared between threads.
 
-use certipose::backend::{make_backend, Backend, BackendKind, CpuBackend, GpuBackend};
+use certipose::backend::{auto_backend, make_backend, Backend, BackendKind};
 use certipose::batch::CertificateBatch;
 use certipose::certificate::{Certificate, CertificateKind, CertificateParams};
 use certipose::correction::{self, Instance, Settings, View};
@@ -29,6 +29,8 @@ use crate::params;
 pub struct Engine {
     library: ModelLibrary,
     backend: Box<dyn Backend>,
+    /// Why this backend: "asked for", or what `backend="auto"` found.
+    why: String,
 }
 
 fn row_major(p: &Pose) -> [f32; 9] {
@@ -137,8 +139,9 @@ impl Engine {
 #[pymethods]
 impl Engine {
     /// Loads the models folder `models` (obj_XXXXXX.ply/.obj, models_info.json,
-    /// obj_XXXXXX.keypoints.json) and opens `backend`: "gpu", "cpu" or "auto" (the GPU when
-    /// an adapter exists, else the CPU twin).
+    /// obj_XXXXXX.keypoints.json) and opens `backend`: "gpu", "cpu" or "auto" (a hardware GPU
+    /// when one exists, else the CPU twin, also over a software adapter such as lavapipe;
+    /// `backend_reason` says why).
     #[new]
     #[pyo3(signature = (models, backend = "auto"))]
     fn new(py: Python<'_>, models: PathBuf, backend: &str) -> PyResult<Self> {
@@ -154,14 +157,15 @@ impl Engine {
         };
         py.detach(|| {
             let library = load_models_dir(&models, &CadModelOptions::default()).map_err(to_py)?;
-            let backend: Box<dyn Backend> = match kind {
-                Some(k) => make_backend(k).map_err(to_py)?,
-                None => match GpuBackend::new() {
-                    Ok(g) => Box::new(g),
-                    Err(_) => Box::new(CpuBackend),
-                },
+            let (backend, why): (Box<dyn Backend>, String) = match kind {
+                Some(k) => (make_backend(k).map_err(to_py)?, "asked for".to_string()),
+                None => auto_backend(),
             };
-            Ok(Engine { library, backend })
+            Ok(Engine {
+                library,
+                backend,
+                why,
+            })
         })
     }
 
@@ -178,6 +182,14 @@ impl Engine {
             BackendKind::Gpu => "gpu",
             BackendKind::Cpu => "cpu",
         }
+    }
+
+    /// Why this backend runs: "asked for", or for `backend="auto"` what it found (a hardware
+    /// GPU; or the CPU, and why: no GPU, or only a software adapter such as lavapipe, slower
+    /// than the CPU twin).
+    #[getter]
+    fn backend_reason(&self) -> &str {
+        &self.why
     }
 
     /// A human-readable name of the device: the GPU adapter or the CPU model.

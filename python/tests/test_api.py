@@ -286,3 +286,13 @@ def test_adds_and_auc(engine, obs, gt):
         cp.auc(np.zeros((2, 2)), 0.1)
     with pytest.raises(ValueError, match="gt_t"):
         engine.adds(gt_R, gt_t, gt_R, gt_t[:1], obs.obj_ids)
+
+
+def test_auto_backend_prefers_the_cpu_twin_over_a_software_adapter(dataset):
+    eng = cp.Engine(dataset / "models", backend="auto")
+    assert eng.backend_reason and eng.backend in ("gpu", "cpu")
+    if eng.backend == "cpu":
+        assert "software" in eng.backend_reason or "no GPU" in eng.backend_reason, eng.backend_reason
+    else:
+        assert "software" not in eng.backend_reason and "GPU adapter" in eng.backend_reason
+    assert cp.Engine(dataset / "models", backend="cpu").backend_reason == "asked for"

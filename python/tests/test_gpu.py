@@ -36,9 +36,15 @@ def angle(a, b):
     return float(np.arccos(c))
 
 
-def test_auto_backend_picks_the_gpu(gpu, dataset):
+def test_auto_backend_picks_a_hardware_gpu_and_not_a_software_one(gpu, dataset):
+    """`backend="auto"` takes the GPU when it is real hardware; over a software adapter
+    (lavapipe/llvmpipe, slower than the CPU twin) it takes the CPU and says why."""
     assert gpu.backend == "gpu"
-    assert cp.Engine(dataset / "models").backend == "gpu"
+    auto = cp.Engine(dataset / "models")
+    software = any(s in gpu.device.lower() for s in ("llvmpipe", "lavapipe", "swiftshader", "software"))
+    assert auto.backend == ("cpu" if software else "gpu"), (gpu.device, auto.backend_reason)
+    if software:
+        assert "software" in auto.backend_reason and gpu.device.split(" (")[0] in auto.backend_reason
 
 
 def test_gpu_and_cpu_agree(gpu, engine, small):

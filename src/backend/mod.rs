@@ -69,6 +69,26 @@ pub trait Backend: Send + Sync {
     fn loss_terms(&self, library: &ModelLibrary, batch: &LossTermBatch) -> Result<Vec<TermValue>>;
 }
 
+/// The backend to use when none is named: the GPU when a hardware adapter exists, else the CPU
+/// twin — also over a software adapter (lavapipe, llvmpipe), which computes the same results
+/// more slowly than the CPU twin. Returns the backend and why it was chosen.
+pub fn auto_backend() -> (Box<dyn Backend>, String) {
+    match GpuBackend::new() {
+        Ok(g) if !g.is_software() => {
+            let why = format!("GPU adapter {}", g.name());
+            (Box::new(g), why)
+        }
+        Ok(g) => (
+            Box::new(CpuBackend),
+            format!(
+                "the only GPU adapter, {}, is a software one (slower than the CPU twin): on the CPU; `gpu` runs on it",
+                g.name()
+            ),
+        ),
+        Err(e) => (Box::new(CpuBackend), format!("no GPU ({e}): on the CPU")),
+    }
+}
+
 /// The backend `kind` names: the GPU from the environment, or the CPU twin.
 pub fn make_backend(kind: BackendKind) -> Result<Box<dyn Backend>> {
     Ok(match kind {

@@ -64,6 +64,7 @@ def parser() -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> None:
     torch.manual_seed(args.seed)
     engine = Engine(args.models, backend=args.backend)
+    print(f"backend: {engine.backend} on {engine.device} ({engine.backend_reason})", file=sys.stderr)
     objects = args.objects or engine.obj_ids
     unknown = [o for o in objects if o not in engine.obj_ids]
     if unknown:
