@@ -72,7 +72,7 @@ def test_checkpoint_resume_is_exact_and_labels_are_never_read(selftrain_data, tm
     base = default_estimators(sim)
     pretrain(base, sim, epochs=2, progress=False)
     real.obs.gt_R = real.obs.gt_t = Poison()
-    config = SelfTrainConfig(iterations=6, batch_size=8, lr=1e-3, checkpoint_every=3, certificate=CERT)
+    config = SelfTrainConfig(iterations=6, batch_size=8, lr=1e-3, checkpoint_every=3, certificate=CERT, method="robust")
 
     straight = copy.deepcopy(base)
     log = self_train(engine, straight, real, config, out=tmp_path / "a", progress=False)
@@ -140,7 +140,7 @@ def test_self_training_raises_the_certified_fraction_and_the_accuracy(claims_dat
     est = default_estimators(sim)
     pretrain(est, sim, epochs=20, progress=False)
     before = evaluate(engine, est, test, certificate=CERT).summary()
-    log = self_train(engine, est, real, SelfTrainConfig(iterations=150, lr=3e-4, certificate=CERT, checkpoint_every=0),
+    log = self_train(engine, est, real, SelfTrainConfig(iterations=150, lr=3e-4, certificate=CERT, checkpoint_every=0, method="robust"),
                      progress=False)
     after = evaluate(engine, est, test, certificate=CERT).summary()
     first = np.mean([r["certified_ensemble"] for r in log[:30]])

@@ -45,13 +45,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, default=1e-4, help="self-training learning rate (Adam)")
     p.add_argument("--rule", choices=["straight_through", "implicit"], default="straight_through")
     p.add_argument("--weight", type=float, default=1.0, help="λ of the correction term")
-    p.add_argument("--no-corrector", action="store_true", help="self-train on uncorrected estimates (Δ = 0)")
+    p.add_argument("--no-corrector", action="store_true", help="self-train on uncorrected estimates (Δ = 0: the robust corrector frozen, whatever --method)")
     p.add_argument("--checkpoint-every", type=int, default=50)
     p.add_argument("--eval-every", type=int, default=0, help="evaluate on --eval every N iterations (0: only at the end)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/obj_XXXXXX/checkpoint.pt (and reuse pretrained.pt)")
-    p.add_argument("--method", choices=["robust", "multistart", "nonrobust", "naive", "icp"], default="robust",
-                   help="how each estimate is corrected inside the loss and in evaluation")
-    p.add_argument("--certificate", choices=["paper", "depth"], default="paper",
+    p.add_argument("--method", choices=["robust", "multistart", "nonrobust", "naive", "icp"], default="multistart",
+                   help="how each estimate is corrected inside the loss and in evaluation (default: the pair docs/SELF_TRAINING.md measures best, with --certificate depth)")
+    p.add_argument("--certificate", choices=["paper", "depth"], default="depth",
                    help="paper: the 3D and 2D certificates; depth: rendered vs observed depth (noise estimated from the depth images)")
     p.add_argument("--p-3d", type=float, default=None, help="3D certificate threshold p (default: the engine's 0.9)")
     p.add_argument("--tau-2d", type=float, default=None, help="2D certificate threshold τ2D (default: the engine's 0.9)")
@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> None:
         certificate={
             k: v for k, v in [("kind", "depth" if args.certificate == "depth" else None), ("p_3d", args.p_3d), ("tau_2d", args.tau_2d)] if v is not None
         } or None,
-        method=args.method,
+        method="robust" if args.no_corrector else args.method,
         checkpoint_every=args.checkpoint_every,
         eval_every=args.eval_every if test is not None else 0,
         seed=args.seed,

@@ -206,11 +206,19 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
         "masks (pre-training, labelled); *real-train* / *real-test* = structured-light sensor "
         "(σ_z = a·z², edge dropouts, flying pixels) + the leaky detector's masks (they bleed into "
         "neighbours and miss chunks: mean wrong-pixel fraction about 0.37; self-training without "
-        f"labels / evaluation). Certificates at p = {p3:g}, τ2D = {t2:g} instead of 0.9/0.9: with these "
-        f"masks 0.9/0.9 certifies {cc['gt_default']:.0f}% of the *ground-truth* poses of real-test "
-        f"({p3:g}/{t2:g}: {cc['gt_chosen']:.0f}%), and the same poses rotated by 20° pass "
-        f"{cc['rotated20_default']:.1f}% / {cc['rotated20_chosen']:.1f}% of the time. The paper likewise "
-        "sets its thresholds per object (its Table 5). Estimators: KeypointNet (point cloud → 3D keypoints, GNC-TLS robust "
+        "labels / evaluation). "
+        + (f"Certificate: the depth certificate at its defaults, its noise estimated from the depth images: it "
+           f"certifies {cc['gt_default']:.0f}% of the *ground-truth* poses of real-test, and the same poses "
+           f"rotated by 20° pass {cc['rotated20_default']:.1f}% of the time. Without the corrector "
+           "(the dashed curves and the no-corrector row) the outputs are the Kabsch fit of the "
+           "estimators' keypoints (Naive). "
+           if results["settings"].get("certificate") == "depth" else
+           f"Certificates at p = {p3:g}, τ2D = {t2:g} instead of 0.9/0.9: with these "
+           f"masks 0.9/0.9 certifies {cc['gt_default']:.0f}% of the *ground-truth* poses of real-test "
+           f"({p3:g}/{t2:g}: {cc['gt_chosen']:.0f}%), and the same poses rotated by 20° pass "
+           f"{cc['rotated20_default']:.1f}% / {cc['rotated20_chosen']:.1f}% of the time. The paper likewise "
+           "sets its thresholds per object (its Table 5). ")
+        + "Estimators: KeypointNet (point cloud → 3D keypoints, GNC-TLS robust "
         "centroid, trainable robust pooling; the RKN role) and PoseCNN (depth/mask crop → pose; the "
         "CosyPose role), pre-trained on sim, then per condition. Ensemble output: the first certified "
         "estimate in preference order (PoseCNN first), else PoseCNN's corrected one. AUC is the VOCap AUC of ADD-S "
@@ -321,9 +329,9 @@ def main(argv=None) -> int:
     p.add_argument("--real-sensor", default="structured-light", help="certipose synth --sensor of real-train and real-test")
     p.add_argument("--real-detector", default="leaky", help="certipose synth --detector of real-train and real-test")
     p.add_argument("--real-size", default=None, help="WxH of real-train and real-test (e.g. 640x480; default: synth's 320x240)")
-    p.add_argument("--method", choices=["robust", "multistart"], default="robust",
+    p.add_argument("--method", choices=["robust", "multistart"], default="multistart",
                    help="the corrector in the loss and in evaluation")
-    p.add_argument("--certificate", choices=["paper", "depth"], default="paper",
+    p.add_argument("--certificate", choices=["paper", "depth"], default="depth",
                    help="the certificate in the loss and in evaluation (depth: --p-3d/--tau-2d unused)")
     p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")
     p.add_argument("--seed", type=int, default=0)

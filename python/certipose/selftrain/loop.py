@@ -117,8 +117,15 @@ def pretrain(estimators, data: Prepared, epochs: int = 30, batch_size: int = 32,
 class SelfTrainConfig:
     """Settings of :func:`self_train`.
 
-    ``corrector={"max_iterations": 0}`` freezes the corrector (Δ = 0): self-training without
-    the corrector, the paper's bootstrapping ablation.
+    ``method`` and ``certificate`` are the pair that corrects and certifies every estimate in
+    the loss (and in :func:`evaluate` given this config). The default, the multi-start
+    corrector with its depth check and the depth certificate (noise estimated from the depth
+    images), is the pair docs/SELF_TRAINING.md measures best (ensemble AUC 79.0 against 58.7
+    for the paper's robust corrector + certificate, mean over the four bundled objects); it
+    needs the observations' depth (``Observations.depth``). ``method="robust",
+    certificate={"p_3d": 0.8, "tau_2d": 0.8}`` is the paper's pair. ``method="naive"`` (or,
+    with the robust corrector, ``corrector={"max_iterations": 0}``) leaves the estimates
+    uncorrected (Δ = 0): the paper's bootstrapping ablation.
     """
 
     iterations: int = 300
@@ -127,8 +134,8 @@ class SelfTrainConfig:
     rule: str = "straight_through"
     weight: float = 1.0
     corrector: Optional[dict] = None
-    certificate: Optional[dict] = None
-    method: str = "robust"
+    certificate: Optional[dict] = field(default_factory=lambda: {"kind": "depth"})
+    method: str = "multistart"
     checkpoint_every: int = 50
     eval_every: int = 0
     seed: int = 0
