@@ -145,6 +145,7 @@ fn central(f: impl Fn(f64) -> f64, h: f64) -> f64 {
     (f(h) - f(-h)) / (2.0 * h)
 }
 
+#[derive(Default)]
 struct Tally {
     keypoint: usize,
     pose: usize,
@@ -330,15 +331,7 @@ fn straight_through_gradients_match_finite_differences() {
         weight: 1.0,
         ..Default::default()
     };
-    let mut tally = Tally {
-        keypoint: 0,
-        pose: 0,
-        certified: 0,
-        uncertified: 0,
-        supervised: 0,
-        reflected: 0,
-        worst: 0.0,
-    };
+    let mut tally = Tally::default();
     // K = 1, 2, 3 with the corrector at its defaults: good and bad estimators of both kinds.
     let corrector = vec![CorrectorParams::default(); lib.models.len()];
     let ensembles: [&[SimulatedEstimator]; 3] = [
@@ -412,15 +405,7 @@ fn methods_without_a_derivative_take_the_gradient_at_their_pose() {
         &TrainingParams::default(),
     )
     .unwrap();
-    let mut tally = Tally {
-        keypoint: 0,
-        pose: 0,
-        certified: 0,
-        uncertified: 0,
-        supervised: 0,
-        reflected: 0,
-        worst: 0.0,
-    };
+    let mut tally = Tally::default();
     for method in [Method::Naive, Method::Icp, Method::Multistart] {
         let params = TrainingParams {
             method,

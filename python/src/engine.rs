@@ -88,6 +88,28 @@ fn put_poses(d: &Bound<'_, PyDict>, poses: &[Pose]) -> PyResult<()> {
 }
 
 impl Engine {
+    /// Corrector parameters per model from a Python dict (None: the defaults), checked.
+    fn corrector_params(
+        &self,
+        obj: Option<&Bound<'_, PyAny>>,
+        field: &str,
+    ) -> PyResult<Vec<CorrectorParams>> {
+        params::resolve(obj, field, &self.library, |p: &CorrectorParams, w| {
+            p.validate(w)
+        })
+    }
+
+    /// Certificate parameters per model from a Python dict (None: the defaults), checked.
+    fn certificate_params(
+        &self,
+        obj: Option<&Bound<'_, PyAny>>,
+        field: &str,
+    ) -> PyResult<Vec<CertificateParams>> {
+        params::resolve(obj, field, &self.library, |p: &CertificateParams, w| {
+            p.validate(w)
+        })
+    }
+
     fn model_indices(&self, obj_ids: &Bound<'_, PyAny>, b: usize) -> PyResult<Vec<usize>> {
         let ids = convert::int_ids(obj_ids, "obj_ids")?;
         convert::check_len("obj_ids", ids.len(), b)?;
@@ -258,16 +280,9 @@ impl Engine {
                 method.name()
             )));
         }
-        let corrector: Vec<CorrectorParams> =
-            params::resolve(params, "params", lib, |p: &CorrectorParams, w| {
-                p.validate(w)
-            })?;
-        let mut certificate: Vec<CertificateParams> = params::resolve(
-            certificate,
-            "certificate",
-            lib,
-            |p: &CertificateParams, w| p.validate(w),
-        )?;
+        let corrector: Vec<CorrectorParams> = self.corrector_params(params, "params")?;
+        let mut certificate: Vec<CertificateParams> =
+            self.certificate_params(certificate, "certificate")?;
         let multistart: MultistartParams =
             params::resolve_one(multistart, "multistart", |p: &MultistartParams, w| {
                 p.validate(w)
@@ -438,12 +453,7 @@ impl Engine {
         let masks = convert::masks(masks, "masks", b)?;
         let cameras = convert::cameras(K, "K", &masks)?;
         let models = self.model_indices(obj_ids, b)?;
-        let mut certificate: Vec<CertificateParams> = params::resolve(
-            params,
-            "params",
-            &self.library,
-            |p: &CertificateParams, w| p.validate(w),
-        )?;
+        let mut certificate: Vec<CertificateParams> = self.certificate_params(params, "params")?;
         let depth = match depth.filter(|d| !d.is_none()) {
             Some(d) => Some(convert::depth_maps(d, "depth", &masks)?),
             None => None,
@@ -608,16 +618,9 @@ impl Engine {
         let cameras = convert::cameras(K, "K", &masks)?;
         let models = self.model_indices(obj_ids, b)?;
         let lib = &self.library;
-        let corrector: Vec<CorrectorParams> =
-            params::resolve(corrector, "corrector", lib, |p: &CorrectorParams, w| {
-                p.validate(w)
-            })?;
-        let mut certificate: Vec<CertificateParams> = params::resolve(
-            certificate,
-            "certificate",
-            lib,
-            |p: &CertificateParams, w| p.validate(w),
-        )?;
+        let corrector: Vec<CorrectorParams> = self.corrector_params(corrector, "corrector")?;
+        let mut certificate: Vec<CertificateParams> =
+            self.certificate_params(certificate, "certificate")?;
         let depth = match depth.filter(|d| !d.is_none()) {
             Some(d) => Some(convert::depth_maps(d, "depth", &masks)?),
             None => None,

@@ -46,7 +46,7 @@ impl Default for StructuredLight {
 pub const FLYING_T: (f32, f32) = (0.15, 0.85);
 
 /// Nearest and farthest rendered depth (> 0) of the 3×3 neighbourhood of (u, v).
-fn depth_span(depth_mm: &[f32], w: usize, h: usize, u: usize, v: usize) -> (f32, f32) {
+pub(crate) fn depth_span(depth_mm: &[f32], w: usize, h: usize, u: usize, v: usize) -> (f32, f32) {
     let (mut near, mut far) = (f32::INFINITY, 0.0f32);
     for vv in v.saturating_sub(1)..=(v + 1).min(h - 1) {
         for uu in u.saturating_sub(1)..=(u + 1).min(w - 1) {

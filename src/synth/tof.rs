@@ -15,6 +15,7 @@
 //! Four random numbers are drawn for every pixel, so the stream does not depend on content.
 
 use super::sensor::{at_discontinuity, quantize, SensedDepth};
+use super::structured_light::depth_span;
 use crate::math::Rng;
 use crate::scene::Camera;
 
@@ -127,16 +128,7 @@ pub fn sense_tof(
                     continue;
                 }
                 if fly < p.flying {
-                    let (mut near, mut far) = (f32::INFINITY, 0.0f32);
-                    for vv in v.saturating_sub(1)..=(v + 1).min(h - 1) {
-                        for uu in u.saturating_sub(1)..=(u + 1).min(w - 1) {
-                            let zn = depth_mm[vv * w + uu];
-                            if zn > 0.0 {
-                                near = near.min(zn);
-                                far = far.max(zn);
-                            }
-                        }
-                    }
+                    let (near, far) = depth_span(depth_mm, w, h, u, v);
                     sensed = 0.5 * (near + far);
                     out.flying += 1;
                 }
