@@ -149,3 +149,22 @@ def test_self_training_raises_the_certified_fraction_and_the_accuracy(claims_dat
           f"{after['auc_ensemble']:.1f}; certified on test {before['certified_ensemble']:.1f} -> {after['certified_ensemble']:.1f}")
     assert last > first
     assert after["auc_ensemble"] > before["auc_ensemble"]
+
+
+def test_the_estimator_contract_is_checked_up_front_everywhere(selftrain_data):
+    """pretrain, self_train and evaluate reject an estimator without `kind` with one ValueError
+    naming it, before any work (today's self_train ignored it, the others hit AttributeError)."""
+    _, engine, sim, real, test = selftrain_data
+
+    class NoKind(torch.nn.Module):
+        def forward(self, data, index):
+            return torch.zeros(len(index), 3, 3)
+
+    bad = [NoKind()]
+    for call in (lambda: pretrain(bad, sim, epochs=1, progress=False),
+                 lambda: self_train(engine, bad, real, SelfTrainConfig(iterations=1), progress=False),
+                 lambda: evaluate(engine, bad, test)):
+        with pytest.raises(ValueError, match=r"estimators\[0\] \(NoKind\): needs an attribute kind"):
+            call()
+    with pytest.raises(ValueError, match="non-empty list"):
+        evaluate(engine, [], test)

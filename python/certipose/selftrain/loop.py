@@ -60,6 +60,25 @@ def _batches(m: int, batch_size: int, rng: np.random.Generator):
         yield torch.from_numpy(order[s : s + batch_size])
 
 
+def check_estimators(estimators: Sequence[torch.nn.Module], where: str) -> None:
+    """The estimator contract, checked up front by :func:`supervise`, :func:`pretrain`,
+    :func:`self_train` and :func:`evaluate` alike: a non-empty sequence of ``torch.nn.Module``,
+    each with ``kind = "keypoints"`` (``forward(data, index)`` returns (B, N, 3) keypoints,
+    camera frame, mm) or ``kind = "pose"`` (it returns ``(R (B, 3, 3), t (B, 3))``). One
+    ``ValueError`` naming the estimator otherwise."""
+    if isinstance(estimators, torch.nn.Module) or not hasattr(estimators, "__len__") or len(estimators) == 0:
+        raise ValueError(f"{where}: estimators: expected a non-empty list of torch.nn.Module")
+    for k, e in enumerate(estimators):
+        if not isinstance(e, torch.nn.Module):
+            raise ValueError(f"{where}: estimators[{k}]: expected a torch.nn.Module, got {type(e).__name__}")
+        kind = getattr(e, "kind", None)
+        if kind not in ("keypoints", "pose"):
+            raise ValueError(
+                f"{where}: estimators[{k}] ({type(e).__name__}): needs an attribute kind = \"keypoints\" or \"pose\" "
+                f"(got {kind!r}); forward(data, index) then returns (B, N, 3) keypoints or (R, t)"
+            )
+
+
 def _supervised_loss(estimator, data: Prepared, index: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
     b = torch.from_numpy(data.model_keypoints)
     kp = keypoints_of(estimator, estimator(data, index), b)
@@ -79,6 +98,7 @@ def supervise(
     """Trains every estimator on ``data``'s labels for ``steps`` SGD steps (Adam): the mean
     squared keypoint error over D² (a pose estimator's keypoints are R b + t). Returns the mean
     loss per pass over the data."""
+    check_estimators(estimators, label)
     gt = gt_keypoints(data)
     if gt is None:
         raise ValueError("supervised training needs ground-truth poses (load with with_gt=True)")
@@ -109,6 +129,7 @@ def supervise(
 
 def pretrain(estimators, data: Prepared, epochs: int = 30, batch_size: int = 32, lr: float = 1e-3, seed: int = 0, progress: bool = True) -> List[float]:
     """Supervised pre-training on a labelled (synthetic) set: ``epochs`` passes of :func:`supervise`."""
+    check_estimators(estimators, "pretrain")
     steps = epochs * -(-len(data) // batch_size)
     return supervise(estimators, data, steps, batch_size, lr, seed, progress, label="pre-train")
 
@@ -168,6 +189,7 @@ def self_train(
     ``config.checkpoint_every`` iterations ``out/checkpoint.pt`` holds the estimators, the
     optimizers, the iteration and the log; ``resume=True`` continues from it.
     """
+    check_estimators(estimators, "self_train")
     # Self-training must not see labels: only the observations go on (the poses are not read).
     o = data.obs
     unlabeled = Observations(points=o.points, masks=o.masks, K=o.K, obj_ids=o.obj_ids, keys=o.keys, skipped=o.skipped, depth=o.depth)
@@ -296,6 +318,7 @@ def evaluate(
     """Raw and corrected ADD-S and certificates of every estimator and of the ensemble, corrected
     and certified as the self-training run ``config`` does (its method, corrector and certificate;
     without it: ``corrector``, ``certificate`` and the robust corrector)."""
+    check_estimators(estimators, "evaluate")
     method = "robust"
     if config is not None:
         corrector, certificate, method = config.corrector, config.certificate, config.method
