@@ -168,3 +168,24 @@ def test_the_estimator_contract_is_checked_up_front_everywhere(selftrain_data):
             call()
     with pytest.raises(ValueError, match="non-empty list"):
         evaluate(engine, [], test)
+
+
+def test_command_line_self_trains_on_detections_without_scene_gt(selftrain_data, tmp_path):
+    """`--real-detections FILE`: the unlabeled set is read through a detector's COCO-RLE file,
+    so it needs no scene_gt.json (d31c753: `real_nogt/train/000001/scene_gt.json: No such file`)."""
+    import shutil
+
+    root = selftrain_data[0]
+    real = tmp_path / "real_nogt"
+    shutil.copytree(root / "real", real)
+    for gt in real.glob("train/*/scene_gt.json"):
+        gt.unlink()
+    out = subprocess.run(
+        [sys.executable, "-m", "certipose.selftrain", "--models", str(root / "sim" / "models"), "--sim", str(root / "sim"),
+         "--real", str(real), "--real-detections", str(real / "detections_train.json"), "--split", "train",
+         "--objects", str(OBJ), "--pretrain-epochs", "1", "--iterations", "2", "--batch-size", "4", "--backend", "cpu",
+         "--out", str(tmp_path / "run"), "--quiet"],
+        capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "run" / f"obj_{OBJ:06d}" / "final.pt").exists()
+    assert "backend: cpu" in out.stderr

@@ -37,6 +37,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-split", default="test", help="split folder of --eval")
     p.add_argument("--sim-masks", default="mask_visib", help="mask folder of --sim")
     p.add_argument("--real-masks", default="mask_detected", help="mask folder of --real and --eval")
+    p.add_argument("--real-detections", type=Path, default=None,
+                   help="a detector's COCO-RLE JSON for --real instead of --real-masks (then --real needs no scene_gt.json)")
     p.add_argument("--objects", type=lambda s: [int(x) for x in s.split(",")], default=None, help="obj_ids, comma separated (default: every model)")
     p.add_argument("--max-points", type=int, default=2000, help="observed points kept per observation (seeded subsample)")
     p.add_argument("--pretrain-epochs", type=int, default=30)
@@ -71,7 +73,11 @@ def run(args: argparse.Namespace) -> None:
         raise ValueError(f"--objects: obj_id {unknown[0]} has no model in {args.models}")
     load = lambda d, split, masks, gt: bop.load_observations(d, split, masks=masks, max_points=args.max_points, seed=args.seed, obj_ids=objects, with_gt=gt)
     sim = load(args.sim, args.split, args.sim_masks, True)
-    real = load(args.real, args.split, args.real_masks, False)
+    if args.real_detections is not None:
+        real = bop.load_observations(args.real, args.split, max_points=args.max_points, seed=args.seed, obj_ids=objects,
+                                     detections=args.real_detections)
+    else:
+        real = load(args.real, args.split, args.real_masks, False)
     test = load(args.eval, args.eval_split, args.real_masks, True) if args.eval else None
     config = SelfTrainConfig(
         iterations=args.iterations,
