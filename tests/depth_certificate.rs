@@ -39,7 +39,9 @@ fn z_buffer_matches_ray_casting() {
             let (mut both, mut close, mut differ) = (0, 0, 0);
             for (j, &zr) in z.iter().enumerate() {
                 let (u, v) = (u0 + j as u32 % w, v0 + j as u32 / w);
-                let hit = model.bvh.depth_at(&pose, &camera, u as f32, v as f32);
+                let hit = model
+                    .bvh
+                    .depth_along(&pose, camera.ray_direction(u as f32, v as f32));
                 match (zr > 0.0, hit) {
                     (true, Some(zc)) => {
                         both += 1;

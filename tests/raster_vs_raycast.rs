@@ -33,7 +33,7 @@ fn rasterized_silhouettes_match_ray_casting() {
                 for u in 0..camera.width {
                     let hit = model
                         .bvh
-                        .depth_at(&pose, &camera, u as f32, v as f32)
+                        .depth_along(&pose, camera.ray_direction(u as f32, v as f32))
                         .is_some();
                     covered += hit as u32;
                     differ += (hit != raster.get(u, v)) as u32;

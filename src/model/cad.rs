@@ -4,11 +4,11 @@
 
 use glam::Vec3;
 
+use super::bvh::MeshBvh;
 use super::keypoints::{farthest_point_keypoints, DEFAULT_KEYPOINTS};
 use super::mesh::Mesh;
 use crate::error::{Error, Result};
 use crate::nn::{CandidateGrid, KdTree, SampleIndex};
-use crate::scene::raycast::MeshBvh;
 
 /// Number of dense surface samples C per model (authors' code).
 pub const DEFAULT_DENSE_SAMPLES: usize = 1000;

@@ -1,6 +1,7 @@
-//! CAD models: meshes from PLY/OBJ, keypoints, dense samples, diameter, and the BOP `models/`
-//! folder loader.
+//! CAD models: meshes from PLY/OBJ, keypoints, dense samples, diameter, the per-model BVH for
+//! ray casting, and the BOP `models/` folder loader.
 
+pub mod bvh;
 pub mod cad;
 pub mod keypoints;
 pub mod library;
@@ -8,6 +9,7 @@ pub mod mesh;
 pub mod obj;
 pub mod ply;
 
+pub use bvh::MeshBvh;
 pub use cad::{CadModel, CadModelOptions};
 pub use library::{load_mesh, load_models_dir, ModelLibrary};
 pub use mesh::Mesh;

@@ -4,10 +4,8 @@ pub mod camera;
 pub mod depth_map;
 pub mod depth_noise;
 pub mod observation;
-pub mod raycast;
 pub mod simulate;
 
 pub use camera::Camera;
 pub use depth_map::DepthMap;
 pub use observation::{MaskRegion, Observation};
-pub use raycast::MeshBvh;

@@ -99,7 +99,10 @@ pub fn render_depth(model: &CadModel, pose: &Pose, camera: &Camera) -> Vec<f32> 
     let v1 = ((c.y + rad).ceil().max(0.0) as u32).min(camera.height - 1);
     for v in v0..=v1 {
         for u in u0..=u1 {
-            if let Some(z) = model.bvh.depth_at(pose, camera, u as f32, v as f32) {
+            if let Some(z) = model
+                .bvh
+                .depth_along(pose, camera.ray_direction(u as f32, v as f32))
+            {
                 depth[(v * camera.width + u) as usize] = z;
             }
         }

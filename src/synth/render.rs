@@ -97,7 +97,10 @@ pub fn render_view(
                     if (u as u32) < u0 || (u as u32) > u1 || (v as u32) < v0 || (v as u32) > v1 {
                         continue;
                     }
-                    if let Some(z) = models[o.model].bvh.depth_at(p, camera, u as f32, v as f32) {
+                    if let Some(z) = models[o.model]
+                        .bvh
+                        .depth_along(p, camera.ray_direction(u as f32, v as f32))
+                    {
                         full[k][u] = true;
                         if z < best {
                             best = z;

@@ -1,4 +1,5 @@
-//! CPU ray casting of posed meshes with an obvhs BVH built once in the model frame: rays are
+//! CPU ray casting of posed meshes with an obvhs BVH built once per model in the model frame
+//! (a per-model acceleration structure, like the k-d tree and the candidate grid): rays are
 //! moved into the model frame rather than the mesh into the camera frame.
 
 use std::time::Duration;
@@ -10,9 +11,8 @@ use obvhs::ray::{Ray, RayHit};
 use obvhs::triangle::Triangle;
 use obvhs::BvhBuildParams;
 
-use super::camera::Camera;
+use super::Mesh;
 use crate::math::Pose;
-use crate::model::Mesh;
 
 /// A BVH over a mesh's triangles (model frame).
 pub struct MeshBvh {
@@ -51,11 +51,12 @@ impl MeshBvh {
             .then_some(hit.t)
     }
 
-    /// Depth (camera z, mm) of the posed mesh at pixel centre (u, v), if it is hit.
-    pub fn depth_at(&self, pose: &Pose, camera: &Camera, u: f32, v: f32) -> Option<f32> {
+    /// Depth (camera z, mm) of the posed mesh along the camera-frame ray `ray` from the
+    /// camera centre, whose z is 1 (`Camera::ray_direction` of a pixel centre), if it is hit.
+    pub fn depth_along(&self, pose: &Pose, ray: Vec3) -> Option<f32> {
         let rt = pose.rotation.transpose();
         let origin = rt * -pose.translation;
-        let dir = rt * camera.ray_direction(u, v);
+        let dir = rt * ray;
         // The camera-frame direction has z = 1, so the ray parameter is the depth.
         self.cast_local(origin, dir).filter(|t| *t > 0.0)
     }
