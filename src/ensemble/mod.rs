@@ -1,12 +1,11 @@
-//! The ensemble of estimators (paper §IV, docs/ARCHITECTURE.md §7): selection of the output among K corrected
-//! estimates, the self-training losses, pseudo-labels, and the outlier-robust point-cloud
-//! processing (robust pooling) of §V.
+//! The ensemble of estimators (paper §IV, docs/ARCHITECTURE.md §7): selection of the output
+//! among K corrected estimates, the self-training losses (the CPU reference of the paper's
+//! equations, [`losses`], and the batched loss terms of the training step, [`terms`]). The
+//! robust pooling of §V is the PyTorch layer of `certipose.selftrain` (docs/ARCHITECTURE.md §8).
 
 pub mod losses;
-pub mod pooling;
 pub mod select;
 pub mod terms;
 
 pub use losses::{loss_self, loss_sup};
-pub use pooling::RobustPooling;
 pub use select::select_output;

@@ -8,12 +8,10 @@
 pub mod brute;
 pub mod grid;
 pub mod kdtree;
-pub mod radius;
 
 pub use brute::nearest_one_brute;
 pub use grid::CandidateGrid;
 pub use kdtree::KdTree;
-pub use radius::PointHash;
 
 /// Result of a nearest-neighbour query.
 #[derive(Clone, Copy, Debug, PartialEq)]
