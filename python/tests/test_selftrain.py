@@ -189,3 +189,17 @@ def test_command_line_self_trains_on_detections_without_scene_gt(selftrain_data,
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "run" / f"obj_{OBJ:06d}" / "final.pt").exists()
     assert "backend: cpu" in out.stderr
+
+
+def test_the_depth_noise_is_estimated_once_per_run_not_per_batch(selftrain_data):
+    """self_train and evaluate fix the depth certificate's `auto` noise once from their data
+    (structured light: σ_z = 6e-6·z²), so every training step certifies with the same tolerance."""
+    from certipose.selftrain.loop import with_estimated_noise
+
+    _, _, _, real, _ = selftrain_data
+    cert = with_estimated_noise({"kind": "depth"}, real.obs)
+    sigma = cert["depth_noise_c"] + cert["depth_noise_b"] * 800.0 + cert["depth_noise_a"] * 800.0**2
+    assert abs(sigma / (6e-6 * 800.0**2) - 1) < 0.25, cert
+    assert with_estimated_noise({"kind": "depth"}, real.obs) == cert
+    for unchanged in (None, CERT, {"kind": "depth", "depth_noise_a": 0.0}):
+        assert with_estimated_noise(unchanged, real.obs) == unchanged

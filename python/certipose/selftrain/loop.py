@@ -22,7 +22,7 @@ from typing import Callable, Dict, List, Optional, Sequence
 import numpy as np
 import torch
 
-from .. import Engine, auc
+from .. import Engine, auc, estimate_depth_noise
 from ..bop import Observations
 from ..torch import SelfTrainingLoss
 from .data import Prepared, gt_keypoints
@@ -58,6 +58,29 @@ def _batches(m: int, batch_size: int, rng: np.random.Generator):
     order = rng.permutation(m)
     for s in range(0, m, batch_size):
         yield torch.from_numpy(order[s : s + batch_size])
+
+
+NOISE_KEYS = ("depth_noise_a", "depth_noise_b", "depth_noise_c")
+
+
+def with_estimated_noise(certificate: Optional[dict], obs: Observations, images: int = 8) -> Optional[dict]:
+    """``certificate`` with the depth certificate's ``auto`` noise fixed once from ``obs``: the
+    noise estimated from up to ``images`` of its distinct depth images, evenly spread, as
+    ``depth_noise_a|b|c``. Without it every training step would estimate the noise again from
+    its own batch (work repeated per step, and a tolerance that moves from batch to batch).
+    Unchanged when the certificate is not the depth kind, sets its noise already, is keyed by
+    obj_id, when ``obs`` has no depth, or when the images allow no estimate (the engine then
+    falls back to ε·D alone at every call, as it would have)."""
+    if (not certificate or certificate.get("kind") != "depth" or any(k in certificate for k in NOISE_KEYS)
+            or not obs.depth):
+        return certificate
+    distinct = list({id(d): (d, k) for d, k in zip(obs.depth, obs.K)}.values())
+    n = len(distinct)
+    pick = [distinct[i * (n - 1) // (images - 1)] for i in range(images)] if n > images else distinct
+    est = estimate_depth_noise([d for d, _ in pick], np.stack([k for _, k in pick]))
+    if est["source"] != "auto":
+        return certificate
+    return {**certificate, "depth_noise_a": est["a"], "depth_noise_b": est["b"], "depth_noise_c": est["c"]}
 
 
 def check_estimators(estimators: Sequence[torch.nn.Module], where: str) -> None:
@@ -195,7 +218,12 @@ def self_train(
     unlabeled = Observations(points=o.points, masks=o.masks, K=o.K, obj_ids=o.obj_ids, keys=o.keys, skipped=o.skipped, depth=o.depth)
     data = Prepared(**{**data.__dict__, "obs": unlabeled})
     loss_fn = SelfTrainingLoss(
-        engine, rule=config.rule, weight=config.weight, corrector=config.corrector, certificate=config.certificate, method=config.method
+        engine,
+        rule=config.rule,
+        weight=config.weight,
+        corrector=config.corrector,
+        certificate=with_estimated_noise(config.certificate, unlabeled),
+        method=config.method,
     )
     opts = [torch.optim.Adam(e.parameters(), lr=config.lr) for e in estimators]
     log: List[dict] = []
@@ -325,6 +353,7 @@ def evaluate(
     obs = data.obs
     if obs.gt_R is None:
         raise ValueError("evaluation needs ground-truth poses (load with with_gt=True)")
+    certificate = with_estimated_noise(certificate, obs)
     m = len(data)
     b = torch.from_numpy(data.model_keypoints)
     adds_raw, adds, ocs, poses = [], [], [], []
