@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from .. import Engine, bop
-from . import SelfTrainConfig, default_estimators, evaluate, pretrain, prepare, self_train
+from . import SelfTrainConfig, default_estimators, evaluate, pretrain, prepare, reproducible, self_train
 
 
 def parser() -> argparse.ArgumentParser:
@@ -59,12 +59,14 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--tau-2d", type=float, default=None, help="2D certificate threshold τ2D (default: the engine's 0.9)")
     p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2,
+                   help="torch CPU threads, fixed so that a run repeats (results depend on the thread count)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p
 
 
 def run(args: argparse.Namespace) -> None:
-    torch.manual_seed(args.seed)
+    reproducible(args.seed, args.threads)
     engine = Engine(args.models, backend=args.backend)
     print(f"backend: {engine.backend} on {engine.device} ({engine.backend_reason})", file=sys.stderr)
     objects = args.objects or engine.obj_ids

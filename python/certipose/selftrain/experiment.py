@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from .. import Engine, bop
-from . import SelfTrainConfig, default_estimators, evaluate, pretrain, prepare, self_train, supervise
+from . import SelfTrainConfig, default_estimators, evaluate, pretrain, prepare, reproducible, self_train, supervise
 from .svg import line_plot
 
 CONDITIONS = ["sim-only", "self-trained", "self-trained, no corrector", "supervised on real"]
@@ -112,6 +112,7 @@ def certificate_check(engine: Engine, test, cert: Dict[str, float], seed: int = 
 
 def run(args) -> Dict:
     t_start = time.monotonic()
+    reproducible(args.seed, args.threads)
     out = args.out
     data_dir = out / "data"
     binary = find_certipose(args.certipose)
@@ -334,7 +335,8 @@ def main(argv=None) -> int:
     p.add_argument("--certificate", choices=["paper", "depth"], default="depth",
                    help="the certificate in the loss and in evaluation (depth: --p-3d/--tau-2d unused)")
     p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seeds the data (synth seeds SEED+1..SEED+3), the weights and the batches")
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads (fixed: results depend on the thread count)")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--report-only", action="store_true", help="rewrite the report and plots from OUT/results.json")
     args = p.parse_args(argv)

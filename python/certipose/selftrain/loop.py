@@ -28,7 +28,27 @@ from ..torch import SelfTrainingLoss
 from .data import Prepared, gt_keypoints
 from .estimators import keypoints_of
 
-__all__ = ["SelfTrainConfig", "pretrain", "supervise", "self_train", "evaluate", "Progress"]
+__all__ = ["SelfTrainConfig", "pretrain", "supervise", "self_train", "evaluate", "Progress", "reproducible"]
+
+
+def reproducible(seed: int = 0, threads: int = 2) -> None:
+    """Make the training runs of this process repeatable where torch allows it.
+
+    Seeds torch's global generator (the estimators' initial weights), fixes torch's intra-op
+    thread count (its CPU reductions split the work by thread, so 1 and 2 threads give results
+    that differ in the last bits and, after a few hundred SGD steps, by about a point of AUC) and
+    asks for deterministic algorithms (``warn_only``: an operation without one warns instead of
+    failing). The loop's own randomness (batch order, subsamples) is seeded by its ``seed``
+    arguments. What still differs, measured: torch chooses its CPU kernels by instruction set
+    (``ATEN_CPU_CAPABILITY`` = ``default``, ``avx2``, ``avx512``), so two CPUs with different
+    instruction sets give different weights from the same seed and thread count; ``avx2`` and
+    ``avx512`` agreed to the printed digit in the runs measured, ``default`` did not.
+    """
+    if threads < 1:
+        raise ValueError(f"threads: must be at least 1, got {threads}")
+    torch.manual_seed(seed)
+    torch.set_num_threads(threads)
+    torch.use_deterministic_algorithms(True, warn_only=True)
 
 
 class Progress:
