@@ -69,6 +69,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
 
     // Invocation 0 owns the iteration state.
     var f_prev = 0.0;
+    var f_initial = 0.0;
     var iterations = 0u;
     var pairs_lo = 0u;
     var pairs_hi = 0u;
@@ -88,6 +89,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
             }
         } else {
             f_prev = saved.objective;
+            f_initial = saved.initial_objective;
             iterations = saved.iterations;
             pairs_lo = saved.pairs_lo;
             pairs_hi = saved.pairs_hi;
@@ -189,6 +191,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
                 kp_sum += dot(e, e);
             }
             let objective = inst.kappa / n * point_sum + inst.theta / nf * kp_sum;
+            if iterations == 0u {
+                f_initial = objective;
+            }
 
             var stop = false;
             if iterations > 0u {
@@ -212,6 +217,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
                 out.pairs_hi = pairs_hi;
                 out.visited = visited;
                 out.done = 1u;
+                out.initial_objective = f_initial;
                 outputs[index] = out;
                 for (var k = 0u; k < big_n; k++) {
                     y_out[inst.keypoint_offset + k] = vec4<f32>(wg_y[k], 0.0);
@@ -258,6 +264,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
                     saved.pairs_hi = pairs_hi;
                     saved.visited = visited;
                     saved.done = 0u;
+                    saved.initial_objective = f_initial;
                     outputs[index] = saved;
                     for (var k = 0u; k < big_n; k++) {
                         let c = 2u * (inst.keypoint_offset + k);

@@ -75,6 +75,7 @@ pub fn correct(
 ) -> Result<Vec<Correction>> {
     let baseline = |pose: Pose, model: usize| Correction {
         keypoints: keypoints_from_pose(&library.models[model], &pose),
+        diverged: !pose.is_finite(),
         pose,
         objective: f32::NAN,
         iterations: 0,
@@ -82,7 +83,7 @@ pub fn correct(
         inlier_fraction: f32::NAN,
         pairs: 0,
     };
-    Ok(match settings.method {
+    let mut out = match settings.method {
         Method::Naive => instances
             .iter()
             .map(|p| baseline(naive_pose(&library.models[p.model], p.keypoints), p.model))
@@ -123,7 +124,16 @@ pub fn correct(
                 backend.correct(library, &corrector, &batch)?
             }
         }
-    })
+    };
+    // A diverged run keeps the estimate's input pose (and says so in `diverged`).
+    for (c, p) in out.iter_mut().zip(instances) {
+        if c.diverged {
+            c.keypoints = p.keypoints.to_vec();
+            c.pose = naive_pose(&library.models[p.model], p.keypoints);
+            c.converged = false;
+        }
+    }
+    Ok(out)
 }
 
 /// The multi-start corrector's choice among its hypotheses: the depth certificate of a

@@ -479,8 +479,82 @@ fn multistart_corrector_matches_cpu() {
     }
 }
 
+/// The divergence rule flags the same instances on both backends: none at the default step, all
+/// at lr 0.5 (NaN or F ≈ 1e13), and under the test's step sizes in between the same set; the
+/// rule sees the kernel's F at Δ = 0 exactly as the CPU loop's. `correction::correct` then keeps
+/// the input pose of a diverged instance.
+fn divergence_is_flagged_alike_on_both_backends() {
+    use certipose::correction::{correct, Instance, Settings};
+    use certipose::corrector::{IcpParams, Method};
+    use certipose::multistart::MultistartParams;
+    let Some(gpu) = gpu_backend() else { return };
+    let lib = library();
+    let inst = instances(&lib, 24, 160, 0.2, 11);
+    let batch = correction_batch(&lib, &inst);
+    let mut flagged = Vec::new();
+    for lr in [0.1f32, 0.2, 0.5] {
+        let params = vec![
+            CorrectorParams {
+                lr,
+                ..Default::default()
+            };
+            lib.models.len()
+        ];
+        let g = gpu.correct(&lib, &params, &batch).unwrap();
+        let c = CpuBackend.correct(&lib, &params, &batch).unwrap();
+        let fg: Vec<bool> = g.iter().map(|x| x.diverged).collect();
+        let fc: Vec<bool> = c.iter().map(|x| x.diverged).collect();
+        assert_eq!(fg, fc, "lr {lr}: the backends flag different instances");
+        flagged.push(fc.iter().filter(|&&d| d).count());
+    }
+    assert_eq!(flagged[0], 0, "the default step never diverges here");
+    assert_eq!(
+        flagged[2],
+        inst.len(),
+        "lr 0.5 diverges everywhere: {flagged:?}"
+    );
+
+    // Through the one correction path, robust and multistart alike: flagged, input pose kept.
+    let params = vec![
+        CorrectorParams {
+            lr: 0.5,
+            ..Default::default()
+        };
+        lib.models.len()
+    ];
+    let certs = vec![CertificateParams::default(); lib.models.len()];
+    let instances: Vec<Instance> = inst
+        .iter()
+        .map(|i| Instance {
+            model: i.model,
+            points: &i.points,
+            keypoints: &i.keypoints,
+            view: None,
+        })
+        .collect();
+    for method in [Method::Robust, Method::Multistart] {
+        let settings = Settings {
+            method,
+            corrector: &params,
+            certificate: &certs,
+            multistart: &MultistartParams::default(),
+            icp: &IcpParams::default(),
+        };
+        for backend in [&gpu as &dyn Backend, &CpuBackend] {
+            let out = correct(backend, &lib, &settings, &instances).unwrap();
+            for (o, i) in out.iter().zip(&inst) {
+                assert!(o.diverged, "{method:?} on {}", backend.name());
+                assert_eq!(o.keypoints, i.keypoints);
+                let naive = certipose::corrector::naive_pose(&lib.models[i.model], &i.keypoints);
+                assert_eq!(o.pose, naive);
+            }
+        }
+    }
+}
+
 gpu_test_main!(
     gpu: [
+        divergence_is_flagged_alike_on_both_backends,
         corrector_matches_cpu_and_is_deterministic,
         certificates_and_silhouettes_match_cpu,
         batched_nearest_neighbours_match_cpu,

@@ -64,6 +64,8 @@ struct CorrectorOutput {
     // 1 once the instance has stopped; until then the fields above are the saved state of
     // a segment (objective = F_prev).
     done: u32,
+    // F at Δ = 0 (the first evaluation), for the host's divergence rule.
+    initial_objective: f32,
 }
 
 // One pose to certify (mm) against one observation. `word_offset` indexes the mask and

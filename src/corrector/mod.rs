@@ -9,7 +9,10 @@ pub mod solve;
 
 pub use icp::{icp, IcpParams};
 pub use params::{CorrectorParams, StopRule};
-pub use solve::{backward_delta, correct, keypoints_from_pose, naive_pose, Correction};
+pub use solve::{
+    backward_delta, correct, diverged, keypoints_from_pose, naive_pose, Correction,
+    DIVERGENCE_FACTOR,
+};
 
 use serde::{Deserialize, Serialize};
 
@@ -41,6 +44,11 @@ impl Method {
         Method::Icp,
         Method::Multistart,
     ];
+
+    /// The corrector parameters multistart sets itself in every stage (the rest, κ, θ, c̄ and
+    /// the step, it takes from the run's corrector parameters).
+    pub const MULTISTART_SETS: [&'static str; 5] =
+        ["max_iterations", "tolerance", "stop", "momentum", "robust"];
 
     /// Whether the method runs the corrector (and so has an objective): not Naive nor ICP.
     pub fn runs_corrector(&self) -> bool {

@@ -105,7 +105,13 @@ pub fn evaluate(
         let nn = samples.nearest_one_with_max_dist(q, max_dist, pairs);
         let inlier = !params.robust || nn.distance_sq < c2;
         if inlier {
-            let c = samples.samples[nn.item as usize];
+            // An inlier without a neighbour (the non-robust search finds none only for a
+            // non-finite iterate: the run diverged) is an infinite term, so the objective says
+            // so; the GPU kernel reads a clamped index there and gets a non-finite one too.
+            let Some(&c) = samples.samples.get(nn.item as usize) else {
+                p.point_sum += f32::INFINITY;
+                continue;
+            };
             let res = r * (c - q);
             p.point_sum += nn.distance_sq;
             p.g_t += res;

@@ -37,6 +37,26 @@ pub struct Correction {
     pub inlier_fraction: f32,
     /// Distance evaluations spent.
     pub pairs: u64,
+    /// The run diverged ([`diverged`]): the pose is not to be trusted; [`crate::correction::correct`]
+    /// returns the input pose instead, and a diverged estimate is never certified.
+    pub diverged: bool,
+}
+
+/// How far the final objective may rise above the starting one before the run counts as
+/// diverged. Gradient descent with the default step (and with every step in the tests and
+/// benchmarks) ends below its start; a step size too large makes F grow geometrically (lr 0.2:
+/// F ≈ 1e13 from 1e-2), so any factor between the two works. 10 leaves room for momentum's
+/// overshoot on short runs.
+pub const DIVERGENCE_FACTOR: f32 = 10.0;
+
+/// The divergence rule, the same for the CPU corrector and the GPU kernel's output: a
+/// non-finite final objective, pose or keypoint, or a final objective above
+/// [`DIVERGENCE_FACTOR`] times the objective at Δ = 0 (`initial`).
+pub fn diverged(initial: f32, objective: f32, pose: &Pose, keypoints: &[Vec3]) -> bool {
+    !objective.is_finite()
+        || !pose.is_finite()
+        || keypoints.iter().any(|y| !y.is_finite())
+        || objective > DIVERGENCE_FACTOR * initial
 }
 
 /// Checks the inputs the corrector cannot work without.
@@ -92,8 +112,12 @@ pub fn correct(
     let mut f_prev = f32::INFINITY;
     let mut pairs = 0u64;
     let mut iterations = 0u32;
+    let mut initial = f32::NAN;
     let (eval, converged) = loop {
         let eval = evaluate(b, samples, &x, &y, params, &mut pairs);
+        if iterations == 0 {
+            initial = eval.objective;
+        }
         if params.converged(eval.objective, f_prev) {
             break (eval, true);
         }
@@ -110,9 +134,12 @@ pub fn correct(
         iterations += 1;
     };
     let reg = eval.registration;
+    let keypoints: Vec<Vec3> = y.iter().map(|p| *p * model.diameter).collect();
+    let pose = Pose::new(reg.rotation, reg.translation * model.diameter);
     Ok(Correction {
-        keypoints: y.iter().map(|p| *p * model.diameter).collect(),
-        pose: Pose::new(reg.rotation, reg.translation * model.diameter),
+        diverged: diverged(initial, eval.objective, &pose, &keypoints),
+        keypoints,
+        pose,
         objective: eval.objective,
         iterations,
         converged,

@@ -140,7 +140,11 @@ pub fn evaluate(model: &CadModel, term: &LossTerm, points: &[Vec3]) -> TermValue
             lane.value += c2;
             return;
         }
-        let c = index.samples[nn.item as usize];
+        // No neighbour (a non-finite query): an infinite term rather than a panic.
+        let Some(&c) = index.samples.get(nn.item as usize) else {
+            lane.value += f32::INFINITY;
+            return;
+        };
         let res = tr * (c - q);
         lane.value += nn.distance_sq;
         lane.res += res;

@@ -13,7 +13,7 @@ use super::types::{
 use super::GpuContext;
 use crate::batch::CorrectionBatch;
 use crate::corrector::solve::check_problem;
-use crate::corrector::{Correction, CorrectorParams, StopRule};
+use crate::corrector::{diverged, Correction, CorrectorParams, StopRule};
 use crate::error::{Error, Result};
 use crate::math::Pose;
 use crate::model::ModelLibrary;
@@ -244,7 +244,7 @@ pub fn correct(
             let m = &library.models[batch.model[i] as usize];
             let o = &outs[j];
             let nk = batch.keypoints_of(i).len();
-            let keypoints = ys[k0..k0 + nk]
+            let keypoints: Vec<Vec3> = ys[k0..k0 + nk]
                 .iter()
                 .map(|y| Vec3::new(y[0], y[1], y[2]) * m.diameter)
                 .collect();
@@ -263,9 +263,11 @@ pub fn correct(
                 )));
             }
             let t = Vec3::from_array(o.translation);
+            let pose = Pose::new(cols_mat3(&o.rotation), t * m.diameter);
             result.push(Correction {
+                diverged: diverged(o.initial_objective, o.objective, &pose, &keypoints),
                 keypoints,
-                pose: Pose::new(cols_mat3(&o.rotation), t * m.diameter),
+                pose,
                 objective: o.objective,
                 iterations: o.iterations,
                 converged: o.converged != 0,

@@ -92,7 +92,8 @@ pub struct CorrectorOutput {
     pub visited: u32,
     /// 1 once the instance stopped; before, the record is a segment's saved state.
     pub done: u32,
-    pub _pad: u32,
+    /// F at Δ = 0 (the first evaluation), for the divergence rule.
+    pub initial_objective: f32,
 }
 const _: () = assert!(std::mem::size_of::<CorrectorOutput>() == 96);
 

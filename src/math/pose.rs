@@ -52,6 +52,11 @@ impl Pose {
     }
 
     /// A pose from a row-major 3×3 rotation (BOP files) and a translation in mm.
+    /// Whether every entry of the rotation and translation is finite.
+    pub fn is_finite(&self) -> bool {
+        self.rotation.is_finite() && self.translation.is_finite()
+    }
+
     pub fn from_row_major(r: [f32; 9], t: [f32; 3]) -> Pose {
         Pose::new(Mat3::from_cols_array(&r).transpose(), Vec3::from_array(t))
     }

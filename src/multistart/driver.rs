@@ -15,7 +15,7 @@ use super::starts::{
 use crate::backend::Backend;
 use crate::batch::{CorrectionBatch, NnBatch, Samples};
 use crate::corrector::refine::{tls_step, tls_step_plane};
-use crate::corrector::{Correction, CorrectorParams};
+use crate::corrector::{naive_pose, Correction, CorrectorParams};
 use crate::error::Result;
 use crate::math::Pose;
 use crate::model::ModelLibrary;
@@ -82,7 +82,8 @@ pub fn correct_multistart_checked(
     let round = |iterations: u32| -> Vec<CorrectorParams> {
         base.iter().map(|p| params.probe(p, iterations)).collect()
     };
-    let screened = backend.correct(library, &round(params.screen_iterations), &screen)?;
+    let mut screened = backend.correct(library, &round(params.screen_iterations), &screen)?;
+    tame(library, &screen, &mut screened);
     let mut spent: Vec<(u32, u64)> = vec![(0, 0); n];
     for (j, c) in screened.iter().enumerate() {
         spent[j % n].0 += c.iterations;
@@ -105,7 +106,8 @@ pub fn correct_multistart_checked(
         }
         by_screen.push(order);
     }
-    let probed = backend.correct(library, &round(params.probe_iterations), &probe)?;
+    let mut probed = backend.correct(library, &round(params.probe_iterations), &probe)?;
+    tame(library, &probe, &mut probed);
 
     // Each instance's hypotheses in order of preference, one per basin: the kept starts by
     // their second-round objective, then the others by their first-round one.
@@ -202,6 +204,20 @@ pub fn correct_multistart_checked(
     Ok(out)
 }
 
+/// Diverged runs of a stage go back to where they started (keypoints and their Kabsch pose,
+/// objective +∞, so they rank last) and keep their `diverged` flag: a diverged start loses
+/// to the others, and a diverged converge stage marks the instance's result.
+fn tame(library: &ModelLibrary, batch: &CorrectionBatch, results: &mut [Correction]) {
+    for (j, c) in results.iter_mut().enumerate() {
+        if c.diverged {
+            let model = &library.models[batch.model[j] as usize];
+            c.keypoints = batch.keypoints_of(j).to_vec();
+            c.pose = naive_pose(model, &c.keypoints);
+            c.objective = f32::INFINITY;
+        }
+    }
+}
+
 /// The converge stage and the TLS refinement of `starts` (instance, keypoints to start from):
 /// one result per start, with its iterations and pairs.
 fn finish(
@@ -223,6 +239,7 @@ fn finish(
     }
     let converge_params: Vec<CorrectorParams> = base.iter().map(|p| params.converge(p)).collect();
     let mut out = backend.correct(library, &converge_params, &converge)?;
+    tame(library, &converge, &mut out);
 
     // TLS refinement against the certificate samples, the starts still moving per step.
     let mut active: Vec<usize> = (0..starts.len()).collect();

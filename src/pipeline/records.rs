@@ -41,6 +41,10 @@ pub struct CertificateRecord {
     pub t: Option<[f32; 3]>,
     /// Why the estimate was not processed (null when it was).
     pub skipped: Option<String>,
+    /// The corrector diverged on this estimate: it is skipped (its input pose kept in the
+    /// corrected CSV) and never certified. Absent in files written before the field existed.
+    #[serde(default)]
+    pub diverged: bool,
 }
 
 /// Serializes records, one per line.

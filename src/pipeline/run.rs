@@ -89,6 +89,8 @@ pub struct RunSummary {
     pub images: usize,
     pub estimates: usize,
     pub skipped: usize,
+    /// Of the skipped, the estimates the corrector diverged on.
+    pub diverged: usize,
     pub certified: usize,
     /// Observations in `ensemble.csv`, and how many of them are certified.
     pub ensemble: usize,
@@ -247,20 +249,30 @@ fn skipped_record(
         r: None,
         t: None,
         skipped: Some(reason),
+        diverged: false,
     }
 }
 
+/// The skip reason of an estimate the corrector diverged on.
+pub const DIVERGED: &str = "corrector diverged (lr too large?)";
+
+/// What [`compute`] gives per item: `(pose, objective, iterations, diverged)`.
+type Computed = (Pose, Option<f32>, u32, bool);
+
 /// Corrects (per `opts.mode`) a batch through [`crate::correction::correct`]: `(pose,
-/// objective, iterations)` per item.
+/// objective, iterations, diverged)` per item.
 fn compute(
     pending: &[Pending],
     mode: Mode,
     library: &ModelLibrary,
     backend: &dyn Backend,
     settings: &Settings<'_>,
-) -> Result<Vec<(Pose, Option<f32>, u32)>> {
+) -> Result<Vec<Computed>> {
     let Mode::Correct(method) = mode else {
-        return Ok(pending.iter().map(|p| (p.input_pose, None, 0)).collect());
+        return Ok(pending
+            .iter()
+            .map(|p| (p.input_pose, None, 0, false))
+            .collect());
     };
     let views: Vec<Option<View>> = pending
         .iter()
@@ -293,6 +305,7 @@ fn compute(
                 c.pose,
                 method.runs_corrector().then_some(c.objective),
                 c.iterations,
+                c.diverged,
             )
         })
         .collect())
@@ -386,7 +399,7 @@ pub fn run(
         let t = Instant::now();
         let poses = compute(&pending, opts.mode, library, backend, &settings)?;
         let mut cert_batch = CertificateBatch::new();
-        for (p, (pose, _, _)) in pending.iter().zip(&poses) {
+        for (p, (pose, _, _, _)) in pending.iter().zip(&poses) {
             cert_batch.push(p.model, *pose, p.camera, p.mask.clone(), &p.points);
             if let Some(d) = &p.depth {
                 cert_batch.with_depth(d.clone());
@@ -394,8 +407,16 @@ pub fn run(
         }
         let certs = backend.certify(library, &certificate, &cert_batch)?;
         compute_s += t.elapsed().as_secs_f64();
-        for ((p, (pose, objective, iterations)), c) in pending.iter().zip(poses).zip(certs) {
+        for ((p, (pose, objective, iterations, diverged)), c) in
+            pending.iter().zip(poses).zip(certs)
+        {
             let r = &estimators[p.est].rows[p.row];
+            if diverged {
+                let mut rec = skipped_record(r, p.est, p.row, Some(p.gt_index), DIVERGED.into());
+                (rec.objective, rec.iterations, rec.diverged) = (objective, iterations, true);
+                records[p.est][p.row] = Some(rec);
+                continue;
+            }
             records[p.est][p.row] = Some(CertificateRecord {
                 scene_id: r.scene_id,
                 im_id: r.im_id,
@@ -415,6 +436,7 @@ pub fn run(
                 r: Some(pose.rotation_row_major()),
                 t: Some(pose.translation.to_array()),
                 skipped: None,
+                diverged: false,
             });
         }
         progress.advance(chunk.len() as u64);
@@ -429,6 +451,7 @@ pub fn run(
         images: images.len(),
         estimates: all.len(),
         skipped: all.iter().filter(|r| r.skipped.is_some()).count(),
+        diverged: all.iter().filter(|r| r.diverged).count(),
         certified: all.iter().filter(|r| r.oc).count(),
         compute_s,
         shard: opts.shard.map(|s| format!("{}/{}", s.index, s.count)),

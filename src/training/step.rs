@@ -172,7 +172,13 @@ pub fn training_step(
             }
         }
     }
-    let certificates = backend.certify(library, certificate, &certs)?;
+    let mut certificates = backend.certify(library, certificate, &certs)?;
+    // A diverged correction (its input pose kept) is never certified.
+    for (c, corr) in certificates.iter_mut().zip(&corrections) {
+        if corr.diverged {
+            (c.oc, c.oc3d, c.oc2d) = (false, false, false);
+        }
+    }
     let oc = |k: usize, o: usize| certificates[idx(k, o)].oc;
 
     // 3. Loss terms on the corrected poses.
