@@ -92,15 +92,35 @@ impl Error {
     }
 }
 
-/// `Err(Error::Invalid)` naming the first `(field, value, in_range)` that is out of range or
-/// not finite.
-pub fn check_ranges(what: &str, checks: &[(&str, f32, bool)]) -> Result<()> {
-    for &(field, value, ok) in checks {
+/// One checked numeric parameter: its name, value, whether it is in range, and the allowed
+/// range in words (`"> 0"`, `"in [0, 1]"`).
+pub type RangeCheck = (&'static str, f32, bool, &'static str);
+
+/// Parameter sets whose numeric fields have allowed ranges: `validate` (of `--config` and
+/// Python alike) checks them, and the Python binding names a field's range when a value
+/// cannot even be read (NaN, ∞).
+pub trait Ranged {
+    /// Every checked field of `self`.
+    fn ranges(&self) -> Vec<RangeCheck>;
+
+    /// The allowed range of `field`, if it is checked.
+    fn allowed(&self, field: &str) -> Option<&'static str> {
+        self.ranges()
+            .into_iter()
+            .find(|r| r.0 == field)
+            .map(|r| r.3)
+    }
+}
+
+/// `Err(Error::Invalid)` naming the first check that is out of range or not finite, with
+/// its allowed range.
+pub fn check_ranges(what: &str, checks: &[RangeCheck]) -> Result<()> {
+    for &(field, value, ok, allowed) in checks {
         if !ok || !value.is_finite() {
             return Err(Error::invalid(
                 what,
                 field,
-                format!("{value} is out of range"),
+                format!("{value} is out of range (allowed: finite, {allowed})"),
             ));
         }
     }

@@ -12,7 +12,7 @@ PYTHON="${PYTHON:-python3}"
 
 # (a) Python tools, each installed only when not importable already.
 missing=()
-for pkg in maturin pytest numpy torch; do
+for pkg in maturin pytest numpy torch hypothesis; do
   "$PYTHON" -c "import $pkg" >/dev/null 2>&1 || missing+=("$pkg")
 done
 if [ ${#missing[@]} -gt 0 ]; then

@@ -46,6 +46,11 @@ class Engine:
         """Diameter D of the object, mm."""
     def keypoints(self, obj_id: int) -> np.ndarray:
         """Semantic keypoints b: (N, 3) float32, model frame, mm."""
+    def check_params(self, corrector: Params = None, certificate: Params = None, method: str = "robust") -> None:
+        """Checks parameter dicts as ``correct``/``training_step`` would, without running:
+        ``ValueError`` naming the key and its allowed range on a bad one."""
+    def __reduce__(self) -> Any:
+        """Pickles as ``Engine(models, backend)``: unpickling re-opens the models folder."""
     def correct(
         self,
         points: Sequence[ArrayLike],
@@ -86,7 +91,9 @@ class Engine:
         Returns:
             ``R`` (B, 3, 3), ``t`` (B, 3) mm: T̂ = Kabsch(b → ŷ); ``keypoints`` (B, N, 3) the
             corrected ŷ = ỹ + Δ; ``delta`` (B, N, 3) Δ mm; ``objective`` (B,) F at Δ;
-            ``iterations`` (B,) uint32. Keypoint outputs are lists when N differs. With the
+            ``iterations`` (B,) uint32; ``diverged`` (B,) bool: the corrector diverged (a NaN or ∞
+            iterate, or a final objective above 10× its value at Δ = 0: lr too large?), and the
+            instance's ``R``, ``t``, ``keypoints`` are its input (Δ = 0). Keypoint outputs are lists when N differs. With the
             depth check and ``auto`` noise, ``depth_noise``: the estimate it used (as
             :func:`estimate_depth_noise`).
         """

@@ -91,6 +91,12 @@ class _TrainingStep(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, grad_output):  # type: ignore[override]
+        # The engine returns the gradient as numbers, not as a function of the estimates, so
+        # there is no second derivative: with create_graph=True (grad mode on here) say so
+        # rather than return a gradient that silently does not require grad.
+        if torch.is_grad_enabled():
+            raise RuntimeError("SelfTrainingLoss: no second-order gradients (the engine's gradient is not "
+                               "differentiable); call backward() or torch.autograd.grad without create_graph=True")
         return (None, None, None) + tuple(g * grad_output for g in ctx.grads)
 
 
@@ -131,14 +137,23 @@ class SelfTrainingLoss(torch.nn.Module):
             raise ValueError(f'rule: unknown rule {rule!r} (expected "straight_through" or "implicit")')
         if reduction not in ("mean", "sum"):
             raise ValueError(f'reduction: unknown reduction {reduction!r} (expected "mean" or "sum")')
+        weight = float(weight)
+        if not (np.isfinite(weight) and weight >= 0):
+            raise ValueError(f"weight: {weight} is out of range (allowed: finite, >= 0)")
+        # Every parameter is checked now, not at the first forward.
+        engine.check_params(corrector=corrector, certificate=certificate, method=method)
         self.engine = engine
         self.rule = rule
-        self.weight = float(weight)
+        self.weight = weight
         self.corrector = corrector
         self.certificate = certificate
         self.reduction = reduction
         self.method = method
         self.last: Optional[List[Dict[str, Any]]] = None
+
+    def extra_repr(self) -> str:
+        return (f"method={self.method!r}, certificate={self.certificate!r}, corrector={self.corrector!r}, "
+                f"rule={self.rule!r}, weight={self.weight}, reduction={self.reduction!r}, backend={self.engine.backend!r}")
 
     def forward(
         self,

@@ -14,7 +14,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
 
 use crate::convert::array;
-use crate::errors::to_py;
+use crate::errors::{to_py, value_error};
 
 /// One loaded observation.
 struct Loaded {
@@ -163,7 +163,7 @@ pub fn load_observations<'py>(
     dataset: PathBuf,
     split: &str,
     masks: &str,
-    max_points: Option<usize>,
+    max_points: Option<i64>,
     seed: u64,
     obj_ids: Option<Vec<u32>>,
     scenes: Option<Vec<u32>>,
@@ -171,6 +171,22 @@ pub fn load_observations<'py>(
     detections: Option<PathBuf>,
     det_score_min: f32,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let max_points = match max_points {
+        Some(n) if n < 1 => {
+            return Err(value_error(format!(
+                "max_points: must be at least 1 (or None: every point), got {n}"
+            )))
+        }
+        n => n.map(|n| n as usize),
+    };
+    if let (Some(ids), Some(known)) = (&obj_ids, model_ids(&dataset.join("models"))) {
+        if let Some(id) = ids.iter().find(|id| !known.contains(id)) {
+            return Err(value_error(format!(
+                "obj_ids: obj_id {id} has no model in {}",
+                dataset.join("models").display()
+            )));
+        }
+    }
     let ids = obj_ids.map(|v| v.into_iter().collect());
     let (obs, skipped, depths) = py
         .detach(|| {

@@ -66,6 +66,20 @@ pub fn floats_allow_nonfinite(
         };
         return Ok((view.shape().to_vec(), data));
     }
+    if let Some(kind) = dtype_of(obj)? {
+        if kind == ('f', 2) {
+            return Err(value_error(format!(
+                "{field}: float16 (about 3 significant digits: a millimetre coordinate above 2048 \
+                 is rounded to 2 mm or more); pass float32 or float64, e.g. .astype(np.float32)"
+            )));
+        }
+        if !matches!(kind.0, 'f' | 'i' | 'u') {
+            return Err(value_error(format!(
+                "{field}: expected a float or integer array, got dtype kind {:?}",
+                kind.0
+            )));
+        }
+    }
     let arr: PyArrayLikeDyn<'_, f32, AllowTypeChange> = obj.extract().map_err(|e: PyErr| {
         value_error(format!(
             "{field}: cannot be read as a float32 array ({})",
@@ -76,6 +90,61 @@ pub fn floats_allow_nonfinite(
     let shape = view.shape().to_vec();
     let data: Vec<f32> = view.iter().copied().collect();
     Ok((shape, data))
+}
+
+/// `(dtype.kind, dtype.itemsize)` of a numpy array or scalar; `None` for anything else
+/// (lists, tuples), which numpy's own conversion then reads.
+fn dtype_of(obj: &Bound<'_, PyAny>) -> PyResult<Option<(char, usize)>> {
+    if !obj.hasattr("dtype")? {
+        return Ok(None);
+    }
+    let dtype = obj.getattr("dtype")?;
+    let (Ok(kind), Ok(size)) = (
+        dtype.getattr("kind").and_then(|k| k.extract::<String>()),
+        dtype.getattr("itemsize").and_then(|k| k.extract::<usize>()),
+    ) else {
+        return Ok(None);
+    };
+    Ok(kind.chars().next().map(|k| (k, size)))
+}
+
+/// A mask as a bool array: bool arrays as they are; integer masks of 0/1 or 0/255 and float
+/// masks of exactly 0/1 as `!= 0` (lossless); anything else (other values, NaN, other dtypes)
+/// an error naming `field`.
+fn bool_mask<'py>(m: &Bound<'py, PyAny>, field: &str) -> PyResult<Bound<'py, PyAny>> {
+    let np = m.py().import("numpy")?;
+    let arr = np.call_method1("asarray", (m,)).map_err(|e| {
+        value_error(format!(
+            "{field}: cannot be read as an array ({})",
+            one_line(&e.to_string())
+        ))
+    })?;
+    let Some((kind, _)) = dtype_of(&arr)? else {
+        return Ok(arr);
+    };
+    let allowed: &[i64] = match kind {
+        'b' => return Ok(arr),
+        'i' | 'u' => &[0, 1, 255],
+        'f' => &[0, 1],
+        _ => {
+            return Err(value_error(format!(
+                "{field}: expected a bool mask (or integers 0/1, 0/255), got dtype kind {kind:?}"
+            )))
+        }
+    };
+    let ok: bool = np
+        .call_method1("isin", (&arr, allowed.to_vec()))?
+        .call_method0("all")?
+        .extract()?;
+    if !ok {
+        let what = if kind == 'f' {
+            "a float mask must hold only 0.0 and 1.0 (no NaN; threshold it first, e.g. m > 0.5)"
+        } else {
+            "an integer mask must hold only 0/1 or 0/255"
+        };
+        return Err(value_error(format!("{field}: {what}")));
+    }
+    arr.call_method1("__ne__", (0,))
 }
 
 fn type_name(obj: &Bound<'_, PyAny>) -> String {
@@ -271,6 +340,7 @@ pub fn masks(obj: &Bound<'_, PyAny>, field: &str, b: usize) -> PyResult<Vec<Full
     let mut out: Vec<FullMask> = Vec::with_capacity(list.len());
     for (i, m) in list.iter().enumerate() {
         let f = format!("{field}[{i}]");
+        let m = &bool_mask(m, &f)?;
         // A bool numpy array is read in place (the usual case); anything else is converted.
         let exact = m.cast::<PyArrayDyn<bool>>().ok().map(|a| a.readonly());
         let converted: Option<PyArrayLikeDyn<'_, bool, AllowTypeChange>> = match exact {

@@ -31,6 +31,9 @@ pub struct Engine {
     backend: Box<dyn Backend>,
     /// Why this backend: "asked for", or what `backend="auto"` found.
     why: String,
+    /// The constructor's arguments, for pickling (a pickled engine re-opens its models).
+    models: PathBuf,
+    requested: String,
 }
 
 fn row_major(p: &Pose) -> [f32; 9] {
@@ -167,6 +170,7 @@ impl Engine {
     #[new]
     #[pyo3(signature = (models, backend = "auto"))]
     fn new(py: Python<'_>, models: PathBuf, backend: &str) -> PyResult<Self> {
+        let backend_name = backend;
         let kind = match backend {
             "gpu" => Some(BackendKind::Gpu),
             "cpu" => Some(BackendKind::Cpu),
@@ -187,8 +191,38 @@ impl Engine {
                 library,
                 backend,
                 why,
+                models: models.clone(),
+                requested: backend_name.to_string(),
             })
         })
+    }
+
+    /// Pickling re-opens the engine from its models folder with the backend it was asked for
+    /// (`Engine(models, backend)`), e.g. for `multiprocessing` or a DataLoader's workers: the
+    /// models are read again there, and `"auto"` chooses again on that machine.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (PathBuf, String))> {
+        let e = slf.borrow();
+        Ok((
+            slf.get_type().into_any(),
+            (e.models.clone(), e.requested.clone()),
+        ))
+    }
+
+    /// Checks parameter dicts as `correct` and `training_step` would, without running:
+    /// `ValueError` naming the key on a bad one (`SelfTrainingLoss` calls it when built).
+    #[pyo3(signature = (corrector = None, certificate = None, method = "robust"))]
+    fn check_params(
+        &self,
+        corrector: Option<&Bound<'_, PyAny>>,
+        certificate: Option<&Bound<'_, PyAny>>,
+        method: &str,
+    ) -> PyResult<()> {
+        let _: Method = method
+            .parse()
+            .map_err(|e: String| value_error(format!("method: {e}")))?;
+        self.corrector_params(corrector, "corrector")?;
+        self.certificate_params(certificate, "certificate")?;
+        Ok(())
     }
 
     /// BOP object ids of the loaded models, sorted.
@@ -281,6 +315,17 @@ impl Engine {
             )));
         }
         let corrector: Vec<CorrectorParams> = self.corrector_params(params, "params")?;
+        let keys = params::given_keys(params);
+        match method {
+            Method::Multistart => params::warn_unused(
+                py,
+                "params",
+                &keys,
+                &Method::MULTISTART_SETS,
+                "multistart sets its stages' schedules itself; see multistart=",
+            )?,
+            _ => params::warn_unused(py, "params", &keys, &["robust"], "set by method")?,
+        }
         let mut certificate: Vec<CertificateParams> =
             self.certificate_params(certificate, "certificate")?;
         let multistart: MultistartParams =
@@ -359,6 +404,10 @@ impl Engine {
         d.set_item(
             "iterations",
             array(py, results.iter().map(|r| r.iterations).collect(), &[b])?,
+        )?;
+        d.set_item(
+            "diverged",
+            array(py, results.iter().map(|r| r.diverged).collect(), &[b])?,
         )?;
         put_noise(&d, noise.as_ref())?;
         Ok(d)

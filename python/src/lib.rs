@@ -43,6 +43,11 @@ fn auc(errors: &Bound<'_, PyAny>, threshold: f64) -> PyResult<f64> {
             "errors: expected a 1-D array, got shape {shape:?}"
         )));
     }
+    if let Some(e) = values.iter().find(|e| **e < 0.0) {
+        return Err(errors::value_error(format!(
+            "errors: contains {e} (pose errors are distances, >= 0; NaN and inf count as misses)"
+        )));
+    }
     // A failed estimate (NaN) is a miss, like an error above the threshold.
     let values: Vec<f32> = values
         .into_iter()

@@ -4,31 +4,146 @@
 //! (`{3: {"tau_2d": 0.8}}`) applies per object over the defaults. Unknown keys, unknown obj_ids
 //! and out-of-range values are `ValueError`s naming the key.
 
+use certipose::error::Ranged;
 use certipose::model::ModelLibrary;
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyInt};
+use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 use serde_json::{Map, Value};
 
 use crate::errors::{to_py, value_error};
 
-fn to_json(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<Map<String, Value>> {
-    let text: String = obj
-        .py()
-        .import("json")?
-        .call_method1("dumps", (obj,))
-        .and_then(|s| s.extract())
-        .map_err(|e| {
-            value_error(format!(
-                "{field}: not JSON-serialisable ({})",
-                e.to_string().replace('\n', " ")
-            ))
-        })?;
-    match serde_json::from_str(&text) {
-        Ok(Value::Object(m)) => Ok(m),
+/// A Python value as JSON: numbers of any type that converts losslessly (Python and numpy
+/// integers and floats, numpy bools), strings, None, lists and dicts with string keys. A NaN
+/// or infinite number is an error naming `field` and the key's allowed range (`allowed`).
+fn to_value(
+    v: &Bound<'_, PyAny>,
+    field: &str,
+    allowed: &dyn Fn(&str) -> Option<&'static str>,
+    key: &str,
+) -> PyResult<Value> {
+    let name = |v: &Bound<'_, PyAny>| {
+        v.get_type()
+            .name()
+            .map(|n| n.to_string())
+            .unwrap_or_else(|_| "?".into())
+    };
+    if v.is_none() {
+        return Ok(Value::Null);
+    }
+    if v.is_instance_of::<PyBool>() {
+        return Ok(Value::Bool(v.extract()?));
+    }
+    if v.is_instance_of::<PyInt>() {
+        if let Ok(i) = v.extract::<i64>() {
+            return Ok(Value::from(i));
+        }
+        return Err(value_error(format!("{field}: {key} = {v} is out of range")));
+    }
+    if v.is_instance_of::<PyFloat>() {
+        let x: f64 = v.extract()?;
+        if !x.is_finite() {
+            let range = allowed(key).unwrap_or("a finite number");
+            return Err(value_error(format!(
+                "{field}: {key} = {x} is not a finite number (allowed: finite, {range})"
+            )));
+        }
+        return Ok(Value::from(x));
+    }
+    if v.is_instance_of::<PyString>() {
+        return Ok(Value::String(v.extract()?));
+    }
+    if let Ok(d) = v.cast::<PyDict>() {
+        let mut m = Map::new();
+        for (k, x) in d.iter() {
+            let k: String = k.extract().map_err(|_| {
+                value_error(format!("{field}: keys must be strings, got {}", name(&k)))
+            })?;
+            let value = to_value(&x, field, allowed, &k)?;
+            m.insert(k, value);
+        }
+        return Ok(Value::Object(m));
+    }
+    if v.is_instance_of::<PyList>() || v.is_instance_of::<PyTuple>() {
+        let mut out = Vec::new();
+        for x in v.try_iter()? {
+            out.push(to_value(&x?, field, allowed, key)?);
+        }
+        return Ok(Value::Array(out));
+    }
+    // numpy scalars (np.float32(0.1), np.int64(5), np.bool_(True)) convert through item().
+    if v.hasattr("dtype")? && v.hasattr("item")? && v.getattr("ndim")?.extract::<usize>()? == 0 {
+        let item = v.call_method0("item")?;
+        if !item.is(v) {
+            return to_value(&item, field, allowed, key);
+        }
+    }
+    Err(value_error(format!(
+        "{field}: {key}: expected a number, bool or string, got {}",
+        name(v)
+    )))
+}
+
+fn to_json(
+    obj: &Bound<'_, PyAny>,
+    field: &str,
+    allowed: &dyn Fn(&str) -> Option<&'static str>,
+) -> PyResult<Map<String, Value>> {
+    match to_value(obj, field, allowed, "")? {
+        Value::Object(m) => Ok(m),
         _ => Err(value_error(format!("{field}: expected a dict"))),
     }
+}
+
+/// The keys `obj` sets (over every per-object layer), for the warning about keys a method
+/// does not use.
+pub fn given_keys(obj: Option<&Bound<'_, PyAny>>) -> Vec<String> {
+    let Some(d) = obj.and_then(|o| o.cast::<PyDict>().ok()) else {
+        return Vec::new();
+    };
+    let mut keys = Vec::new();
+    for (k, v) in d.iter() {
+        if let Ok(k) = k.extract::<String>() {
+            keys.push(k);
+        } else if let Ok(inner) = v.cast::<PyDict>() {
+            keys.extend(
+                inner
+                    .keys()
+                    .iter()
+                    .filter_map(|k| k.extract::<String>().ok()),
+            );
+        }
+    }
+    keys.sort();
+    keys.dedup();
+    keys
+}
+
+/// A one-line `UserWarning` naming the keys of `field` that `method` ignores.
+pub fn warn_unused(
+    py: Python<'_>,
+    field: &str,
+    given: &[String],
+    unused: &[&str],
+    why: &str,
+) -> PyResult<()> {
+    let ignored: Vec<&String> = given
+        .iter()
+        .filter(|k| unused.contains(&k.as_str()))
+        .collect();
+    if ignored.is_empty() {
+        return Ok(());
+    }
+    let names: Vec<&str> = ignored.iter().map(|k| k.as_str()).collect();
+    let msg = std::ffi::CString::new(format!("{field}: {} ignored ({why})", names.join(", ")))
+        .expect("no NUL in the message");
+    PyErr::warn(
+        py,
+        &py.get_type::<pyo3::exceptions::PyUserWarning>(),
+        &msg,
+        1,
+    )
 }
 
 fn overlay<T: Serialize + DeserializeOwned>(
@@ -39,6 +154,7 @@ fn overlay<T: Serialize + DeserializeOwned>(
     let Value::Object(mut obj) = serde_json::to_value(base).expect("parameters serialise") else {
         unreachable!("parameters serialise to objects")
     };
+    let base = obj.clone();
     for (k, v) in layer {
         if !obj.contains_key(k) {
             let known: Vec<&String> = obj.keys().collect();
@@ -48,11 +164,22 @@ fn overlay<T: Serialize + DeserializeOwned>(
         }
         obj.insert(k.clone(), v.clone());
     }
-    serde_json::from_value(Value::Object(obj)).map_err(|e| value_error(format!("{field}: {e}")))
+    serde_json::from_value(Value::Object(obj)).map_err(|e| {
+        // serde names the type, not the field: find the key that fails alone.
+        let culprit = layer.iter().find(|(k, v)| {
+            let mut one = base.clone();
+            one.insert((*k).clone(), (*v).clone());
+            serde_json::from_value::<T>(Value::Object(one)).is_err()
+        });
+        match culprit {
+            Some((k, v)) => value_error(format!("{field}: {k} = {v}: {e}")),
+            None => value_error(format!("{field}: {e}")),
+        }
+    })
 }
 
 /// Parameters per model of `library` (same indices) from `obj` (None: the defaults).
-pub fn resolve<T: Serialize + DeserializeOwned + Clone + Default>(
+pub fn resolve<T: Serialize + DeserializeOwned + Clone + Default + Ranged>(
     obj: Option<&Bound<'_, PyAny>>,
     field: &str,
     library: &ModelLibrary,
@@ -62,6 +189,8 @@ pub fn resolve<T: Serialize + DeserializeOwned + Clone + Default>(
     let Some(obj) = obj.filter(|o| !o.is_none()) else {
         return Ok(vec![T::default(); n]);
     };
+    let defaults = T::default();
+    let allowed = |k: &str| defaults.allowed(k);
     let dict = obj
         .cast::<PyDict>()
         .map_err(|_| value_error(format!("{field}: expected a dict or None")))?;
@@ -76,7 +205,7 @@ pub fn resolve<T: Serialize + DeserializeOwned + Clone + Default>(
                 .ok()
                 .and_then(|id| library.index_of(id))
                 .ok_or_else(|| value_error(format!("{f}: unknown obj_id {id}")))?;
-            layers[m] = Some(to_json(&v, &f)?);
+            layers[m] = Some(to_json(&v, &f, &allowed)?);
         }
         for (m, layer) in layers.iter().enumerate() {
             let f = format!("{field}[{}]", library.models[m].id);
@@ -88,7 +217,7 @@ pub fn resolve<T: Serialize + DeserializeOwned + Clone + Default>(
             out.push(p);
         }
     } else {
-        let p = overlay(T::default(), &to_json(obj, field)?, field)?;
+        let p = overlay(T::default(), &to_json(obj, field, &allowed)?, field)?;
         validate(&p, field).map_err(to_py)?;
         out = vec![p; n];
     }
@@ -96,7 +225,7 @@ pub fn resolve<T: Serialize + DeserializeOwned + Clone + Default>(
 }
 
 /// One parameter set for all objects from the dict `obj` (None: the defaults).
-pub fn resolve_one<T: Serialize + DeserializeOwned + Default>(
+pub fn resolve_one<T: Serialize + DeserializeOwned + Default + Ranged>(
     obj: Option<&Bound<'_, PyAny>>,
     field: &str,
     validate: impl Fn(&T, &str) -> certipose::Result<()>,
@@ -107,7 +236,9 @@ pub fn resolve_one<T: Serialize + DeserializeOwned + Default>(
     if !obj.is_instance_of::<PyDict>() {
         return Err(value_error(format!("{field}: expected a dict or None")));
     }
-    let p = overlay(T::default(), &to_json(obj, field)?, field)?;
+    let defaults = T::default();
+    let allowed = |k: &str| defaults.allowed(k);
+    let p = overlay(T::default(), &to_json(obj, field, &allowed)?, field)?;
     validate(&p, field).map_err(to_py)?;
     Ok(p)
 }

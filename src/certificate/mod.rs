@@ -128,33 +128,26 @@ impl CertificateParams {
 
     /// Rejects thresholds outside their ranges (ε3D > 0, p and τ2D in [0, 1]).
     pub fn validate(&self, what: &str) -> crate::error::Result<()> {
-        let checks = [
-            ("eps_3d", self.eps_3d, self.eps_3d > 0.0),
-            ("p_3d", self.p_3d, (0.0..=1.0).contains(&self.p_3d)),
-            ("tau_2d", self.tau_2d, (0.0..=1.0).contains(&self.tau_2d)),
-            ("depth_eps", self.depth_eps, self.depth_eps > 0.0),
+        crate::error::check_ranges(what, &crate::error::Ranged::ranges(self))
+    }
+}
+
+impl crate::error::Ranged for CertificateParams {
+    fn ranges(&self) -> Vec<crate::error::RangeCheck> {
+        let unit = |x: f32| (0.0..=1.0).contains(&x);
+        vec![
+            ("eps_3d", self.eps_3d, self.eps_3d > 0.0, "> 0"),
+            ("p_3d", self.p_3d, unit(self.p_3d), "in [0, 1]"),
+            ("tau_2d", self.tau_2d, unit(self.tau_2d), "in [0, 1]"),
+            ("depth_eps", self.depth_eps, self.depth_eps > 0.0, "> 0"),
             noise_check("depth_noise_a", self.depth_noise_a),
             noise_check("depth_noise_b", self.depth_noise_b),
             noise_check("depth_noise_c", self.depth_noise_c),
-            ("depth_k", self.depth_k, self.depth_k >= 0.0),
-            ("depth_bias", self.depth_bias, self.depth_bias > 0.0),
-            ("p_depth", self.p_depth, (0.0..=1.0).contains(&self.p_depth)),
-            (
-                "tau_mask",
-                self.tau_mask,
-                (0.0..=1.0).contains(&self.tau_mask),
-            ),
-        ];
-        for (field, value, ok) in checks {
-            if !ok || !value.is_finite() {
-                return Err(crate::error::Error::invalid(
-                    what,
-                    field,
-                    format!("{value} is out of range"),
-                ));
-            }
-        }
-        Ok(())
+            ("depth_k", self.depth_k, self.depth_k >= 0.0, ">= 0"),
+            ("depth_bias", self.depth_bias, self.depth_bias > 0.0, "> 0"),
+            ("p_depth", self.p_depth, unit(self.p_depth), "in [0, 1]"),
+            ("tau_mask", self.tau_mask, unit(self.tau_mask), "in [0, 1]"),
+        ]
     }
 }
 
@@ -162,10 +155,10 @@ fn no_noise() -> NoiseModel {
     NoiseModel::ZERO
 }
 
-/// A noise term: unset, or finite and ≥ 0 (`(name, value, ok)` for [`CertificateParams::validate`]).
-fn noise_check(name: &'static str, term: Option<f32>) -> (&'static str, f32, bool) {
+/// A noise term: unset, or finite and ≥ 0 (a check of [`CertificateParams::validate`]).
+fn noise_check(name: &'static str, term: Option<f32>) -> crate::error::RangeCheck {
     let v = term.unwrap_or(0.0);
-    (name, v, v >= 0.0)
+    (name, v, v >= 0.0, ">= 0 mm (or unset: auto)")
 }
 
 /// Both certificates of one pose against one observation.

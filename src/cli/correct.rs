@@ -100,6 +100,16 @@ pub fn options(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Re
 /// Runs `correct` or `certify` and prints the summary.
 pub fn execute(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Result<()> {
     let opts = options(run, keypoints, mode)?;
+    if let (Mode::Correct(method), Some(path)) = (mode, &run.config) {
+        if let Some((keys, why)) = opts.config.unused_by(method) {
+            eprintln!(
+                "warning: {}: corrector {} ignored by --method {} ({why})",
+                path.display(),
+                keys.join(", "),
+                method.name()
+            );
+        }
+    }
     let library = load_library(&run.dataset.models_dir())?;
     let backend = choose_backend(run.backend)?;
     let mut progress = reporter(run.quiet);
@@ -111,6 +121,12 @@ pub fn execute(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Re
         "{}: {} estimates from {} estimator(s) in {} images on {}: {} certified, {} skipped; {:.2} s compute, {:.2} s total",
         s.mode, s.estimates, s.estimators, s.images, s.backend, s.certified, s.skipped, s.compute_s, s.total_s
     );
+    if s.diverged > 0 {
+        eprintln!(
+            "warning: the corrector diverged on {} estimate(s) (skipped, input pose kept): lower lr",
+            s.diverged
+        );
+    }
     if matches!(mode, Mode::Correct(_)) {
         say!(
             "ensemble: {} observations, {} certified",

@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::error::Ranged;
 use crate::nn::NnMethod;
 
 /// When an instance stops iterating.
@@ -67,21 +68,7 @@ impl CorrectorParams {
     /// Rejects values the corrector cannot run with (NaN, negative weights, c̄ or step ≤ 0,
     /// momentum outside [0, 1)). `what` names the source; the error names the field.
     pub fn validate(&self, what: &str) -> crate::error::Result<()> {
-        crate::error::check_ranges(
-            what,
-            &[
-                ("kappa", self.kappa, self.kappa >= 0.0),
-                ("theta", self.theta, self.theta >= 0.0),
-                ("c_bar", self.c_bar, self.c_bar > 0.0),
-                ("lr", self.lr, self.lr > 0.0),
-                (
-                    "momentum",
-                    self.momentum,
-                    (0.0..1.0).contains(&self.momentum),
-                ),
-                ("tolerance", self.tolerance, self.tolerance >= 0.0),
-            ],
-        )
+        crate::error::check_ranges(what, &self.ranges())
     }
 
     /// Whether the stopping rule is met. Never before a first step (`f_prev` infinite): with
@@ -96,6 +83,24 @@ impl CorrectorParams {
             StopRule::Absolute => change <= self.tolerance,
             StopRule::Relative => change <= self.tolerance * f_prev.abs(),
         }
+    }
+}
+
+impl crate::error::Ranged for CorrectorParams {
+    fn ranges(&self) -> Vec<crate::error::RangeCheck> {
+        vec![
+            ("kappa", self.kappa, self.kappa >= 0.0, ">= 0"),
+            ("theta", self.theta, self.theta >= 0.0, ">= 0"),
+            ("c_bar", self.c_bar, self.c_bar > 0.0, "> 0"),
+            ("lr", self.lr, self.lr > 0.0, "> 0"),
+            (
+                "momentum",
+                self.momentum,
+                (0.0..1.0).contains(&self.momentum),
+                "in [0, 1)",
+            ),
+            ("tolerance", self.tolerance, self.tolerance >= 0.0, ">= 0"),
+        ]
     }
 }
 

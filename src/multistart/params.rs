@@ -116,42 +116,54 @@ impl MultistartParams {
 
     /// Rejects settings the stages cannot run with; `what` names the source.
     pub fn validate(&self, what: &str) -> crate::error::Result<()> {
+        crate::error::check_ranges(what, &crate::error::Ranged::ranges(self))
+    }
+}
+
+impl crate::error::Ranged for MultistartParams {
+    fn ranges(&self) -> Vec<crate::error::RangeCheck> {
         let bad_angle = self
             .angles_deg
             .iter()
             .copied()
             .find(|a| !a.is_finite())
             .unwrap_or(0.0);
-        crate::error::check_ranges(
-            what,
-            &[
-                ("angles_deg", bad_angle, true),
-                (
-                    "probe_points",
-                    self.probe_points as f32,
-                    self.probe_points >= 3,
-                ),
-                (
-                    "probe_tolerance",
-                    self.probe_tolerance,
-                    self.probe_tolerance >= 0.0,
-                ),
-                (
-                    "momentum",
-                    self.momentum,
-                    (0.0..1.0).contains(&self.momentum),
-                ),
-                ("refine_c_bar", self.refine_c_bar, self.refine_c_bar > 0.0),
-                ("tls_c", self.tls_c, self.tls_c > 0.0),
-                (
-                    "refine_points",
-                    self.refine_points as f32,
-                    self.refine_points == 0 || self.refine_points >= 3,
-                ),
-                ("distinct", self.distinct, self.distinct >= 0.0),
-                ("score_eps", self.score_eps, self.score_eps > 0.0),
-            ],
-        )
+        vec![
+            ("angles_deg", bad_angle, true, "finite degrees"),
+            (
+                "probe_points",
+                self.probe_points as f32,
+                self.probe_points >= 3,
+                ">= 3",
+            ),
+            (
+                "probe_tolerance",
+                self.probe_tolerance,
+                self.probe_tolerance >= 0.0,
+                ">= 0",
+            ),
+            (
+                "momentum",
+                self.momentum,
+                (0.0..1.0).contains(&self.momentum),
+                "in [0, 1)",
+            ),
+            (
+                "refine_c_bar",
+                self.refine_c_bar,
+                self.refine_c_bar > 0.0,
+                "> 0",
+            ),
+            ("tls_c", self.tls_c, self.tls_c > 0.0, "> 0"),
+            (
+                "refine_points",
+                self.refine_points as f32,
+                self.refine_points == 0 || self.refine_points >= 3,
+                "0 (all) or >= 3",
+            ),
+            ("distinct", self.distinct, self.distinct >= 0.0, ">= 0"),
+            ("score_eps", self.score_eps, self.score_eps > 0.0, "> 0"),
+        ]
     }
 }
 

@@ -62,6 +62,7 @@ fn overlay<T: serde::Serialize + serde::de::DeserializeOwned>(
     let Value::Object(mut obj) = serde_json::to_value(base).expect("serialisable") else {
         unreachable!("parameters serialize to objects")
     };
+    let base = obj.clone();
     for layer in layers {
         for (k, v) in *layer {
             if !obj.contains_key(k) {
@@ -75,7 +76,18 @@ fn overlay<T: serde::Serialize + serde::de::DeserializeOwned>(
             obj.insert(k.clone(), v.clone());
         }
     }
-    serde_json::from_value(Value::Object(obj)).map_err(|e| Error::parse(path, field, e.to_string()))
+    serde_json::from_value(Value::Object(obj)).map_err(|e| {
+        // serde names the type, not the field: find the key that fails alone.
+        let culprit = layers.iter().flat_map(|l| l.iter()).find(|(k, v)| {
+            let mut one = base.clone();
+            one.insert((*k).clone(), (*v).clone());
+            serde_json::from_value::<T>(Value::Object(one)).is_err()
+        });
+        match culprit {
+            Some((k, v)) => Error::parse(path, format!("{field}.{k}"), format!("{v}: {e}")),
+            None => Error::parse(path, field, e.to_string()),
+        }
+    })
 }
 
 impl ParamsConfig {
@@ -85,6 +97,39 @@ impl ParamsConfig {
             path: Some(path.to_path_buf()),
             file: crate::io::read_json(path)?,
         })
+    }
+
+    /// The corrector keys the file sets anywhere (`default` and every object), sorted.
+    pub fn corrector_keys(&self) -> Vec<String> {
+        let sections = std::iter::once(&self.file.default).chain(self.file.objects.values());
+        let mut keys: Vec<String> = sections.flat_map(|s| s.corrector.keys().cloned()).collect();
+        keys.sort();
+        keys.dedup();
+        keys
+    }
+
+    /// The corrector keys of the file that `method` does not use, with the reason: a config
+    /// shared by runs of several methods stays valid, and the run says what it ignored.
+    pub fn unused_by(
+        &self,
+        method: crate::corrector::Method,
+    ) -> Option<(Vec<String>, &'static str)> {
+        use crate::corrector::Method;
+        let keys = self.corrector_keys();
+        let (unused, why): (Vec<String>, _) = match method {
+            Method::Naive | Method::Icp => (keys, "the method runs no corrector"),
+            Method::Multistart => (
+                keys.into_iter()
+                    .filter(|k| Method::MULTISTART_SETS.contains(&k.as_str()))
+                    .collect(),
+                "multistart sets its stages' schedules itself (see the config's multistart)",
+            ),
+            Method::Robust | Method::Nonrobust => (
+                keys.into_iter().filter(|k| k == "robust").collect(),
+                "set by --method",
+            ),
+        };
+        (!unused.is_empty()).then_some((unused, why))
     }
 
     /// The multi-start corrector's settings (built-in defaults overlaid with `multistart`).
