@@ -94,6 +94,15 @@ def test_checkpoint_resume_is_exact_and_labels_are_never_read(selftrain_data, tm
             assert torch.equal(p, q), name
     with pytest.raises(ValueError, match="no checkpoint"):
         self_train(engine, copy.deepcopy(base), real, config, out=tmp_path / "c", resume=True, progress=False)
+    # Other settings than the checkpoint's are refused, naming them; more iterations are not.
+    other = SelfTrainConfig(**{**config.__dict__, "lr": 3e-4, "method": "naive"})
+    with pytest.raises(ValueError, match=r"other settings \(lr 0.001 -> 0.0003, method 'robust' -> 'naive'\)"):
+        self_train(engine, copy.deepcopy(base), real, other, out=tmp_path / "b", resume=True, progress=False)
+    # A run without resume removes the earlier checkpoint, and the callback sees every row.
+    rows = []
+    self_train(engine, copy.deepcopy(base), real, SelfTrainConfig(**{**config.__dict__, "iterations": 2, "checkpoint_every": 0}),
+               out=tmp_path / "b", progress=False, callback=rows.append)
+    assert [r["iteration"] for r in rows] == [1, 2] and not (tmp_path / "b" / "checkpoint.pt").exists()
 
 
 def test_evaluation_picks_the_first_certified_estimate(selftrain_data):
@@ -200,6 +209,27 @@ def test_command_line_self_trains_on_detections_without_scene_gt(selftrain_data,
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "run" / f"obj_{OBJ:06d}" / "final.pt").exists()
     assert "backend: cpu" in out.stderr
+
+
+def test_command_line_eval_json_names_the_estimators_and_a_new_run_clears_old_outputs(selftrain_data, tmp_path):
+    import json
+
+    root = selftrain_data[0]
+    run_dir = tmp_path / "run"
+    stale = run_dir / f"obj_{OBJ:06d}" / "checkpoint.pt"
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"an earlier run")
+    out = subprocess.run(
+        [sys.executable, "-m", "certipose.selftrain", "--models", str(root / "sim" / "models"), "--sim", str(root / "sim"),
+         "--real", str(root / "real"), "--eval", str(root / "real"), "--split", "train", "--objects", str(OBJ),
+         "--pretrain-epochs", "1", "--iterations", "2", "--batch-size", "4", "--checkpoint-every", "0",
+         "--method", "robust", "--certificate", "paper", "--backend", "cpu", "--out", str(run_dir), "--quiet"],
+        capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    report = json.loads((run_dir / f"obj_{OBJ:06d}" / "eval.json").read_text())
+    assert report["estimators"] == ["PoseCNN", "KeypointNet"]  # default_estimators, in preference order
+    assert {"auc_0", "auc_1", "auc_ensemble"} <= set(report["self_trained"])
+    assert not stale.exists(), "an earlier run's checkpoint was left for a later --resume"
 
 
 def test_the_depth_noise_is_estimated_once_per_run_not_per_batch(selftrain_data):

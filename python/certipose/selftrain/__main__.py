@@ -4,8 +4,10 @@ dataset (sim), self-train them on an unlabeled one (real) through the engine, ev
 Per object, ``OUT/obj_XXXXXX/`` receives ``pretrained.pt``, ``checkpoint.pt`` (every
 ``--checkpoint-every`` iterations), ``log.jsonl`` (loss and certified fractions per iteration),
 ``final.pt`` and, when ``--eval`` names a labelled set, ``eval.json`` (AUC@0.1·D and certified
-fractions before and after self-training). Only obj_id and the observations of ``--real`` are
-read during self-training.
+fractions before and after self-training; ``estimators`` names them, and a key ending in
+``_k`` is ``estimators[k]``'s). Without ``--resume`` an earlier run's files there are removed
+first; ``--resume`` refuses settings that differ from the checkpoint's. Only obj_id and the
+observations of ``--real`` are read during self-training.
 """
 
 from __future__ import annotations
@@ -99,6 +101,10 @@ def run(args: argparse.Namespace) -> None:
     for obj in objects:
         out = args.out / f"obj_{obj:06d}"
         out.mkdir(parents=True, exist_ok=True)
+        if not args.resume:
+            # An earlier run's outputs would be mistaken for this one's.
+            for stale in ("pretrained.pt", "checkpoint.pt", "final.pt", "log.jsonl", "eval.json"):
+                (out / stale).unlink(missing_ok=True)
         pick = lambda o: o.subset(np.flatnonzero(o.obj_ids == obj))
         s, r = pick(sim), pick(real)
         if len(s) == 0 or len(r) == 0:
@@ -115,7 +121,8 @@ def run(args: argparse.Namespace) -> None:
         else:
             pretrain(estimators, sim_data, epochs=args.pretrain_epochs, seed=args.seed, progress=not args.quiet)
             torch.save([e.state_dict() for e in estimators], pre)
-        report = {}
+        # Keys ending in _k refer to estimators[k] (in preference order).
+        report = {"estimators": [type(e).__name__ for e in estimators]}
         evaluator = None
         if test_data is not None:
             report["sim_only"] = evaluate(engine, estimators, test_data, config=config).summary()

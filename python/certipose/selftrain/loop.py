@@ -220,6 +220,7 @@ def self_train(
     resume: bool = False,
     evaluator: Optional[Callable[[], Dict[str, float]]] = None,
     progress: bool = True,
+    callback: Optional[Callable[[dict], None]] = None,
 ) -> List[dict]:
     """Self-trains ``estimators`` on the unlabeled ``data`` with the engine's loss.
 
@@ -230,7 +231,11 @@ def self_train(
     fraction of each estimator and of the ensemble (any certified), and, every
     ``config.eval_every`` iterations, ``evaluator()``'s metrics. Every
     ``config.checkpoint_every`` iterations ``out/checkpoint.pt`` holds the estimators, the
-    optimizers, the iteration and the log; ``resume=True`` continues from it.
+    optimizers, the iteration, the log and the config; ``resume=True`` continues from it and
+    refuses (``ValueError`` naming them) settings that differ from the checkpoint's, other than
+    ``iterations``, ``checkpoint_every`` and ``eval_every``; without ``resume`` a checkpoint
+    left in ``out`` by an earlier run is removed first. ``callback(row)``, when given, gets each
+    iteration's log row (for logging to TensorBoard, wandb, …).
     """
     check_estimators(estimators, "self_train")
     # Self-training must not see labels: only the observations go on (the poses are not read).
@@ -255,6 +260,10 @@ def self_train(
         if ckpt is None or not ckpt.exists():
             raise ValueError(f"resume: no checkpoint at {ckpt}")
         state = torch.load(ckpt, weights_only=False)
+        changed = _changed_settings(state.get("config"), asdict(config))
+        if changed:
+            raise ValueError(f"resume: {ckpt} was written with other settings ({changed}); "
+                             "resume with the same settings, or start again without resume")
         if len(state["estimators"]) != len(estimators):
             raise ValueError(f"{ckpt}: estimators: checkpoint has {len(state['estimators'])}, {len(estimators)} given")
         for e, sd in zip(estimators, state["estimators"]):
@@ -262,6 +271,8 @@ def self_train(
         for o, sd in zip(opts, state["optimizers"]):
             o.load_state_dict(sd)
         start, log = state["iteration"], state["log"]
+    elif ckpt is not None and ckpt.exists():
+        ckpt.unlink()  # an earlier run's: a later resume must not continue it
     obs = data.obs
     bar = Progress(config.iterations, "self-train", progress)
     logf = None if out is None else open(Path(out) / "log.jsonl", "w")
@@ -299,6 +310,8 @@ def self_train(
             if evaluator is not None and config.eval_every and (it + 1) % config.eval_every == 0:
                 row["eval"] = evaluator()
             log.append(row)
+            if callback is not None:
+                callback(row)
             if logf:
                 logf.write(json.dumps(row) + "\n")
                 logf.flush()
@@ -319,6 +332,19 @@ def self_train(
         if logf:
             logf.close()
     return log
+
+
+# Settings a resumed run may change: how long it runs and how often it saves or evaluates.
+_RESUMABLE = ("iterations", "checkpoint_every", "eval_every")
+
+
+def _changed_settings(saved: Optional[dict], now: dict) -> str:
+    """The settings that differ between a checkpoint's config and this run's, as
+    ``"lr 0.001 -> 0.0003, method 'robust' -> 'multistart'"`` ("" when none)."""
+    if saved is None:
+        return ""
+    keys = sorted((set(saved) | set(now)) - set(_RESUMABLE))
+    return ", ".join(f"{k} {saved.get(k)!r} -> {now.get(k)!r}" for k in keys if saved.get(k) != now.get(k))
 
 
 @dataclass
