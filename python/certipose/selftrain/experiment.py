@@ -303,6 +303,47 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
     report.write_text("\n".join(lines))
 
 
+def seed_summary(runs: List[Dict]) -> List[str]:
+    """A markdown table over several seeds' ``results.json`` (same pair, same settings but the
+    seed): per object, mean ± spread (half the range, max − min over 2) of the certified
+    fraction of the training batches (first → last tenth of the iterations), the ensemble AUC
+    sim-only → self-trained, supervised-on-real, and the self-trained − supervised gap with
+    the seeds on which self-training beat supervision."""
+    def ms(xs):
+        xs = np.asarray(xs, float)
+        return f"{xs.mean():.1f} ± {(xs.max() - xs.min()) / 2:.1f}"
+    seeds = [r["settings"]["seed"] for r in runs]
+    # The models' names where models_info.json has them (the bundled models do).
+    info = Path(runs[0]["settings"]["out"]) / "data" / "sim" / "models" / "models_info.json"
+    names = {k: v.get("name", "").replace("_", " ") for k, v in json.loads(info.read_text()).items()} if info.exists() else {}
+    lines = [f"| object | certified first → last (%) | ensemble AUC sim-only → self-trained | supervised on real | self-trained − supervised (seeds above 0) |",
+             "|---|---|---|---|---|"]
+    objs = sorted(runs[0]["objects"], key=int)
+    rows = {k: [] for k in ("first", "last", "sim", "self", "sup")}
+    for obj in objs + ["mean"]:
+        vals = {k: [] for k in rows}
+        for r in runs:
+            picks = r["objects"].values() if obj == "mean" else [r["objects"][obj]]
+            per = {k: [] for k in rows}
+            for o in picks:
+                log = o["curves"]["self-trained"]
+                first, last = _windows(log, max(1, len(log) // 10))
+                per["first"].append(first)
+                per["last"].append(last)
+                per["sim"].append(o["summary"]["sim-only"]["auc_ensemble"])
+                per["self"].append(o["summary"]["self-trained"]["auc_ensemble"])
+                per["sup"].append(o["summary"]["supervised on real"]["auc_ensemble"])
+            for k in rows:
+                vals[k].append(float(np.mean(per[k])))
+        gap = np.asarray(vals["self"]) - np.asarray(vals["sup"])
+        label = "mean" if obj == "mean" else f"{obj} {names.get(obj, '')}".strip()
+        lines.append(f"| {label} | {ms(vals['first'])} → {ms(vals['last'])} | {ms(vals['sim'])} → {ms(vals['self'])} | "
+                     f"{ms(vals['sup'])} | {ms(gap)} ({int((gap > 0).sum())} of {len(gap)}) |")
+    lines.append("")
+    lines.append(f"Seeds {', '.join(str(x) for x in seeds)}; each seed also draws its own datasets (synth seeds SEED+1..SEED+3).")
+    return lines
+
+
 def _json_default(o):
     return str(o) if isinstance(o, Path) else float(o)
 
@@ -339,7 +380,12 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (fixed: results depend on the thread count)")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--report-only", action="store_true", help="rewrite the report and plots from OUT/results.json")
+    p.add_argument("--seed-summary", type=Path, nargs="+", default=None, metavar="RESULTS_JSON",
+                   help="print the mean ± spread table over these runs' results.json (one per seed) and exit")
     args = p.parse_args(argv)
+    if args.seed_summary:
+        print("\n".join(seed_summary([json.loads(Path(r).read_text()) for r in args.seed_summary])))
+        return 0
     command = "python -m certipose.selftrain.experiment " + " ".join(argv if argv is not None else sys.argv[1:])
     if args.report_only:
         results = json.loads((args.out / "results.json").read_text())
