@@ -55,9 +55,11 @@ class _TrainingStep(torch.autograd.Function):
         points, masks, K, obj_ids, depth = observations
         estimates: List[Dict[str, np.ndarray]] = []
         it = iter(tensors)
-        for kind in kinds:
+        for kind, count in kinds:
             if kind == "keypoints":
                 estimates.append({"keypoints": _numpy(next(it))})
+            elif kind == "keypoint_list":
+                estimates.append({"keypoints": [_numpy(next(it)) for _ in range(count)]})
             else:
                 estimates.append({"R": _numpy(next(it)), "t": _numpy(next(it))})
         steps = loss.engine.training_step(
@@ -79,7 +81,13 @@ class _TrainingStep(torch.autograd.Function):
         total = scale * float(sum(np.sum(s["loss"], dtype=np.float64) for s in steps))
         grads = []
         it = iter(tensors)
-        for kind, s in zip(kinds, steps):
+        for (kind, count), s in zip(kinds, steps):
+            if kind == "keypoint_list":
+                # One (N_i, 3) gradient per observation (an array when every N_i is equal).
+                for g_i in list(s["grad_keypoints"])[:count]:
+                    ref = next(it)
+                    grads.append(torch.as_tensor(np.asarray(g_i), dtype=ref.dtype, device=ref.device) * scale)
+                continue
             names = ("grad_keypoints",) if kind == "keypoints" else ("grad_R", "grad_t")
             for name in names:
                 ref = next(it)
@@ -171,9 +179,10 @@ class SelfTrainingLoss(torch.nn.Module):
             masks: B (H, W) bool masks.
             K: (3, 3) or (B, 3, 3) camera matrices.
             obj_ids: (B,) object ids.
-            outputs: per estimator, either a (B, N, 3) keypoint tensor (camera frame, mm) or a
-                tuple ``(R (B, 3, 3), t (B, 3))``. All B observations share N, so a batch mixes
-                objects only when they have the same keypoint count.
+            outputs: per estimator, a (B, N, 3) keypoint tensor (camera frame, mm), a tuple
+                ``(R (B, 3, 3), t (B, 3))``, or, for a batch that mixes objects with different
+                keypoint counts, a list of B (N_i, 3) keypoint tensors (observation i's; each gets
+                its own gradient).
             depth: B (H, W) depth images, mm (0 = missing), for the depth certificate and
                 multistart's depth check (e.g. ``Observations.depth``).
 
@@ -185,17 +194,24 @@ class SelfTrainingLoss(torch.nn.Module):
             raise ValueError("outputs: expected a list over estimators of (B, N, 3) tensors or (R, t) tuples")
         if len(outputs) == 0:
             raise ValueError("outputs: no estimators (empty list)")
-        kinds: List[str] = []
+        kinds: List[Tuple[str, int]] = []
         tensors: List[torch.Tensor] = []
+        b = len(points)
         for k, out in enumerate(outputs):
+            is_list = isinstance(out, (tuple, list)) and all(isinstance(x, torch.Tensor) for x in out)
             if isinstance(out, torch.Tensor):
-                kinds.append("keypoints")
+                kinds.append(("keypoints", 1))
                 tensors.append(out)
-            elif isinstance(out, (tuple, list)) and len(out) == 2 and all(isinstance(x, torch.Tensor) for x in out):
-                kinds.append("pose")
+            elif is_list and len(out) == 2 and out[0].dim() == 3 and out[1].dim() == 2:
+                kinds.append(("pose", 1))
+                tensors.extend(out)
+            elif is_list and len(out) == b and all(x.dim() == 2 and x.shape[-1] == 3 for x in out):
+                # A mixed-object batch: observation i's (N_i, 3) keypoints.
+                kinds.append(("keypoint_list", b))
                 tensors.extend(out)
             else:
-                raise ValueError(f"outputs[{k}]: expected a (B, N, 3) tensor or an (R, t) tuple of tensors")
+                raise ValueError(f"outputs[{k}]: expected a (B, N, 3) tensor, an (R, t) tuple of tensors, "
+                                 f"or a list of B = {b} (N_i, 3) keypoint tensors")
         observations = (
             _numpy(list(points)),
             _numpy(list(masks)),

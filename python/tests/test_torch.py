@@ -131,3 +131,34 @@ def test_the_loss_takes_the_method_and_the_depth_certificate(engine, obs, batch,
         new(*args)
     with pytest.raises(ValueError, match="method"):
         cpt.SelfTrainingLoss(engine, method="best")(*args, depth=depth)
+
+
+def test_a_mixed_object_batch_takes_one_keypoint_tensor_per_observation(engine, obs, gt):
+    """Objects with different keypoint counts in one batch: a list of B (N_i, 3) tensors per
+    estimator. Each gets the engine's gradient of its own observation, the same as when that
+    observation is alone in its object's batch (the loss is a mean over the batch: × B)."""
+    picks = []
+    for oid in engine.obj_ids[:3]:
+        i = np.flatnonzero(obs.obj_ids == oid)
+        if len(i):
+            picks.append(int(i[0]))
+    assert len({len(engine.keypoints(int(obs.obj_ids[i]))) for i in picks}) > 1, "needs different N"
+    R, t = gt
+    rng = np.random.default_rng(3)
+    kps = []
+    for i in picks:
+        b = engine.keypoints(int(obs.obj_ids[i])).astype(np.float64)
+        kps.append(b @ R[i].T + t[i] + rng.normal(scale=2.0, size=b.shape))
+    loss_fn = cpt.SelfTrainingLoss(engine, certificate=LOOSE)
+    ys = [torch.tensor(k, requires_grad=True) for k in kps]
+    sel = np.array(picks)
+    loss = loss_fn([obs.points[i] for i in picks], [obs.masks[i] for i in picks], obs.K[sel], obs.obj_ids[sel], [ys])
+    loss.backward()
+    for j, i in enumerate(picks):
+        alone = [torch.tensor(kps[j][None], requires_grad=True)]
+        single = loss_fn([obs.points[i]], [obs.masks[i]], obs.K[[i]], obs.obj_ids[[i]], alone)
+        single.backward()
+        assert ys[j].grad.shape == kps[j].shape
+        np.testing.assert_allclose(ys[j].grad.numpy() * len(picks), alone[0].grad.numpy()[0], rtol=1e-5, atol=1e-9)
+    with pytest.raises(ValueError, match=r"outputs\[0\]: expected .* a list of B = 3"):
+        loss_fn([obs.points[i] for i in picks], [obs.masks[i] for i in picks], obs.K[sel], obs.obj_ids[sel], [ys[:2]])
