@@ -16,6 +16,6 @@ pub mod shard;
 pub use config::ParamsConfig;
 pub use merge::merge_shards;
 pub use progress::{reporter, Progress, Silent};
-pub use records::CertificateRecord;
+pub use records::{CertificateRecord, CertificateValues};
 pub use run::{run, Mode, RunOptions, RunSummary};
 pub use shard::Shard;

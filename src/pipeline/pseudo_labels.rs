@@ -1,8 +1,9 @@
 //! Pseudo-labels (docs/ARCHITECTURE.md §7): the certified ensemble outputs written as BOP ground truth, so
 //! any BOP-trained estimator can be retrained on them. `pseudo_labels/<scene_id:06>/
 //! scene_gt.json` holds, per image, `{"obj_id", "cam_R_m2c", "cam_t_m2c"}` entries (BOP keys)
-//! plus `"certificate": {"estimator", "row", "gt_index", "frac3d", "ratio2d"}`, which BOP
-//! readers ignore. Per observation (image, matched instance) the label is the first certified
+//! plus `"certificate": {"estimator", "row", "gt_index", …}` with the certificate's values under
+//! its kind's names (`frac3d`, `oc3d`, `ratio2d`, `oc2d`, or the depth certificate's
+//! `depth_agreement`, `oc_depth`, `mask_agreement`, `oc_mask`), which BOP readers ignore. Per observation (image, matched instance) the label is the first certified
 //! estimate in the estimators' order, as in `ensemble.csv`; observations with no certified
 //! estimate get no label.
 
@@ -11,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::records::CertificateRecord;
+use super::records::{CertificateRecord, CertificateValues};
 use crate::error::Result;
 
 /// One label: BOP's scene_gt keys plus the certificate that admitted it. Written from f32 so
@@ -30,8 +31,8 @@ struct LabelCertificate {
     estimator: usize,
     row: usize,
     gt_index: usize,
-    frac3d: Option<f32>,
-    ratio2d: Option<f32>,
+    #[serde(flatten)]
+    values: CertificateValues,
 }
 
 /// Writes the pseudo-labels of `records` under `out/pseudo_labels/`; returns the files.
@@ -57,8 +58,7 @@ pub fn write_pseudo_labels(out: &Path, records: &[CertificateRecord]) -> Result<
                 estimator: r.estimator,
                 row: r.row,
                 gt_index: *g,
-                frac3d: r.frac3d,
-                ratio2d: r.ratio2d,
+                values: r.values,
             },
         };
         scenes

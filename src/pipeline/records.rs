@@ -21,10 +21,9 @@ pub struct CertificateRecord {
     pub row: usize,
     /// Instance index of the matched mask in `scene_gt.json`.
     pub gt_index: Option<usize>,
-    pub frac3d: Option<f32>,
-    pub oc3d: bool,
-    pub ratio2d: Option<f32>,
-    pub oc2d: bool,
+    /// The certificate's values under the names of its kind.
+    #[serde(flatten)]
+    pub values: CertificateValues,
     pub oc: bool,
     /// Final corrector objective F (null without correction).
     pub objective: Option<f32>,
@@ -45,6 +44,62 @@ pub struct CertificateRecord {
     /// corrected CSV) and never certified. Absent in files written before the field existed.
     #[serde(default)]
     pub diverged: bool,
+}
+
+/// A certificate's values, named by its kind (docs/ARCHITECTURE.md §6), in `certificates.jsonl`
+/// and the pseudo-labels. Lines written before the depth certificate had its own names hold
+/// `frac3d`, `oc3d`, `ratio2d`, `oc2d` under either kind; they still read (as `Paper`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum CertificateValues {
+    /// The depth certificate (docs/ARCHITECTURE.md §18): agree / (agree + violation) over the
+    /// rendered silhouette's pixels, and the fraction of the detected mask's pixels with depth
+    /// that agree with the render (null when the estimate was skipped).
+    Depth {
+        depth_agreement: Option<f32>,
+        oc_depth: bool,
+        mask_agreement: Option<f32>,
+        oc_mask: bool,
+    },
+    /// The paper's 3D certificate (fraction of points within ε3D·D) and 2D certificate
+    /// (|M ∩ M̂| / |M|); null when the estimate was skipped.
+    Paper {
+        frac3d: Option<f32>,
+        oc3d: bool,
+        ratio2d: Option<f32>,
+        oc2d: bool,
+    },
+}
+
+impl CertificateValues {
+    /// A skipped estimate's: nothing measured (written under the paper's names, as before).
+    pub const NONE: CertificateValues = CertificateValues::Paper {
+        frac3d: None,
+        oc3d: false,
+        ratio2d: None,
+        oc2d: false,
+    };
+
+    /// The values of certificate `c` of kind `kind`.
+    pub fn of(
+        kind: crate::certificate::CertificateKind,
+        c: &crate::certificate::Certificate,
+    ) -> Self {
+        match kind {
+            crate::certificate::CertificateKind::Depth => CertificateValues::Depth {
+                depth_agreement: Some(c.frac3d),
+                oc_depth: c.oc3d,
+                mask_agreement: Some(c.ratio2d),
+                oc_mask: c.oc2d,
+            },
+            _ => CertificateValues::Paper {
+                frac3d: Some(c.frac3d),
+                oc3d: c.oc3d,
+                ratio2d: Some(c.ratio2d),
+                oc2d: c.oc2d,
+            },
+        }
+    }
 }
 
 /// Serializes records, one per line.

@@ -21,7 +21,7 @@ use super::config::ParamsConfig;
 use super::inputs::{load_estimators, EstimatorInput};
 use super::noise::{estimate_run_noise, NoiseReport};
 use super::progress::Progress;
-use super::records::{write_records, CertificateRecord};
+use super::records::{write_records, CertificateRecord, CertificateValues};
 use super::shard::Shard;
 use crate::backend::Backend;
 use crate::batch::CertificateBatch;
@@ -237,10 +237,7 @@ fn skipped_record(
         estimator: est,
         row,
         gt_index,
-        frac3d: None,
-        oc3d: false,
-        ratio2d: None,
-        oc2d: false,
+        values: CertificateValues::NONE,
         oc: false,
         objective: None,
         iterations: 0,
@@ -424,10 +421,7 @@ pub fn run(
                 estimator: p.est,
                 row: p.row,
                 gt_index: Some(p.gt_index),
-                frac3d: Some(c.frac3d),
-                oc3d: c.oc3d,
-                ratio2d: Some(c.ratio2d),
-                oc2d: c.oc2d,
+                values: CertificateValues::of(certificate[p.model].kind, &c),
                 oc: c.oc,
                 objective,
                 iterations,
