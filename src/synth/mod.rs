@@ -10,6 +10,7 @@
 //! seed.
 
 pub mod bleeding;
+pub mod depth_image;
 pub mod detect;
 pub mod estimators;
 mod info;

@@ -9,13 +9,12 @@
 //! - [`Sensor::Tof`]: noise growing with depth and the incidence angle, whole millimetres
 //!   (see [`super::tof`]).
 
+use super::depth_image::{at_discontinuity, quantize};
+pub use super::depth_image::{SensedDepth, EDGE_JUMP_MM};
 use super::structured_light::{sense_structured_light, StructuredLight};
 use super::tof::{sense_tof, Tof};
 use crate::math::Rng;
 use crate::scene::Camera;
-
-/// Jumps in rendered depth larger than this (mm) are depth discontinuities.
-pub const EDGE_JUMP_MM: f32 = 15.0;
 
 /// Which depth sensor turns rendered depth into the depth PNGs.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -41,37 +40,6 @@ impl Sensor {
             Sensor::Tof(_) => "tof",
         }
     }
-}
-
-/// What a sensor made of one image.
-#[derive(Clone, Debug, Default)]
-pub struct SensedDepth {
-    /// Quantized depth, row-major (0 = missing).
-    pub values: Vec<u16>,
-    /// Pixels with rendered depth but no measured depth.
-    pub missing: usize,
-    /// Pixels whose depth was replaced by one between two surfaces (structured light only).
-    pub flying: usize,
-}
-
-/// Whether pixel (u, v) has a 4-neighbour with no depth or a depth jump > [`EDGE_JUMP_MM`].
-pub(crate) fn at_discontinuity(depth_mm: &[f32], w: usize, h: usize, u: usize, v: usize) -> bool {
-    let z = depth_mm[v * w + u];
-    [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)]
-        .iter()
-        .any(|(du, dv)| {
-            let (uu, vv) = (u as i64 + du, v as i64 + dv);
-            if uu < 0 || vv < 0 || uu >= w as i64 || vv >= h as i64 {
-                return false;
-            }
-            let zn = depth_mm[vv as usize * w + uu as usize];
-            zn <= 0.0 || (zn - z).abs() > EDGE_JUMP_MM
-        })
-}
-
-/// A depth in mm as a PNG value (≥ 1, so a measured depth is never read as missing).
-pub(crate) fn quantize(z_mm: f32, depth_scale: f32) -> u16 {
-    (z_mm / depth_scale).round().clamp(1.0, u16::MAX as f32) as u16
 }
 
 /// Senses rendered depth `depth_mm` (0 where nothing is hit) with instance labels `labels`

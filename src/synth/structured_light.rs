@@ -14,8 +14,8 @@
 //!
 //! Four random numbers are drawn for every pixel, so the stream does not depend on content.
 
+use super::depth_image::{at_discontinuity, depth_span, quantize, SensedDepth, EDGE_JUMP_MM};
 use super::render::BACKGROUND;
-use super::sensor::{at_discontinuity, quantize, SensedDepth};
 use crate::math::Rng;
 
 /// Parameters of the structured-light sensor.
@@ -44,21 +44,6 @@ impl Default for StructuredLight {
 
 /// The range of t in a flying pixel's z_near + t·(z_far − z_near).
 pub const FLYING_T: (f32, f32) = (0.15, 0.85);
-
-/// Nearest and farthest rendered depth (> 0) of the 3×3 neighbourhood of (u, v).
-pub(crate) fn depth_span(depth_mm: &[f32], w: usize, h: usize, u: usize, v: usize) -> (f32, f32) {
-    let (mut near, mut far) = (f32::INFINITY, 0.0f32);
-    for vv in v.saturating_sub(1)..=(v + 1).min(h - 1) {
-        for uu in u.saturating_sub(1)..=(u + 1).min(w - 1) {
-            let z = depth_mm[vv * w + uu];
-            if z > 0.0 {
-                near = near.min(z);
-                far = far.max(z);
-            }
-        }
-    }
-    (near, far)
-}
 
 /// Whether (u, v) is an object pixel with a background 4-neighbour.
 fn meets_background(labels: &[u16], w: usize, h: usize, u: usize, v: usize) -> bool {
@@ -105,7 +90,7 @@ pub fn sense_structured_light(
             let mut flying = false;
             if at_discontinuity(depth_mm, w, h, u, v) {
                 let (near, far) = depth_span(depth_mm, w, h, u, v);
-                if edge < p.flying && far - near > super::sensor::EDGE_JUMP_MM {
+                if edge < p.flying && far - near > EDGE_JUMP_MM {
                     sensed = near + t * (far - near);
                     flying = true;
                 } else if edge < p.flying + p.edge_drop {

@@ -3,7 +3,7 @@
 //! the depth certificate's `auto` noise ([`crate::scene::depth_noise`]) holds where σ is not a
 //! function of depth alone. Per pixel with rendered depth z, in this order:
 //! 1. random dropout with probability [`Tof::dropout`] (2 %);
-//! 2. at a depth discontinuity (as [`super::sensor::at_discontinuity`]) missing with probability
+//! 2. at a depth discontinuity (as [`super::depth_image::at_discontinuity`]) missing with probability
 //!    [`Tof::edge_drop`] (50 %), else with probability [`Tof::flying`] (10 %) a flying pixel
 //!    halfway between the nearest and farthest depth of its 3×3 neighbourhood;
 //! 3. Gaussian noise σ = (c + a·z²)·(1 + k·tan²θ) with θ the angle between the view ray and the
@@ -14,8 +14,7 @@
 //!
 //! Four random numbers are drawn for every pixel, so the stream does not depend on content.
 
-use super::sensor::{at_discontinuity, quantize, SensedDepth};
-use super::structured_light::depth_span;
+use super::depth_image::{at_discontinuity, depth_span, quantize, SensedDepth, EDGE_JUMP_MM};
 use crate::math::Rng;
 use crate::scene::Camera;
 
@@ -73,7 +72,7 @@ fn cos_incidence(depth_mm: &[f32], camera: &Camera, w: usize, h: usize, u: usize
     };
     let usable = |uu: usize, vv: usize| {
         let zn = depth_mm[vv * w + uu];
-        zn > 0.0 && (zn - z).abs() <= super::sensor::EDGE_JUMP_MM
+        zn > 0.0 && (zn - z).abs() <= EDGE_JUMP_MM
     };
     let centre = point(u, v);
     let du = match (u + 1 < w && usable(u + 1, v), u > 0 && usable(u - 1, v)) {
