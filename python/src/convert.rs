@@ -465,23 +465,16 @@ pub fn cameras(obj: &Bound<'_, PyAny>, field: &str, masks: &[FullMask]) -> PyRes
             } else {
                 field.to_string()
             };
-            let pinhole = k[1].abs() <= 1e-6 * k[0].abs()
-                && k[3] == 0.0
-                && k[6] == 0.0
-                && k[7] == 0.0
-                && k[8] == 1.0;
-            if !(pinhole && k[0] > 0.0 && k[4] > 0.0) {
-                return Err(value_error(format!(
-                    "{f}: not a pinhole matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 (got {k:?})"
-                )));
-            }
-            let (w, h) = (m.width as f32, m.height as f32);
-            if !((0.0..=w).contains(&k[2]) && (0.0..=h).contains(&k[5])) {
-                return Err(value_error(format!(
-                    "{f}: principal point ({}, {}) lies outside the {}×{} (W×H) image of masks[{i}]",
-                    k[2], k[5], m.width, m.height
-                )));
-            }
+            Camera::check_k(k, Some((m.width, m.height))).map_err(|e| {
+                value_error(format!(
+                    "{f}: {e}{}",
+                    if e.starts_with("principal") {
+                        format!(" of masks[{i}]")
+                    } else {
+                        String::new()
+                    }
+                ))
+            })?;
             Ok(Camera::from_k(*k, m.width, m.height))
         })
         .collect()

@@ -63,8 +63,13 @@ pub fn estimate_depth_noise<'py>(
     let cameras: Vec<Camera> = maps
         .iter()
         .zip(&ks)
-        .map(|(m, k)| Camera::from_k((*k).try_into().expect("9 values"), m.width, m.height))
-        .collect();
+        .map(|(m, k)| {
+            let k: [f32; 9] = (*k).try_into().expect("9 values");
+            Camera::check_k(&k, Some((m.width, m.height)))
+                .map_err(|e| value_error(format!("K: {e}")))?;
+            Ok(Camera::from_k(k, m.width, m.height))
+        })
+        .collect::<PyResult<_>>()?;
     let unit = match depth_unit {
         Some(u) if u.is_finite() && u > 0.0 => u as f32,
         Some(u) => {

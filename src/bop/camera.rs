@@ -58,9 +58,7 @@ pub fn parse_scene_camera(path: &Path, bytes: &[u8]) -> Result<BTreeMap<u32, Ima
         let k: [f32; 9] = numbers(path, &k_field, k, 9)?
             .try_into()
             .expect("9 numbers");
-        if !(k[0] > 0.0 && k[4] > 0.0) {
-            return Err(Error::parse(path, &k_field, "fx and fy must be positive"));
-        }
+        crate::scene::Camera::check_k(&k, None).map_err(|e| Error::parse(path, &k_field, e))?;
         let depth_scale = match entry.get("depth_scale") {
             None => 1.0,
             Some(v) => v
@@ -93,4 +91,37 @@ pub fn write_scene_camera(path: &Path, cameras: &BTreeMap<u32, ImageCamera>) -> 
         .collect();
     let text = serde_json::to_string_pretty(&Value::Object(map)).expect("serialisable");
     crate::io::write_atomic(path, text.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(k: &str) -> Result<BTreeMap<u32, ImageCamera>> {
+        let text = format!("{{\"0\": {{\"cam_K\": {k}, \"depth_scale\": 1.0}}}}");
+        parse_scene_camera(Path::new("scene_camera.json"), text.as_bytes())
+    }
+
+    /// The rule of `Camera::check_k`, the same one Python's `K` gets: a pinhole matrix with
+    /// positive focal lengths (before, a skewed or projective K passed here and not there).
+    #[test]
+    fn camera_matrices_are_checked_by_the_one_rule() {
+        assert!(parse("[500, 0, 320, 0, 500, 240, 0, 0, 1]").is_ok());
+        for (k, why) in [
+            ("[500, 3, 320, 0, 500, 240, 0, 0, 1]", "not a pinhole matrix"),
+            ("[500, 0, 320, 0, 500, 240, 0.1, 0, 1]", "not a pinhole matrix"),
+            ("[500, 0, 320, 0, 500, 240, 0, 0, 2]", "not a pinhole matrix"),
+            ("[-500, 0, 320, 0, 500, 240, 0, 0, 1]", "fx, fy > 0"),
+        ] {
+            let e = parse(k).unwrap_err().to_string();
+            assert!(
+                e.starts_with("scene_camera.json: 0.cam_K: ") && e.contains(why),
+                "{k}: {e}"
+            );
+        }
+        let inside = [500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0];
+        assert!(crate::scene::Camera::check_k(&inside, Some((640, 480))).is_ok());
+        let e = crate::scene::Camera::check_k(&inside, Some((160, 120))).unwrap_err();
+        assert!(e.contains("principal point (320, 240) lies outside the 160×120"), "{e}");
+    }
 }

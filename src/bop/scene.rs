@@ -234,6 +234,8 @@ pub fn load_image(
         Error::parse(scene.dir.scene_camera(), im_id.to_string(), "image missing")
     })?;
     let depth = read_depth(&scene.dir.depth(im_id))?;
+    Camera::check_k(&cam.k, Some((depth.width, depth.height)))
+        .map_err(|e| Error::parse(scene.dir.scene_camera(), format!("{im_id}.cam_K"), e))?;
     let camera = Camera::from_k(cam.k, depth.width, depth.height);
     let (instances, masks) = match source {
         MaskSource::Folder(folder) => {

@@ -17,6 +17,35 @@ pub struct Camera {
 
 impl Camera {
     /// `K = [[fx,0,cx],[0,fy,cy],[0,0,1]]` row-major, as in `scene_camera.json`.
+    /// The one check of a camera matrix, for `scene_camera.json` and Python's `K` alike: a
+    /// pinhole matrix `[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]` (skew at most 1e-6·fx) with
+    /// fx, fy > 0, finite, and, given the image size, the principal point inside the image.
+    /// The error says what is wrong, for the caller to prefix with the file or argument.
+    pub fn check_k(k: &[f32; 9], size: Option<(u32, u32)>) -> std::result::Result<(), String> {
+        if k.iter().any(|x| !x.is_finite()) {
+            return Err(format!("not finite (got {k:?})"));
+        }
+        let pinhole = k[1].abs() <= 1e-6 * k[0].abs()
+            && k[3] == 0.0
+            && k[6] == 0.0
+            && k[7] == 0.0
+            && k[8] == 1.0;
+        if !(pinhole && k[0] > 0.0 && k[4] > 0.0) {
+            return Err(format!(
+                "not a pinhole matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 (got {k:?})"
+            ));
+        }
+        if let Some((w, h)) = size {
+            if !((0.0..=w as f32).contains(&k[2]) && (0.0..=h as f32).contains(&k[5])) {
+                return Err(format!(
+                    "principal point ({}, {}) lies outside the {w}×{h} (W×H) image",
+                    k[2], k[5]
+                ));
+            }
+        }
+        Ok(())
+    }
+
     pub fn from_k(k: [f32; 9], width: u32, height: u32) -> Self {
         Camera {
             fx: k[0],
