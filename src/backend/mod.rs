@@ -16,13 +16,35 @@ use crate::model::ModelLibrary;
 use crate::nn::Nearest;
 
 /// Which backend to run on.
-#[derive(
-    Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
-)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum BackendKind {
     Gpu,
     Cpu,
+}
+
+impl BackendKind {
+    /// Both kinds, in the order `--help` lists them.
+    pub const ALL: [BackendKind; 2] = [BackendKind::Gpu, BackendKind::Cpu];
+
+    /// The name on the command line and in Python.
+    pub fn name(&self) -> &'static str {
+        match self {
+            BackendKind::Gpu => "gpu",
+            BackendKind::Cpu => "cpu",
+        }
+    }
+}
+
+impl std::str::FromStr for BackendKind {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        BackendKind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| format!("unknown backend {s:?} (expected \"gpu\" or \"cpu\")"))
+    }
 }
 
 /// Batched correction and certification. Results come back in input order and never depend

@@ -108,9 +108,18 @@ mod tests {
     fn camera_matrices_are_checked_by_the_one_rule() {
         assert!(parse("[500, 0, 320, 0, 500, 240, 0, 0, 1]").is_ok());
         for (k, why) in [
-            ("[500, 3, 320, 0, 500, 240, 0, 0, 1]", "not a pinhole matrix"),
-            ("[500, 0, 320, 0, 500, 240, 0.1, 0, 1]", "not a pinhole matrix"),
-            ("[500, 0, 320, 0, 500, 240, 0, 0, 2]", "not a pinhole matrix"),
+            (
+                "[500, 3, 320, 0, 500, 240, 0, 0, 1]",
+                "not a pinhole matrix",
+            ),
+            (
+                "[500, 0, 320, 0, 500, 240, 0.1, 0, 1]",
+                "not a pinhole matrix",
+            ),
+            (
+                "[500, 0, 320, 0, 500, 240, 0, 0, 2]",
+                "not a pinhole matrix",
+            ),
             ("[-500, 0, 320, 0, 500, 240, 0, 0, 1]", "fx, fy > 0"),
         ] {
             let e = parse(k).unwrap_err().to_string();
@@ -122,6 +131,9 @@ mod tests {
         let inside = [500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0];
         assert!(crate::scene::Camera::check_k(&inside, Some((640, 480))).is_ok());
         let e = crate::scene::Camera::check_k(&inside, Some((160, 120))).unwrap_err();
-        assert!(e.contains("principal point (320, 240) lies outside the 160×120"), "{e}");
+        assert!(
+            e.contains("principal point (320, 240) lies outside the 160×120"),
+            "{e}"
+        );
     }
 }

@@ -20,7 +20,7 @@ use crate::scene::{Camera, MaskRegion};
 use glam::Vec3;
 
 /// Which certificate decides observable correctness.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum CertificateKind {
     /// The paper's 3D certificate (observed points near the posed model) and 2D certificate
@@ -29,6 +29,30 @@ pub enum CertificateKind {
     Paper,
     /// Beyond the paper: rendered against observed depth, robust to mask errors ([`depth`]).
     Depth,
+}
+
+impl CertificateKind {
+    /// Both kinds, in the order `--help` lists them.
+    pub const ALL: [CertificateKind; 2] = [CertificateKind::Paper, CertificateKind::Depth];
+
+    /// The name on the command line, in configs and in Python.
+    pub fn name(&self) -> &'static str {
+        match self {
+            CertificateKind::Paper => "paper",
+            CertificateKind::Depth => "depth",
+        }
+    }
+}
+
+impl std::str::FromStr for CertificateKind {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        CertificateKind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| format!("unknown certificate {s:?} (expected \"paper\" or \"depth\")"))
+    }
 }
 
 /// Thresholds of the certificates; settable per model (paper Table 5).

@@ -24,7 +24,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "CSV", required = true)]
     pub predictions: Vec<PathBuf>,
     /// gpu or cpu; default: the GPU when available, else the CPU.
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = super::choices::backend())]
     pub backend: Option<BackendKind>,
     /// Process only shard i of N (0-based), a deterministic subset of the images; merge the
     /// shards' outputs with `certipose merge`.
@@ -46,7 +46,7 @@ pub struct RunArgs {
     /// paper (3D + 2D certificate, docs/ARCHITECTURE.md §6) or depth (beyond the paper: the posed model's
     /// rendered depth against the observed depth, robust to mask errors; docs/RESULTS.md).
     /// Default: the config's, else paper.
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = super::choices::certificate())]
     pub certificate: Option<CertificateKind>,
     /// Output folder.
     #[arg(long, value_name = "DIR")]
@@ -70,7 +70,7 @@ pub struct CorrectArgs {
     /// starting hypotheses; the best converged, refined by point-to-plane truncated least
     /// squares, and replaced by the next hypotheses that agree with the depth image when it
     /// does not; about 2.5–4× robust's time, see docs/RESULTS.md).
-    #[arg(long, value_enum, default_value_t = Method::Robust)]
+    #[arg(long, value_parser = super::choices::method(), default_value = "robust")]
     pub method: Method,
 }
 

@@ -16,6 +16,7 @@ macro_rules! say {
 
 mod backend;
 mod certify;
+mod choices;
 mod common;
 mod correct;
 mod demo;

@@ -17,7 +17,7 @@ pub use solve::{
 use serde::{Deserialize, Serialize};
 
 /// Which correction a run applies.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum Method {
     /// Robust (TLS) corrector.

@@ -19,7 +19,7 @@ pub use step::{training_step, EstimateStep, TrainingStep};
 use serde::{Deserialize, Serialize};
 
 /// How the gradient passes through the corrector (docs/ARCHITECTURE.md §12, "Which gradient").
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum GradientRule {
     /// Δ held constant (∂y/∂ỹ = I): the terms on T̂_k reach ỹ_k through Kabsch; the
