@@ -21,16 +21,8 @@ struct DepthInstance {
     // src/certificate/depth.rs).
     tol_base: f32,
     model: u32,
+    view: ImageRegion,
     pixel_offset: u32,
-    word_offset: u32,
-    u0: u32,
-    v0: u32,
-    width: u32,
-    height: u32,
-    fx: f32,
-    fy: f32,
-    cx: f32,
-    cy: f32,
     tol_quad: f32,
     tol_lin: f32,
     _pad0: u32,
@@ -73,7 +65,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     if lid == 0u {
         atomicStore(&wg_residual, 0);
     }
-    let pixels = inst.width * inst.height;
+    let pixels = inst.view.width * inst.view.height;
     var cut = 0u;
     // (1) Clear the z-buffer.
     var p = lid;
@@ -93,9 +85,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     workgroupBarrier();
     // (2) Rasterize.
     let has_region = pixels > 0u;
-    let lo = vec2<f32>(f32(inst.u0), f32(inst.v0));
-    let hi = vec2<f32>(f32(inst.u0 + inst.width) - 1.0, f32(inst.v0 + inst.height) - 1.0);
-    let k = vec4<f32>(inst.fx, inst.fy, inst.cx, inst.cy);
+    let lo = vec2<f32>(f32(inst.view.u0), f32(inst.view.v0));
+    let hi = vec2<f32>(f32(inst.view.u0 + inst.view.width) - 1.0, f32(inst.view.v0 + inst.view.height) - 1.0);
+    let k = vec4<f32>(inst.view.fx, inst.view.fy, inst.view.cx, inst.view.cy);
     var tri = lid;
     loop {
         if !(has_region && tri < model.triangle_count) {
@@ -133,7 +125,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
                     let l1 = w.y / s.area;
                     let l2 = 1.0 - l0 - l1;
                     let z = 1.0 / (l0 * inv.x + l1 * inv.y + l2 * inv.z);
-                    let cell = inst.pixel_offset + (v - inst.v0) * inst.width + (u - inst.u0);
+                    let cell = inst.pixel_offset + (v - inst.view.v0) * inst.view.width + (u - inst.view.u0);
                     atomicMin(&zbuf[cell], bitcast<u32>(z));
                 }
                 continuing {
@@ -178,7 +170,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
             } else if abs(zo - zr) <= tol {
                 c[1] += 1u;
                 residual += i32(floor((zo - zr) * RESIDUAL_SCALE + 0.5));
-                let word = mask_bits[inst.word_offset + p / 32u];
+                let word = mask_bits[inst.view.word_offset + p / 32u];
                 if (word & (1u << (p % 32u))) != 0u {
                     c[5] += 1u;
                 }

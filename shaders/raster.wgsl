@@ -42,10 +42,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         atomicStore(&wg_cut, 0u);
     }
     workgroupBarrier();
-    let has_region = inst.width > 0u && inst.height > 0u;
-    let lo = vec2<f32>(f32(inst.u0), f32(inst.v0));
-    let hi = vec2<f32>(f32(inst.u0 + inst.width - 1u), f32(inst.v0 + inst.height - 1u));
-    let k = vec4<f32>(inst.fx, inst.fy, inst.cx, inst.cy);
+    let has_region = inst.view.width > 0u && inst.view.height > 0u;
+    let lo = vec2<f32>(f32(inst.view.u0), f32(inst.view.v0));
+    let hi = vec2<f32>(f32(inst.view.u0 + inst.view.width - 1u), f32(inst.view.v0 + inst.view.height - 1u));
+    let k = vec4<f32>(inst.view.fx, inst.view.fy, inst.view.cx, inst.view.cy);
     // Software rasterizers cap loop iterations per invocation (lavapipe: 65,535); a loop that
     // ends short of its bound marks the instance as cut, which the host reports as an error.
     var cut = 0u;
@@ -80,8 +80,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
                     break;
                 }
                 if covered(edge_weights(s, vec2<f32>(f32(u), f32(v)))) {
-                    let bit = (v - inst.v0) * inst.width + (u - inst.u0);
-                    atomicOr(&silhouette_bits[inst.word_offset + bit / 32u], 1u << (bit % 32u));
+                    let bit = (v - inst.view.v0) * inst.view.width + (u - inst.view.u0);
+                    atomicOr(&silhouette_bits[inst.view.word_offset + bit / 32u], 1u << (bit % 32u));
                 }
                 continuing {
                     u += 1u;
@@ -108,14 +108,14 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     // Makes every invocation's atomicOr visible to the whole workgroup.
     storageBarrier();
     workgroupBarrier();
-    let words = (inst.width * inst.height + 31u) / 32u;
+    let words = (inst.view.width * inst.view.height + 31u) / 32u;
     var count = 0u;
     var w = lid;
     loop {
         if w >= words {
             break;
         }
-        let word = inst.word_offset + w;
+        let word = inst.view.word_offset + w;
         count += countOneBits(mask_bits[word] & atomicLoad(&silhouette_bits[word]));
         continuing {
             w += WG;

@@ -68,15 +68,10 @@ struct CorrectorOutput {
     initial_objective: f32,
 }
 
-// One pose to certify (mm) against one observation. `word_offset` indexes the mask and
-// silhouette bitsets of the region [u0, u0+width) × [v0, v0+height).
-struct CertInstance {
-    rotation: mat3x3<f32>,
-    translation: vec3<f32>,
-    inv_diameter: f32,
-    model: u32,
-    point_offset: u32,
-    point_count: u32,
+// The image region an instance is rasterised over and its camera: `word_offset` indexes the
+// region's mask and silhouette bitsets, [u0, u0+width) × [v0, v0+height) in pixels. Shared by
+// CertInstance and DepthInstance (src/gpu/types.rs `ImageRegion`).
+struct ImageRegion {
     word_offset: u32,
     u0: u32,
     v0: u32,
@@ -86,6 +81,17 @@ struct CertInstance {
     fy: f32,
     cx: f32,
     cy: f32,
+}
+
+// One pose to certify (mm) against one observation.
+struct CertInstance {
+    rotation: mat3x3<f32>,
+    translation: vec3<f32>,
+    inv_diameter: f32,
+    model: u32,
+    view: ImageRegion,
+    point_offset: u32,
+    point_count: u32,
     eps_3d: f32,
     _pad0: u32,
     _pad1: u32,

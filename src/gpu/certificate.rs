@@ -5,7 +5,7 @@
 use super::models::GpuModels;
 use super::readback::{output, upload, Staging};
 use super::scheduler::{plan_chunks, run_chunks, InFlight};
-use super::types::{mat3_cols, vec4, CertInstance};
+use super::types::{mat3_cols, vec4, CertInstance, ImageRegion};
 use super::GpuContext;
 use crate::batch::CertificateBatch;
 use crate::certificate::{Certificate, CertificateParams};
@@ -60,17 +60,19 @@ pub fn certify(
                 translation: pose.translation.to_array(),
                 inv_diameter: 1.0 / library.models[m].diameter,
                 model: m as u32,
+                view: ImageRegion {
+                    word_offset: mask_bits.len() as u32,
+                    u0: mask.u0,
+                    v0: mask.v0,
+                    width: mask.width,
+                    height: mask.height,
+                    fx: cam.fx,
+                    fy: cam.fy,
+                    cx: cam.cx,
+                    cy: cam.cy,
+                },
                 point_offset: points.len() as u32,
                 point_count: p.len() as u32,
-                word_offset: mask_bits.len() as u32,
-                u0: mask.u0,
-                v0: mask.v0,
-                width: mask.width,
-                height: mask.height,
-                fx: cam.fx,
-                fy: cam.fy,
-                cx: cam.cx,
-                cy: cam.cy,
                 eps_3d: params[m].eps_3d,
                 _pad: [0; 3],
             });

@@ -6,7 +6,7 @@
 use super::models::GpuModels;
 use super::readback::{output, upload, Staging};
 use super::scheduler::{plan_chunks, run_chunks, InFlight};
-use super::types::{mat3_cols, DepthInstance};
+use super::types::{mat3_cols, DepthInstance, ImageRegion};
 use super::GpuContext;
 use crate::batch::CertificateBatch;
 use crate::certificate::depth::{decide, mask_with_depth, render_region, tolerance, DepthCounts};
@@ -62,16 +62,18 @@ pub fn certify_depth(
                 translation: pose.translation.to_array(),
                 tol_base,
                 model: m as u32,
+                view: ImageRegion {
+                    word_offset: bits.len() as u32,
+                    u0,
+                    v0,
+                    width: w,
+                    height: h,
+                    fx: cam.fx,
+                    fy: cam.fy,
+                    cx: cam.cx,
+                    cy: cam.cy,
+                },
                 pixel_offset: observed.len() as u32,
-                word_offset: bits.len() as u32,
-                u0,
-                v0,
-                width: w,
-                height: h,
-                fx: cam.fx,
-                fy: cam.fy,
-                cx: cam.cx,
-                cy: cam.cy,
                 tol_quad,
                 tol_lin,
                 _pad: [0; 3],

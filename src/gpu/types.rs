@@ -97,16 +97,12 @@ pub struct CorrectorOutput {
 }
 const _: () = assert!(std::mem::size_of::<CorrectorOutput>() == 96);
 
-/// `CertInstance`: one pose to certify against one observation.
+/// `ImageRegion`: the region an instance is rasterised over and its camera (`word_offset`
+/// indexes the region's mask and silhouette bitsets; [u0, u0+width) × [v0, v0+height)). Shared
+/// by [`CertInstance`] and [`DepthInstance`], as the WGSL struct is.
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 #[repr(C)]
-pub struct CertInstance {
-    pub rotation: [[f32; 4]; 3],
-    pub translation: [f32; 3],
-    pub inv_diameter: f32,
-    pub model: u32,
-    pub point_offset: u32,
-    pub point_count: u32,
+pub struct ImageRegion {
     pub word_offset: u32,
     pub u0: u32,
     pub v0: u32,
@@ -116,6 +112,20 @@ pub struct CertInstance {
     pub fy: f32,
     pub cx: f32,
     pub cy: f32,
+}
+const _: () = assert!(std::mem::size_of::<ImageRegion>() == 36);
+
+/// `CertInstance`: one pose to certify against one observation.
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+#[repr(C)]
+pub struct CertInstance {
+    pub rotation: [[f32; 4]; 3],
+    pub translation: [f32; 3],
+    pub inv_diameter: f32,
+    pub model: u32,
+    pub view: ImageRegion,
+    pub point_offset: u32,
+    pub point_count: u32,
     pub eps_3d: f32,
     pub _pad: [u32; 3],
 }
@@ -129,16 +139,8 @@ pub struct DepthInstance {
     pub translation: [f32; 3],
     pub tol_base: f32,
     pub model: u32,
+    pub view: ImageRegion,
     pub pixel_offset: u32,
-    pub word_offset: u32,
-    pub u0: u32,
-    pub v0: u32,
-    pub width: u32,
-    pub height: u32,
-    pub fx: f32,
-    pub fy: f32,
-    pub cx: f32,
-    pub cy: f32,
     pub tol_quad: f32,
     pub tol_lin: f32,
     pub _pad: [u32; 3],
