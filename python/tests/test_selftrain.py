@@ -245,3 +245,41 @@ def test_the_depth_noise_is_estimated_once_per_run_not_per_batch(selftrain_data)
     assert with_estimated_noise({"kind": "depth"}, real.obs) == cert
     for unchanged in (None, CERT, {"kind": "depth", "depth_noise_a": 0.0}):
         assert with_estimated_noise(unchanged, real.obs) == unchanged
+
+
+def test_self_training_on_a_users_own_batches_mixing_objects(engine, obs, gt):
+    """`self_train_batches` takes any iterable of batch dicts (here an endless generator of
+    batches mixing objects with different keypoint counts) and estimators of the batch form
+    `estimator(batch)`; it stops after `config.iterations`, steps the estimators and logs."""
+    from certipose.selftrain import self_train_batches
+
+    R, t = gt
+    rng = np.random.default_rng(0)
+    kps = [engine.keypoints(int(o)).astype(np.float64) @ R[i].T + t[i] + rng.normal(0, 3, (len(engine.keypoints(int(o))), 3))
+           for i, o in enumerate(obs.obj_ids)]
+
+    class Shift(torch.nn.Module):
+        kind = "keypoints"
+
+        def __init__(self):
+            super().__init__()
+            self.shift = torch.nn.Parameter(torch.zeros(3, dtype=torch.float64))
+
+        def forward(self, batch):
+            return [torch.as_tensor(k) + self.shift for k in batch["keypoints"]]
+
+    def batches():
+        while True:
+            idx = rng.choice(len(obs.points), 4, replace=False)
+            yield {"points": [obs.points[i] for i in idx], "masks": [obs.masks[i] for i in idx], "K": obs.K[idx],
+                   "obj_ids": obs.obj_ids[idx], "keypoints": [kps[i] for i in idx]}
+
+    assert len({len(k) for k in kps}) > 1, "the batches must mix keypoint counts"
+    est = Shift()
+    rows = []
+    config = SelfTrainConfig(iterations=3, lr=0.5, method="robust", certificate={"eps_3d": 0.2, "p_3d": 0.5, "tau_2d": 0.3})
+    log = self_train_batches(engine, [est], batches(), config, callback=rows.append, progress=False)
+    assert [r["iteration"] for r in log] == [1, 2, 3] and rows == log
+    assert est.shift.detach().abs().sum() > 0, "the estimator was not stepped"
+    with pytest.raises(ValueError, match=r"batches\[0\]: missing masks"):
+        self_train_batches(engine, [est], [{"points": [], "K": obs.K[:1], "obj_ids": obs.obj_ids[:1]}], config, progress=False)

@@ -17,7 +17,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Callable, Dict, Iterable, List, Optional, Sequence
 
 import numpy as np
 import torch
@@ -28,7 +28,7 @@ from ..torch import SelfTrainingLoss
 from .data import Prepared, gt_keypoints
 from .estimators import keypoints_of
 
-__all__ = ["SelfTrainConfig", "pretrain", "supervise", "self_train", "evaluate", "Progress", "reproducible"]
+__all__ = ["SelfTrainConfig", "pretrain", "supervise", "self_train", "self_train_batches", "evaluate", "Progress", "reproducible"]
 
 
 def reproducible(seed: int = 0, threads: int = 2) -> None:
@@ -107,7 +107,8 @@ def check_estimators(estimators: Sequence[torch.nn.Module], where: str) -> None:
     """The estimator contract, checked up front by :func:`supervise`, :func:`pretrain`,
     :func:`self_train` and :func:`evaluate` alike: a non-empty sequence of ``torch.nn.Module``,
     each with ``kind = "keypoints"`` (``forward(data, index)`` returns (B, N, 3) keypoints,
-    camera frame, mm) or ``kind = "pose"`` (it returns ``(R (B, 3, 3), t (B, 3))``). One
+    camera frame, mm) or ``kind = "pose"`` (it returns ``(R (B, 3, 3), t (B, 3))``);
+    :func:`self_train_batches` calls the batch form ``forward(batch)`` instead. One
     ``ValueError`` naming the estimator otherwise."""
     if isinstance(estimators, torch.nn.Module) or not hasattr(estimators, "__len__") or len(estimators) == 0:
         raise ValueError(f"{where}: estimators: expected a non-empty list of torch.nn.Module")
@@ -331,6 +332,75 @@ def self_train(
     finally:
         if logf:
             logf.close()
+    return log
+
+
+BATCH_KEYS = ("points", "masks", "K", "obj_ids")
+
+
+def self_train_batches(
+    engine: Engine,
+    estimators: Sequence[torch.nn.Module],
+    batches: Iterable[dict],
+    config: SelfTrainConfig,
+    callback: Optional[Callable[[dict], None]] = None,
+    progress: bool = True,
+) -> List[dict]:
+    """Self-trains ``estimators`` on the user's own data pipeline: any iterable of batches
+    (e.g. a ``torch.utils.data.DataLoader`` with a collate function that keeps lists), up to
+    ``config.iterations`` of them. A batch is a dict with ``points`` (B arrays (n_i, 3), mm),
+    ``masks`` (B (H, W) bool), ``K`` ((3, 3) or (B, 3, 3)), ``obj_ids`` (B,), optionally
+    ``depth`` (B (H, W), mm; needed by the depth certificate and multistart's check), plus
+    whatever the estimators read: each is called as ``estimator(batch)`` (the batch form of
+    the contract) and returns (B, N, 3) keypoints, a list of B (N_i, 3) keypoint tensors for a
+    batch mixing objects, or ``(R, t)``. Corrector, certificate, rule, weight and lr come from
+    ``config``; the log rows (and ``callback``) are those of :func:`self_train`. There is no
+    checkpoint or resume here: an arbitrary iterable cannot be replayed; checkpoint the
+    estimators from ``callback`` if needed. With the depth certificate and ``auto`` noise the
+    noise is fixed from the first batch's depth images.
+    """
+    check_estimators(estimators, "self_train_batches")
+    opts = [torch.optim.Adam(e.parameters(), lr=config.lr) for e in estimators]
+    loss_fn: Optional[SelfTrainingLoss] = None
+    log: List[dict] = []
+    bar = Progress(config.iterations, "self-train", progress)
+    for it, batch in enumerate(batches):
+        if it == config.iterations:
+            break
+        missing = [k for k in BATCH_KEYS if k not in batch]
+        if missing:
+            raise ValueError(f"batches[{it}]: missing {', '.join(missing)} (a batch needs {', '.join(BATCH_KEYS)}, optionally depth)")
+        depth = batch.get("depth")
+        if loss_fn is None:
+            certificate = config.certificate
+            if depth is not None:
+                obs = Observations(points=list(batch["points"]), masks=list(batch["masks"]), K=np.asarray(batch["K"]),
+                                   obj_ids=np.asarray(batch["obj_ids"]), keys=[], skipped=[], depth=list(depth))
+                if obs.K.ndim == 2:
+                    obs.K = np.repeat(obs.K[None], len(obs.points), axis=0)
+                certificate = with_estimated_noise(certificate, obs)
+            loss_fn = SelfTrainingLoss(engine, rule=config.rule, weight=config.weight, corrector=config.corrector,
+                                       certificate=certificate, method=config.method)
+        for e in estimators:
+            e.train()
+        outputs = [e(batch) for e in estimators]
+        loss = loss_fn(batch["points"], batch["masks"], batch["K"], batch["obj_ids"], outputs, depth=depth)
+        for o in opts:
+            o.zero_grad()
+        loss.backward()
+        for o in opts:
+            o.step()
+        oc = np.stack([np.asarray(s["oc"], bool) for s in loss_fn.last])
+        row = {
+            "iteration": it + 1,
+            "loss": float(loss.detach()),
+            "certified": [float(x) for x in oc.mean(axis=1)],
+            "certified_ensemble": float(oc.any(axis=0).mean()),
+        }
+        log.append(row)
+        if callback is not None:
+            callback(row)
+        bar.update(it + 1, f"loss {row['loss']:.4f}")
     return log
 
 
