@@ -92,6 +92,23 @@ impl Error {
     }
 }
 
+/// The variant of `all` whose `name` is `s`; the error names `what` and lists every name (the
+/// `FromStr` of the enums the command line and Python spell by name).
+pub fn from_name<T: Copy>(
+    s: &str,
+    all: &[T],
+    name: impl Fn(&T) -> &'static str,
+    what: &str,
+) -> std::result::Result<T, String> {
+    all.iter().copied().find(|v| name(v) == s).ok_or_else(|| {
+        let names: Vec<String> = all.iter().map(|v| format!("{:?}", name(v))).collect();
+        format!(
+            "unknown {what} {s:?} (expected one of {})",
+            names.join(", ")
+        )
+    })
+}
+
 /// One checked numeric parameter: its name, value, whether it is in range, and the allowed
 /// range in words (`"> 0"`, `"in [0, 1]"`).
 pub type RangeCheck = (&'static str, f32, bool, &'static str);

@@ -40,10 +40,7 @@ impl std::str::FromStr for BackendKind {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
-        BackendKind::ALL
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| format!("unknown backend {s:?} (expected \"gpu\" or \"cpu\")"))
+        crate::error::from_name(s, &BackendKind::ALL, BackendKind::name, "backend")
     }
 }
 

@@ -48,10 +48,12 @@ impl std::str::FromStr for CertificateKind {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
-        CertificateKind::ALL
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| format!("unknown certificate {s:?} (expected \"paper\" or \"depth\")"))
+        crate::error::from_name(
+            s,
+            &CertificateKind::ALL,
+            CertificateKind::name,
+            "certificate",
+        )
     }
 }
 

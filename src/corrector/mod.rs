@@ -72,18 +72,6 @@ impl std::str::FromStr for Method {
 
     /// The method [`Method::name`] names; the error lists them all.
     fn from_str(s: &str) -> Result<Self, String> {
-        Method::ALL
-            .into_iter()
-            .find(|m| m.name() == s)
-            .ok_or_else(|| {
-                let names: Vec<String> = Method::ALL
-                    .iter()
-                    .map(|m| format!("{:?}", m.name()))
-                    .collect();
-                format!(
-                    "unknown method {s:?} (expected one of {})",
-                    names.join(", ")
-                )
-            })
+        crate::error::from_name(s, &Method::ALL, Method::name, "method")
     }
 }

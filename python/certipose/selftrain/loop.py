@@ -296,18 +296,7 @@ def self_train(
                 outputs,
                 depth=[obs.depth[i] for i in index] if obs.depth else None,
             )
-            for o in opts:
-                o.zero_grad()
-            loss.backward()
-            for o in opts:
-                o.step()
-            oc = np.stack([np.asarray(s["oc"], bool) for s in loss_fn.last])
-            row = {
-                "iteration": it + 1,
-                "loss": float(loss.detach()),
-                "certified": [float(x) for x in oc.mean(axis=1)],
-                "certified_ensemble": float(oc.any(axis=0).mean()),
-            }
+            row = _step(loss, opts, loss_fn, it)
             if evaluator is not None and config.eval_every and (it + 1) % config.eval_every == 0:
                 row["eval"] = evaluator()
             log.append(row)
@@ -333,6 +322,23 @@ def self_train(
         if logf:
             logf.close()
     return log
+
+
+def _step(loss: torch.Tensor, opts: List[torch.optim.Optimizer], loss_fn: SelfTrainingLoss, it: int) -> dict:
+    """One optimiser step on ``loss`` and the iteration's log row: the loss, the certified
+    fraction of each estimator and of the ensemble (any certified)."""
+    for o in opts:
+        o.zero_grad()
+    loss.backward()
+    for o in opts:
+        o.step()
+    oc = np.stack([np.asarray(s["oc"], bool) for s in loss_fn.last])
+    return {
+        "iteration": it + 1,
+        "loss": float(loss.detach()),
+        "certified": [float(x) for x in oc.mean(axis=1)],
+        "certified_ensemble": float(oc.any(axis=0).mean()),
+    }
 
 
 BATCH_KEYS = ("points", "masks", "K", "obj_ids")
@@ -385,18 +391,7 @@ def self_train_batches(
             e.train()
         outputs = [e(batch) for e in estimators]
         loss = loss_fn(batch["points"], batch["masks"], batch["K"], batch["obj_ids"], outputs, depth=depth)
-        for o in opts:
-            o.zero_grad()
-        loss.backward()
-        for o in opts:
-            o.step()
-        oc = np.stack([np.asarray(s["oc"], bool) for s in loss_fn.last])
-        row = {
-            "iteration": it + 1,
-            "loss": float(loss.detach()),
-            "certified": [float(x) for x in oc.mean(axis=1)],
-            "certified_ensemble": float(oc.any(axis=0).mean()),
-        }
+        row = _step(loss, opts, loss_fn, it)
         log.append(row)
         if callback is not None:
             callback(row)
