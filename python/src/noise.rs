@@ -65,8 +65,8 @@ pub fn estimate_depth_noise<'py>(
         .zip(&ks)
         .map(|(m, k)| {
             let k: [f32; 9] = (*k).try_into().expect("9 values");
-            Camera::check_k(&k, Some((m.width, m.height)))
-                .map_err(|e| value_error(format!("K: {e}")))?;
+            // The pinhole form only: a crop of an image keeps its camera's principal point.
+            Camera::check_k(&k, None).map_err(|e| value_error(format!("K: {e}")))?;
             Ok(Camera::from_k(k, m.width, m.height))
         })
         .collect::<PyResult<_>>()?;
