@@ -113,6 +113,30 @@ impl Engine {
         })
     }
 
+    /// Warns, naming them, about thresholds of the other certificate kind than the one that
+    /// certifies (`certify`, and `training_step` unless multistart's depth check reads them).
+    fn warn_other_kind(
+        obj: Option<&Bound<'_, PyAny>>,
+        field: &str,
+        resolved: &[CertificateParams],
+    ) -> PyResult<()> {
+        let (Some(obj), Some(first)) = (obj, resolved.first()) else {
+            return Ok(());
+        };
+        let keys = params::given_keys(Some(obj));
+        let (unused, why): (&[&str], &str) = match first.kind {
+            CertificateKind::Depth => (
+                &CertificateParams::PAPER_KEYS,
+                "thresholds of the paper's certificate; kind is \"depth\"",
+            ),
+            CertificateKind::Paper => (
+                &CertificateParams::DEPTH_KEYS,
+                "used by kind \"depth\" only",
+            ),
+        };
+        params::warn_unused(obj.py(), field, &keys, unused, why)
+    }
+
     fn model_indices(&self, obj_ids: &Bound<'_, PyAny>, b: usize) -> PyResult<Vec<usize>> {
         let ids = convert::int_ids(obj_ids, "obj_ids")?;
         convert::check_len("obj_ids", ids.len(), b)?;
@@ -503,6 +527,7 @@ impl Engine {
         let cameras = convert::cameras(K, "K", &masks)?;
         let models = self.model_indices(obj_ids, b)?;
         let mut certificate: Vec<CertificateParams> = self.certificate_params(params, "params")?;
+        Self::warn_other_kind(params, "params", &certificate)?;
         let depth = match depth.filter(|d| !d.is_none()) {
             Some(d) => Some(convert::depth_maps(d, "depth", &masks)?),
             None => None,

@@ -170,3 +170,11 @@ def test_the_torch_loss_checks_its_configuration_when_built_and_refuses_second_d
     assert torch.isfinite(g).all() and g.abs().sum() > 0
     with pytest.raises(RuntimeError, match="no second-order gradients"):
         torch.autograd.grad(loss(list(o.points), o.masks, o.K, o.obj_ids, [y]), y, create_graph=True)
+
+
+def test_thresholds_of_the_other_certificate_kind_warn(engine, case):
+    o, _, R, t = case
+    with pytest.warns(UserWarning, match=r'^params: p_3d ignored \(thresholds of the paper.s certificate; kind is "depth"\)$'):
+        engine.certify(R, t, o.points, o.masks, o.K, o.obj_ids, params={"kind": "depth", "p_3d": 0.5}, depth=o.depth)
+    with pytest.warns(UserWarning, match=r'^params: depth_k ignored \(used by kind "depth" only\)$'):
+        engine.certify(R, t, o.points, o.masks, o.K, o.obj_ids, params={"depth_k": 2.0})

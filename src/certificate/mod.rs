@@ -158,6 +158,22 @@ impl CertificateParams {
     }
 }
 
+impl CertificateParams {
+    /// The keys only the paper's certificate reads.
+    pub const PAPER_KEYS: [&'static str; 3] = ["eps_3d", "p_3d", "tau_2d"];
+    /// The keys only the depth certificate reads.
+    pub const DEPTH_KEYS: [&'static str; 8] = [
+        "depth_eps",
+        "depth_noise_a",
+        "depth_noise_b",
+        "depth_noise_c",
+        "depth_k",
+        "depth_bias",
+        "p_depth",
+        "tau_mask",
+    ];
+}
+
 impl crate::error::Ranged for CertificateParams {
     fn ranges(&self) -> Vec<crate::error::RangeCheck> {
         let unit = |x: f32| (0.0..=1.0).contains(&x);
