@@ -149,9 +149,9 @@ def test_self_training_raises_the_accuracy_and_the_certified_fraction(claims_dat
     experiment): from the sim-only start, self-training through the engine raises the ensemble's
     AUC and its certified fraction on held-out real views.
 
-    Margins from 6 runs of this body on the can (seeds 0, 1, 2 × ATEN_CPU_CAPABILITY default /
-    avx512, 2 threads, on the development machine; avx2 gave avx512's numbers to the printed
-    digit where both ran; `python benches/claims_margins.py --objects 1` reruns them): AUC +8.8
+    Margins from 9 runs of this body on the can (seeds 0, 1, 2 × ATEN_CPU_CAPABILITY default /
+    avx2 / avx512, 2 threads, on the development machine; avx2 and avx512 gave the same numbers;
+    `python benches/claims_margins.py --objects 1` reruns them): AUC +8.8
     to +20.8 points, certified on test +5.2 to +9.4 points. The asserted +4 and +2 hold on
     every one of them with a margin above the
     spread across instruction sets (AUC ≤ 1.7 points between levels at one seed). The certified
