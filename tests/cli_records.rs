@@ -50,6 +50,45 @@ fn each_certificate_kind_writes_its_own_names_and_old_files_still_read() {
         out
     };
     let (paper, depth) = (run("paper"), run("depth"));
+
+    // A config shared by both kinds: the other kind's thresholds are named on stderr, once.
+    let config = dir.path().join("config.json");
+    std::fs::write(
+        &config,
+        r#"{"default": {"certificate": {"p_3d": 0.8, "depth_k": 3.0}}}"#,
+    )
+    .unwrap();
+    let warned = |kind: &str| {
+        let out = cli::certipose(&[
+            "certify",
+            "--dataset",
+            s(&ds),
+            "--masks",
+            "mask_visib",
+            "--predictions",
+            s(&pred),
+            "--certificate",
+            kind,
+            "--config",
+            s(&config),
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--out",
+            s(&dir.path().join(format!("cfg_{kind}"))),
+        ]);
+        assert!(out.status.success());
+        String::from_utf8(out.stderr).unwrap()
+    };
+    let (w_paper, w_depth) = (warned("paper"), warned("depth"));
+    assert!(
+        w_paper.contains("certificate depth_k ignored by the paper certificate"),
+        "{w_paper}"
+    );
+    assert!(
+        w_depth.contains("certificate p_3d ignored by the depth certificate"),
+        "{w_depth}"
+    );
     let p = lines(&paper.join("certificates.jsonl"));
     let d = lines(&depth.join("certificates.jsonl"));
     assert_eq!(p.len(), d.len());

@@ -100,6 +100,21 @@ pub fn options(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Re
 /// Runs `correct` or `certify` and prints the summary.
 pub fn execute(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Result<()> {
     let opts = options(run, keypoints, mode)?;
+    if let Some(path) = &run.config {
+        let kind = run
+            .certificate
+            .unwrap_or_else(|| opts.config.default_kind());
+        let depth_check = matches!(mode, Mode::Correct(Method::Multistart));
+        let keys = opts.config.unused_by_certificate(kind, depth_check);
+        if !keys.is_empty() {
+            eprintln!(
+                "warning: {}: certificate {} ignored by the {} certificate",
+                path.display(),
+                keys.join(", "),
+                kind.name()
+            );
+        }
+    }
     if let (Mode::Correct(method), Some(path)) = (mode, &run.config) {
         if let Some((keys, why)) = opts.config.unused_by(method) {
             eprintln!(

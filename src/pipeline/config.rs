@@ -99,13 +99,50 @@ impl ParamsConfig {
         })
     }
 
-    /// The corrector keys the file sets anywhere (`default` and every object), sorted.
-    pub fn corrector_keys(&self) -> Vec<String> {
+    /// The keys of `part` (the corrector or certificate map of a section) the file sets
+    /// anywhere (`default` and every object), sorted.
+    fn keys_of(&self, part: impl Fn(&Section) -> &Map<String, Value>) -> Vec<String> {
         let sections = std::iter::once(&self.file.default).chain(self.file.objects.values());
-        let mut keys: Vec<String> = sections.flat_map(|s| s.corrector.keys().cloned()).collect();
+        let mut keys: Vec<String> = sections.flat_map(|s| part(s).keys().cloned()).collect();
         keys.sort();
         keys.dedup();
         keys
+    }
+
+    /// The corrector keys the file sets anywhere (`default` and every object), sorted.
+    pub fn corrector_keys(&self) -> Vec<String> {
+        self.keys_of(|s| &s.corrector)
+    }
+
+    /// The certificate keys of the file that certificate `kind` does not read (the other
+    /// kind's thresholds; the depth keys still count for `multistart`'s depth check, so the
+    /// caller passes `depth_check`).
+    pub fn unused_by_certificate(
+        &self,
+        kind: crate::certificate::CertificateKind,
+        depth_check: bool,
+    ) -> Vec<String> {
+        use crate::certificate::CertificateKind;
+        let unused: &[&str] = match kind {
+            CertificateKind::Depth => &CertificateParams::PAPER_KEYS,
+            CertificateKind::Paper if !depth_check => &CertificateParams::DEPTH_KEYS,
+            CertificateKind::Paper => &[],
+        };
+        self.keys_of(|s| &s.certificate)
+            .into_iter()
+            .filter(|k| unused.contains(&k.as_str()))
+            .collect()
+    }
+
+    /// The certificate kind the file's `default` section sets (the paper's when unset or
+    /// unreadable; `resolve` reports a bad value).
+    pub fn default_kind(&self) -> crate::certificate::CertificateKind {
+        self.file
+            .default
+            .certificate
+            .get("kind")
+            .and_then(|v| serde_json::from_value(v.clone()).ok())
+            .unwrap_or_default()
     }
 
     /// The corrector keys of the file that `method` does not use, with the reason: a config
