@@ -29,9 +29,10 @@ fn each_certificate_kind_writes_its_own_names_and_old_files_still_read() {
         ],
     );
     let pred = ds.join("predictions/pose_s0.30.csv");
-    let run = |kind: &str| {
-        let out = dir.path().join(kind);
-        certipose_ok(&[
+    // `certify` with certificate `kind` (and `extra` options) into DIR/<name>: its stderr.
+    let certify = |kind: &str, extra: &[&str], name: &str| {
+        let out = dir.path().join(name);
+        let mut args = vec![
             "certify",
             "--dataset",
             s(&ds),
@@ -46,10 +47,19 @@ fn each_certificate_kind_writes_its_own_names_and_old_files_still_read() {
             "--quiet",
             "--out",
             s(&out),
-        ]);
-        out
+        ];
+        args.extend_from_slice(extra);
+        let res = cli::certipose(&args);
+        assert!(
+            res.status.success(),
+            "{}",
+            String::from_utf8_lossy(&res.stderr)
+        );
+        String::from_utf8(res.stderr).unwrap()
     };
-    let (paper, depth) = (run("paper"), run("depth"));
+    certify("paper", &[], "paper");
+    certify("depth", &[], "depth");
+    let (paper, depth) = (dir.path().join("paper"), dir.path().join("depth"));
 
     // A config shared by both kinds: the other kind's thresholds are named on stderr, once.
     let config = dir.path().join("config.json");
@@ -58,28 +68,7 @@ fn each_certificate_kind_writes_its_own_names_and_old_files_still_read() {
         r#"{"default": {"certificate": {"p_3d": 0.8, "depth_k": 3.0}}}"#,
     )
     .unwrap();
-    let warned = |kind: &str| {
-        let out = cli::certipose(&[
-            "certify",
-            "--dataset",
-            s(&ds),
-            "--masks",
-            "mask_visib",
-            "--predictions",
-            s(&pred),
-            "--certificate",
-            kind,
-            "--config",
-            s(&config),
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--out",
-            s(&dir.path().join(format!("cfg_{kind}"))),
-        ]);
-        assert!(out.status.success());
-        String::from_utf8(out.stderr).unwrap()
-    };
+    let warned = |kind: &str| certify(kind, &["--config", s(&config)], &format!("cfg_{kind}"));
     let (w_paper, w_depth) = (warned("paper"), warned("depth"));
     assert!(
         w_paper.contains("certificate depth_k ignored by the paper certificate"),

@@ -124,17 +124,7 @@ impl Engine {
             return Ok(());
         };
         let keys = params::given_keys(Some(obj));
-        let (unused, why): (&[&str], &str) = match first.kind {
-            CertificateKind::Depth => (
-                &CertificateParams::PAPER_KEYS,
-                "thresholds of the paper's certificate; kind is \"depth\"",
-            ),
-            CertificateKind::Paper => (
-                &CertificateParams::DEPTH_KEYS,
-                "used by kind \"depth\" only",
-            ),
-        };
-        params::warn_unused(obj.py(), field, &keys, unused, why)
+        params::warn_unused(obj.py(), field, &keys, |k| first.kind.ignores(k, false))
     }
 
     fn model_indices(&self, obj_ids: &Bound<'_, PyAny>, b: usize) -> PyResult<Vec<usize>> {
@@ -340,16 +330,7 @@ impl Engine {
         }
         let corrector: Vec<CorrectorParams> = self.corrector_params(params, "params")?;
         let keys = params::given_keys(params);
-        match method {
-            Method::Multistart => params::warn_unused(
-                py,
-                "params",
-                &keys,
-                &Method::MULTISTART_SETS,
-                "multistart sets its stages' schedules itself; see multistart=",
-            )?,
-            _ => params::warn_unused(py, "params", &keys, &["robust"], "set by method")?,
-        }
+        params::warn_unused(py, "params", &keys, |k| method.ignores(k))?;
         let mut certificate: Vec<CertificateParams> =
             self.certificate_params(certificate, "certificate")?;
         let multistart: MultistartParams =

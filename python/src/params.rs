@@ -120,23 +120,23 @@ pub fn given_keys(obj: Option<&Bound<'_, PyAny>>) -> Vec<String> {
     keys
 }
 
-/// A one-line `UserWarning` naming the keys of `field` that `method` ignores.
+/// A one-line `UserWarning` naming the keys of `given` that `why` gives a reason to ignore
+/// (the library's `Method::ignores` / `CertificateKind::ignores`), with the first reason.
 pub fn warn_unused(
     py: Python<'_>,
     field: &str,
     given: &[String],
-    unused: &[&str],
-    why: &str,
+    why: impl Fn(&str) -> Option<&'static str>,
 ) -> PyResult<()> {
-    let ignored: Vec<&String> = given
-        .iter()
-        .filter(|k| unused.contains(&k.as_str()))
-        .collect();
-    if ignored.is_empty() {
+    let Some(reason) = given.iter().find_map(|k| why(k)) else {
         return Ok(());
-    }
-    let names: Vec<&str> = ignored.iter().map(|k| k.as_str()).collect();
-    let msg = std::ffi::CString::new(format!("{field}: {} ignored ({why})", names.join(", ")))
+    };
+    let names: Vec<&str> = given
+        .iter()
+        .map(|k| k.as_str())
+        .filter(|k| why(k).is_some())
+        .collect();
+    let msg = std::ffi::CString::new(format!("{field}: {} ignored ({reason})", names.join(", ")))
         .expect("no NUL in the message");
     PyErr::warn(
         py,

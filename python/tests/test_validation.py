@@ -134,7 +134,7 @@ def test_the_command_line_skips_diverged_estimates_and_warns(dataset, tmp_path):
         "--keypoints", str(pred / "kp_s0.30.keypoints.json"), "--method", "robust", "--backend", "cpu", "--quiet",
         "--config", str(config), "--out", str(out)], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
-    assert "corrector robust ignored by --method robust (set by --method)" in res.stderr
+    assert "corrector robust ignored by --method robust (set by method)" in res.stderr
     assert "warning: the corrector diverged on" in res.stderr
     recs = [json.loads(l) for l in (out / "certificates.jsonl").read_text().splitlines()]
     processed = [r for r in recs if r["skipped"] is None or r["diverged"]]

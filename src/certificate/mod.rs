@@ -42,6 +42,23 @@ impl CertificateKind {
             CertificateKind::Depth => "depth",
         }
     }
+
+    /// Whether a certificate of this kind ignores parameter `key`, and why: the other kind's
+    /// thresholds. Depth keys still count when multistart's depth check reads them
+    /// (`depth_check`). The one rule behind the warnings of `--config` and Python.
+    pub fn ignores(&self, key: &str, depth_check: bool) -> Option<&'static str> {
+        match self {
+            CertificateKind::Depth if CertificateParams::PAPER_KEYS.contains(&key) => {
+                Some("thresholds of the paper's certificate; kind is \"depth\"")
+            }
+            CertificateKind::Paper
+                if !depth_check && CertificateParams::DEPTH_KEYS.contains(&key) =>
+            {
+                Some("used by kind \"depth\" only")
+            }
+            _ => None,
+        }
+    }
 }
 
 impl std::str::FromStr for CertificateKind {

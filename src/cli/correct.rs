@@ -105,10 +105,9 @@ pub fn execute(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Re
             .certificate
             .unwrap_or_else(|| opts.config.default_kind());
         let depth_check = matches!(mode, Mode::Correct(Method::Multistart));
-        let keys = opts.config.unused_by_certificate(kind, depth_check);
-        if !keys.is_empty() {
+        if let Some((keys, why)) = opts.config.unused_by_certificate(kind, depth_check) {
             eprintln!(
-                "warning: {}: certificate {} ignored by the {} certificate",
+                "warning: {}: certificate {} ignored by the {} certificate ({why})",
                 path.display(),
                 keys.join(", "),
                 kind.name()

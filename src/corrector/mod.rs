@@ -50,6 +50,19 @@ impl Method {
     pub const MULTISTART_SETS: [&'static str; 5] =
         ["max_iterations", "tolerance", "stop", "momentum", "robust"];
 
+    /// Whether the method ignores corrector parameter `key`, and why: the one rule behind the
+    /// warnings of `--config` and Python (a config shared by several methods stays valid).
+    pub fn ignores(&self, key: &str) -> Option<&'static str> {
+        match self {
+            Method::Naive | Method::Icp => Some("the method runs no corrector"),
+            Method::Multistart if Method::MULTISTART_SETS.contains(&key) => {
+                Some("multistart sets its stages' schedules itself (see its multistart settings)")
+            }
+            Method::Robust | Method::Nonrobust if key == "robust" => Some("set by method"),
+            _ => None,
+        }
+    }
+
     /// Whether the method runs the corrector (and so has an objective): not Naive nor ICP.
     pub fn runs_corrector(&self) -> bool {
         !matches!(self, Method::Naive | Method::Icp)

@@ -90,6 +90,18 @@ fn overlay<T: serde::Serialize + serde::de::DeserializeOwned>(
     })
 }
 
+/// The `keys` that `why` gives a reason to ignore, and the first reason (`None`: none).
+fn ignored(
+    keys: Vec<String>,
+    why: impl Fn(&str) -> Option<&'static str>,
+) -> Option<(Vec<String>, &'static str)> {
+    let reason = keys.iter().find_map(|k| why(k))?;
+    Some((
+        keys.into_iter().filter(|k| why(k).is_some()).collect(),
+        reason,
+    ))
+}
+
 impl ParamsConfig {
     /// Reads a config file.
     pub fn load(path: &Path) -> Result<Self> {
@@ -114,24 +126,16 @@ impl ParamsConfig {
         self.keys_of(|s| &s.corrector)
     }
 
-    /// The certificate keys of the file that certificate `kind` does not read (the other
-    /// kind's thresholds; the depth keys still count for `multistart`'s depth check, so the
-    /// caller passes `depth_check`).
+    /// The certificate keys of the file that certificate `kind` ignores
+    /// ([`crate::certificate::CertificateKind::ignores`]), with the reason.
     pub fn unused_by_certificate(
         &self,
         kind: crate::certificate::CertificateKind,
         depth_check: bool,
-    ) -> Vec<String> {
-        use crate::certificate::CertificateKind;
-        let unused: &[&str] = match kind {
-            CertificateKind::Depth => &CertificateParams::PAPER_KEYS,
-            CertificateKind::Paper if !depth_check => &CertificateParams::DEPTH_KEYS,
-            CertificateKind::Paper => &[],
-        };
-        self.keys_of(|s| &s.certificate)
-            .into_iter()
-            .filter(|k| unused.contains(&k.as_str()))
-            .collect()
+    ) -> Option<(Vec<String>, &'static str)> {
+        ignored(self.keys_of(|s| &s.certificate), |k| {
+            kind.ignores(k, depth_check)
+        })
     }
 
     /// The certificate kind the file's `default` section sets (the paper's when unset or
@@ -145,28 +149,14 @@ impl ParamsConfig {
             .unwrap_or_default()
     }
 
-    /// The corrector keys of the file that `method` does not use, with the reason: a config
-    /// shared by runs of several methods stays valid, and the run says what it ignored.
+    /// The corrector keys of the file that `method` ignores
+    /// ([`crate::corrector::Method::ignores`]), with the reason: a config shared by runs of
+    /// several methods stays valid, and the run says what it ignored.
     pub fn unused_by(
         &self,
         method: crate::corrector::Method,
     ) -> Option<(Vec<String>, &'static str)> {
-        use crate::corrector::Method;
-        let keys = self.corrector_keys();
-        let (unused, why): (Vec<String>, _) = match method {
-            Method::Naive | Method::Icp => (keys, "the method runs no corrector"),
-            Method::Multistart => (
-                keys.into_iter()
-                    .filter(|k| Method::MULTISTART_SETS.contains(&k.as_str()))
-                    .collect(),
-                "multistart sets its stages' schedules itself (see the config's multistart)",
-            ),
-            Method::Robust | Method::Nonrobust => (
-                keys.into_iter().filter(|k| k == "robust").collect(),
-                "set by --method",
-            ),
-        };
-        (!unused.is_empty()).then_some((unused, why))
+        ignored(self.corrector_keys(), |k| method.ignores(k))
     }
 
     /// The multi-start corrector's settings (built-in defaults overlaid with `multistart`).
