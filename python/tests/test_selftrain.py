@@ -284,3 +284,55 @@ def test_self_training_on_a_users_own_batches_mixing_objects(engine, obs, gt):
     assert est.shift.detach().abs().sum() > 0, "the estimator was not stepped"
     with pytest.raises(ValueError, match=r"batches\[0\]: missing masks"):
         self_train_batches(engine, [est], [{"points": [], "K": obs.K[:1], "obj_ids": obs.obj_ids[:1]}], config, progress=False)
+
+
+class _Seen(Exception):
+    """Raised by a probe estimator with the devices its parameters and inputs are on."""
+
+
+def test_the_estimators_device_is_where_their_inputs_go(selftrain_data):
+    """`device=` moves the estimators there and hands them their inputs there, in supervise,
+    pretrain, self_train, self_train_batches and evaluate; without it the inputs follow the
+    estimators' parameters. CI has no CUDA, so torch's `meta` device (shapes without values)
+    stands in: a probe estimator records where its inputs are before anything crosses to the
+    engine. A device torch cannot use is refused, naming it, before any step."""
+    from certipose.selftrain import place, self_train_batches, supervise
+
+    _, engine, sim, real, test = selftrain_data
+
+    class Probe(torch.nn.Module):
+        kind = "keypoints"
+
+        def __init__(self):
+            super().__init__()
+            self.w = torch.nn.Parameter(torch.zeros(1))
+
+        def forward(self, data, index=None):
+            inputs = [data["cloud"]] if isinstance(data, dict) else [data.clouds, data.centroids, data.crops, index]
+            raise _Seen({str(self.w.device)} | {str(x.device) for x in inputs})
+
+    config = SelfTrainConfig(iterations=1, batch_size=4, certificate=CERT, method="robust", checkpoint_every=0)
+    runs = {
+        "supervise": lambda p, d: supervise([p], sim, steps=1, progress=False, device=d),
+        "pretrain": lambda p, d: pretrain([p], sim, epochs=1, progress=False, device=d),
+        "self_train": lambda p, d: self_train(engine, [p], real, config, progress=False, device=d),
+        "self_train_batches": lambda p, d: self_train_batches(
+            engine, [p], [{"points": [], "masks": [], "K": np.eye(3), "obj_ids": [], "cloud": torch.zeros(2, 3)}], config,
+            progress=False, device=d),
+        "evaluate": lambda p, d: evaluate(engine, [p], test, device=d),
+    }
+    for name, run in runs.items():
+        with pytest.raises(_Seen) as seen:
+            run(Probe(), "meta")
+        assert seen.value.args[0] == {"meta"}, name
+        with pytest.raises(_Seen) as seen:  # no device: where the parameters are
+            run(Probe().to("meta"), None)
+        assert seen.value.args[0] == {"meta"}, name
+        with pytest.raises(ValueError, match=rf"{name}: device 'nonsense' is not usable here"):
+            run(Probe(), "nonsense")
+    assert place([Probe()]) == torch.device("cpu")
+    with pytest.raises(ValueError, match=r"several devices \(cpu, meta\)"):
+        place([Probe(), Probe().to("meta")])
+    bad = subprocess.run([sys.executable, "-m", "certipose.selftrain", "--models", "m", "--sim", "s", "--real", "r",
+                          "--out", "o", "--device", "nonsense", "--quiet"], capture_output=True, text=True)
+    assert bad.returncode == 1 and bad.stderr.startswith("error: --device: device 'nonsense' is not usable here"), bad.stderr

@@ -13,7 +13,7 @@ runs it on BOP datasets; ``python -m certipose.selftrain.experiment`` regenerate
 
 from .data import Prepared, gt_keypoints, prepare
 from .estimators import KeypointNet, PoseCNN, default_estimators, keypoints_of
-from .loop import Evaluation, SelfTrainConfig, evaluate, pretrain, reproducible, self_train, self_train_batches, supervise
+from .loop import Evaluation, SelfTrainConfig, evaluate, place, pretrain, reproducible, self_train, self_train_batches, supervise
 
 __all__ = [
     "Prepared",
@@ -27,6 +27,7 @@ __all__ = [
     "pretrain",
     "supervise",
     "reproducible",
+    "place",
     "self_train",
     "self_train_batches",
     "evaluate",

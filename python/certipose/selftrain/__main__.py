@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from .. import Engine, bop
-from . import SelfTrainConfig, default_estimators, evaluate, pretrain, prepare, reproducible, self_train
+from . import SelfTrainConfig, default_estimators, evaluate, place, pretrain, prepare, reproducible, self_train
 
 
 def parser() -> argparse.ArgumentParser:
@@ -61,6 +61,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--tau-2d", type=float, default=None, help="2D certificate threshold τ2D (default: the engine's 0.9)")
     p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu",
+                   help="torch device of the estimators (e.g. cuda, cuda:1); the engine's arrays cross on the host")
     p.add_argument("--threads", type=int, default=2,
                    help="torch CPU threads, fixed so that a run repeats (results depend on the thread count)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -69,6 +71,7 @@ def parser() -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> None:
     reproducible(args.seed, args.threads)
+    place([], args.device, "--device")  # refused before any data is read
     engine = Engine(args.models, backend=args.backend)
     print(f"backend: {engine.backend} on {engine.device} ({engine.backend_reason})", file=sys.stderr)
     objects = args.objects or engine.obj_ids
@@ -116,21 +119,22 @@ def run(args: argparse.Namespace) -> None:
         estimators = default_estimators(sim_data)
         pre = out / "pretrained.pt"
         if args.resume and pre.exists():
-            for e, sd in zip(estimators, torch.load(pre, weights_only=False)):
+            for e, sd in zip(estimators, torch.load(pre, weights_only=False, map_location="cpu")):
                 e.load_state_dict(sd)
         else:
-            pretrain(estimators, sim_data, epochs=args.pretrain_epochs, seed=args.seed, progress=not args.quiet)
+            pretrain(estimators, sim_data, epochs=args.pretrain_epochs, seed=args.seed, progress=not args.quiet, device=args.device)
             torch.save([e.state_dict() for e in estimators], pre)
         # Keys ending in _k refer to estimators[k] (in preference order).
         report = {"estimators": [type(e).__name__ for e in estimators]}
         evaluator = None
         if test_data is not None:
-            report["sim_only"] = evaluate(engine, estimators, test_data, config=config).summary()
-            evaluator = lambda: evaluate(engine, estimators, test_data, config=config).summary()
-        log = self_train(engine, estimators, real_data, config, out=out, resume=args.resume and (out / "checkpoint.pt").exists(), evaluator=evaluator, progress=not args.quiet)
+            report["sim_only"] = evaluate(engine, estimators, test_data, config=config, device=args.device).summary()
+            evaluator = lambda: evaluate(engine, estimators, test_data, config=config, device=args.device).summary()
+        log = self_train(engine, estimators, real_data, config, out=out, resume=args.resume and (out / "checkpoint.pt").exists(), evaluator=evaluator, progress=not args.quiet,
+                         device=args.device)
         torch.save([e.state_dict() for e in estimators], out / "final.pt")
         if test_data is not None:
-            report["self_trained"] = evaluate(engine, estimators, test_data, config=config).summary()
+            report["self_trained"] = evaluate(engine, estimators, test_data, config=config, device=args.device).summary()
         report["certified_first"] = log[0]["certified_ensemble"] if log else None
         report["certified_last"] = log[-1]["certified_ensemble"] if log else None
         (out / "eval.json").write_text(json.dumps(report, indent=2))

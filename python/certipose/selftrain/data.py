@@ -8,7 +8,7 @@ the camera frame and in mm; the tensors are D-normalized.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Optional
 
 import numpy as np
@@ -45,6 +45,14 @@ class Prepared:
 
     def __len__(self) -> int:
         return len(self.obs)
+
+    def to(self, device) -> "Prepared":
+        """The same set with its tensors (centroids, clouds, crops) on ``device``; the
+        observations stay numpy arrays on the host, where the engine reads them."""
+        d = torch.device(device)
+        if all(x.device == d for x in (self.centroids, self.clouds, self.crops)):
+            return self
+        return replace(self, centroids=self.centroids.to(d), clouds=self.clouds.to(d), crops=self.crops.to(d))
 
 
 def _crop(points: np.ndarray, mask: np.ndarray, K: np.ndarray, centroid: np.ndarray, d: float, s: int) -> np.ndarray:

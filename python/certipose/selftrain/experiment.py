@@ -139,30 +139,30 @@ def run(args) -> Dict:
         torch.manual_seed(args.seed)
         base = default_estimators(sd)
         t0 = time.monotonic()
-        pretrain(base, sd, epochs=args.pretrain_epochs, seed=args.seed, progress=not args.quiet)
+        pretrain(base, sd, epochs=args.pretrain_epochs, seed=args.seed, progress=not args.quiet, device=args.device)
         t_pre = time.monotonic() - t0
         runs: Dict[str, Dict] = {}
         evals = {}
-        evals["sim-only"] = evaluate(engine, base, td, config=pair)
+        evals["sim-only"] = evaluate(engine, base, td, config=pair, device=args.device)
         curves: Dict[str, list] = {}
         # Without the corrector: Δ = 0, the pose is the Kabsch fit of the outputs (Naive).
         for name, method in [("self-trained", args.method), ("self-trained, no corrector", "naive")]:
             est = copy.deepcopy(base)
             config = SelfTrainConfig(iterations=args.iterations, batch_size=args.batch_size, lr=args.lr, method=method,
                                      certificate=cert, checkpoint_every=0, eval_every=args.eval_every, seed=args.seed)
-            ev = lambda: evaluate(engine, est, td, config=pair).summary()
+            ev = lambda: evaluate(engine, est, td, config=pair, device=args.device).summary()
             t0 = time.monotonic()
             log = self_train(engine, est, rd, config, out=out / "runs" / f"obj_{obj:06d}" / name.replace(", ", "_").replace(" ", "_"),
-                             evaluator=ev, progress=not args.quiet)
+                             evaluator=ev, progress=not args.quiet, device=args.device)
             runs[name] = {"seconds": time.monotonic() - t0}
             curves[name] = log
-            evals[name] = evaluate(engine, est, td, config=pair)
+            evals[name] = evaluate(engine, est, td, config=pair, device=args.device)
         est = copy.deepcopy(base)
         t0 = time.monotonic()
         supervise(est, rl, steps=args.iterations, batch_size=args.batch_size, lr=args.supervised_lr, seed=args.seed,
-                  progress=not args.quiet, label="supervised")
+                  progress=not args.quiet, label="supervised", device=args.device)
         runs["supervised on real"] = {"seconds": time.monotonic() - t0}
-        evals["supervised on real"] = evaluate(engine, est, td, config=pair)
+        evals["supervised on real"] = evaluate(engine, est, td, config=pair, device=args.device)
         results["objects"][obj] = {
             "labels": [type(e).__name__ for e in base],
             "counts": {"sim": len(sd), "real_train": len(rd), "real_test": len(td)},
@@ -378,6 +378,7 @@ def main(argv=None) -> int:
     p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")
     p.add_argument("--seed", type=int, default=0, help="seeds the data (synth seeds SEED+1..SEED+3), the weights and the batches")
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (fixed: results depend on the thread count)")
+    p.add_argument("--device", default="cpu", help="torch device of the estimators (e.g. cuda)")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--report-only", action="store_true", help="rewrite the report and plots from OUT/results.json")
     p.add_argument("--seed-summary", type=Path, nargs="+", default=None, metavar="RESULTS_JSON",

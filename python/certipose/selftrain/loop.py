@@ -28,7 +28,7 @@ from ..torch import SelfTrainingLoss
 from .data import Prepared, gt_keypoints
 from .estimators import keypoints_of
 
-__all__ = ["SelfTrainConfig", "pretrain", "supervise", "self_train", "self_train_batches", "evaluate", "Progress", "reproducible"]
+__all__ = ["SelfTrainConfig", "pretrain", "supervise", "self_train", "self_train_batches", "evaluate", "Progress", "reproducible", "place"]
 
 
 def reproducible(seed: int = 0, threads: int = 2) -> None:
@@ -123,8 +123,32 @@ def check_estimators(estimators: Sequence[torch.nn.Module], where: str) -> None:
             )
 
 
+def place(estimators: Sequence[torch.nn.Module], device=None, where: str = "device") -> torch.device:
+    """The torch device the estimators run on. With ``device`` (``"cuda"``, ``"cuda:1"``,
+    ``torch.device``, …) they are moved there; without it, the device their parameters are on
+    (the CPU for estimators without parameters), which must be one. :func:`supervise`,
+    :func:`pretrain`, :func:`self_train`, :func:`self_train_batches` and :func:`evaluate` put
+    the estimators' inputs on it and read their outputs back from it; the engine's arrays cross
+    on the host whatever the device (``SelfTrainingLoss`` returns its gradients on the outputs'
+    device). ``ValueError`` naming the device when torch cannot use it here."""
+    if device is None:
+        found = sorted({str(p.device) for e in estimators for p in e.parameters()})
+        if len(found) > 1:
+            raise ValueError(f"{where}: the estimators are on several devices ({', '.join(found)}); pass device= to put them on one")
+        return torch.device(found[0]) if found else torch.device("cpu")
+    try:
+        d = torch.device(device)
+        for e in estimators:
+            e.to(d)
+        torch.zeros(1, device=d)
+    except (RuntimeError, AssertionError, TypeError) as err:
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ValueError(f"{where}: device {str(device)!r} is not usable here ({reason})") from None
+    return d
+
+
 def _supervised_loss(estimator, data: Prepared, index: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
-    b = torch.from_numpy(data.model_keypoints)
+    b = torch.from_numpy(data.model_keypoints).to(data.centroids.device)
     kp = keypoints_of(estimator, estimator(data, index), b)
     return ((kp - gt[index]) ** 2).sum(-1).mean() / data.diameter**2
 
@@ -138,14 +162,17 @@ def supervise(
     seed: int = 0,
     progress: bool = True,
     label: str = "supervised",
+    device=None,
 ) -> List[float]:
     """Trains every estimator on ``data``'s labels for ``steps`` SGD steps (Adam): the mean
     squared keypoint error over D² (a pose estimator's keypoints are R b + t). Returns the mean
-    loss per pass over the data."""
+    loss per pass over the data. ``device``: see :func:`place`."""
     check_estimators(estimators, label)
     gt = gt_keypoints(data)
     if gt is None:
         raise ValueError("supervised training needs ground-truth poses (load with with_gt=True)")
+    dev = place(estimators, device, "supervise")
+    data, gt = data.to(dev), gt.to(dev)
     opts = [torch.optim.Adam(e.parameters(), lr=lr) for e in estimators]
     rng = np.random.default_rng(seed)
     bar = Progress(steps, label, progress)
@@ -155,6 +182,7 @@ def supervise(
     while step < steps:
         losses = []
         for index in _batches(len(data), batch_size, rng):
+            index = index.to(dev)
             total = 0.0
             for e, opt in zip(estimators, opts):
                 loss = _supervised_loss(e, data, index, gt)
@@ -171,11 +199,13 @@ def supervise(
     return history
 
 
-def pretrain(estimators, data: Prepared, epochs: int = 30, batch_size: int = 32, lr: float = 1e-3, seed: int = 0, progress: bool = True) -> List[float]:
+def pretrain(estimators, data: Prepared, epochs: int = 30, batch_size: int = 32, lr: float = 1e-3, seed: int = 0, progress: bool = True,
+             device=None) -> List[float]:
     """Supervised pre-training on a labelled (synthetic) set: ``epochs`` passes of :func:`supervise`."""
     check_estimators(estimators, "pretrain")
+    dev = place(estimators, device, "pretrain")
     steps = epochs * -(-len(data) // batch_size)
-    return supervise(estimators, data, steps, batch_size, lr, seed, progress, label="pre-train")
+    return supervise(estimators, data, steps, batch_size, lr, seed, progress, label="pre-train", device=dev)
 
 
 @dataclass
@@ -222,6 +252,7 @@ def self_train(
     evaluator: Optional[Callable[[], Dict[str, float]]] = None,
     progress: bool = True,
     callback: Optional[Callable[[dict], None]] = None,
+    device=None,
 ) -> List[dict]:
     """Self-trains ``estimators`` on the unlabeled ``data`` with the engine's loss.
 
@@ -236,13 +267,15 @@ def self_train(
     refuses (``ValueError`` naming them) settings that differ from the checkpoint's, other than
     ``iterations``, ``checkpoint_every`` and ``eval_every``; without ``resume`` a checkpoint
     left in ``out`` by an earlier run is removed first. ``callback(row)``, when given, gets each
-    iteration's log row (for logging to TensorBoard, wandb, …).
+    iteration's log row (for logging to TensorBoard, wandb, …). ``device``: see :func:`place`
+    (a checkpoint written on one device resumes on another).
     """
     check_estimators(estimators, "self_train")
+    dev = place(estimators, device, "self_train")
     # Self-training must not see labels: only the observations go on (the poses are not read).
     o = data.obs
     unlabeled = Observations(points=o.points, masks=o.masks, K=o.K, obj_ids=o.obj_ids, keys=o.keys, skipped=o.skipped, depth=o.depth)
-    data = Prepared(**{**data.__dict__, "obs": unlabeled})
+    data = Prepared(**{**data.__dict__, "obs": unlabeled}).to(dev)
     loss_fn = SelfTrainingLoss(
         engine,
         rule=config.rule,
@@ -260,7 +293,7 @@ def self_train(
     if resume:
         if ckpt is None or not ckpt.exists():
             raise ValueError(f"resume: no checkpoint at {ckpt}")
-        state = torch.load(ckpt, weights_only=False)
+        state = torch.load(ckpt, weights_only=False, map_location=dev)
         changed = _changed_settings(state.get("config"), asdict(config))
         if changed:
             raise ValueError(f"resume: {ckpt} was written with other settings ({changed}); "
@@ -284,7 +317,7 @@ def self_train(
         for it in range(start, config.iterations):
             rng = np.random.default_rng([config.seed, it])
             index = rng.choice(len(data), min(config.batch_size, len(data)), replace=False)
-            idx = torch.from_numpy(index)
+            idx = torch.from_numpy(index).to(dev)
             for e in estimators:
                 e.train()
             outputs = [e(data, idx) for e in estimators]
@@ -351,6 +384,7 @@ def self_train_batches(
     config: SelfTrainConfig,
     callback: Optional[Callable[[dict], None]] = None,
     progress: bool = True,
+    device=None,
 ) -> List[dict]:
     """Self-trains ``estimators`` on the user's own data pipeline: any iterable of batches
     (e.g. a ``torch.utils.data.DataLoader`` with a collate function that keeps lists), up to
@@ -363,9 +397,11 @@ def self_train_batches(
     ``config``; the log rows (and ``callback``) are those of :func:`self_train`. There is no
     checkpoint or resume here: an arbitrary iterable cannot be replayed; checkpoint the
     estimators from ``callback`` if needed. With the depth certificate and ``auto`` noise the
-    noise is fixed from the first batch's depth images.
+    noise is fixed from the first batch's depth images. ``device``: see :func:`place`; the
+    batch's tensors (and lists of tensors) are moved there before the estimators see them.
     """
     check_estimators(estimators, "self_train_batches")
+    dev = place(estimators, device, "self_train_batches")
     opts = [torch.optim.Adam(e.parameters(), lr=config.lr) for e in estimators]
     loss_fn: Optional[SelfTrainingLoss] = None
     log: List[dict] = []
@@ -389,7 +425,8 @@ def self_train_batches(
                                        certificate=certificate, method=config.method)
         for e in estimators:
             e.train()
-        outputs = [e(batch) for e in estimators]
+        on_device = {k: _to_device(v, dev) for k, v in batch.items()}
+        outputs = [e(on_device) for e in estimators]
         loss = loss_fn(batch["points"], batch["masks"], batch["K"], batch["obj_ids"], outputs, depth=depth)
         row = _step(loss, opts, loss_fn, it)
         log.append(row)
@@ -397,6 +434,15 @@ def self_train_batches(
             callback(row)
         bar.update(it + 1, f"loss {row['loss']:.4f}")
     return log
+
+
+def _to_device(x, dev: torch.device):
+    """A batch value with its tensors on ``dev`` (lists and tuples element-wise; others as they are)."""
+    if isinstance(x, torch.Tensor):
+        return x.to(dev)
+    if isinstance(x, (list, tuple)) and any(isinstance(v, torch.Tensor) for v in x):
+        return type(x)(_to_device(v, dev) for v in x)
+    return x
 
 
 # Settings a resumed run may change: how long it runs and how often it saves or evaluates.
@@ -453,11 +499,15 @@ def evaluate(
     certificate: Optional[dict] = None,
     chunk: int = 256,
     config: Optional[SelfTrainConfig] = None,
+    device=None,
 ) -> Evaluation:
     """Raw and corrected ADD-S and certificates of every estimator and of the ensemble, corrected
     and certified as the self-training run ``config`` does (its method, corrector and certificate;
-    without it: ``corrector``, ``certificate`` and the robust corrector)."""
+    without it: ``corrector``, ``certificate`` and the robust corrector). ``device``: see
+    :func:`place`."""
     check_estimators(estimators, "evaluate")
+    dev = place(estimators, device, "evaluate")
+    data = data.to(dev)
     method = "robust"
     if config is not None:
         corrector, certificate, method = config.corrector, config.certificate, config.method
@@ -466,19 +516,19 @@ def evaluate(
         raise ValueError("evaluation needs ground-truth poses (load with with_gt=True)")
     certificate = with_estimated_noise(certificate, obs)
     m = len(data)
-    b = torch.from_numpy(data.model_keypoints)
+    b = torch.from_numpy(data.model_keypoints).to(dev)
     adds_raw, adds, ocs, poses = [], [], [], []
     for e in estimators:
         e.eval()
         kps, rs, ts = [], [], []
         with torch.no_grad():
             for s in range(0, m, chunk):
-                idx = torch.arange(s, min(m, s + chunk))
+                idx = torch.arange(s, min(m, s + chunk), device=dev)
                 out = e(data, idx)
-                kps.append(keypoints_of(e, out, b).numpy())
+                kps.append(keypoints_of(e, out, b).cpu().numpy())
                 if e.kind == "pose":
-                    rs.append(out[0].numpy())
-                    ts.append(out[1].numpy())
+                    rs.append(out[0].cpu().numpy())
+                    ts.append(out[1].cpu().numpy())
         kp = np.concatenate(kps)
         if e.kind == "pose":
             r_raw, t_raw = np.concatenate(rs), np.concatenate(ts)
