@@ -9,18 +9,21 @@ use crate::error::{Error, Result};
 
 /// Reads an OBJ mesh; every object/group in the file becomes part of one mesh.
 pub fn read_obj(path: &Path) -> Result<Mesh> {
+    parse_obj(path, &crate::io::read(path)?)
+}
+
+/// Parses the OBJ text `bytes` of the file `path` (named in errors). Materials (`mtllib`) are
+/// not read: certipose uses the geometry alone.
+pub fn parse_obj(path: &Path, bytes: &[u8]) -> Result<Mesh> {
     let opts = tobj::LoadOptions {
         triangulate: true,
         single_index: true,
         ..Default::default()
     };
-    let (models, _) = tobj::load_obj(path, &opts).map_err(|e| match e {
-        tobj::LoadError::OpenFileFailed => Error::io(
-            path,
-            std::io::Error::new(std::io::ErrorKind::NotFound, "cannot open"),
-        ),
-        other => Error::parse(path, "geometry", other.to_string()),
-    })?;
+    let (models, _) = tobj::load_obj_buf(&mut std::io::BufReader::new(bytes), &opts, |_| {
+        Err(tobj::LoadError::OpenFileFailed)
+    })
+    .map_err(|e| Error::parse(path, "geometry", e.to_string()))?;
     let mut mesh = Mesh::default();
     for m in models {
         let base = mesh.vertices.len() as u32;

@@ -105,9 +105,14 @@ fn ignored(
 impl ParamsConfig {
     /// Reads a config file.
     pub fn load(path: &Path) -> Result<Self> {
+        Self::parse(path, &crate::io::read(path)?)
+    }
+
+    /// Parses the JSON text `bytes` of the config file `path` (named in errors).
+    pub fn parse(path: &Path, bytes: &[u8]) -> Result<Self> {
         Ok(ParamsConfig {
             path: Some(path.to_path_buf()),
-            file: crate::io::read_json(path)?,
+            file: crate::io::parse_json(path, bytes)?,
         })
     }
 

@@ -119,8 +119,13 @@ pub fn write_records(path: &Path, records: &[CertificateRecord]) -> Result<()> {
 
 /// Reads a `certificates.jsonl` (lines numbered from 1 in errors).
 pub fn read_records(path: &Path) -> Result<Vec<CertificateRecord>> {
-    let bytes = crate::io::read(path)?;
-    let text = String::from_utf8(bytes).map_err(|_| Error::parse(path, "encoding", "not UTF-8"))?;
+    parse_records(path, &crate::io::read(path)?)
+}
+
+/// Parses the text `bytes` of the `certificates.jsonl` file `path` (named in errors).
+pub fn parse_records(path: &Path, bytes: &[u8]) -> Result<Vec<CertificateRecord>> {
+    let text =
+        std::str::from_utf8(bytes).map_err(|_| Error::parse(path, "encoding", "not UTF-8"))?;
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
