@@ -395,18 +395,22 @@ pub fn run(
         }
         let t = Instant::now();
         let poses = compute(&pending, opts.mode, library, backend, &settings)?;
+        // A diverged estimate is never certified: only the others go to the certificates.
         let mut cert_batch = CertificateBatch::new();
-        for (p, (pose, _, _, _)) in pending.iter().zip(&poses) {
+        for (p, (pose, _, _, diverged)) in pending.iter().zip(&poses) {
+            if *diverged {
+                continue;
+            }
             cert_batch.push(p.model, *pose, p.camera, p.mask.clone(), &p.points);
             if let Some(d) = &p.depth {
                 cert_batch.with_depth(d.clone());
             }
         }
-        let certs = backend.certify(library, &certificate, &cert_batch)?;
+        let mut certs = backend
+            .certify(library, &certificate, &cert_batch)?
+            .into_iter();
         compute_s += t.elapsed().as_secs_f64();
-        for ((p, (pose, objective, iterations, diverged)), c) in
-            pending.iter().zip(poses).zip(certs)
-        {
+        for (p, (pose, objective, iterations, diverged)) in pending.iter().zip(poses) {
             let r = &estimators[p.est].rows[p.row];
             if diverged {
                 let mut rec = skipped_record(r, p.est, p.row, Some(p.gt_index), DIVERGED.into());
@@ -414,6 +418,9 @@ pub fn run(
                 records[p.est][p.row] = Some(rec);
                 continue;
             }
+            let c = certs
+                .next()
+                .expect("one certificate per estimate that did not diverge");
             records[p.est][p.row] = Some(CertificateRecord {
                 scene_id: r.scene_id,
                 im_id: r.im_id,
