@@ -8,21 +8,19 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use glam::Vec3;
 use serde::Serialize;
 
 use crate::backend::{make_backend, Backend, BackendKind};
 use crate::batch::{CertificateBatch, CorrectionBatch};
 use crate::certificate::cert3d::explained_points;
-use crate::certificate::{rasterize_silhouette, CertificateParams};
-use crate::corrector::{keypoints_from_pose, CorrectorParams};
+use crate::certificate::CertificateParams;
+use crate::corrector::CorrectorParams;
 use crate::error::{Error, Result};
 use crate::math::{Pose, Rng};
 use crate::model::{load_mesh, load_models_dir, CadModel, CadModelOptions, ModelLibrary};
 use crate::nn::NnMethod;
-use crate::scene::simulate::SimulationParams;
-use crate::scene::{Camera, MaskRegion};
-use crate::training::simulate::{simulated_batch, SimulatedEstimator};
+use crate::synth::instance::{default_camera, silhouette_mask, synth_instance, SimulationParams};
+use crate::synth::training_batch::{simulated_batch, SimulatedEstimator};
 use crate::training::{training_step, TrainingBatch, TrainingParams};
 
 /// Options of `certipose bench`.
@@ -76,15 +74,6 @@ pub struct BenchRow {
 /// Image size of the certificate setting.
 pub const IMAGE: (u32, u32) = (640, 480);
 
-/// The camera of the synthetic instances (640×480, f = 600 px).
-pub fn bench_camera() -> Camera {
-    Camera::from_k(
-        [600.0, 0.0, 319.5, 0.0, 600.0, 239.5, 0.0, 0.0, 1.0],
-        IMAGE.0,
-        IMAGE.1,
-    )
-}
-
 /// The bench library: the bundled mug with 12 farthest-point keypoints.
 pub fn bench_library(models: &Path) -> Result<ModelLibrary> {
     let bundled = load_models_dir(models, &CadModelOptions::default())?;
@@ -118,55 +107,6 @@ pub fn s1_params() -> CorrectorParams {
     }
 }
 
-/// One synthetic S1 instance of `model`: a random pose in front of the camera, `n` points of
-/// which `outliers` are uniform in a 2D cube around the object, keypoints with Gaussian noise
-/// of `sigma`·D. Returns (pose, points, keypoints).
-pub fn synth_instance(
-    model: &CadModel,
-    rng: &mut Rng,
-    n: usize,
-    outlier_fraction: f32,
-    sigma: f32,
-) -> (Pose, Vec<Vec3>, Vec<Vec3>) {
-    let d = model.diameter;
-    let pose = Pose::new(
-        rng.rotation(),
-        Vec3::new(
-            rng.range(-100.0, 100.0),
-            rng.range(-80.0, 80.0),
-            rng.range(600.0, 1000.0),
-        ),
-    );
-    let n_out = (n as f32 * outlier_fraction).round() as usize;
-    let surface = model.mesh.sample_surface(n - n_out, rng.next_u64());
-    let mut points: Vec<Vec3> = surface
-        .iter()
-        .map(|p| {
-            pose.transform_point(*p)
-                + Vec3::new(rng.normal(), rng.normal(), rng.normal()) * (0.005 * d)
-        })
-        .collect();
-    for _ in 0..n_out {
-        points.push(pose.translation + rng.in_cube(d));
-    }
-    let keypoints = keypoints_from_pose(model, &pose)
-        .into_iter()
-        .map(|k| k + Vec3::new(rng.normal(), rng.normal(), rng.normal()) * (sigma * d))
-        .collect();
-    (pose, points, keypoints)
-}
-
-/// The detected mask of `pose`: the CPU silhouette over the whole image, cropped.
-pub fn silhouette_mask(model: &CadModel, camera: &Camera, pose: &Pose) -> MaskRegion {
-    let mut full = MaskRegion::empty(0, 0, camera.width, camera.height);
-    rasterize_silhouette(&model.mesh, pose, camera, &mut full);
-    let flags: Vec<bool> = (0..camera.height)
-        .flat_map(|v| (0..camera.width).map(move |u| (u, v)))
-        .map(|(u, v)| full.get(u, v))
-        .collect();
-    MaskRegion::from_full(&flags, camera.width, camera.height)
-}
-
 /// `count` S1 correction instances and the matching certificate instances (certifying a
 /// slightly perturbed true pose).
 pub fn s1_batches(
@@ -175,7 +115,7 @@ pub fn s1_batches(
     seed: u64,
 ) -> Result<(CorrectionBatch, CertificateBatch)> {
     let model = &library.models[0];
-    let camera = bench_camera();
+    let camera = default_camera();
     let mut rng = Rng::new(seed);
     let mut corr = CorrectionBatch::new();
     let mut cert = CertificateBatch::new();

@@ -11,7 +11,7 @@ use certipose::corrector::{correct, CorrectorParams};
 use certipose::model::keypoints::farthest_point_keypoints;
 use certipose::model::ply::write_ply;
 use certipose::model::{load_mesh, CadModel, CadModelOptions, Mesh};
-use certipose::scene::simulate::{simulate_instance, SimulationParams};
+use certipose::synth::instance::{simulate_instance, SimulationParams};
 use glam::Vec3;
 
 fn temp_dir(name: &str) -> PathBuf {

@@ -8,7 +8,7 @@ use certipose::certificate::{certify, CertificateParams};
 use certipose::corrector::{correct, naive_pose, CorrectorParams};
 use certipose::math::Pose;
 use certipose::nn::{nearest_one_brute, NnMethod};
-use certipose::scene::simulate::{simulate_instance, SimulationParams};
+use certipose::synth::instance::{simulate_instance, SimulationParams};
 
 /// Outcome of one method over a set of instances.
 #[derive(Default)]

@@ -15,8 +15,8 @@ use certipose::batch::CertificateBatch;
 use certipose::certificate::depth::{certificate_depth, render_depth, render_region};
 use certipose::certificate::{CertificateKind, CertificateParams};
 use certipose::math::{Pose, Rng};
-use certipose::scene::simulate::default_camera;
 use certipose::scene::{DepthMap, MaskRegion};
+use certipose::synth::instance::default_camera;
 use glam::{Mat3, Vec3};
 
 fn pose_for(rng: &mut Rng, d: f32) -> Pose {

@@ -9,7 +9,6 @@ use certipose::backend::cpu::nearest_cpu;
 use certipose::backend::{Backend, CpuBackend};
 use certipose::batch::{CertificateBatch, CorrectionBatch};
 use certipose::batch::{NnBatch, Samples};
-use certipose::bench::bench_camera;
 use certipose::certificate::{rasterize_silhouette, CertificateParams};
 use certipose::corrector::CorrectorParams;
 use certipose::gpu::certificate::certify;
@@ -17,6 +16,7 @@ use certipose::gpu::models::GpuModels;
 use certipose::gpu::nn::nearest;
 use certipose::nn::NnMethod;
 use certipose::scene::MaskRegion;
+use certipose::synth::instance::default_camera;
 use gpu_support::{close, compare, gpu, gpu_backend, instances, library, Twist};
 
 const COUNT: usize = 66;
@@ -148,7 +148,7 @@ fn corrector_matches_cpu_and_is_deterministic() {
 }
 
 fn certificate_batch(inst: &[gpu_support::Instance], jitter: bool) -> CertificateBatch {
-    let camera = bench_camera();
+    let camera = default_camera();
     let mut b = CertificateBatch::new();
     for (k, i) in inst.iter().enumerate() {
         let mut pose = i.pose;
@@ -195,7 +195,7 @@ fn certificates_and_silhouettes_match_cpu() {
     );
 
     // Silhouettes pixel by pixel against the CPU rasterizer on the same regions.
-    let camera = bench_camera();
+    let camera = default_camera();
     let (mut total, mut differ) = (0u64, 0u64);
     for (k, i) in inst.iter().enumerate() {
         let m = &lib.models[i.model];

@@ -4,13 +4,13 @@
 mod gpu_support;
 
 use certipose::batch::{CertificateBatch, CorrectionBatch};
-use certipose::bench::bench_camera;
 use certipose::certificate::CertificateParams;
 use certipose::corrector::CorrectorParams;
 use certipose::gpu::certificate::certify;
 use certipose::gpu::corrector::correct;
 use certipose::gpu::models::GpuModels;
 use certipose::gpu::scheduler::{plan_chunks, ChunkLimits};
+use certipose::synth::instance::default_camera;
 use gpu_support::{compare, gpu, instances, library};
 
 fn many_small_chunks_equal_one_chunk() {
@@ -21,7 +21,7 @@ fn many_small_chunks_equal_one_chunk() {
     let mut cert = CertificateBatch::new();
     for i in &inst {
         corr.push(&lib, i.model, &i.points, &i.keypoints).unwrap();
-        cert.push(i.model, i.pose, bench_camera(), i.mask.clone(), &i.points);
+        cert.push(i.model, i.pose, default_camera(), i.mask.clone(), &i.points);
     }
     let models = GpuModels::new(&ctx.device, &lib).unwrap();
     let cp = vec![
@@ -151,7 +151,7 @@ fn a_raster_cut_short_is_an_error_not_a_wrong_mask() {
         .enumerate()
         .min_by_key(|(_, m)| m.mesh.triangles.len())
         .unwrap();
-    let camera = bench_camera();
+    let camera = default_camera();
     let pose = certipose::math::Pose::new(
         glam::Mat3::IDENTITY,
         glam::Vec3::new(0.0, 0.0, 0.8 * model.diameter),

@@ -6,8 +6,8 @@ mod common;
 
 use certipose::certificate::rasterize_silhouette;
 use certipose::math::{Pose, Rng};
-use certipose::scene::simulate::default_camera;
 use certipose::scene::MaskRegion;
+use certipose::synth::instance::default_camera;
 use glam::Vec3;
 
 #[test]

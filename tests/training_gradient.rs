@@ -14,8 +14,8 @@ use certipose::certificate::CertificateParams;
 use certipose::corrector::CorrectorParams;
 use certipose::math::kabsch;
 use certipose::model::ModelLibrary;
-use certipose::scene::simulate::SimulationParams;
-use certipose::training::simulate::{simulated_batch, SimulatedEstimator};
+use certipose::synth::instance::SimulationParams;
+use certipose::synth::training_batch::{simulated_batch, SimulatedEstimator};
 use certipose::training::{
     training_step, EstimateInput, GradientRule, TrainingBatch, TrainingParams, TrainingStep,
 };

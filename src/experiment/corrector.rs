@@ -31,7 +31,7 @@ use crate::error::{Error, Result};
 use crate::math::Pose;
 use crate::model::{load_models_dir, CadModel, CadModelOptions, ModelLibrary};
 use crate::multistart::MultistartParams;
-use crate::scene::simulate::{
+use crate::synth::instance::{
     corrupt_view, render_depth, render_view, SimulatedInstance, SimulationParams,
 };
 

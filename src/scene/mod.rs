@@ -4,7 +4,6 @@ pub mod camera;
 pub mod depth_map;
 pub mod depth_noise;
 pub mod observation;
-pub mod simulate;
 
 pub use camera::Camera;
 pub use depth_map::DepthMap;

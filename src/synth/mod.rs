@@ -14,11 +14,13 @@ pub mod depth_image;
 pub mod detect;
 pub mod estimators;
 mod info;
+pub mod instance;
 pub mod layout;
 pub mod render;
 pub mod sensor;
 pub mod structured_light;
 pub mod tof;
+pub mod training_batch;
 pub mod write;
 
 pub use detect::Detector;

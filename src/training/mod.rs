@@ -10,7 +10,6 @@
 //! chain rule to a pose) is done here on the host, identically for both backends.
 
 pub mod batch;
-pub mod simulate;
 pub mod step;
 
 pub use batch::{EstimateInput, TrainingBatch};

@@ -7,11 +7,11 @@ use std::fmt::Debug;
 use std::path::Path;
 
 use certipose::backend::GpuBackend;
-use certipose::bench::{bench_camera, silhouette_mask, synth_instance};
 use certipose::gpu::GpuContext;
 use certipose::math::{Pose, Rng};
 use certipose::model::{load_models_dir, CadModelOptions, ModelLibrary};
 use certipose::scene::MaskRegion;
+use certipose::synth::instance::{default_camera, silhouette_mask, synth_instance};
 use certipose::Error;
 use glam::{Mat3, Vec3};
 
@@ -146,7 +146,7 @@ pub fn instances(
     seed: u64,
 ) -> Vec<Instance> {
     let mut rng = Rng::new(seed);
-    let camera = bench_camera();
+    let camera = default_camera();
     (0..count)
         .map(|i| {
             let model = i % library.models.len();

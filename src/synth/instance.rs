@@ -1,13 +1,16 @@
-//! Single-instance simulation for experiments and tests: one posed model seen by a pinhole
-//! camera, its visible surface back-projected from ray-cast depth, sensor noise, outliers spread
-//! around the object, and the paper's keypoint noise model (§VI-A).
+//! Single-instance simulation for experiments, benchmarks and tests: one posed model seen by a
+//! pinhole camera, its visible surface back-projected from ray-cast depth, sensor noise,
+//! outliers spread around the object, and the paper's keypoint noise model (§VI-A); and the
+//! benchmark's simpler instance (surface samples, outliers in a cube, Gaussian keypoint noise)
+//! with its silhouette mask.
 
 use glam::Vec3;
 
-use super::camera::Camera;
-use super::observation::{MaskRegion, Observation};
+use crate::certificate::rasterize_silhouette;
+use crate::corrector::keypoints_from_pose;
 use crate::math::{Pose, Rng};
 use crate::model::CadModel;
+use crate::scene::{Camera, MaskRegion, Observation};
 
 /// How to simulate an instance.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -213,4 +216,53 @@ pub fn simulate_instance(
         params,
         seed,
     )
+}
+
+/// One synthetic S1 instance of `model`: a random pose in front of the camera, `n` points of
+/// which `outliers` are uniform in a 2D cube around the object, keypoints with Gaussian noise
+/// of `sigma`·D. Returns (pose, points, keypoints).
+pub fn synth_instance(
+    model: &CadModel,
+    rng: &mut Rng,
+    n: usize,
+    outlier_fraction: f32,
+    sigma: f32,
+) -> (Pose, Vec<Vec3>, Vec<Vec3>) {
+    let d = model.diameter;
+    let pose = Pose::new(
+        rng.rotation(),
+        Vec3::new(
+            rng.range(-100.0, 100.0),
+            rng.range(-80.0, 80.0),
+            rng.range(600.0, 1000.0),
+        ),
+    );
+    let n_out = (n as f32 * outlier_fraction).round() as usize;
+    let surface = model.mesh.sample_surface(n - n_out, rng.next_u64());
+    let mut points: Vec<Vec3> = surface
+        .iter()
+        .map(|p| {
+            pose.transform_point(*p)
+                + Vec3::new(rng.normal(), rng.normal(), rng.normal()) * (0.005 * d)
+        })
+        .collect();
+    for _ in 0..n_out {
+        points.push(pose.translation + rng.in_cube(d));
+    }
+    let keypoints = keypoints_from_pose(model, &pose)
+        .into_iter()
+        .map(|k| k + Vec3::new(rng.normal(), rng.normal(), rng.normal()) * (sigma * d))
+        .collect();
+    (pose, points, keypoints)
+}
+
+/// The detected mask of `pose`: the CPU silhouette over the whole image, cropped.
+pub fn silhouette_mask(model: &CadModel, camera: &Camera, pose: &Pose) -> MaskRegion {
+    let mut full = MaskRegion::empty(0, 0, camera.width, camera.height);
+    rasterize_silhouette(&model.mesh, pose, camera, &mut full);
+    let flags: Vec<bool> = (0..camera.height)
+        .flat_map(|v| (0..camera.width).map(move |u| (u, v)))
+        .map(|(u, v)| full.get(u, v))
+        .collect();
+    MaskRegion::from_full(&flags, camera.width, camera.height)
 }

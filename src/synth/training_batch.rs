@@ -1,16 +1,16 @@
 //! Simulated training batches for tests and benchmarks: rendered views of the library's
-//! models (occlusion-free, sensor noise, outliers; [`crate::scene::simulate_instance`]) with
+//! models (occlusion-free, sensor noise, outliers; [`crate::synth::instance::simulate_instance`]) with
 //! one estimate per estimator drawn from the paper's keypoint noise model at that
 //! estimator's own σ. A pose-only estimator outputs the Kabsch pose of its noisy keypoints.
 
 use glam::Vec3;
 
-use super::batch::{EstimateInput, TrainingBatch};
+use super::instance::{perturb_keypoints, simulate_instance, SimulationParams};
 use crate::corrector::naive_pose;
 use crate::error::Result;
 use crate::math::{Pose, Rng};
 use crate::model::ModelLibrary;
-use crate::scene::simulate::{perturb_keypoints, simulate_instance, SimulationParams};
+use crate::training::{EstimateInput, TrainingBatch};
 
 /// One simulated estimator.
 #[derive(Clone, Copy, Debug, PartialEq)]
