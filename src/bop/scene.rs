@@ -104,16 +104,17 @@ impl SceneFiles {
         Ok(files)
     }
 
-    /// What `source` needs: with a mask folder as [`SceneFiles::load`] (no poses); with
-    /// detections only `scene_camera.json` (`gt` stays empty).
+    /// What `source` needs: with a mask folder as [`SceneFiles::load`] (poses with
+    /// `with_poses`); with detections only `scene_camera.json` (`gt` stays empty).
     pub fn load_for(
         dataset: &Path,
         split: &str,
         scene_id: u32,
         source: &MaskSource,
+        with_poses: bool,
     ) -> Result<Self> {
         if source.uses_scene_gt() {
-            Self::load(dataset, split, scene_id, false)
+            Self::load(dataset, split, scene_id, with_poses)
         } else {
             Self::cameras_only(dataset, split, scene_id)
         }
@@ -204,11 +205,13 @@ impl<'a> SceneReader<'a> {
     pub fn scene(&mut self, scene_id: u32) -> Result<&SceneFiles> {
         if self.scene.as_ref().map(|s| s.dir.scene_id) != Some(scene_id) {
             let (d, s) = (self.dataset, self.split);
-            self.scene = Some(if self.source.uses_scene_gt() {
-                SceneFiles::load(d, s, scene_id, self.with_poses)?
-            } else {
-                SceneFiles::load_for(d, s, scene_id, self.source)?
-            });
+            self.scene = Some(SceneFiles::load_for(
+                d,
+                s,
+                scene_id,
+                self.source,
+                self.with_poses,
+            )?);
         }
         Ok(self.scene.as_ref().expect("loaded above"))
     }

@@ -30,7 +30,8 @@ pub fn run(args: NoiseArgs) -> Result<()> {
         score_min: 0.0,
     };
     for scene_id in list_scenes(&args.dataset, &args.split)? {
-        let files = SceneFiles::load_for(&args.dataset, &args.split, scene_id, &cameras_only)?;
+        let files =
+            SceneFiles::load_for(&args.dataset, &args.split, scene_id, &cameras_only, false)?;
         images.extend(files.cameras.keys().map(|&im| (scene_id, im)));
     }
     let report = estimate_run_noise(&args.dataset, &args.split, &cameras_only, &images)?;
