@@ -5,6 +5,7 @@ use std::path::Path;
 
 use certipose::bop::camera::parse_scene_camera;
 use certipose::bop::gt::parse_scene_gt;
+use certipose::model::obj::parse_obj;
 
 /// Asserts `result` is an error on one line containing every needle.
 fn assert_one_line_error<T: std::fmt::Debug>(result: certipose::Result<T>, needles: &[&str]) {
@@ -28,4 +29,32 @@ fn image_key_with_a_line_break() {
         parse_scene_gt(Path::new("scene_gt.json"), text, false),
         &[r"scene_gt.json: \r\n: key is not an image id"],
     );
+}
+
+#[test]
+fn obj_relative_index_past_the_start() {
+    // obj: a relative texture index before the first texture coordinate made tobj multiply a
+    // wrapped index (a panic with overflow checks on, a wrapped index without them).
+    let text = b"v 0 0 0\nv 0 1 0\nv 1 0 0\nvt 0 0\nf 1/1/ 2/-22222222222223 3/1\n";
+    assert_one_line_error(
+        parse_obj(Path::new("obj_000001.obj"), text),
+        &[
+            "obj_000001.obj: line 5: index -22222222222223 refers to no texture coordinate (1 before this line, 1 in the file)",
+        ],
+    );
+    let text = b"v 0 0 0\nv 0 1 0\nv 1 0 0\nvn 0 0 1\nf 1//1 2//1 3//-2\n";
+    assert_one_line_error(
+        parse_obj(Path::new("m.obj"), text),
+        &["m.obj: line 5: index -2 refers to no normal"],
+    );
+    let text = b"v 0 0 0\nv 0 1 0\nf 1 2 4\n";
+    assert_one_line_error(
+        parse_obj(Path::new("m.obj"), text),
+        &["m.obj: line 3: index 4 refers to no vertex"],
+    );
+    // What tobj reads stays readable: forward references, relative indices, and texture
+    // indices in a file without texture coordinates (tobj ignores them).
+    let fine = b"f 1 2 3\nv 0 0 0\nv 0 1 0\nv 1 0 0\nf -3/7 -2/7 -1/7\n";
+    let mesh = parse_obj(Path::new("m.obj"), fine).unwrap();
+    assert_eq!(mesh.triangles.len(), 2);
 }

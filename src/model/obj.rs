@@ -15,6 +15,9 @@ pub fn read_obj(path: &Path) -> Result<Mesh> {
 /// Parses the OBJ text `bytes` of the file `path` (named in errors). Materials (`mtllib`) are
 /// not read: certipose uses the geometry alone.
 pub fn parse_obj(path: &Path, bytes: &[u8]) -> Result<Mesh> {
+    if let Ok(text) = std::str::from_utf8(bytes) {
+        check_face_indices(path, text)?;
+    }
     let opts = tobj::LoadOptions {
         triangulate: true,
         single_index: true,
@@ -42,4 +45,62 @@ pub fn parse_obj(path: &Path, bytes: &[u8]) -> Result<Mesh> {
     }
     mesh.validate(&path.display().to_string())?;
     Ok(mesh)
+}
+
+/// What each part of a face index (`v/vt/vn`) refers to.
+const INDEXED: [&str; 3] = ["vertex", "texture coordinate", "normal"];
+
+/// Rejects face and line indices that refer to no element, before tobj sees them: tobj turns
+/// a relative index past the start (`-5` after 3 normals) into a huge unsigned one and then
+/// overflows multiplying it (a panic where overflow checks are on, a wrapped index where they
+/// are not). Texture and normal indices are checked only when the file has any, as tobj
+/// ignores them otherwise; index 0 is left to tobj (it means "missing" there).
+fn check_face_indices(path: &Path, text: &str) -> Result<()> {
+    let kind = |w: Option<&str>| match w {
+        Some("v") => Some(0),
+        Some("vt") => Some(1),
+        Some("vn") => Some(2),
+        _ => None,
+    };
+    let mut total = [0usize; 3];
+    for line in text.lines() {
+        if let Some(k) = kind(line.split_whitespace().next()) {
+            total[k] += 1;
+        }
+    }
+    let mut seen = [0usize; 3];
+    for (n, line) in text.lines().enumerate() {
+        let mut words = line.split_whitespace();
+        let first = words.next();
+        if let Some(k) = kind(first) {
+            seen[k] += 1;
+            continue;
+        }
+        if !matches!(first, Some("f" | "l")) {
+            continue;
+        }
+        for word in words {
+            for (k, part) in word.split('/').enumerate().take(3) {
+                let Ok(x) = part.parse::<i64>() else {
+                    continue; // empty or not a number: tobj's own error
+                };
+                let fits = if x < 0 {
+                    x.unsigned_abs() <= seen[k] as u64
+                } else {
+                    x as u64 <= total[k] as u64
+                };
+                if total[k] > 0 && !fits {
+                    return Err(Error::parse(
+                        path,
+                        format!("line {}", n + 1),
+                        format!(
+                            "index {x} refers to no {} ({} before this line, {} in the file)",
+                            INDEXED[k], seen[k], total[k]
+                        ),
+                    ));
+                }
+            }
+        }
+    }
+    Ok(())
 }
