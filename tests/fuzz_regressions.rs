@@ -6,6 +6,7 @@ use std::path::Path;
 use certipose::bop::camera::parse_scene_camera;
 use certipose::bop::gt::parse_scene_gt;
 use certipose::model::obj::parse_obj;
+use certipose::pipeline::records::{format_records, parse_records};
 
 /// Asserts `result` is an error on one line containing every needle.
 fn assert_one_line_error<T: std::fmt::Debug>(result: certipose::Result<T>, needles: &[&str]) {
@@ -57,4 +58,28 @@ fn obj_relative_index_past_the_start() {
     let fine = b"f 1 2 3\nv 0 0 0\nv 0 1 0\nv 1 0 0\nf -3/7 -2/7 -1/7\n";
     let mesh = parse_obj(Path::new("m.obj"), fine).unwrap();
     assert_eq!(mesh.triangles.len(), 2);
+}
+
+#[test]
+fn certificates_jsonl_number_beyond_f32() {
+    // certificates_jsonl: 2.7e53 read as an infinite objective, which writing turned into null.
+    let line = r#"{"scene_id":1,"im_id":0,"obj_id":1,"estimator":0,"row":0,"gt_index":null,"frac3d":null,"oc3d":false,"ratio2d":null,"oc2d":false,"oc":false,"objective":2.7e53,"iterations":100,"points":50,"mask_pixels":60,"R":[0,-1,0,1,0,0,0,0,1],"t":[0,0,500],"skipped":null}"#;
+    let path = Path::new("certificates.jsonl");
+    assert_one_line_error(
+        parse_records(path, format!("\n{line}\n").as_bytes()),
+        &["certificates.jsonl: line 2: objective: a number beyond the range of a 32-bit float"],
+    );
+    let far = line
+        .replace(r#""t":[0,0,500]"#, r#""t":[0,0,5e40]"#)
+        .replace("2.7e53", "2.7e13");
+    assert_one_line_error(
+        parse_records(path, far.as_bytes()),
+        &["line 1: t: a number beyond"],
+    );
+    let fine = line.replace("2.7e53", "2.7e13");
+    let records = parse_records(path, fine.as_bytes()).unwrap();
+    assert_eq!(
+        parse_records(path, format_records(&records).as_bytes()).unwrap(),
+        records
+    );
 }

@@ -102,6 +102,43 @@ impl CertificateValues {
     }
 }
 
+impl CertificateRecord {
+    /// The first field holding a number that is not finite. serde reads a JSON number beyond
+    /// f32's range as infinity, which the writer would turn into null: such a line is refused
+    /// rather than read as a value no run writes.
+    fn non_finite_field(&self) -> Option<&'static str> {
+        let finite = |x: Option<f32>| x.is_none_or(f32::is_finite);
+        let values = match self.values {
+            CertificateValues::Depth {
+                depth_agreement,
+                mask_agreement,
+                ..
+            } => [
+                ("depth_agreement", depth_agreement),
+                ("mask_agreement", mask_agreement),
+            ],
+            CertificateValues::Paper {
+                frac3d, ratio2d, ..
+            } => [("frac3d", frac3d), ("ratio2d", ratio2d)],
+        };
+        let scalars = values.into_iter().chain([("objective", self.objective)]);
+        let arrays = [
+            ("R", self.r.map(|r| r.to_vec())),
+            ("t", self.t.map(|t| t.to_vec())),
+        ];
+        scalars
+            .filter(|(_, x)| !finite(*x))
+            .map(|(name, _)| name)
+            .chain(
+                arrays
+                    .into_iter()
+                    .filter(|(_, v)| v.as_ref().is_some_and(|v| v.iter().any(|x| !x.is_finite())))
+                    .map(|(name, _)| name),
+            )
+            .next()
+    }
+}
+
 /// Serializes records, one per line.
 pub fn format_records(records: &[CertificateRecord]) -> String {
     let mut s = String::with_capacity(records.len() * 320);
@@ -130,8 +167,17 @@ pub fn parse_records(path: &Path, bytes: &[u8]) -> Result<Vec<CertificateRecord>
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
-            serde_json::from_str(l)
-                .map_err(|e| Error::parse(path, format!("line {}", i + 1), e.to_string()))
+            let line = format!("line {}", i + 1);
+            let r: CertificateRecord =
+                serde_json::from_str(l).map_err(|e| Error::parse(path, &line, e.to_string()))?;
+            match r.non_finite_field() {
+                Some(field) => Err(Error::parse(
+                    path,
+                    format!("{line}: {field}"),
+                    "a number beyond the range of a 32-bit float",
+                )),
+                None => Ok(r),
+            }
         })
         .collect()
 }
