@@ -53,6 +53,16 @@ pub enum Error {
     Shader { name: String, message: String },
 }
 
+/// `s` with its line breaks escaped (`\n`, `\r`): an error is one line (docs/ARCHITECTURE.md
+/// §20) even when it quotes the input, as serde's messages do (`unknown field "a\nb"`).
+fn one_line(s: String) -> String {
+    if s.contains(['\n', '\r']) {
+        s.replace('\n', "\\n").replace('\r', "\\r")
+    } else {
+        s
+    }
+}
+
 /// Shorthand used throughout the crate.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
@@ -65,8 +75,8 @@ impl Error {
     ) -> Self {
         Error::Invalid {
             what: what.into(),
-            field: field.into(),
-            message: message.into(),
+            field: one_line(field.into()),
+            message: one_line(message.into()),
         }
     }
 
@@ -78,8 +88,8 @@ impl Error {
     ) -> Self {
         Error::Parse {
             path: path.into(),
-            field: field.into(),
-            message: message.into(),
+            field: one_line(field.into()),
+            message: one_line(message.into()),
         }
     }
 

@@ -6,6 +6,7 @@ use std::path::Path;
 use certipose::bop::camera::parse_scene_camera;
 use certipose::bop::gt::parse_scene_gt;
 use certipose::model::obj::parse_obj;
+use certipose::pipeline::config::ParamsConfig;
 use certipose::pipeline::records::{format_records, parse_records};
 
 /// Asserts `result` is an error on one line containing every needle.
@@ -81,5 +82,15 @@ fn certificates_jsonl_number_beyond_f32() {
     assert_eq!(
         parse_records(path, format_records(&records).as_bytes()).unwrap(),
         records
+    );
+}
+
+#[test]
+fn config_unknown_key_with_a_line_break() {
+    // config_json: serde's "unknown field" message quotes the key, line break and all.
+    let text = br#"{ "d:f\n1": {} }"#;
+    assert_one_line_error(
+        ParamsConfig::parse(Path::new("config.json"), text),
+        &[r"config.json: line 1 column 10: unknown field `d:f\n1`, expected one of"],
     );
 }
