@@ -49,6 +49,12 @@ fn obj_relative_index_past_the_start() {
         parse_obj(Path::new("m.obj"), text),
         &["m.obj: line 5: index -2 refers to no normal"],
     );
+    // Also where a later line is not UTF-8 (tobj exports the groups before it first).
+    let text = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//-21\ng b\n\xff\n";
+    assert_one_line_error(
+        parse_obj(Path::new("m.obj"), text),
+        &["m.obj: line 5: index -21 refers to no normal"],
+    );
     let text = b"v 0 0 0\nv 0 1 0\nf 1 2 4\n";
     assert_one_line_error(
         parse_obj(Path::new("m.obj"), text),

@@ -15,9 +15,7 @@ pub fn read_obj(path: &Path) -> Result<Mesh> {
 /// Parses the OBJ text `bytes` of the file `path` (named in errors). Materials (`mtllib`) are
 /// not read: certipose uses the geometry alone.
 pub fn parse_obj(path: &Path, bytes: &[u8]) -> Result<Mesh> {
-    if let Ok(text) = std::str::from_utf8(bytes) {
-        check_face_indices(path, text)?;
-    }
+    check_face_indices(path, bytes)?;
     let opts = tobj::LoadOptions {
         triangulate: true,
         single_index: true,
@@ -54,8 +52,15 @@ const INDEXED: [&str; 3] = ["vertex", "texture coordinate", "normal"];
 /// a relative index past the start (`-5` after 3 normals) into a huge unsigned one and then
 /// overflows multiplying it (a panic where overflow checks are on, a wrapped index where they
 /// are not). Texture and normal indices are checked only when the file has any, as tobj
-/// ignores them otherwise; index 0 is left to tobj (it means "missing" there).
-fn check_face_indices(path: &Path, text: &str) -> Result<()> {
+/// ignores them otherwise; index 0 is left to tobj (it means "missing" there). Only the lines
+/// before the first one that is not UTF-8 are read, as tobj stops there (after exporting the
+/// groups before it).
+fn check_face_indices(path: &Path, bytes: &[u8]) -> Result<()> {
+    let lines = || {
+        bytes
+            .split(|&b| b == b'\n')
+            .map_while(|l| std::str::from_utf8(l).ok())
+    };
     let kind = |w: Option<&str>| match w {
         Some("v") => Some(0),
         Some("vt") => Some(1),
@@ -63,13 +68,13 @@ fn check_face_indices(path: &Path, text: &str) -> Result<()> {
         _ => None,
     };
     let mut total = [0usize; 3];
-    for line in text.lines() {
+    for line in lines() {
         if let Some(k) = kind(line.split_whitespace().next()) {
             total[k] += 1;
         }
     }
     let mut seen = [0usize; 3];
-    for (n, line) in text.lines().enumerate() {
+    for (n, line) in lines().enumerate() {
         let mut words = line.split_whitespace();
         let first = words.next();
         if let Some(k) = kind(first) {
