@@ -64,14 +64,9 @@ pub fn list_scenes(dataset: &Path, split: &str) -> Result<Vec<u32>> {
     Ok(ids)
 }
 
-/// Parses a JSON object key that must be an image id. The key is escaped in the error: JSON
-/// keys may hold line breaks, and the error must stay on one line.
+/// Parses a JSON object key that must be an image id. The key is the error's field; JSON keys
+/// may hold line breaks, which [`Error::parse`] escapes like any other.
 pub(crate) fn parse_im_key(path: &Path, key: &str) -> Result<u32> {
-    key.parse().map_err(|_| {
-        Error::parse(
-            path,
-            key.escape_debug().to_string(),
-            "key is not an image id (a non-negative integer)",
-        )
-    })
+    key.parse()
+        .map_err(|_| Error::parse(path, key, "key is not an image id (a non-negative integer)"))
 }

@@ -107,8 +107,7 @@ impl CertificateRecord {
     /// f32's range as infinity, which the writer would turn into null: such a line is refused
     /// rather than read as a value no run writes.
     fn non_finite_field(&self) -> Option<&'static str> {
-        let finite = |x: Option<f32>| x.is_none_or(f32::is_finite);
-        let values = match self.values {
+        let [first, second] = match self.values {
             CertificateValues::Depth {
                 depth_agreement,
                 mask_agreement,
@@ -121,21 +120,14 @@ impl CertificateRecord {
                 frac3d, ratio2d, ..
             } => [("frac3d", frac3d), ("ratio2d", ratio2d)],
         };
-        let scalars = values.into_iter().chain([("objective", self.objective)]);
-        let arrays = [
-            ("R", self.r.map(|r| r.to_vec())),
-            ("t", self.t.map(|t| t.to_vec())),
-        ];
-        scalars
-            .filter(|(_, x)| !finite(*x))
+        let r = self.r.iter().flatten().map(|&x| ("R", Some(x)));
+        let t = self.t.iter().flatten().map(|&x| ("t", Some(x)));
+        [first, second, ("objective", self.objective)]
+            .into_iter()
+            .chain(r)
+            .chain(t)
+            .find(|(_, x)| x.is_some_and(|x| !x.is_finite()))
             .map(|(name, _)| name)
-            .chain(
-                arrays
-                    .into_iter()
-                    .filter(|(_, v)| v.as_ref().is_some_and(|v| v.iter().any(|x| !x.is_finite())))
-                    .map(|(name, _)| name),
-            )
-            .next()
     }
 }
 
