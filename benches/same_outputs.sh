@@ -8,7 +8,7 @@
 # (naive, icp, robust, nonrobust, multistart with the depth check) and backend (cpu, and gpu
 # where an adapter exists), `certify`, and a short `experiment corrector`. Compared byte for
 # byte: certificates.jsonl, corrected_<k>.csv, ensemble.csv, pseudo_labels, and summary.json
-# without its timing fields (compute_s, total_s); the experiment's CSVs. Prints one line per
+# without its timing fields (compute_s, total_s and the split read_s … write_s); the experiment's CSVs. Prints one line per
 # comparison and exits non-zero on the first difference.
 set -euo pipefail
 MODELS="$(cd "$(dirname "$0")/.." && pwd)/assets/models"
@@ -30,7 +30,7 @@ strip_timings() {
   python3 - "$1" <<'EOF'
 import json, sys
 s = json.load(open(sys.argv[1]))
-for k in ("compute_s", "total_s", "backend", "outputs"):
+for k in ("compute_s", "total_s", "read_s", "correct_s", "certify_s", "write_s", "backend", "outputs"):
     s.pop(k, None)
 print(json.dumps(s, sort_keys=True))
 EOF

@@ -3,7 +3,6 @@
 //! kept raw: a NaN or non-orthonormal R is the caller's per-estimate decision, not a parse
 //! error.
 
-use std::fmt::Write as _;
 use std::path::Path;
 
 use crate::error::{Error, Result};
@@ -130,14 +129,12 @@ fn join(v: &[f32]) -> String {
         .join(" ")
 }
 
-/// Formats rows with the header.
-pub fn format_results(rows: &[ResultRow]) -> String {
-    let mut s = String::with_capacity(64 + rows.len() * 160);
-    s.push_str(HEADER);
-    s.push('\n');
+/// Writes rows with the header to `w`.
+fn write_rows(w: &mut dyn std::io::Write, rows: &[ResultRow]) -> std::io::Result<()> {
+    writeln!(w, "{HEADER}")?;
     for r in rows {
-        let _ = writeln!(
-            s,
+        writeln!(
+            w,
             "{},{},{},{},{},{},{}",
             r.scene_id,
             r.im_id,
@@ -146,14 +143,21 @@ pub fn format_results(rows: &[ResultRow]) -> String {
             join(&r.r),
             join(&r.t),
             r.time
-        );
+        )?;
     }
-    s
+    Ok(())
 }
 
-/// Writes a results file atomically.
+/// Formats rows with the header.
+pub fn format_results(rows: &[ResultRow]) -> String {
+    let mut bytes = Vec::with_capacity(64 + rows.len() * 160);
+    write_rows(&mut bytes, rows).expect("writing to memory");
+    String::from_utf8(bytes).expect("formatted text")
+}
+
+/// Writes a results file atomically, streaming.
 pub fn write_results(path: &Path, rows: &[ResultRow]) -> Result<()> {
-    crate::io::write_atomic(path, format_results(rows).as_bytes())
+    crate::io::write_atomic_with(path, |w| write_rows(w, rows))
 }
 
 #[cfg(test)]

@@ -51,6 +51,12 @@ pub struct RunArgs {
     /// Output folder.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// Continue an interrupted run of this command into the same --out: the batches its
+    /// journal (certificates.jsonl.partial) holds are kept, the rest computed; the outputs are
+    /// byte-identical to an uninterrupted run's. A journal of different options or inputs is an
+    /// error; without a journal the run starts afresh.
+    #[arg(long)]
+    pub resume: bool,
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
@@ -94,6 +100,7 @@ pub fn options(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Re
         seed: run.seed,
         images_per_batch: run.batch_images,
         certificate: run.certificate,
+        resume: run.resume,
     })
 }
 
@@ -124,16 +131,38 @@ pub fn execute(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Re
             );
         }
     }
+    let journal = certipose::pipeline::journal::journal_path(&opts.out);
+    if !opts.resume && journal.exists() {
+        eprintln!(
+            "warning: {}: an interrupted run's journal, discarded (pass --resume to continue it)",
+            journal.display()
+        );
+    }
     let library = load_library(&run.dataset.models_dir())?;
     let backend = choose_backend(run.backend)?;
     let mut progress = reporter(run.quiet);
-    let s = run_pipeline(&opts, &library, backend.as_ref(), progress.as_mut())?;
+    let s = run_pipeline(&opts, &library, backend.as_ref(), progress.as_mut()).inspect_err(|_| {
+        if journal.exists() {
+            eprintln!(
+                "note: {} keeps the batches done before the error: fix the input and rerun with --resume to continue",
+                journal.display()
+            );
+        }
+    })?;
+    if let Some(n) = s.resumed_images {
+        say!("resumed: {n} of {} images were done", s.images);
+    }
     if let Some(noise) = &s.depth_noise {
         say!("{}", noise.describe());
     }
     say!(
         "{}: {} estimates from {} estimator(s) in {} images on {}: {} certified, {} skipped; {:.2} s compute, {:.2} s total",
         s.mode, s.estimates, s.estimators, s.images, s.backend, s.certified, s.skipped, s.compute_s, s.total_s
+    );
+    let t = &s.seconds;
+    say!(
+        "time: {:.2} s reading images, {:.2} s correcting, {:.2} s certifying, {:.2} s writing outputs",
+        t.read_s, t.correct_s, t.certify_s, s.write_s
     );
     if s.diverged > 0 {
         eprintln!(

@@ -176,6 +176,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
             seed: 0,
             images_per_batch: 16,
             certificate: None,
+            resume: false,
         };
         let raw = run_pipeline(
             &base(Mode::Certify, "raw"),

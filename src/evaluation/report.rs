@@ -94,6 +94,9 @@ fn metrics(err_mm: &[f32], diam: &[f32], certified: Option<&[bool]>) -> Metrics 
 
 /// Evaluates `opts.results` with the models of `library`.
 pub fn evaluate(opts: &EvalOptions, library: &ModelLibrary) -> Result<EvalReport> {
+    crate::pipeline::journal::refuse_interrupted(crate::pipeline::records::parent_dir(
+        &opts.results,
+    ))?;
     let rows = read_results(&opts.results)?;
     let certs = match &opts.certificates {
         Some(p) => {

@@ -5,6 +5,7 @@
 
 pub mod config;
 pub mod inputs;
+pub mod journal;
 pub mod merge;
 pub mod noise;
 pub mod progress;

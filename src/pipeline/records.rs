@@ -131,24 +131,42 @@ impl CertificateRecord {
     }
 }
 
+/// Writes records to `w`, one per line.
+pub fn write_lines(
+    w: &mut dyn std::io::Write,
+    records: &[CertificateRecord],
+) -> std::io::Result<()> {
+    for r in records {
+        serde_json::to_writer(&mut *w, r)?;
+        w.write_all(b"\n")?;
+    }
+    Ok(())
+}
+
 /// Serializes records, one per line.
 pub fn format_records(records: &[CertificateRecord]) -> String {
-    let mut s = String::with_capacity(records.len() * 320);
-    for r in records {
-        s.push_str(&serde_json::to_string(r).expect("serialisable"));
-        s.push('\n');
-    }
-    s
+    let mut bytes = Vec::with_capacity(records.len() * 320);
+    write_lines(&mut bytes, records).expect("writing to memory");
+    String::from_utf8(bytes).expect("JSON text")
 }
 
-/// Writes `certificates.jsonl` atomically.
+/// Writes `certificates.jsonl` atomically, streaming.
 pub fn write_records(path: &Path, records: &[CertificateRecord]) -> Result<()> {
-    crate::io::write_atomic(path, format_records(records).as_bytes())
+    crate::io::write_atomic_with(path, |w| write_lines(w, records))
 }
 
-/// Reads a `certificates.jsonl` (lines numbered from 1 in errors).
+/// Reads a `certificates.jsonl` (lines numbered from 1 in errors). A folder that holds an
+/// interrupted run's journal is refused: the file beside it is not that run's.
 pub fn read_records(path: &Path) -> Result<Vec<CertificateRecord>> {
+    super::journal::refuse_interrupted(parent_dir(path))?;
     parse_records(path, &crate::io::read(path)?)
+}
+
+/// The folder of `path` (`.` for a bare file name).
+pub(crate) fn parent_dir(path: &Path) -> &Path {
+    path.parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."))
 }
 
 /// Parses the text `bytes` of the `certificates.jsonl` file `path` (named in errors).

@@ -6,7 +6,8 @@
 //! through the backend. An estimate that cannot be processed (invalid pose, no mask of its
 //! object, empty mask, no depth, wrong keypoint count) becomes a `skipped` record and keeps its
 //! input pose in `corrected_<k>.csv`; anything wrong with a whole file stops the run with an
-//! error. Outputs are written only at the end, each atomically. Output rows keep the input's
+//! error. Each batch's records go to the journal as the batch finishes (`journal.rs`, which
+//! `--resume` continues); the outputs are written from it at the end, each atomically. Output rows keep the input's
 //! `score` and `time` (the estimator's own); correction time is in `summary.json`.
 
 use std::collections::{BTreeMap, HashSet};
@@ -19,6 +20,7 @@ use serde::Serialize;
 
 use super::config::ParamsConfig;
 use super::inputs::{load_estimators, EstimatorInput};
+use super::journal::{Fingerprint, Journal, Seconds};
 use super::noise::{estimate_run_noise, NoiseReport};
 use super::progress::Progress;
 use super::records::{write_records, CertificateRecord, CertificateValues};
@@ -78,6 +80,8 @@ pub struct RunOptions {
     pub images_per_batch: usize,
     /// The certificate for every object (`None`: the config's, by default the paper's).
     pub certificate: Option<CertificateKind>,
+    /// Continue the interrupted run whose journal is in `out` (none there: start afresh).
+    pub resume: bool,
 }
 
 /// Counts and timings of a run (also written as `summary.json`).
@@ -95,10 +99,19 @@ pub struct RunSummary {
     /// Observations in `ensemble.csv`, and how many of them are certified.
     pub ensemble: usize,
     pub ensemble_certified: usize,
-    /// Seconds in correction and certification (backend and baselines), without file I/O.
+    /// Seconds in correction and certification (backend and baselines), without file I/O:
+    /// `correct_s + certify_s`.
     pub compute_s: f64,
-    /// Seconds for the whole run.
+    /// The time split: reading the images (depth and mask decoding, matching, back-projection),
+    /// correcting, certifying, and writing the outputs at the end.
+    #[serde(flatten)]
+    pub seconds: Seconds,
+    pub write_s: f64,
+    /// Seconds for the whole run (this process's part of it, when resumed).
     pub total_s: f64,
+    /// Images an interrupted run had finished when this one resumed it (absent: not resumed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub resumed_images: Option<usize>,
     pub shard: Option<String>,
     /// The depth certificate's noise model and where it came from (runs that read depth and
     /// estimate it: `auto` noise).
@@ -362,88 +375,163 @@ pub fn run(
         multistart: &multistart,
         icp: &icp_params,
     };
+    let images: Vec<_> = by_image.into_iter().collect();
+    let chunks: Vec<_> = images.chunks(opts.images_per_batch.max(1)).collect();
+    let fingerprint = fingerprint(opts, backend, &settings)?;
+    let (mut journal, resumed) = if opts.resume {
+        Journal::resume(&opts.out, &fingerprint)?
+    } else {
+        (
+            Journal::create(&opts.out, &fingerprint)?,
+            Default::default(),
+        )
+    };
+    if resumed.batches > chunks.len() {
+        return Err(crate::error::Error::invalid(
+            super::journal::journal_path(&opts.out)
+                .display()
+                .to_string(),
+            "batch",
+            format!(
+                "{} batches finished, but the run has {}",
+                resumed.batches,
+                chunks.len()
+            ),
+        ));
+    }
+    let resumed_images: usize = chunks[..resumed.batches].iter().map(|c| c.len()).sum();
+    progress.start(opts.mode.name(), images.len() as u64);
+    progress.advance(resumed_images as u64);
+    let mut reader = SceneReader::new(&opts.dataset, &opts.split, &opts.masks);
+    let mut seconds = resumed.seconds;
+    drop(resumed);
+    // The batches; on an error, a journal without a complete batch goes (a run that fails on
+    // its input leaves no file behind), one with batches stays for --resume.
+    let mut batches = || -> Result<()> {
+        for chunk in &chunks[journal.batches()..] {
+            let read = Instant::now();
+            let mut batch_records = Vec::new();
+            let mut pending = Vec::new();
+            for ((scene_id, im_id), ests) in chunk.iter() {
+                let wanted: HashSet<u32> = ests
+                    .iter()
+                    .map(|&(k, i)| estimators[k].rows[i].obj_id)
+                    .collect();
+                let image = reader.image(*scene_id, *im_id, &wanted)?;
+                let assigned = assign_image(&image, ests, &estimators, library);
+                let depth = needs_depth.then(|| Arc::new(image.depth_mm()));
+                for (&(k, i), a) in ests.iter().zip(assigned) {
+                    match prepare(&estimators[k], k, i, &image, a, library, opts) {
+                        Ok(mut p) => {
+                            p.depth = depth.clone();
+                            pending.push(p)
+                        }
+                        Err((g, reason)) => {
+                            batch_records.push(skipped_record(
+                                &estimators[k].rows[i],
+                                k,
+                                i,
+                                g,
+                                reason,
+                            ));
+                        }
+                    }
+                }
+            }
+            let t = Instant::now();
+            let read_s = (t - read).as_secs_f64();
+            let poses = compute(&pending, opts.mode, library, backend, &settings)?;
+            let correct_s = t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            // A diverged estimate is never certified: only the others go to the certificates.
+            let mut cert_batch = CertificateBatch::new();
+            for (p, (pose, _, _, diverged)) in pending.iter().zip(&poses) {
+                if *diverged {
+                    continue;
+                }
+                cert_batch.push(p.model, *pose, p.camera, p.mask.clone(), &p.points);
+                if let Some(d) = &p.depth {
+                    cert_batch.with_depth(d.clone());
+                }
+            }
+            let mut certs = backend
+                .certify(library, &certificate, &cert_batch)?
+                .into_iter();
+            let batch = Seconds {
+                read_s,
+                correct_s,
+                certify_s: t.elapsed().as_secs_f64(),
+            };
+            seconds += batch;
+            for (p, (pose, objective, iterations, diverged)) in pending.iter().zip(poses) {
+                let r = &estimators[p.est].rows[p.row];
+                if diverged {
+                    let mut rec =
+                        skipped_record(r, p.est, p.row, Some(p.gt_index), DIVERGED.into());
+                    (rec.objective, rec.iterations, rec.diverged) = (objective, iterations, true);
+                    batch_records.push(rec);
+                    continue;
+                }
+                let c = certs
+                    .next()
+                    .expect("one certificate per estimate that did not diverge");
+                batch_records.push(CertificateRecord {
+                    scene_id: r.scene_id,
+                    im_id: r.im_id,
+                    obj_id: r.obj_id,
+                    estimator: p.est,
+                    row: p.row,
+                    gt_index: Some(p.gt_index),
+                    values: CertificateValues::of(certificate[p.model].kind, &c),
+                    oc: c.oc,
+                    objective,
+                    iterations,
+                    points: c.points,
+                    mask_pixels: c.mask_pixels,
+                    r: Some(pose.rotation_row_major()),
+                    t: Some(pose.translation.to_array()),
+                    skipped: None,
+                    diverged: false,
+                });
+            }
+            journal.append(&batch_records, batch)?;
+            progress.advance(chunk.len() as u64);
+            pause_for_tests();
+        }
+        Ok(())
+    };
+    if let Err(e) = batches() {
+        if journal.batches() == 0 {
+            let _ = journal.remove();
+        }
+        return Err(e);
+    }
+    progress.finish();
+    let write = Instant::now();
+
+    // The outputs, from the journal: records in (estimator, row) order.
     let mut records: Vec<Vec<Option<CertificateRecord>>> = estimators
         .iter()
         .map(|e| vec![None; e.rows.len()])
         .collect();
-    let images: Vec<_> = by_image.into_iter().collect();
-    progress.start(opts.mode.name(), images.len() as u64);
-    let mut reader = SceneReader::new(&opts.dataset, &opts.split, &opts.masks);
-    let mut compute_s = 0.0;
-    for chunk in images.chunks(opts.images_per_batch.max(1)) {
-        let mut pending = Vec::new();
-        for ((scene_id, im_id), ests) in chunk {
-            let wanted: HashSet<u32> = ests
-                .iter()
-                .map(|&(k, i)| estimators[k].rows[i].obj_id)
-                .collect();
-            let image = reader.image(*scene_id, *im_id, &wanted)?;
-            let assigned = assign_image(&image, ests, &estimators, library);
-            let depth = needs_depth.then(|| Arc::new(image.depth_mm()));
-            for (&(k, i), a) in ests.iter().zip(assigned) {
-                match prepare(&estimators[k], k, i, &image, a, library, opts) {
-                    Ok(mut p) => {
-                        p.depth = depth.clone();
-                        pending.push(p)
-                    }
-                    Err((g, reason)) => {
-                        records[k][i] =
-                            Some(skipped_record(&estimators[k].rows[i], k, i, g, reason));
-                    }
-                }
-            }
-        }
-        let t = Instant::now();
-        let poses = compute(&pending, opts.mode, library, backend, &settings)?;
-        // A diverged estimate is never certified: only the others go to the certificates.
-        let mut cert_batch = CertificateBatch::new();
-        for (p, (pose, _, _, diverged)) in pending.iter().zip(&poses) {
-            if *diverged {
-                continue;
-            }
-            cert_batch.push(p.model, *pose, p.camera, p.mask.clone(), &p.points);
-            if let Some(d) = &p.depth {
-                cert_batch.with_depth(d.clone());
-            }
-        }
-        let mut certs = backend
-            .certify(library, &certificate, &cert_batch)?
-            .into_iter();
-        compute_s += t.elapsed().as_secs_f64();
-        for (p, (pose, objective, iterations, diverged)) in pending.iter().zip(poses) {
-            let r = &estimators[p.est].rows[p.row];
-            if diverged {
-                let mut rec = skipped_record(r, p.est, p.row, Some(p.gt_index), DIVERGED.into());
-                (rec.objective, rec.iterations, rec.diverged) = (objective, iterations, true);
-                records[p.est][p.row] = Some(rec);
-                continue;
-            }
-            let c = certs
-                .next()
-                .expect("one certificate per estimate that did not diverge");
-            records[p.est][p.row] = Some(CertificateRecord {
-                scene_id: r.scene_id,
-                im_id: r.im_id,
-                obj_id: r.obj_id,
-                estimator: p.est,
-                row: p.row,
-                gt_index: Some(p.gt_index),
-                values: CertificateValues::of(certificate[p.model].kind, &c),
-                oc: c.oc,
-                objective,
-                iterations,
-                points: c.points,
-                mask_pixels: c.mask_pixels,
-                r: Some(pose.rotation_row_major()),
-                t: Some(pose.translation.to_array()),
-                skipped: None,
-                diverged: false,
-            });
-        }
-        progress.advance(chunk.len() as u64);
+    for rec in journal.records(&fingerprint)? {
+        let slot = records
+            .get_mut(rec.estimator)
+            .and_then(|r| r.get_mut(rec.row))
+            .ok_or_else(|| {
+                crate::error::Error::invalid(
+                    super::journal::journal_path(&opts.out)
+                        .display()
+                        .to_string(),
+                    "row",
+                    format!(
+                        "estimator {} row {}: not an estimate of this run",
+                        rec.estimator, rec.row
+                    ),
+                )
+            })?;
+        *slot = Some(rec);
     }
-    progress.finish();
-
     let all: Vec<CertificateRecord> = records.iter().flatten().flatten().cloned().collect();
     let mut summary = RunSummary {
         mode: opts.mode.name().into(),
@@ -454,9 +542,11 @@ pub fn run(
         skipped: all.iter().filter(|r| r.skipped.is_some()).count(),
         diverged: all.iter().filter(|r| r.diverged).count(),
         certified: all.iter().filter(|r| r.oc).count(),
-        compute_s,
+        compute_s: seconds.correct_s + seconds.certify_s,
+        seconds,
         shard: opts.shard.map(|s| format!("{}/{}", s.index, s.count)),
         depth_noise,
+        resumed_images: (resumed_images > 0).then_some(resumed_images),
         ..Default::default()
     };
     let out = &opts.out;
@@ -485,9 +575,58 @@ pub fn run(
     let path = out.join("certificates.jsonl");
     write_records(&path, &all)?;
     summary.outputs.push(path);
+    summary.write_s = write.elapsed().as_secs_f64();
     summary.total_s = start.elapsed().as_secs_f64();
     write_summary(out, &summary)?;
+    journal.remove()?;
     Ok(summary)
+}
+
+/// The test hook of tests/cli_resume.rs: `CERTIPOSE_TEST_BATCH_PAUSE_MS` milliseconds of sleep
+/// after each journaled batch, so that a test can kill a run between batches on any machine.
+fn pause_for_tests() {
+    if let Some(ms) = std::env::var("CERTIPOSE_TEST_BATCH_PAUSE_MS")
+        .ok()
+        .and_then(|v| v.parse::<u64>().ok())
+    {
+        std::thread::sleep(std::time::Duration::from_millis(ms));
+    }
+}
+
+/// What decides a run's outputs (docs/ARCHITECTURE.md §11): a journal continues only under the
+/// same fingerprint. The dataset's images are not hashed (they are many and large; the noise
+/// model estimated from them is, with the parameters); the predictions and keypoints files'
+/// bytes are, not their paths.
+fn fingerprint(
+    opts: &RunOptions,
+    backend: &dyn Backend,
+    settings: &Settings,
+) -> Result<Fingerprint> {
+    let mut f = Fingerprint::default();
+    f.add(env!("CARGO_PKG_VERSION").as_bytes())
+        .add(opts.mode.name().as_bytes())
+        .add(backend.name().as_bytes())
+        .add(opts.split.as_bytes())
+        .add(format!("{:?}", opts.masks).as_bytes())
+        .add(format!("{:?}", opts.shard).as_bytes())
+        .add(
+            format!(
+                "{:?} {} {}",
+                opts.max_points, opts.seed, opts.images_per_batch
+            )
+            .as_bytes(),
+        )
+        .add(format!("{:?}", settings.corrector).as_bytes())
+        .add(format!("{:?}", settings.certificate).as_bytes())
+        .add(format!("{:?}", settings.multistart).as_bytes());
+    for p in opts
+        .predictions
+        .iter()
+        .chain(opts.keypoints.iter().flatten())
+    {
+        f.add(&crate::io::read(p)?);
+    }
+    Ok(f)
 }
 
 /// The output row of an estimate: its corrected pose, or the input row when it was skipped.
