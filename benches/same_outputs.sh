@@ -30,7 +30,7 @@ strip_timings() {
   python3 - "$1" <<'EOF'
 import json, sys
 s = json.load(open(sys.argv[1]))
-for k in ("compute_s", "total_s", "read_s", "correct_s", "certify_s", "write_s", "backend", "outputs"):
+for k in ("compute_s", "total_s", "read_s", "wait_s", "correct_s", "certify_s", "write_s", "backend", "outputs"):
     s.pop(k, None)
 print(json.dumps(s, sort_keys=True))
 EOF

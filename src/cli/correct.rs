@@ -161,8 +161,8 @@ pub fn execute(run: &RunArgs, keypoints: Vec<Option<PathBuf>>, mode: Mode) -> Re
     );
     let t = &s.seconds;
     say!(
-        "time: {:.2} s reading images, {:.2} s correcting, {:.2} s certifying, {:.2} s writing outputs",
-        t.read_s, t.correct_s, t.certify_s, s.write_s
+        "time: {:.2} s reading images ({:.2} s of it not overlapped), {:.2} s correcting, {:.2} s certifying, {:.2} s writing outputs",
+        t.read_s, t.wait_s, t.correct_s, t.certify_s, s.write_s
     );
     if s.diverged > 0 {
         eprintln!(

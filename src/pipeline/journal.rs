@@ -8,7 +8,8 @@
 //!   size, the predictions and keypoints files' bytes), so a journal is never continued by a
 //!   run that would have written something else;
 //! - per batch, its records (as in `certificates.jsonl`), then a marker
-//!   `{"batch":b,"records":k,"read_s":…,"correct_s":…,"certify_s":…}` (the batch's time split).
+//!   `{"batch":b,"records":k,"read_s":…,"wait_s":…,"correct_s":…,"certify_s":…}` (the batch's
+//!   time split).
 //!
 //! A batch counts only once its marker follows its `k` records: whatever a kill leaves after
 //! the last marker (a torn line, half a batch) is cut off when the run resumes. Each batch is
@@ -89,10 +90,13 @@ struct BatchEnd {
 }
 
 /// Where a run's time goes, in seconds: reading (decoding depth and masks, matching,
-/// back-projecting), correcting, certifying (the backend's work and the CPU baselines).
+/// back-projecting; on a reader thread, overlapped with the rest), waiting for the reader
+/// (the part of reading that was not overlapped), correcting, certifying (the backend's work
+/// and the CPU baselines).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Seconds {
     pub read_s: f64,
+    pub wait_s: f64,
     pub correct_s: f64,
     pub certify_s: f64,
 }
@@ -100,6 +104,7 @@ pub struct Seconds {
 impl std::ops::AddAssign for Seconds {
     fn add_assign(&mut self, o: Seconds) {
         self.read_s += o.read_s;
+        self.wait_s += o.wait_s;
         self.correct_s += o.correct_s;
         self.certify_s += o.certify_s;
     }

@@ -402,103 +402,103 @@ pub fn run(
     let resumed_images: usize = chunks[..resumed.batches].iter().map(|c| c.len()).sum();
     progress.start(opts.mode.name(), images.len() as u64);
     progress.advance(resumed_images as u64);
-    let mut reader = SceneReader::new(&opts.dataset, &opts.split, &opts.masks);
+    // The batches. A reader thread decodes and prepares the next batch while this one is
+    // corrected and certified (one batch read ahead, in order). On an error, a journal without
+    // a complete batch goes (a run that fails on its input leaves no file behind); one with
+    // batches stays for --resume.
     let mut seconds = resumed.seconds;
     drop(resumed);
-    // The batches; on an error, a journal without a complete batch goes (a run that fails on
-    // its input leaves no file behind), one with batches stays for --resume.
+    let todo = &chunks[journal.batches()..];
     let mut batches = || -> Result<()> {
-        for chunk in &chunks[journal.batches()..] {
-            let read = Instant::now();
-            let mut batch_records = Vec::new();
-            let mut pending = Vec::new();
-            for ((scene_id, im_id), ests) in chunk.iter() {
-                let wanted: HashSet<u32> = ests
-                    .iter()
-                    .map(|&(k, i)| estimators[k].rows[i].obj_id)
-                    .collect();
-                let image = reader.image(*scene_id, *im_id, &wanted)?;
-                let assigned = assign_image(&image, ests, &estimators, library);
-                let depth = needs_depth.then(|| Arc::new(image.depth_mm()));
-                for (&(k, i), a) in ests.iter().zip(assigned) {
-                    match prepare(&estimators[k], k, i, &image, a, library, opts) {
-                        Ok(mut p) => {
-                            p.depth = depth.clone();
-                            pending.push(p)
-                        }
-                        Err((g, reason)) => {
-                            batch_records.push(skipped_record(
-                                &estimators[k].rows[i],
-                                k,
-                                i,
-                                g,
-                                reason,
-                            ));
-                        }
+        std::thread::scope(|scope| {
+            let (tx, rx) = std::sync::mpsc::sync_channel(1);
+            let estimators = &estimators;
+            scope.spawn(move || {
+                let mut reader = SceneReader::new(&opts.dataset, &opts.split, &opts.masks);
+                for chunk in todo {
+                    let read =
+                        read_batch(&mut reader, chunk, estimators, library, opts, needs_depth);
+                    let failed = read.is_err();
+                    // A closed channel: the run stopped on an error.
+                    if tx.send(read).is_err() || failed {
+                        break;
                     }
                 }
-            }
-            let t = Instant::now();
-            let read_s = (t - read).as_secs_f64();
-            let poses = compute(&pending, opts.mode, library, backend, &settings)?;
-            let correct_s = t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            // A diverged estimate is never certified: only the others go to the certificates.
-            let mut cert_batch = CertificateBatch::new();
-            for (p, (pose, _, _, diverged)) in pending.iter().zip(&poses) {
-                if *diverged {
-                    continue;
+            });
+            for chunk in todo {
+                let wait = Instant::now();
+                let Ok(read) = rx.recv() else {
+                    break; // the reader panicked: the scope re-raises it
+                };
+                let wait_s = wait.elapsed().as_secs_f64();
+                let ReadBatch {
+                    pending,
+                    mut batch_records,
+                    read_s,
+                } = read?;
+                let t = Instant::now();
+                let poses = compute(&pending, opts.mode, library, backend, &settings)?;
+                let correct_s = t.elapsed().as_secs_f64();
+                let t = Instant::now();
+                // A diverged estimate is never certified: only the others go to the certificates.
+                let mut cert_batch = CertificateBatch::new();
+                for (p, (pose, _, _, diverged)) in pending.iter().zip(&poses) {
+                    if *diverged {
+                        continue;
+                    }
+                    cert_batch.push(p.model, *pose, p.camera, p.mask.clone(), &p.points);
+                    if let Some(d) = &p.depth {
+                        cert_batch.with_depth(d.clone());
+                    }
                 }
-                cert_batch.push(p.model, *pose, p.camera, p.mask.clone(), &p.points);
-                if let Some(d) = &p.depth {
-                    cert_batch.with_depth(d.clone());
+                let mut certs = backend
+                    .certify(library, &certificate, &cert_batch)?
+                    .into_iter();
+                let batch = Seconds {
+                    read_s,
+                    wait_s,
+                    correct_s,
+                    certify_s: t.elapsed().as_secs_f64(),
+                };
+                seconds += batch;
+                for (p, (pose, objective, iterations, diverged)) in pending.iter().zip(poses) {
+                    let r = &estimators[p.est].rows[p.row];
+                    if diverged {
+                        let mut rec =
+                            skipped_record(r, p.est, p.row, Some(p.gt_index), DIVERGED.into());
+                        (rec.objective, rec.iterations, rec.diverged) =
+                            (objective, iterations, true);
+                        batch_records.push(rec);
+                        continue;
+                    }
+                    let c = certs
+                        .next()
+                        .expect("one certificate per estimate that did not diverge");
+                    batch_records.push(CertificateRecord {
+                        scene_id: r.scene_id,
+                        im_id: r.im_id,
+                        obj_id: r.obj_id,
+                        estimator: p.est,
+                        row: p.row,
+                        gt_index: Some(p.gt_index),
+                        values: CertificateValues::of(certificate[p.model].kind, &c),
+                        oc: c.oc,
+                        objective,
+                        iterations,
+                        points: c.points,
+                        mask_pixels: c.mask_pixels,
+                        r: Some(pose.rotation_row_major()),
+                        t: Some(pose.translation.to_array()),
+                        skipped: None,
+                        diverged: false,
+                    });
                 }
+                journal.append(&batch_records, batch)?;
+                progress.advance(chunk.len() as u64);
+                pause_for_tests();
             }
-            let mut certs = backend
-                .certify(library, &certificate, &cert_batch)?
-                .into_iter();
-            let batch = Seconds {
-                read_s,
-                correct_s,
-                certify_s: t.elapsed().as_secs_f64(),
-            };
-            seconds += batch;
-            for (p, (pose, objective, iterations, diverged)) in pending.iter().zip(poses) {
-                let r = &estimators[p.est].rows[p.row];
-                if diverged {
-                    let mut rec =
-                        skipped_record(r, p.est, p.row, Some(p.gt_index), DIVERGED.into());
-                    (rec.objective, rec.iterations, rec.diverged) = (objective, iterations, true);
-                    batch_records.push(rec);
-                    continue;
-                }
-                let c = certs
-                    .next()
-                    .expect("one certificate per estimate that did not diverge");
-                batch_records.push(CertificateRecord {
-                    scene_id: r.scene_id,
-                    im_id: r.im_id,
-                    obj_id: r.obj_id,
-                    estimator: p.est,
-                    row: p.row,
-                    gt_index: Some(p.gt_index),
-                    values: CertificateValues::of(certificate[p.model].kind, &c),
-                    oc: c.oc,
-                    objective,
-                    iterations,
-                    points: c.points,
-                    mask_pixels: c.mask_pixels,
-                    r: Some(pose.rotation_row_major()),
-                    t: Some(pose.translation.to_array()),
-                    skipped: None,
-                    diverged: false,
-                });
-            }
-            journal.append(&batch_records, batch)?;
-            progress.advance(chunk.len() as u64);
-            pause_for_tests();
-        }
-        Ok(())
+            Ok(())
+        })
     };
     if let Err(e) = batches() {
         if journal.batches() == 0 {
@@ -580,6 +580,57 @@ pub fn run(
     write_summary(out, &summary)?;
     journal.remove()?;
     Ok(summary)
+}
+
+/// An image `(scene_id, im_id)` and its estimates `(estimator, row)`.
+type ImageEstimates = ((u32, u32), Vec<(usize, usize)>);
+
+/// One batch of images read and prepared: the estimates to correct, the records of those that
+/// cannot be, and the seconds it took.
+struct ReadBatch {
+    pending: Vec<Pending>,
+    batch_records: Vec<CertificateRecord>,
+    read_s: f64,
+}
+
+/// Reads the images of `chunk` (depth, masks), matches each estimate to its mask and
+/// back-projects it ([`prepare`]), or records why it cannot be processed.
+fn read_batch(
+    reader: &mut SceneReader,
+    chunk: &[ImageEstimates],
+    estimators: &[EstimatorInput],
+    library: &ModelLibrary,
+    opts: &RunOptions,
+    needs_depth: bool,
+) -> Result<ReadBatch> {
+    let start = Instant::now();
+    let mut batch_records = Vec::new();
+    let mut pending = Vec::new();
+    for ((scene_id, im_id), ests) in chunk {
+        let wanted: HashSet<u32> = ests
+            .iter()
+            .map(|&(k, i)| estimators[k].rows[i].obj_id)
+            .collect();
+        let image = reader.image(*scene_id, *im_id, &wanted)?;
+        let assigned = assign_image(&image, ests, estimators, library);
+        let depth = needs_depth.then(|| Arc::new(image.depth_mm()));
+        for (&(k, i), a) in ests.iter().zip(assigned) {
+            match prepare(&estimators[k], k, i, &image, a, library, opts) {
+                Ok(mut p) => {
+                    p.depth = depth.clone();
+                    pending.push(p)
+                }
+                Err((g, reason)) => {
+                    batch_records.push(skipped_record(&estimators[k].rows[i], k, i, g, reason));
+                }
+            }
+        }
+    }
+    Ok(ReadBatch {
+        pending,
+        batch_records,
+        read_s: start.elapsed().as_secs_f64(),
+    })
 }
 
 /// The test hook of tests/cli_resume.rs: `CERTIPOSE_TEST_BATCH_PAUSE_MS` milliseconds of sleep
