@@ -15,6 +15,7 @@ macro_rules! say {
 }
 
 mod backend;
+mod bench;
 mod certify;
 mod choices;
 mod common;
@@ -75,7 +76,7 @@ pub enum Command {
     Experiment(experiment::ExperimentArgs),
     /// Time the corrector (setting S1) and the certificates on the GPU and CPU backends at
     /// several batch sizes; prints a table and optionally writes JSON rows.
-    Bench(certipose::bench::BenchOptions),
+    Bench(bench::BenchArgs),
 }
 
 /// Runs a parsed command line.
@@ -90,10 +91,6 @@ pub fn run(cli: Cli) -> certipose::Result<()> {
         Command::Merge(a) => merge::run(a),
         Command::Experiment(a) => experiment::run(a),
         Command::Render(a) => render::run(a),
-        Command::Bench(o) => {
-            let rows = certipose::bench::run(&o)?;
-            certipose::bench::print_table(&rows);
-            Ok(())
-        }
+        Command::Bench(o) => bench::run(o),
     }
 }

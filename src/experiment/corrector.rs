@@ -35,44 +35,31 @@ use crate::synth::instance::{
     corrupt_view, render_depth, render_view, SimulatedInstance, SimulationParams,
 };
 
-/// Options of the corrector experiment.
-#[derive(Clone, Debug, clap::Args)]
+/// Options of the corrector experiment (the command line's defaults are in
+/// `src/cli/experiment.rs`).
+#[derive(Clone, Debug)]
 pub struct CorrectorExperiment {
     /// BOP models folder.
-    #[arg(long, default_value = "assets/models")]
     pub models: PathBuf,
     /// Output folder (CSV, SVG plots, overlays, summary.md).
-    #[arg(long, default_value = "out/experiment-corrector")]
     pub out: PathBuf,
     /// Views per model; every setting runs on every view.
-    #[arg(long, default_value_t = 100)]
     pub instances: usize,
     /// Keypoint noise levels σ of sweep (a)/(b).
-    #[arg(
-        long,
-        value_delimiter = ',',
-        default_value = "0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0"
-    )]
     pub sigmas: Vec<f32>,
     /// Outlier rate of the points during the σ sweep (a realistic segmentation; the default
     /// certificate thresholds assume ≤ 10%).
-    #[arg(long, default_value_t = 0.05)]
     pub sigma_sweep_outliers: f32,
     /// Outlier rates of sweep (c).
-    #[arg(long, value_delimiter = ',', default_value = "0,0.1,0.2,0.3,0.4,0.5")]
     pub outlier_rates: Vec<f32>,
     /// σ of sweep (c).
-    #[arg(long, default_value_t = 0.4)]
     pub outlier_sigma: f32,
     /// TLS threshold c̄ of the robust corrector and ICP correspondence distance, fractions of
     /// D (paper §VI-A uses 0.3 for both).
-    #[arg(long, default_value_t = 0.3)]
     pub c_bar: f32,
     /// Seed of the views and the noise.
-    #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Overlay pictures to write (first views of each model at the σ closest to 0.6).
-    #[arg(long, default_value_t = 2)]
     pub overlays: usize,
 }
 

@@ -4,6 +4,9 @@
 //! c̄ = 0.1 — at the chosen batch sizes, and the 2D + 3D certificates at 640×480 on the bundled
 //! mug (obj_000003, 13,312 triangles). The mug is loaded with N = 12 farthest-point keypoints
 //! (its keypoints file has 11) so S1 runs on one mesh. Benchmarks report; they assert nothing.
+//! CPU rows carry their roofline ([`roofline`]): work per second against what the machine allows.
+
+pub mod roofline;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -23,29 +26,22 @@ use crate::synth::instance::{default_camera, silhouette_mask, synth_instance, Si
 use crate::synth::training_batch::{simulated_batch, SimulatedEstimator};
 use crate::training::{training_step, TrainingBatch, TrainingParams};
 
-/// Options of `certipose bench`.
-#[derive(Clone, Debug, clap::Args)]
+/// Options of `certipose bench` (the command line's defaults are in `src/cli/bench.rs`).
+#[derive(Clone, Debug)]
 pub struct BenchOptions {
-    /// Backends to time, comma separated.
-    #[arg(long, value_delimiter = ',', default_value = "gpu,cpu")]
+    /// Backends to time.
     pub backend: Vec<BackendKind>,
-    /// Batch sizes (instances per call), comma separated.
-    #[arg(long, value_delimiter = ',', default_value = "1,64,1024")]
+    /// Batch sizes (instances per call).
     pub batches: Vec<usize>,
     /// Write the rows as JSON to this file.
-    #[arg(long)]
     pub json: Option<PathBuf>,
     /// Fewer repetitions and at most 64 instances per batch (smoke test).
-    #[arg(long)]
     pub quick: bool,
     /// Folder with the bundled models.
-    #[arg(long, default_value = "assets/models")]
     pub models: PathBuf,
     /// Seed of the synthetic instances.
-    #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Observations per training step (× 2 estimators), comma separated; empty for none.
-    #[arg(long, value_delimiter = ',', default_value = "20,1024")]
+    /// Observations per training step (× 2 estimators); empty for none.
     pub training_batches: Vec<usize>,
 }
 
@@ -69,6 +65,11 @@ pub struct BenchRow {
     /// `training_step` rows: whole steps per second (a step = `batch` observations × 2
     /// estimators: correct, certify, loss terms, gradients).
     pub steps_per_s: Option<f64>,
+    /// Nearest-neighbour queries per instance (corrector: points × objective evaluations;
+    /// 3D certificate: points).
+    pub queries_per_instance: Option<f64>,
+    /// CPU corrector and certificate rows: work per second and the fraction of the roofline.
+    pub roofline: Option<roofline::Roofline>,
 }
 
 /// Image size of the certificate setting.
@@ -141,8 +142,9 @@ fn time<T>(reps: usize, mut f: impl FnMut() -> Result<T>) -> Result<(f64, T)> {
     Ok((start.elapsed().as_secs_f64() * 1e3 / reps as f64, out))
 }
 
-/// Runs the benchmark and returns its rows (printing nothing).
-pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
+/// Runs the benchmark and returns its rows and, when the CPU was timed, the machine its
+/// roofline rows are held against (printing nothing).
+pub fn run(opts: &BenchOptions) -> Result<(Vec<BenchRow>, Option<roofline::Machine>)> {
     let library = bench_library(&opts.models)?;
     let params = [s1_params()];
     let cert_params = [CertificateParams::default()];
@@ -161,7 +163,15 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
             let reps = if opts.quick || b * 100 > 10_000 { 1 } else { 3 };
             let (ms, out) = time(reps, || backend.correct(&library, &params, &corr))?;
             let pairs = out.iter().map(|c| c.pairs as f64).sum::<f64>() / b as f64;
-            rows.push(row(&*backend, *kind, "corrector", b, ms, pairs));
+            let queries = out
+                .iter()
+                .enumerate()
+                .map(|(i, c)| ((c.iterations + 1) as usize * corr.points_of(i).len()) as f64)
+                .sum::<f64>()
+                / b as f64;
+            let mut r = row(&*backend, *kind, "corrector", b, ms, pairs);
+            r.queries_per_instance = Some(queries);
+            rows.push(r);
             let (ms, _) = time(reps, || backend.certify(&library, &cert_params, &cert))?;
             // Distance evaluations of the 3D certificate (the same on both backends).
             let mut p = 0u64;
@@ -175,14 +185,14 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
                     &mut p,
                 );
             }
-            rows.push(row(
-                &*backend,
-                *kind,
-                "certificates",
-                b,
-                ms,
-                p as f64 / b as f64,
-            ));
+            let mut r = row(&*backend, *kind, "certificates", b, ms, p as f64 / b as f64);
+            r.queries_per_instance = Some(
+                (0..cert.len())
+                    .map(|i| cert.points_of(i).len())
+                    .sum::<usize>() as f64
+                    / b as f64,
+            );
+            rows.push(r);
         }
         if !opts.quick {
             // The brute-force reference at batch 1: the same corrected pose at ~1e8 distance
@@ -218,12 +228,23 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
             .find(|c| c.kernel == r.kernel && c.batch == r.batch && c.nn == r.nn)
             .map(|c| r.instances_per_s / c.instances_per_s);
     }
+    let machine = opts
+        .backend
+        .contains(&BackendKind::Cpu)
+        .then(roofline::Machine::measure);
+    if let Some(m) = &machine {
+        for r in rows.iter_mut().filter(|r| r.backend == "cpu") {
+            if let Some(q) = r.queries_per_instance {
+                r.roofline = Some(m.roofline(r.instances_per_s, r.pairs_per_instance, q));
+            }
+        }
+    }
     if let Some(path) = &opts.json {
         let json = serde_json::to_vec_pretty(&rows)
             .map_err(|e| Error::invalid(path.display().to_string(), "rows", e.to_string()))?;
         crate::io::write_atomic(path, &json)?;
     }
-    Ok(rows)
+    Ok((rows, machine))
 }
 
 fn row(
@@ -249,6 +270,8 @@ fn row(
         rotation_vs_grid_rad: None,
         gpu_cpu_ratio: None,
         steps_per_s: None,
+        queries_per_instance: None,
+        roofline: None,
     }
 }
 
@@ -348,6 +371,39 @@ fn training_rows(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
         }
     }
     Ok(rows)
+}
+
+/// Prints the roofline of the CPU rows: work per second and its fraction of what the machine
+/// allows (docs/PERFORMANCE.md).
+pub fn print_roofline(rows: &[BenchRow], machine: &roofline::Machine) {
+    println!("{}", machine.describe());
+    println!(
+        "{:<13} {:>6} {:>14} {:>12} {:>12} {:>9} {:>10} {:>8} {:>9}",
+        "kernel",
+        "batch",
+        "instances/s",
+        "queries/s",
+        "evals/s",
+        "GFLOP/s",
+        "G gathers/s",
+        "bound",
+        "fraction"
+    );
+    for r in rows {
+        let Some(f) = &r.roofline else { continue };
+        println!(
+            "{:<13} {:>6} {:>14.1} {:>12.3e} {:>12.3e} {:>9.2} {:>10.3} {:>8} {:>8.1}%",
+            r.kernel,
+            r.batch,
+            r.instances_per_s,
+            f.queries_per_s,
+            f.evals_per_s,
+            f.gflops,
+            f.ggathers,
+            f.bound,
+            100.0 * f.fraction
+        );
+    }
 }
 
 /// Prints the rows as a table.
