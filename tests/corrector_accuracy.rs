@@ -574,3 +574,83 @@ fn tls_point_to_plane_converges_faster_than_point_to_point() {
         );
     }
 }
+
+/// Naive + ICP on its own: from poses 3° and 0.02·D off, ICP of clean surface points plus 30%
+/// points moved 0.08·D toward the camera (beyond the 0.05·D correspondence distance, within
+/// the grid's search radius) brings the clean points closer to the model. Over 3 views of each
+/// bundled model, the excess of their mean distance to the posed model's (certificate)
+/// samples over its value at the true pose falls to under 0.75 of the start's (0.58 measured:
+/// 0.0050·D → 0.0029·D). An ICP that finds no correspondence (points not in the model's
+/// normalised frame) keeps 1.0; one that lets the far points in is pulled toward the camera.
+/// The distance to the surface, not the pose error, is what ICP can fix: on the can, a shift
+/// along its axis is not observable from the side. Point-to-point ICP onto 1,000 samples
+/// refines little, and on some views (the L bracket) it ends worse than it started. The
+/// comparisons with the other correctors above hold even for an ICP that never moves.
+#[test]
+fn icp_refines_a_nearby_pose_and_leaves_far_points_out() {
+    use certipose::corrector::{icp, IcpParams};
+    use certipose::math::Rng;
+    let lib = common::bundled_models();
+    let sim = SimulationParams {
+        outlier_rate: 0.0,
+        point_noise_mm: 0.5,
+        max_points: 600,
+        ..Default::default()
+    };
+    let mut rng = Rng::new(11);
+    let mut excess = (0f32, 0f32);
+    for (mi, model) in lib.models.iter().enumerate() {
+        let d = model.diameter;
+        // Mean distance of `points` to the model's samples at `pose`, in diameters.
+        let residual = |pose: &Pose, points: &[glam::Vec3]| {
+            let index = model.certificate_index();
+            let sum: f32 = points
+                .iter()
+                .map(|x| {
+                    let q = pose.inverse_transform_point(*x) / d;
+                    index.nearest_one_exact(q, &mut 0).distance_sq.sqrt()
+                })
+                .sum();
+            sum / points.len() as f32
+        };
+        for s in 0..3 {
+            let inst = simulate_instance(model, mi, &sim, 500 + 10 * mi as u64 + s);
+            let clean = &inst.observation.points;
+            let points: Vec<glam::Vec3> = clean
+                .iter()
+                .enumerate()
+                .map(|(i, x)| {
+                    if i % 10 < 3 {
+                        *x - 0.08 * d * x.normalize()
+                    } else {
+                        *x
+                    }
+                })
+                .collect();
+            let init = Pose::new(
+                glam::Mat3::from_axis_angle(rng.unit_vector(), 3f32.to_radians())
+                    * inst.truth.rotation,
+                inst.truth.translation + rng.unit_vector() * 0.02 * d,
+            );
+            let refined = icp(model, &points, init, &IcpParams::default());
+            let (before, after, truth) = (
+                residual(&init, clean),
+                residual(&refined, clean),
+                residual(&inst.truth, clean),
+            );
+            // What the samples' spacing leaves at the truth is no error of ICP's.
+            excess.0 += before - truth;
+            excess.1 += after - truth;
+            println!(
+                "model {} view {s}: clean points' distance to the model {before:.4}·D -> {after:.4}·D (at the truth {truth:.4}·D)",
+                model.id
+            );
+        }
+    }
+    assert!(
+        excess.1 < 0.75 * excess.0,
+        "excess distance summed over the views: {:.4}·D -> {:.4}·D",
+        excess.0,
+        excess.1
+    );
+}
