@@ -178,8 +178,74 @@ fn a_raster_cut_short_is_an_error_not_a_wrong_mask() {
     );
 }
 
+/// Timestamp queries (`certipose bench`'s per-kernel GPU time): while a profile is taken,
+/// every pass of every kernel is timed (one corrector pass per chunk); outside one nothing is
+/// recorded, and profiling changes no result.
+fn timestamps_time_every_pass_only_while_profiling() {
+    let Some(mut ctx) = gpu() else { return };
+    let lib = library();
+    let inst = instances(&lib, 12, 150, 0.1, 9);
+    let mut corr = CorrectionBatch::new();
+    let mut cert = CertificateBatch::new();
+    for i in &inst {
+        corr.push(&lib, i.model, &i.points, &i.keypoints).unwrap();
+        cert.push(i.model, i.pose, default_camera(), i.mask.clone(), &i.points);
+    }
+    let models = GpuModels::new(&ctx.device, &lib).unwrap();
+    let cp = vec![
+        CorrectorParams {
+            max_iterations: 10,
+            ..Default::default()
+        };
+        lib.models.len()
+    ];
+    let kp = vec![CertificateParams::default(); lib.models.len()];
+    ctx.chunk_limits = ChunkLimits {
+        max_binding_bytes: 8 << 10,
+        max_workgroups: 3,
+        memory_budget: 24 << 10,
+    };
+    let chunks = plan_chunks(corr.len(), 1, &ctx.chunk_limits, |i, b| {
+        b[0] = 16 * corr.points_of(i).len() as u64
+    })
+    .unwrap()
+    .len();
+    assert!(chunks >= 4, "only {chunks} chunks");
+    if !ctx.start_profile() {
+        eprintln!("the adapter has no timestamp queries: nothing to time");
+        assert!(ctx.finish_profile().unwrap().is_empty());
+        return;
+    }
+    let profiled = correct(&ctx, &models, &lib, &cp, &corr).unwrap();
+    let profiled_certs = certify(&ctx, &models, &lib, &kp, &cert, true).unwrap();
+    let times = ctx.finish_profile().unwrap();
+    let of = |k: &str| times.iter().find(|t| t.kernel == k);
+    let corrector = of("corrector").expect("corrector timed");
+    assert_eq!(corrector.passes, chunks, "{times:?}");
+    assert!(
+        of("certificate_3d").is_some() && of("raster").is_some(),
+        "{times:?}"
+    );
+    assert!(
+        times.iter().all(|t| t.ms.is_finite() && t.ms >= 0.0),
+        "{times:?}"
+    );
+    assert!(corrector.ms > 0.0, "{times:?}");
+
+    let plain = correct(&ctx, &models, &lib, &cp, &corr).unwrap();
+    let plain_certs = certify(&ctx, &models, &lib, &kp, &cert, true).unwrap();
+    assert!(
+        ctx.finish_profile().unwrap().is_empty(),
+        "recorded outside a profile"
+    );
+    assert_eq!(plain, profiled);
+    assert_eq!(plain_certs.certificates, profiled_certs.certificates);
+    assert_eq!(plain_certs.pairs, profiled_certs.pairs);
+}
+
 gpu_test_main!(
     gpu: [
+        timestamps_time_every_pass_only_while_profiling,
         many_small_chunks_equal_one_chunk,
         more_keypoints_than_the_kernel_holds_is_a_limit_error,
         a_kernel_cut_short_is_an_error_not_a_wrong_pose,

@@ -85,6 +85,14 @@ impl Backend for GpuBackend {
         self.ctx.info.device_type == wgpu::DeviceType::Cpu
     }
 
+    fn start_profile(&self) -> bool {
+        self.ctx.start_profile()
+    }
+
+    fn finish_profile(&self) -> Result<Vec<crate::gpu::profiler::KernelTime>> {
+        self.ctx.finish_profile()
+    }
+
     fn correct(
         &self,
         library: &ModelLibrary,

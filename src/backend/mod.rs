@@ -58,6 +58,17 @@ pub trait Backend: Send + Sync {
         false
     }
 
+    /// Starts timing each kernel on the device (GPU with timestamp queries); false where there
+    /// is nothing to time that way.
+    fn start_profile(&self) -> bool {
+        false
+    }
+
+    /// The device time per kernel since [`Backend::start_profile`] (empty without one).
+    fn finish_profile(&self) -> Result<Vec<crate::gpu::profiler::KernelTime>> {
+        Ok(Vec::new())
+    }
+
     /// Runs the corrector on every instance; `params[m]` applies to model `m` of `library`.
     fn correct(
         &self,

@@ -70,6 +70,11 @@ pub struct BenchRow {
     pub queries_per_instance: Option<f64>,
     /// CPU corrector and certificate rows: work per second and the fraction of the roofline.
     pub roofline: Option<roofline::Roofline>,
+    /// GPU rows where the adapter has timestamp queries: the device's own time per kernel
+    /// over one more batch, and their sum in ms (the rest of `ms_per_batch` is uploads,
+    /// readbacks and scheduling).
+    pub gpu_kernels: Option<Vec<crate::gpu::profiler::KernelTime>>,
+    pub gpu_kernel_ms: Option<f64>,
 }
 
 /// Image size of the certificate setting.
@@ -171,6 +176,9 @@ pub fn run(opts: &BenchOptions) -> Result<(Vec<BenchRow>, Option<roofline::Machi
                 / b as f64;
             let mut r = row(&*backend, *kind, "corrector", b, ms, pairs);
             r.queries_per_instance = Some(queries);
+            profile(&*backend, &mut r, || {
+                backend.correct(&library, &params, &corr)
+            })?;
             rows.push(r);
             let (ms, _) = time(reps, || backend.certify(&library, &cert_params, &cert))?;
             // Distance evaluations of the 3D certificate (the same on both backends).
@@ -192,6 +200,9 @@ pub fn run(opts: &BenchOptions) -> Result<(Vec<BenchRow>, Option<roofline::Machi
                     .sum::<usize>() as f64
                     / b as f64,
             );
+            profile(&*backend, &mut r, || {
+                backend.certify(&library, &cert_params, &cert)
+            })?;
             rows.push(r);
         }
         if !opts.quick {
@@ -272,7 +283,25 @@ fn row(
         steps_per_s: None,
         queries_per_instance: None,
         roofline: None,
+        gpu_kernels: None,
+        gpu_kernel_ms: None,
     }
+}
+
+/// The device time per kernel of one more call of `f` (GPU rows with timestamp queries).
+fn profile<T>(
+    backend: &dyn Backend,
+    r: &mut BenchRow,
+    f: impl FnOnce() -> Result<T>,
+) -> Result<()> {
+    if backend.start_profile() {
+        let out = f();
+        let kernels = backend.finish_profile()?;
+        out?;
+        r.gpu_kernel_ms = Some(kernels.iter().map(|k| k.ms).sum());
+        r.gpu_kernels = Some(kernels);
+    }
+    Ok(())
 }
 
 /// The first `b` instances of both batches.
@@ -367,6 +396,16 @@ fn training_rows(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
                 step.pairs as f64 / b as f64,
             );
             r.steps_per_s = Some(1e3 / ms);
+            profile(&*backend, &mut r, || {
+                training_step(
+                    &*backend,
+                    &library,
+                    &corrector,
+                    &certificate,
+                    &batch,
+                    &params,
+                )
+            })?;
             rows.push(r);
         }
     }
@@ -409,17 +448,28 @@ pub fn print_roofline(rows: &[BenchRow], machine: &roofline::Machine) {
 /// Prints the rows as a table.
 pub fn print_table(rows: &[BenchRow]) {
     println!(
-        "{:<8} {:<13} {:>6} {:>14} {:>12} {:>12} {:>9}  {:<28} adapter",
-        "backend", "kernel", "batch", "instances/s", "ms/batch", "pairs/inst", "GPU/CPU", "nn"
+        "{:<8} {:<13} {:>6} {:>14} {:>12} {:>12} {:>12} {:>9}  {:<28} adapter",
+        "backend",
+        "kernel",
+        "batch",
+        "instances/s",
+        "ms/batch",
+        "kernel ms",
+        "pairs/inst",
+        "GPU/CPU",
+        "nn"
     );
     for r in rows {
         println!(
-            "{:<8} {:<13} {:>6} {:>14.1} {:>12.3} {:>12.0} {:>9}  {:<28} {}",
+            "{:<8} {:<13} {:>6} {:>14.1} {:>12.3} {:>12} {:>12.0} {:>9}  {:<28} {}",
             r.backend,
             r.kernel,
             r.batch,
             r.instances_per_s,
             r.ms_per_batch,
+            r.gpu_kernel_ms
+                .map(|x| format!("{x:.3}"))
+                .unwrap_or_else(|| "-".into()),
             r.pairs_per_instance,
             r.gpu_cpu_ratio
                 .map(|x| format!("{x:.2}"))

@@ -107,8 +107,10 @@ pub fn certify(
             label: Some("certipose.certificate"),
         });
         // Fresh buffers are zeroed by wgpu, so the silhouettes start empty.
-        kernels.certificate_3d.dispatch(&mut encoder, &g3, n as u32);
-        kernels.raster.dispatch(&mut encoder, &g2, n as u32);
+        kernels
+            .certificate_3d
+            .dispatch(ctx, &mut encoder, &g3, n as u32);
+        kernels.raster.dispatch(ctx, &mut encoder, &g2, n as u32);
         let mut outs = vec![(&counts, 8 * n), (&inter, 4 * n)];
         if silhouettes {
             outs.push((&sil, 4 * words));

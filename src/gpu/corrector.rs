@@ -215,7 +215,7 @@ pub fn correct(
         });
         // One compute pass per segment: each sees the previous one's writes.
         for _ in 0..segments {
-            kernel.dispatch(&mut encoder, &group, instances.len() as u32);
+            kernel.dispatch(ctx, &mut encoder, &group, instances.len() as u32);
         }
         let staging = Staging::record(
             device,

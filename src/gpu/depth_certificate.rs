@@ -125,7 +125,7 @@ pub fn certify_depth(
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("certipose.depth_certificate"),
         });
-        kernel.dispatch(&mut encoder, &group, n as u32);
+        kernel.dispatch(ctx, &mut encoder, &group, n as u32);
         let staging = Staging::record(
             device,
             &mut encoder,

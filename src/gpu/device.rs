@@ -20,6 +20,8 @@ pub struct GpuContext {
     /// Limits for packing chunks; tests shrink them to force many chunks.
     pub chunk_limits: ChunkLimits,
     pub kernels: Kernels,
+    /// Per-kernel GPU time for the bench, where the device has timestamp queries.
+    pub profiler: Option<super::profiler::Profiler>,
 }
 
 fn preference(t: wgpu::DeviceType) -> u32 {
@@ -88,7 +90,8 @@ impl GpuContext {
         let adapter = select_adapter(&instance, backends)?;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("certipose"),
-            required_features: wgpu::Features::empty(),
+            // Timestamp queries where the adapter has them (bench's per-kernel GPU time).
+            required_features: adapter.features() & wgpu::Features::TIMESTAMP_QUERY,
             required_limits: adapter.limits(),
             ..Default::default()
         }))
@@ -104,7 +107,9 @@ impl GpuContext {
     ) -> Result<Self> {
         let kernels = Kernels::new(&device)?;
         let chunk_limits = ChunkLimits::from_device(&device);
+        let profiler = super::profiler::Profiler::new(&device);
         Ok(GpuContext {
+            profiler,
             device,
             queue,
             info,

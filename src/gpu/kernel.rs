@@ -198,7 +198,7 @@ impl Kernel {
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some(&label),
         });
-        self.dispatch(&mut encoder, &group, workgroups);
+        self.dispatch(ctx, &mut encoder, &group, workgroups);
         let staging = Staging::record(device, &mut encoder, &format!("{label}.readback"), reads);
         let submission = ctx.queue.submit([encoder.finish()]);
         InFlight {
@@ -210,16 +210,18 @@ impl Kernel {
     }
 
     /// Records one dispatch of `workgroups` workgroups (x only; the scheduler keeps chunks
-    /// within `max_compute_workgroups_per_dimension`).
+    /// within `max_compute_workgroups_per_dimension`), in a pass of its own with timestamp
+    /// writes while a profile is being taken (`profiler.rs`).
     pub fn dispatch(
         &self,
+        ctx: &GpuContext,
         encoder: &mut wgpu::CommandEncoder,
         group: &wgpu::BindGroup,
         workgroups: u32,
     ) {
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: Some(&format!("certipose.{}", self.name)),
-            timestamp_writes: None,
+            timestamp_writes: ctx.profiler.as_ref().and_then(|p| p.writes(self.name)),
         });
         pass.set_pipeline(&self.pipeline);
         pass.set_bind_group(0, group, &[]);

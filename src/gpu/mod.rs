@@ -9,6 +9,7 @@ pub mod kernel;
 pub mod loss_terms;
 pub mod models;
 pub mod nn;
+pub mod profiler;
 pub mod readback;
 pub mod scheduler;
 pub mod shaders;
