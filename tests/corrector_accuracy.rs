@@ -654,3 +654,65 @@ fn icp_refines_a_nearby_pose_and_leaves_far_points_out() {
         excess.1
     );
 }
+
+/// ICP stops on its rules, not before: from 0.04·D off (no outliers), 30 iterations bring the
+/// clean points nearer the model than one does, summed over views of every bundled model
+/// (a rule that stopped after the first step would tie); and with no point within the
+/// correspondence distance (the cloud moved 3·D) it returns its start unchanged.
+#[test]
+fn icp_iterates_while_the_pose_moves_and_keeps_its_start_without_correspondences() {
+    use certipose::corrector::{icp, IcpParams};
+    use certipose::math::Rng;
+    let lib = common::bundled_models();
+    let sim = SimulationParams {
+        outlier_rate: 0.0,
+        point_noise_mm: 0.5,
+        max_points: 600,
+        ..Default::default()
+    };
+    let mut rng = Rng::new(12);
+    let (mut one, mut thirty) = (0f32, 0f32);
+    for (mi, model) in lib.models.iter().enumerate() {
+        let d = model.diameter;
+        let residual = |pose: &Pose, points: &[glam::Vec3]| {
+            let index = model.certificate_index();
+            let sum: f32 = points
+                .iter()
+                .map(|x| {
+                    let q = pose.inverse_transform_point(*x) / d;
+                    index.nearest_one_exact(q, &mut 0).distance_sq.sqrt()
+                })
+                .sum();
+            sum / points.len() as f32
+        };
+        for s in 0..3 {
+            let inst = simulate_instance(model, mi, &sim, 700 + 10 * mi as u64 + s);
+            let points = &inst.observation.points;
+            let init = Pose::new(
+                inst.truth.rotation,
+                inst.truth.translation + rng.unit_vector() * 0.04 * d,
+            );
+            let run = |iterations| {
+                let p = IcpParams {
+                    iterations,
+                    ..Default::default()
+                };
+                residual(&icp(model, points, init, &p), points) - residual(&inst.truth, points)
+            };
+            one += run(1);
+            thirty += run(30);
+
+            // Every point 3·D away: no correspondence, the start comes back as it was.
+            let far: Vec<glam::Vec3> = points
+                .iter()
+                .map(|x| *x + glam::Vec3::X * 3.0 * d)
+                .collect();
+            assert_eq!(icp(model, &far, init, &IcpParams::default()), init);
+        }
+    }
+    println!("excess distance after 1 iteration {one:.4}·D, after 30 {thirty:.4}·D");
+    assert!(
+        thirty < 0.8 * one,
+        "1 iteration {one:.4}·D, 30 iterations {thirty:.4}·D"
+    );
+}
