@@ -575,6 +575,30 @@ fn tls_point_to_plane_converges_faster_than_point_to_point() {
     }
 }
 
+/// The clean, lightly noisy views the ICP tests start from (no outliers, 0.5 mm noise).
+fn icp_views() -> SimulationParams {
+    SimulationParams {
+        outlier_rate: 0.0,
+        point_noise_mm: 0.5,
+        max_points: 600,
+        ..Default::default()
+    }
+}
+
+/// Mean distance of `points` to `model`'s certificate samples at `pose`, in diameters: what
+/// ICP minimises, measured on samples denser than its own.
+fn surface_distance(model: &certipose::model::CadModel, pose: &Pose, points: &[glam::Vec3]) -> f32 {
+    let index = model.certificate_index();
+    let sum: f32 = points
+        .iter()
+        .map(|x| {
+            let q = pose.inverse_transform_point(*x) / model.diameter;
+            index.nearest_one_exact(q, &mut 0).distance_sq.sqrt()
+        })
+        .sum();
+    sum / points.len() as f32
+}
+
 /// Naive + ICP on its own: from poses 3° and 0.02·D off, ICP of clean surface points plus 30%
 /// points moved 0.08·D toward the camera (beyond the 0.05·D correspondence distance, within
 /// the grid's search radius) brings the clean points closer to the model. Over 3 views of each
@@ -591,28 +615,12 @@ fn icp_refines_a_nearby_pose_and_leaves_far_points_out() {
     use certipose::corrector::{icp, IcpParams};
     use certipose::math::Rng;
     let lib = common::bundled_models();
-    let sim = SimulationParams {
-        outlier_rate: 0.0,
-        point_noise_mm: 0.5,
-        max_points: 600,
-        ..Default::default()
-    };
+    let sim = icp_views();
     let mut rng = Rng::new(11);
     let mut excess = (0f32, 0f32);
     for (mi, model) in lib.models.iter().enumerate() {
         let d = model.diameter;
-        // Mean distance of `points` to the model's samples at `pose`, in diameters.
-        let residual = |pose: &Pose, points: &[glam::Vec3]| {
-            let index = model.certificate_index();
-            let sum: f32 = points
-                .iter()
-                .map(|x| {
-                    let q = pose.inverse_transform_point(*x) / d;
-                    index.nearest_one_exact(q, &mut 0).distance_sq.sqrt()
-                })
-                .sum();
-            sum / points.len() as f32
-        };
+        let residual = |pose: &Pose, points: &[glam::Vec3]| surface_distance(model, pose, points);
         for s in 0..3 {
             let inst = simulate_instance(model, mi, &sim, 500 + 10 * mi as u64 + s);
             let clean = &inst.observation.points;
@@ -664,27 +672,12 @@ fn icp_iterates_while_the_pose_moves_and_keeps_its_start_without_correspondences
     use certipose::corrector::{icp, IcpParams};
     use certipose::math::Rng;
     let lib = common::bundled_models();
-    let sim = SimulationParams {
-        outlier_rate: 0.0,
-        point_noise_mm: 0.5,
-        max_points: 600,
-        ..Default::default()
-    };
+    let sim = icp_views();
     let mut rng = Rng::new(12);
     let (mut one, mut thirty) = (0f32, 0f32);
     for (mi, model) in lib.models.iter().enumerate() {
         let d = model.diameter;
-        let residual = |pose: &Pose, points: &[glam::Vec3]| {
-            let index = model.certificate_index();
-            let sum: f32 = points
-                .iter()
-                .map(|x| {
-                    let q = pose.inverse_transform_point(*x) / d;
-                    index.nearest_one_exact(q, &mut 0).distance_sq.sqrt()
-                })
-                .sum();
-            sum / points.len() as f32
-        };
+        let residual = |pose: &Pose, points: &[glam::Vec3]| surface_distance(model, pose, points);
         for s in 0..3 {
             let inst = simulate_instance(model, mi, &sim, 700 + 10 * mi as u64 + s);
             let points = &inst.observation.points;

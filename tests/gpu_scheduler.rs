@@ -13,16 +13,25 @@ use certipose::gpu::scheduler::{plan_chunks, ChunkLimits};
 use certipose::synth::instance::default_camera;
 use gpu_support::{compare, gpu, instances, library};
 
+/// The correction and certificate batches of `inst`.
+fn batches(
+    lib: &certipose::model::ModelLibrary,
+    inst: &[gpu_support::Instance],
+) -> (CorrectionBatch, CertificateBatch) {
+    let mut corr = CorrectionBatch::new();
+    let mut cert = CertificateBatch::new();
+    for i in inst {
+        corr.push(lib, i.model, &i.points, &i.keypoints).unwrap();
+        cert.push(i.model, i.pose, default_camera(), i.mask.clone(), &i.points);
+    }
+    (corr, cert)
+}
+
 fn many_small_chunks_equal_one_chunk() {
     let Some(mut ctx) = gpu() else { return };
     let lib = library();
     let inst = instances(&lib, 40, 150, 0.1, 5);
-    let mut corr = CorrectionBatch::new();
-    let mut cert = CertificateBatch::new();
-    for i in &inst {
-        corr.push(&lib, i.model, &i.points, &i.keypoints).unwrap();
-        cert.push(i.model, i.pose, default_camera(), i.mask.clone(), &i.points);
-    }
+    let (corr, cert) = batches(&lib, &inst);
     let models = GpuModels::new(&ctx.device, &lib).unwrap();
     let cp = vec![
         CorrectorParams {
@@ -185,12 +194,7 @@ fn timestamps_time_every_pass_only_while_profiling() {
     let Some(mut ctx) = gpu() else { return };
     let lib = library();
     let inst = instances(&lib, 12, 150, 0.1, 9);
-    let mut corr = CorrectionBatch::new();
-    let mut cert = CertificateBatch::new();
-    for i in &inst {
-        corr.push(&lib, i.model, &i.points, &i.keypoints).unwrap();
-        cert.push(i.model, i.pose, default_camera(), i.mask.clone(), &i.points);
-    }
+    let (corr, cert) = batches(&lib, &inst);
     let models = GpuModels::new(&ctx.device, &lib).unwrap();
     let cp = vec![
         CorrectorParams {

@@ -377,7 +377,7 @@ fn training_rows(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
         for &b in &sizes {
             let batch = all.take(b);
             let reps = if opts.quick || b > 100 { 1 } else { 5 };
-            let (ms, step) = time(reps, || {
+            let run = || {
                 training_step(
                     &*backend,
                     &library,
@@ -386,7 +386,8 @@ fn training_rows(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
                     &batch,
                     &params,
                 )
-            })?;
+            };
+            let (ms, step) = time(reps, run)?;
             let mut r = row(
                 &*backend,
                 *kind,
@@ -396,16 +397,7 @@ fn training_rows(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
                 step.pairs as f64 / b as f64,
             );
             r.steps_per_s = Some(1e3 / ms);
-            profile(&*backend, &mut r, || {
-                training_step(
-                    &*backend,
-                    &library,
-                    &corrector,
-                    &certificate,
-                    &batch,
-                    &params,
-                )
-            })?;
+            profile(&*backend, &mut r, run)?;
             rows.push(r);
         }
     }
