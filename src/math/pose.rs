@@ -122,5 +122,32 @@ mod tests {
         assert!(bad.validate("x").is_err());
         let nan = Pose::from_row_major([f32::NAN; 9], [0.0; 3]);
         assert!(nan.validate("x").unwrap_err().to_string().contains("NaN"));
+        // Orthonormal but a reflection (det −1): refused as such.
+        let mirror = Pose::from_row_major([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, -1.0], [0.0; 3]);
+        let e = mirror.validate("x").unwrap_err().to_string();
+        assert!(e.contains("reflection"), "{e}");
+        let far = Pose::new(Mat3::IDENTITY, Vec3::new(0.0, f32::INFINITY, 0.0));
+        assert!(far.validate("x").unwrap_err().to_string().contains("t:"));
+    }
+
+    #[test]
+    fn compose_applies_the_right_pose_first_and_finiteness_covers_both_parts() {
+        let a = Pose::new(Mat3::from_rotation_z(0.3), Vec3::new(1.0, -2.0, 5.0));
+        let b = Pose::new(Mat3::from_rotation_x(-1.1), Vec3::new(-4.0, 0.5, 2.0));
+        let ab = a.compose(&b);
+        for x in [
+            Vec3::ZERO,
+            Vec3::new(3.0, -1.0, 2.0),
+            Vec3::new(-7.0, 4.0, 0.5),
+        ] {
+            let want = a.transform_point(b.transform_point(x));
+            assert!((ab.transform_point(x) - want).length() < 1e-5, "{x}");
+        }
+        assert!(a.is_finite() && ab.is_finite());
+        let mut bad_t = a;
+        bad_t.translation.x = f32::NAN;
+        let mut bad_r = a;
+        bad_r.rotation.y_axis.z = f32::INFINITY;
+        assert!(!bad_t.is_finite() && !bad_r.is_finite());
     }
 }
