@@ -131,6 +131,33 @@ mod tests {
     }
 
     #[test]
+    fn rotation_angle_is_the_geodesic_angle_either_way() {
+        let axes = [
+            Vec3::X,
+            Vec3::Y,
+            Vec3::Z,
+            Vec3::new(1.0, -2.0, 0.5).normalize(),
+            Vec3::new(-0.3, 0.4, 0.9).normalize(),
+        ];
+        let base = Pose::new(Mat3::from_rotation_y(0.7), Vec3::ZERO);
+        for axis in axes {
+            for angle in [1e-3f32, 0.3, 1.0, 2.5, std::f32::consts::PI - 0.01] {
+                let other = Pose::new(base.rotation * Mat3::from_axis_angle(axis, angle), Vec3::X);
+                for got in [
+                    base.rotation_angle_to(&other),
+                    other.rotation_angle_to(&base),
+                ] {
+                    assert!(
+                        (got - angle).abs() < 2e-5 * angle.max(1.0),
+                        "axis {axis}, angle {angle}: {got}"
+                    );
+                }
+            }
+        }
+        assert_eq!(base.rotation_angle_to(&base), 0.0);
+    }
+
+    #[test]
     fn compose_applies_the_right_pose_first_and_finiteness_covers_both_parts() {
         let a = Pose::new(Mat3::from_rotation_z(0.3), Vec3::new(1.0, -2.0, 5.0));
         let b = Pose::new(Mat3::from_rotation_x(-1.1), Vec3::new(-4.0, 0.5, 2.0));
