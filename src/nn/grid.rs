@@ -207,6 +207,16 @@ mod tests {
     use crate::nn::nearest_one_brute;
 
     #[test]
+    fn no_grid_without_samples_or_without_a_positive_radius() {
+        let samples = [Vec3::ZERO, Vec3::ONE];
+        assert!(CandidateGrid::build(&samples, 0.5).is_some());
+        assert!(CandidateGrid::build(&[], 0.5).is_none());
+        for r in [0.0, -0.5, f32::NAN] {
+            assert!(CandidateGrid::build(&samples, r).is_none(), "radius {r}");
+        }
+    }
+
+    #[test]
     fn equals_brute_force_within_the_radius() {
         let mut rng = Rng::new(5);
         // A thin shell: the hard case, queries inside and outside the surface.
