@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use cli::{certipose, certipose_ok, s, synth, TempDir};
+use cli::{certipose, s, synth, TempDir};
 
 const JOURNAL: &str = "certificates.jsonl.partial";
 
@@ -45,6 +45,11 @@ fn counts(dir: &Path) -> serde_json::Value {
         "images",
     ];
     keep.iter().map(|k| (k.to_string(), v[k].clone())).collect()
+}
+
+/// Runs the binary with owned arguments.
+fn run(args: &[String]) -> std::process::Output {
+    certipose(&args.iter().map(String::as_str).collect::<Vec<_>>())
 }
 
 fn batch_markers(journal: &Path) -> usize {
@@ -102,7 +107,12 @@ fn a_killed_run_resumes_to_the_uninterrupted_outputs() {
     };
     let full = dir.path().join("full");
     let a = args(&full);
-    certipose_ok(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let res = run(&a);
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
     assert!(
         !full.join(JOURNAL).exists(),
         "a finished run removes its journal"
@@ -158,14 +168,14 @@ fn a_killed_run_resumes_to_the_uninterrupted_outputs() {
     // Another method is another run: its journal is not continued.
     let mut other = a.clone();
     other.extend(["--method", "naive", "--resume"].map(String::from));
-    let res = certipose(&other.iter().map(String::as_str).collect::<Vec<_>>());
+    let res = run(&other);
     assert!(!res.status.success());
     let err = String::from_utf8_lossy(&res.stderr);
     assert!(err.contains("another run"), "{err}");
 
     let mut resume = a.clone();
     resume.push("--resume".into());
-    let res = certipose(&resume.iter().map(String::as_str).collect::<Vec<_>>());
+    let res = run(&resume);
     assert!(
         res.status.success(),
         "{}",
@@ -232,16 +242,15 @@ fn an_input_error_after_some_batches_keeps_them_for_resume() {
         a.extend(extra.iter().map(|x| x.to_string()));
         a
     };
-    let run = |a: Vec<String>| certipose(&a.iter().map(String::as_str).collect::<Vec<_>>());
     let full = dir.path().join("full");
-    assert!(run(args(&full, &[])).status.success());
+    assert!(run(&args(&full, &[])).status.success());
 
     // The last image (scene 2, image 1) cannot be read: three batches are done before it.
     let depth = ds.join("test/000002/depth/000001.png");
     let good = std::fs::read(&depth).unwrap();
     std::fs::write(&depth, b"not a png").unwrap();
     let out = dir.path().join("out");
-    let res = run(args(&out, &[]));
+    let res = run(&args(&out, &[]));
     assert_eq!(res.status.code(), Some(1));
     let err = String::from_utf8_lossy(&res.stderr);
     assert!(
@@ -252,7 +261,7 @@ fn an_input_error_after_some_batches_keeps_them_for_resume() {
     assert!(!out.join("certificates.jsonl").exists());
 
     std::fs::write(&depth, good).unwrap();
-    let res = run(args(&out, &["--resume"]));
+    let res = run(&args(&out, &["--resume"]));
     assert!(
         res.status.success(),
         "{}",
@@ -264,6 +273,6 @@ fn an_input_error_after_some_batches_keeps_them_for_resume() {
     // An error before any batch is done leaves nothing behind.
     std::fs::write(ds.join("test/000001/depth/000000.png"), b"not a png").unwrap();
     let early = dir.path().join("early");
-    assert_eq!(run(args(&early, &[])).status.code(), Some(1));
+    assert_eq!(run(&args(&early, &[])).status.code(), Some(1));
     assert!(!early.join(JOURNAL).exists());
 }

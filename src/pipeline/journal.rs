@@ -5,8 +5,8 @@
 //! Format, one JSON object per line:
 //! - a header `{"journal":1,"run":"<fingerprint>"}`: the fingerprint hashes everything that
 //!   decides the outputs (mode, method, backend, resolved parameters, shard, subsample, batch
-//!   size, the predictions and keypoints files' bytes), so a journal is never continued by a
-//!   run that would have written something else;
+//!   size, the estimates and keypoints as parsed), so a journal is never continued by a run
+//!   that would have written something else;
 //! - per batch, its records (as in `certificates.jsonl`), then a marker
 //!   `{"batch":b,"records":k,"read_s":…,"wait_s":…,"correct_s":…,"certify_s":…}` (the batch's
 //!   time split).
@@ -117,12 +117,12 @@ enum Line {
     Record(Box<CertificateRecord>),
 }
 
-/// What an earlier, interrupted run of the same command finished.
+/// What an earlier, interrupted run of the same command finished (its records stay in the
+/// journal until the outputs are written).
 #[derive(Debug, Default)]
 pub struct Resumed {
     /// Batches complete (the run continues with batch `batches`).
     pub batches: usize,
-    pub records: Vec<CertificateRecord>,
     /// The time those batches took.
     pub seconds: Seconds,
 }
@@ -163,7 +163,7 @@ impl Journal {
         if !path.exists() {
             return Ok((Journal::create(out, fingerprint)?, Resumed::default()));
         }
-        let (resumed, keep) = read_complete(&path, fingerprint)?;
+        let (resumed, keep) = read_complete(&path, fingerprint, |_| ())?;
         if keep == 0 {
             return Ok((Journal::create(out, fingerprint)?, resumed));
         }
@@ -209,7 +209,9 @@ impl Journal {
 
     /// Every record of the complete batches, in journal order.
     pub fn records(&self, fingerprint: &Fingerprint) -> Result<Vec<CertificateRecord>> {
-        Ok(read_complete(&self.path, fingerprint)?.0.records)
+        let mut records = Vec::new();
+        read_complete(&self.path, fingerprint, |batch| records.append(batch))?;
+        Ok(records)
     }
 
     /// Removes the journal once the run's outputs are written.
@@ -219,9 +221,14 @@ impl Journal {
     }
 }
 
-/// The complete batches of the journal at `path`, and the length of the text they take (with
-/// the header). Read line by line: only the records are held, not the text.
-fn read_complete(path: &Path, fingerprint: &Fingerprint) -> Result<(Resumed, usize)> {
+/// The complete batches of the journal at `path`, each batch's records handed to `batch` in
+/// order, and the length of the text they take (with the header). Read line by line: at most
+/// one batch's records are held here.
+fn read_complete(
+    path: &Path,
+    fingerprint: &Fingerprint,
+    mut take: impl FnMut(&mut Vec<CertificateRecord>),
+) -> Result<(Resumed, usize)> {
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
     let mut reader = BufReader::new(file);
     let mut line = Vec::new();
@@ -265,7 +272,8 @@ fn read_complete(path: &Path, fingerprint: &Fingerprint) -> Result<(Resumed, usi
         match serde_json::from_slice::<Line>(&line) {
             Ok(Line::Record(r)) => batch.push(*r),
             Ok(Line::Batch(end)) if end.batch == resumed.batches && end.records == batch.len() => {
-                resumed.records.append(&mut batch);
+                take(&mut batch);
+                batch.clear();
                 resumed.batches += 1;
                 resumed.seconds += end.seconds;
                 keep = taken;

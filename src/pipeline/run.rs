@@ -377,7 +377,7 @@ pub fn run(
     };
     let images: Vec<_> = by_image.into_iter().collect();
     let chunks: Vec<_> = images.chunks(opts.images_per_batch.max(1)).collect();
-    let fingerprint = fingerprint(opts, backend, &settings)?;
+    let fingerprint = fingerprint(opts, &estimators, backend, &settings);
     let (mut journal, resumed) = if opts.resume {
         Journal::resume(&opts.out, &fingerprint)?
     } else {
@@ -407,7 +407,6 @@ pub fn run(
     // a complete batch goes (a run that fails on its input leaves no file behind); one with
     // batches stays for --resume.
     let mut seconds = resumed.seconds;
-    drop(resumed);
     let todo = &chunks[journal.batches()..];
     let mut batches = || -> Result<()> {
         std::thread::scope(|scope| {
@@ -645,20 +644,30 @@ fn pause_for_tests() {
 }
 
 /// What decides a run's outputs (docs/ARCHITECTURE.md §11): a journal continues only under the
-/// same fingerprint. The dataset's images are not hashed (they are many and large; the noise
-/// model estimated from them is, with the parameters); the predictions and keypoints files'
-/// bytes are, not their paths.
+/// same fingerprint. The estimates and keypoints are hashed as parsed (their values, not their
+/// files' bytes or paths). The dataset's images are not hashed (they are many and large; the
+/// noise model estimated from them is, with the parameters), nor the detections' masks (their
+/// file's path, scores and classes are).
 fn fingerprint(
     opts: &RunOptions,
+    estimators: &[EstimatorInput],
     backend: &dyn Backend,
     settings: &Settings,
-) -> Result<Fingerprint> {
+) -> Fingerprint {
+    let masks = match &opts.masks {
+        MaskSource::Folder(name) => format!("folder {name}"),
+        MaskSource::Detections { set, score_min } => format!(
+            "detections {} {score_min:?} {}",
+            set.path.display(),
+            set.images.len()
+        ),
+    };
     let mut f = Fingerprint::default();
     f.add(env!("CARGO_PKG_VERSION").as_bytes())
         .add(opts.mode.name().as_bytes())
         .add(backend.name().as_bytes())
         .add(opts.split.as_bytes())
-        .add(format!("{:?}", opts.masks).as_bytes())
+        .add(masks.as_bytes())
         .add(format!("{:?}", opts.shard).as_bytes())
         .add(
             format!(
@@ -670,14 +679,32 @@ fn fingerprint(
         .add(format!("{:?}", settings.corrector).as_bytes())
         .add(format!("{:?}", settings.certificate).as_bytes())
         .add(format!("{:?}", settings.multistart).as_bytes());
-    for p in opts
-        .predictions
-        .iter()
-        .chain(opts.keypoints.iter().flatten())
-    {
-        f.add(&crate::io::read(p)?);
+    if let MaskSource::Detections { set, .. } = &opts.masks {
+        for d in set.images.values().flatten() {
+            f.add(
+                &[d.scene_id, d.im_id, d.obj_id, d.score.to_bits()]
+                    .map(u32::to_le_bytes)
+                    .concat(),
+            );
+        }
     }
-    Ok(f)
+    let mut bytes = Vec::new();
+    for e in estimators {
+        bytes.clear();
+        for r in &e.rows {
+            let ids = [r.scene_id, r.im_id, r.obj_id];
+            let head = [r.score, r.time];
+            let values = head.iter().chain(&r.r).chain(&r.t).map(|x| x.to_bits());
+            bytes.extend(ids.into_iter().chain(values).flat_map(u32::to_le_bytes));
+        }
+        for k in e.keypoints.iter().flatten() {
+            let ids = [k.scene_id, k.im_id, k.obj_id, k.keypoints.len() as u32];
+            let values = k.keypoints.iter().flatten().map(|x| x.to_bits());
+            bytes.extend(ids.into_iter().chain(values).flat_map(u32::to_le_bytes));
+        }
+        f.add(&bytes).add(&[u8::from(e.keypoints.is_some())]);
+    }
+    f
 }
 
 /// The output row of an estimate: its corrected pose, or the input row when it was skipped.
