@@ -148,6 +148,16 @@ def bracket():
     return m, kp
 
 
+# BOP symmetries (models_info.json), checked on the vertices: the can turns freely about z and
+# flips end over end (x by 180°); the box with its handle turns by 180° about z. The mug's
+# handle and the bracket break every symmetry.
+SYMMETRIES = {
+    1: {"symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0, 0, 0]}],
+        "symmetries_discrete": [[1, 0, 0, 0, 0, -1, 0, 0, 0, 0, -1, 0, 0, 0, 0, 1]]},
+    2: {"symmetries_discrete": [[-1, 0, 0, 0, 0, -1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]]},
+}
+
+
 def main():
     os.makedirs(OUT, exist_ok=True)
     info = {}
@@ -161,6 +171,7 @@ def main():
             "diameter": round(diameter(m), 4), "min_x": min(xs), "min_y": min(ys), "min_z": min(zs),
             "size_x": max(xs) - min(xs), "size_y": max(ys) - min(ys), "size_z": max(zs) - min(zs), "name": name,
         }
+        info[str(obj_id)].update(SYMMETRIES.get(obj_id, {}))
         print(f"obj_{obj_id:06d} {name}: {len(m.v)} vertices, {len(m.f)} triangles, D = {info[str(obj_id)]['diameter']:.1f} mm")
     with open(os.path.join(OUT, "models_info.json"), "w") as fh:
         json.dump(info, fh, indent=1)

@@ -1,6 +1,6 @@
 //! BOP dataset input and output (bop_toolkit's formats), one file per format: the folder
 //! layout, `scene_camera.json`, uint16 depth PNGs, mask PNGs, `scene_gt.json`, BOP results
-//! CSVs, keypoint JSON files and COCO-style detections with RLE masks, plus matching an estimate to its mask and back-projecting the
+//! CSVs, keypoint JSON files, the BOP19 evaluation targets and COCO-style detections with RLE masks, plus matching an estimate to its mask and back-projecting the
 //! observed points. Every reader names the file and the field in its errors.
 
 pub mod camera;
@@ -15,6 +15,7 @@ pub mod points;
 pub mod results;
 pub mod rle;
 pub mod scene;
+pub mod targets;
 
 pub use camera::{read_scene_camera, write_scene_camera, ImageCamera};
 pub use depth::{read_depth, write_depth, DepthImage};
@@ -27,3 +28,4 @@ pub use matching::{assign_masks, match_mask};
 pub use points::observed_points;
 pub use results::{read_results, write_results, ResultRow};
 pub use scene::{load_image, ImageData, MaskSource, SceneFiles, SceneReader};
+pub use targets::{read_targets, read_visib_fract, Target, TARGETS_FILE};

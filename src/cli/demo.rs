@@ -117,6 +117,7 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
             split: synth.split.clone(),
             results,
             certificates,
+            bop19: None,
         };
         Ok(evaluate(&opts, &library)?.overall)
     };

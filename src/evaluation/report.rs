@@ -10,6 +10,7 @@ use std::path::PathBuf;
 
 use serde::Serialize;
 
+use super::bop19::{evaluate_bop19, Bop19Options, Bop19Report};
 use crate::bop::read_results;
 use crate::bop::SceneFiles;
 use crate::error::Result;
@@ -29,6 +30,9 @@ pub struct EvalOptions {
     pub split: String,
     pub results: PathBuf,
     pub certificates: Option<PathBuf>,
+    /// The BOP19 average recalls too ([`super::bop19`]), with the models folder they read
+    /// `models_info.json` from.
+    pub bop19: Option<(PathBuf, Bop19Options)>,
 }
 
 /// Scores of a set of estimates.
@@ -60,6 +64,8 @@ pub struct Metrics {
 pub struct EvalReport {
     pub overall: Metrics,
     pub per_object: BTreeMap<String, Metrics>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bop19: Option<Bop19Report>,
 }
 
 fn metrics(err_mm: &[f32], diam: &[f32], certified: Option<&[bool]>) -> Metrics {
@@ -175,6 +181,17 @@ pub fn evaluate(opts: &EvalOptions, library: &ModelLibrary) -> Result<EvalReport
         all.2.extend_from_slice(cert);
     }
     report.overall = metrics(&all.0, &all.1, with_certs.then_some(all.2.as_slice()));
+    if let Some((models, bop)) = &opts.bop19 {
+        report.bop19 = Some(evaluate_bop19(
+            &opts.dataset,
+            &opts.split,
+            models,
+            &opts.results,
+            &rows,
+            library,
+            bop,
+        )?);
+    }
     Ok(report)
 }
 
@@ -219,5 +236,28 @@ pub fn format_table(report: &EvalReport) -> String {
         line(obj, m);
     }
     line("all", &report.overall);
+    if let Some(b) = &report.bop19 {
+        let _ = writeln!(
+            s,
+            "\nBOP19 average recall ({} estimates; targets: {})",
+            b.estimates, b.targets_source
+        );
+        let _ = writeln!(
+            s,
+            "{:<8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+            "obj_id", "targets", "AR_VSD", "AR_MSSD", "AR_MSPD", "AR"
+        );
+        let mut row = |name: &str, r: &super::bop19::Recalls| {
+            let _ = writeln!(
+                s,
+                "{:<8} {:>8} {:>8.3} {:>8.3} {:>8.3} {:>8.3}",
+                name, r.targets, r.ar_vsd, r.ar_mssd, r.ar_mspd, r.ar
+            );
+        };
+        for (obj, r) in &b.per_object {
+            row(obj, r);
+        }
+        row("all", &b.overall);
+    }
     s
 }

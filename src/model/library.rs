@@ -28,10 +28,15 @@ pub fn load_mesh(path: &Path) -> Result<Mesh> {
     }
 }
 
-/// One entry of `models_info.json`; only the diameter (mm) is used.
+/// One entry of `models_info.json`: the diameter (mm) and, for the BOP19 errors, the
+/// symmetries ([`super::symmetry`]); other keys are ignored.
 #[derive(Clone, Debug, Deserialize)]
 pub struct ModelInfo {
     pub diameter: Option<f64>,
+    #[serde(default)]
+    pub symmetries_discrete: Vec<Vec<f64>>,
+    #[serde(default)]
+    pub symmetries_continuous: Vec<super::symmetry::ContinuousSymmetry>,
 }
 
 /// Parses `models_info.json` content `bytes`: entries by object id as written (`"1"`);

@@ -8,6 +8,7 @@ pub mod library;
 pub mod mesh;
 pub mod obj;
 pub mod ply;
+pub mod symmetry;
 
 pub use bvh::MeshBvh;
 pub use cad::{CadModel, CadModelOptions};
