@@ -603,13 +603,15 @@ fn surface_distance(model: &certipose::model::CadModel, pose: &Pose, points: &[g
 /// points moved 0.08·D toward the camera (beyond the 0.05·D correspondence distance, within
 /// the grid's search radius) brings the clean points closer to the model. Over 3 views of each
 /// bundled model, the excess of their mean distance to the posed model's (certificate)
-/// samples over its value at the true pose falls to under 0.75 of the start's (0.58 measured:
-/// 0.0050·D → 0.0029·D). An ICP that finds no correspondence (points not in the model's
-/// normalised frame) keeps 1.0; one that lets the far points in is pulled toward the camera.
-/// The distance to the surface, not the pose error, is what ICP can fix: on the can, a shift
-/// along its axis is not observable from the side. Point-to-point ICP onto 1,000 samples
-/// refines little, and on some views (the L bracket) it ends worse than it started. The
-/// comparisons with the other correctors above hold even for an ICP that never moves.
+/// samples over its value at the true pose falls to under 0.75 of the start's (0.71 measured:
+/// 0.0050·D → 0.0036·D per view). An ICP that finds no correspondence (points not in the
+/// model's normalised frame) keeps 1.0; one that lets the far points in is pulled toward the
+/// camera. The distance to the surface, not the pose error, is what ICP can fix: on the can, a
+/// shift along its axis is not observable from the side. On two views of the L bracket it ends
+/// worse than it started: points moved along their rays by 0.08·D still lie within 0.05·D of
+/// its thin arms (ICP onto the 1,000 corrector samples, before, measured 0.58 here but fell
+/// behind Open3D on `benches/icp_open3d.py`'s sets). The comparisons with the other correctors
+/// above hold even for an ICP that never moves.
 #[test]
 fn icp_refines_a_nearby_pose_and_leaves_far_points_out() {
     use certipose::corrector::{icp, IcpParams};
@@ -661,6 +663,53 @@ fn icp_refines_a_nearby_pose_and_leaves_far_points_out() {
         excess.0,
         excess.1
     );
+}
+
+/// Point-to-plane ICP at the default distance, and point-to-point at the paper's 0.3·D (whose
+/// nearest samples come from the k-d tree: beyond the candidate grid's radius), each bring clean
+/// views 3° and 0.02·D off nearer the model: the summed excess distance over 3 views of every
+/// bundled model falls below half the start's.
+#[test]
+fn icp_point_to_plane_and_beyond_the_grid_radius_refine() {
+    use certipose::corrector::{icp, IcpEstimation, IcpParams};
+    use certipose::math::Rng;
+    let lib = common::bundled_models();
+    let sim = icp_views();
+    let settings = [
+        IcpParams {
+            estimation: IcpEstimation::PointToPlane,
+            ..Default::default()
+        },
+        IcpParams {
+            max_correspondence: 0.3,
+            ..Default::default()
+        },
+    ];
+    for params in settings {
+        let mut rng = Rng::new(13);
+        let (mut before, mut after) = (0f32, 0f32);
+        for (mi, model) in lib.models.iter().enumerate() {
+            let d = model.diameter;
+            for s in 0..3 {
+                let inst = simulate_instance(model, mi, &sim, 900 + 10 * mi as u64 + s);
+                let points = &inst.observation.points;
+                let init = Pose::new(
+                    glam::Mat3::from_axis_angle(rng.unit_vector(), 3f32.to_radians())
+                        * inst.truth.rotation,
+                    inst.truth.translation + rng.unit_vector() * 0.02 * d,
+                );
+                let truth = surface_distance(model, &inst.truth, points);
+                before += surface_distance(model, &init, points) - truth;
+                after +=
+                    surface_distance(model, &icp(model, points, init, &params), points) - truth;
+            }
+        }
+        println!("{params:?}: excess distance {before:.4}·D -> {after:.4}·D");
+        assert!(
+            after < 0.5 * before,
+            "{params:?}: {before:.4}·D -> {after:.4}·D"
+        );
+    }
 }
 
 /// ICP stops on its rules, not before: from 0.04·D off (no outliers), 30 iterations bring the

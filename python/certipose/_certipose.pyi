@@ -72,16 +72,19 @@ class Engine:
             keypoints: detected keypoints ỹ, camera frame, mm: (B, N, 3) (or a list of (N_i, 3)).
             obj_ids: (B,) integer object ids.
             method: ``"robust"`` (TLS corrector), ``"nonrobust"`` (ρ = z²), ``"naive"``
-                (Kabsch of ỹ), ``"icp"`` (naive + point-to-point ICP) or ``"multistart"`` (beyond the
+                (Kabsch of ỹ), ``"icp"`` (naive + ICP, point-to-point unless params say otherwise) or ``"multistart"`` (beyond the
                 paper: 13 starts, the best converged, point-to-plane TLS refinement; given ``masks``,
                 ``K`` and ``depth``, the depth check of ``certipose correct``: only the
                 instances whose first result the depth image contradicts search all starts, and a
                 contradicted winner is replaced by the next hypotheses that agree). For naive/icp the
                 returned keypoints are the model's keypoints at the pose (R b + t), objective is
                 NaN and iterations 0.
-            params: corrector parameters (robust/nonrobust only), keys of ``CorrectorParams``:
+            params: corrector parameters (robust/nonrobust), keys of ``CorrectorParams``:
                 kappa, theta, c_bar, lr, momentum, max_iterations, tolerance, stop
-                ("absolute" | "relative"); ``robust`` is set by ``method``.
+                ("absolute" | "relative"); ``robust`` is set by ``method``. For ``"icp"``
+                its settings instead: max_correspondence (fraction of D, default 0.05),
+                iterations (30), estimation ("point_to_point" | "point_to_plane"), as the
+                ``icp`` section of ``--config``.
             masks, K, depth: multistart's depth check (all three or none): B (H, W) bool masks,
                 (3, 3) or (B, 3, 3) camera matrices, B (H, W) depth arrays in mm (as ``certify``).
             certificate: the depth check's depth-certificate parameters (as ``certify``'s
@@ -200,6 +203,17 @@ def estimate_depth_noise(
         images allow no estimate, the model then zero); ``images``; ``depth_unit``; with an
         estimate ``patches``, ``z_range`` and ``bins`` (``z_mm``, ``patches``, ``sigma_mm`` each).
     """
+
+def evaluate(
+    dataset: str,
+    results: str,
+    split: str = "test",
+    models: Optional[str] = None,
+    certificates: Optional[str] = None,
+    bop19: bool = False,
+    targets: Optional[str] = None,
+) -> str:
+    """The raw function behind :func:`certipose.evaluate`: the report as JSON text."""
 
 def auc(errors: ArrayLike, threshold: float) -> float:
     """VOCap AUC (docs/ARCHITECTURE.md §9, YCB-Video toolbox) of (B,) pose errors in mm up to ``threshold`` mm

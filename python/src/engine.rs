@@ -322,15 +322,22 @@ impl Engine {
         self.check_keypoints(&models, &keypoints, "keypoints")?;
         let lib = &self.library;
         let given = |o: Option<&Bound<'py, PyAny>>| o.is_some_and(|o| !o.is_none());
-        if matches!(method, Method::Naive | Method::Icp) && given(params) {
+        if method == Method::Naive && given(params) {
             return Err(value_error(format!(
                 "params: not used by method {:?} (pass None)",
                 method.name()
             )));
         }
-        let corrector: Vec<CorrectorParams> = self.corrector_params(params, "params")?;
-        let keys = params::given_keys(params);
-        params::warn_unused(py, "params", &keys, |k| method.ignores(k))?;
+        // ICP's params are its own settings (max_correspondence, iterations, estimation).
+        let (corrector, icp_params): (Vec<CorrectorParams>, IcpParams) = if method == Method::Icp {
+            let icp = params::resolve_one(params, "params", |p: &IcpParams, w| p.validate(w))?;
+            (self.corrector_params(None, "params")?, icp)
+        } else {
+            let c = self.corrector_params(params, "params")?;
+            let keys = params::given_keys(params);
+            params::warn_unused(py, "params", &keys, |k| method.ignores(k))?;
+            (c, IcpParams::default())
+        };
         let mut certificate: Vec<CertificateParams> =
             self.certificate_params(certificate, "certificate")?;
         let multistart: MultistartParams =
@@ -367,7 +374,6 @@ impl Engine {
             }
             _ => None,
         };
-        let icp_params = IcpParams::default();
         let settings = Settings {
             method,
             corrector: &corrector,

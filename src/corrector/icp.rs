@@ -1,5 +1,6 @@
-//! The Naive + ICP baseline: point-to-point ICP from the naive pose, correspondences within
-//! 0.05·D (authors' code), 30 iterations.
+//! The Naive + ICP baseline: ICP from the naive pose, point-to-point (the paper's) or
+//! point-to-plane, with a maximum correspondence distance (0.05·D by default, the authors'
+//! code; the paper states 0.3·D) and at most 30 iterations.
 //!
 //! Pairing direction (docs/ARCHITECTURE.md §5; the original specification said "dense samples →
 //! observed points"): each *observed point* is paired with its nearest model sample, not each
@@ -7,19 +8,47 @@
 //! A depth image sees one side of the object: pairing every model sample, including the
 //! self-occluded back side, with a visible point pulls the model toward the camera (measured on
 //! our simulated views: at σ = 0.2 that direction made ADD-S 3× worse than Naive). The
-//! objective is the same point-to-point one in the direction a partial view supports.
+//! objective is the same point-to-point one in the direction a partial view supports; Open3D's
+//! `registration_icp` called with the observed points as source does the same.
+//!
+//! The model side is the certificate's 4000 surface samples with their triangles' normals
+//! (1000 dense samples, the corrector's, lie ~8 mm apart on the bundled mug: pairing with them
+//! leaves a residual that stops ICP short; `benches/icp_open3d.py` measured it against Open3D
+//! on 10,000 samples). Nearest samples come from the candidate grid within its radius and from
+//! a k-d tree beyond it. Each iteration is one step of [`super::refine`] (Kabsch of the pairs,
+//! or one Gauss–Newton point-to-plane step); ICP stops after `iterations`, with fewer than the
+//! step's minimum of pairs, or when the fitness (paired fraction) and the inlier RMSE both
+//! change by less than 1e-6 (Open3D's criteria; RMSE in units of D).
 
 use glam::Vec3;
+use serde::{Deserialize, Serialize};
 
-use crate::math::{kabsch, Pose};
+use super::refine::{tls_step, tls_step_plane};
+use crate::math::Pose;
 use crate::model::CadModel;
+use crate::nn::Nearest;
 
-/// ICP settings.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// The error ICP minimises.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IcpEstimation {
+    /// Σ ‖T s − x‖² over the pairs (Kabsch each iteration).
+    #[default]
+    PointToPoint,
+    /// Σ ((T⁻¹x − s)·n)², n the normal of the sample's triangle.
+    PointToPlane,
+}
+
+/// ICP settings (the `icp` section of `--config`, Python's `params` of method `icp`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct IcpParams {
     /// Maximum correspondence distance, fraction of D.
     pub max_correspondence: f32,
+    /// Iteration cap.
     pub iterations: u32,
+    /// Point-to-point or point-to-plane.
+    pub estimation: IcpEstimation,
 }
 
 impl Default for IcpParams {
@@ -27,41 +56,96 @@ impl Default for IcpParams {
         IcpParams {
             max_correspondence: 0.05,
             iterations: 30,
+            estimation: IcpEstimation::PointToPoint,
         }
     }
 }
 
-/// Refines `init` by point-to-point ICP of the observed `points` (camera frame, mm) onto the
-/// model's dense samples. Stops early when fewer than 3 correspondences remain or the pose
-/// stops moving.
+impl IcpParams {
+    /// Range checks; `what` names the source in the error.
+    pub fn validate(&self, what: &str) -> crate::error::Result<()> {
+        crate::error::check_ranges(what, &crate::error::Ranged::ranges(self))
+    }
+}
+
+impl crate::error::Ranged for IcpParams {
+    fn ranges(&self) -> Vec<crate::error::RangeCheck> {
+        vec![
+            (
+                "max_correspondence",
+                self.max_correspondence,
+                self.max_correspondence > 0.0,
+                "> 0 (fraction of D)",
+            ),
+            (
+                "iterations",
+                self.iterations as f32,
+                self.iterations <= 10_000,
+                "<= 10000",
+            ),
+        ]
+    }
+}
+
+/// The nearest certificate sample of each point of `points` (camera frame) posed into the
+/// model frame by `pose`, in units of D; beyond `r` only "farther than r" is guaranteed.
+fn pair(
+    model: &CadModel,
+    points: &[Vec3],
+    pose: &Pose,
+    r: f32,
+    out: &mut Vec<Nearest>,
+    pairs: &mut u64,
+) {
+    let inv_d = 1.0 / model.diameter;
+    out.clear();
+    let index = model.certificate_index();
+    let grid = index.grid.filter(|g| r <= g.radius);
+    for x in points {
+        let q = pose.inverse_transform_point(*x) * inv_d;
+        out.push(match grid {
+            Some(g) => g.nearest_one(index.samples, q, pairs),
+            None => model.certificate_tree.nearest_one(q),
+        });
+    }
+}
+
+/// Refines `init` by ICP of the observed `points` (camera frame, mm) onto the model's
+/// certificate samples (see the module docs).
 pub fn icp(model: &CadModel, points: &[Vec3], init: Pose, params: &IcpParams) -> Pose {
     let r = params.max_correspondence;
-    let index = model.sample_index();
-    let inv_d = 1.0 / model.diameter;
     let mut pose = init;
     let mut pairs = 0u64;
-    let mut src = Vec::with_capacity(points.len());
-    let mut dst = Vec::with_capacity(points.len());
+    let mut nearest = Vec::with_capacity(points.len());
+    let fit = |nearest: &[Nearest]| {
+        let inl: Vec<f32> = nearest
+            .iter()
+            .map(|n| n.distance_sq)
+            .filter(|d| *d < r * r)
+            .collect();
+        let rmse = if inl.is_empty() {
+            0.0
+        } else {
+            (inl.iter().map(|d| *d as f64).sum::<f64>() / inl.len() as f64).sqrt()
+        };
+        (inl.len() as f64 / points.len().max(1) as f64, rmse)
+    };
+    pair(model, points, &pose, r, &mut nearest, &mut pairs);
+    let mut last = fit(&nearest);
     for _ in 0..params.iterations {
-        src.clear();
-        dst.clear();
-        for x in points {
-            let q = pose.inverse_transform_point(*x) * inv_d;
-            let nn = index.nearest_one_with_max_dist(q, r, &mut pairs);
-            if nn.distance_sq < r * r {
-                src.push(model.dense_samples[nn.item as usize]);
-                dst.push(*x);
-            }
-        }
-        if src.len() < 3 {
+        let (next, _) = match params.estimation {
+            IcpEstimation::PointToPoint => tls_step(model, points, &nearest, r),
+            IcpEstimation::PointToPlane => tls_step_plane(model, points, &nearest, r, &pose),
+        };
+        let Some(next) = next.filter(Pose::is_finite) else {
             break;
-        }
-        let k = kabsch(&src, &dst);
-        let next = Pose::new(k.rotation, k.translation);
-        let moved = (next.translation - pose.translation).length()
-            + pose.rotation_angle_to(&next) * model.diameter;
+        };
         pose = next;
-        if moved < 1e-6 * model.diameter {
+        pair(model, points, &pose, r, &mut nearest, &mut pairs);
+        let now = fit(&nearest);
+        let converged = (now.0 - last.0).abs() < 1e-6 && (now.1 - last.1).abs() < 1e-6;
+        last = now;
+        if converged {
             break;
         }
     }

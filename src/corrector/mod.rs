@@ -7,7 +7,7 @@ pub mod params;
 pub mod refine;
 pub mod solve;
 
-pub use icp::{icp, IcpParams};
+pub use icp::{icp, IcpEstimation, IcpParams};
 pub use params::{CorrectorParams, StopRule};
 pub use solve::{
     backward_delta, correct, diverged, keypoints_from_pose, naive_pose, Correction,

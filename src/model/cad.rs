@@ -69,6 +69,9 @@ pub struct CadModel {
     /// Unit normal of the triangle each certificate sample lies on (model frame).
     pub certificate_normals: Vec<Vec3>,
     pub certificate_grid: Option<CandidateGrid>,
+    /// A k-d tree over the certificate samples / D, for nearest samples beyond the grid's
+    /// radius (ICP at a correspondence distance above it).
+    pub certificate_tree: KdTree,
     /// BVH over the triangles, for CPU ray casting.
     pub bvh: MeshBvh,
     /// k-d tree over the mesh vertices (model frame), for ADD-S.
@@ -138,6 +141,7 @@ impl CadModel {
             .collect();
         let certificate_grid =
             CandidateGrid::build(&certificate_samples_normalized, options.grid_radius);
+        let certificate_tree = KdTree::new(&certificate_samples_normalized);
         let bvh = MeshBvh::new(&mesh);
         let vertex_tree = KdTree::new(&mesh.vertices);
         Ok(CadModel {
@@ -152,6 +156,7 @@ impl CadModel {
             certificate_samples_normalized,
             certificate_normals,
             certificate_grid,
+            certificate_tree,
             bvh,
             vertex_tree,
         })

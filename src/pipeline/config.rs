@@ -3,11 +3,13 @@
 //! ```json
 //! { "default": { "corrector": { "max_iterations": 200 }, "certificate": { "eps_3d": 0.03 } },
 //!   "objects": { "3": { "certificate": { "tau_2d": 0.8 } } },
-//!   "multistart": { "angles_deg": [40] } }
+//!   "multistart": { "angles_deg": [40] },
+//!   "icp": { "max_correspondence": 0.3, "estimation": "point_to_plane" } }
 //! ```
 //!
 //! `multistart` sets the stages of `--method multistart` (one set for all objects; the
-//! objects' corrector κ and θ still apply).
+//! objects' corrector κ and θ still apply); `icp` sets `--method icp` (max_correspondence as a
+//! fraction of D, iterations, estimation `point_to_point` | `point_to_plane`).
 //!
 //! Every key is optional. An object's values override `default`, which overrides the built-in
 //! defaults (the authors' code, docs/ARCHITECTURE.md §5–6). Unknown keys and unknown obj_ids are errors, so
@@ -21,7 +23,7 @@ use serde::Deserialize;
 use serde_json::{Map, Value};
 
 use crate::certificate::CertificateParams;
-use crate::corrector::CorrectorParams;
+use crate::corrector::{CorrectorParams, IcpParams};
 use crate::error::{Error, Result};
 use crate::model::ModelLibrary;
 use crate::multistart::MultistartParams;
@@ -44,6 +46,8 @@ struct File {
     objects: BTreeMap<String, Section>,
     #[serde(default)]
     multistart: Map<String, Value>,
+    #[serde(default)]
+    icp: Map<String, Value>,
 }
 
 /// A parsed config (empty: built-in defaults for every object).
@@ -180,6 +184,17 @@ impl ParamsConfig {
         Ok(p)
     }
 
+    /// The ICP baseline's settings (built-in defaults overlaid with `icp`).
+    pub fn icp(&self) -> Result<IcpParams> {
+        let path = self
+            .path
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("<config>"));
+        let p: IcpParams = overlay(&path, "icp", IcpParams::default(), &[&self.file.icp])?;
+        p.validate(&format!("{}: icp", path.display()))?;
+        Ok(p)
+    }
+
     /// Parameters per model of `library` (same indices).
     pub fn resolve(
         &self,
@@ -304,5 +319,31 @@ mod tests {
             .to_string();
         assert!(e.contains("objects.1.certificate"), "{e}");
         assert!(serde_json::from_str::<File>(r#"{"defaults": {}}"#).is_err());
+    }
+
+    #[test]
+    fn icp_section_sets_the_baseline_and_names_bad_keys() {
+        use crate::corrector::{IcpEstimation, IcpParams};
+        assert_eq!(config("{}").icp().unwrap(), IcpParams::default());
+        let p = config(r#"{"icp": {"max_correspondence": 0.3, "estimation": "point_to_plane"}}"#)
+            .icp()
+            .unwrap();
+        assert_eq!(p.max_correspondence, 0.3);
+        assert_eq!(p.estimation, IcpEstimation::PointToPlane);
+        assert_eq!(p.iterations, 30);
+        for (text, field) in [
+            (r#"{"icp": {"max_corr": 0.3}}"#, "icp.max_corr"),
+            (r#"{"icp": {"estimation": "plane"}}"#, "icp.estimation"),
+            (
+                r#"{"icp": {"max_correspondence": 0}}"#,
+                "max_correspondence",
+            ),
+        ] {
+            let e = config(text).icp().unwrap_err().to_string();
+            assert!(
+                e.contains("params.json") && e.contains(field),
+                "{text}: {e}"
+            );
+        }
     }
 }

@@ -33,7 +33,7 @@ use crate::bop::{
 use crate::certificate::CertificateKind;
 use crate::correction::{correct, Instance, Settings, View};
 use crate::corrector::solve::check_problem;
-use crate::corrector::{keypoints_from_pose, IcpParams, Method};
+use crate::corrector::{keypoints_from_pose, Method};
 use crate::ensemble::select_output;
 use crate::error::Result;
 use crate::math::Pose;
@@ -367,7 +367,7 @@ pub fn run(
     } else {
         None
     };
-    let icp_params = IcpParams::default();
+    let icp_params = opts.config.icp()?;
     let settings = Settings {
         method: Method::Robust,
         corrector: &corrector,
