@@ -10,6 +10,7 @@ mod bop;
 mod convert;
 mod engine;
 mod errors;
+mod eval;
 mod noise;
 mod params;
 
@@ -68,6 +69,7 @@ fn _certipose(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(auc, m)?)?;
     m.add_function(wrap_pyfunction!(bop::load_observations, m)?)?;
     m.add_function(wrap_pyfunction!(noise::estimate_depth_noise, m)?)?;
+    m.add_function(wrap_pyfunction!(eval::evaluate, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
