@@ -7,8 +7,9 @@ estimators that map an observation batch to keypoints or to a pose, and two exam
 
     python -m certipose.selftrain --models DATASET/models --sim SIM --real REAL --out OUT
 
-runs it on BOP datasets; ``python -m certipose.selftrain.experiment`` regenerates
-``docs/SELF_TRAINING.md``. Requires PyTorch.
+runs it on BOP datasets (data-parallel under ``torchrun --nproc_per_node=N -m
+certipose.selftrain …``: :mod:`certipose.selftrain.distributed`); ``python -m
+certipose.selftrain.experiment`` regenerates ``docs/SELF_TRAINING.md``. Requires PyTorch.
 """
 
 from .data import Prepared, gt_keypoints, prepare

@@ -8,6 +8,12 @@ fractions before and after self-training; ``estimators`` names them, and a key e
 ``_k`` is ``estimators[k]``'s). Without ``--resume`` an earlier run's files there are removed
 first; ``--resume`` refuses settings that differ from the checkpoint's. Only obj_id and the
 observations of ``--real`` are read during self-training.
+
+Under ``torchrun --nproc_per_node=N -m certipose.selftrain …`` (``WORLD_SIZE`` > 1) each
+global batch of ``--batch-size`` is split across the N ranks and the gradients are summed
+over them (gloo on the CPU, nccl with ``--device cuda``, which becomes ``cuda:LOCAL_RANK``);
+rank 0 pre-trains, evaluates and writes every file, and a checkpoint resumes on any N
+(:mod:`certipose.selftrain.distributed`).
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import torch
 
 from .. import Engine, bop
 from . import SelfTrainConfig, default_estimators, evaluate, place, pretrain, prepare, reproducible, self_train
+from . import distributed
 
 
 def parser() -> argparse.ArgumentParser:
@@ -66,14 +73,26 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=2,
                    help="torch CPU threads, fixed so that a run repeats (results depend on the thread count)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--dist-timeout", type=float, default=7200.0,
+                   help="under torchrun: seconds any collective may wait (the other ranks wait while rank 0 pre-trains or evaluates)")
     return p
 
 
 def run(args: argparse.Namespace) -> None:
+    dist = distributed.init(args.device, timeout_s=args.dist_timeout)
+    try:
+        _run(args, dist)
+    finally:
+        dist.shutdown()
+
+
+def _run(args: argparse.Namespace, dist: distributed.Distributed) -> None:
+    main = dist.is_main
+    device = distributed.local_device(args.device, dist)
     reproducible(args.seed, args.threads)
-    place([], args.device, "--device")  # refused before any data is read
+    place([], device, "--device")  # refused before any data is read
     engine = Engine(args.models, backend=args.backend)
-    print(f"backend: {engine.backend} on {engine.device} ({engine.backend_reason})", file=sys.stderr)
+    print(f"{dist.log_prefix()}backend: {engine.backend} on {engine.device} ({engine.backend_reason})", file=sys.stderr)
     objects = args.objects or engine.obj_ids
     unknown = [o for o in objects if o not in engine.obj_ids]
     if unknown:
@@ -103,38 +122,44 @@ def run(args: argparse.Namespace) -> None:
     )
     for obj in objects:
         out = args.out / f"obj_{obj:06d}"
-        out.mkdir(parents=True, exist_ok=True)
-        if not args.resume:
-            # An earlier run's outputs would be mistaken for this one's.
-            for stale in ("pretrained.pt", "checkpoint.pt", "final.pt", "log.jsonl", "eval.json"):
-                (out / stale).unlink(missing_ok=True)
+        if main:
+            out.mkdir(parents=True, exist_ok=True)
+            if not args.resume:
+                # An earlier run's outputs would be mistaken for this one's.
+                for stale in ("pretrained.pt", "checkpoint.pt", "final.pt", "log.jsonl", "eval.json"):
+                    (out / stale).unlink(missing_ok=True)
         pick = lambda o: o.subset(np.flatnonzero(o.obj_ids == obj))
         s, r = pick(sim), pick(real)
         if len(s) == 0 or len(r) == 0:
-            print(f"obj_id {obj}: skipped ({len(s)} sim and {len(r)} real observations)", file=sys.stderr)
+            if main:
+                print(f"obj_id {obj}: skipped ({len(s)} sim and {len(r)} real observations)", file=sys.stderr)
             continue
         sim_data = prepare(s, engine, obj, seed=args.seed)
         real_data = prepare(r, engine, obj, seed=args.seed)
         test_data = prepare(pick(test), engine, obj, seed=args.seed) if test is not None and len(pick(test)) else None
         estimators = default_estimators(sim_data)
         pre = out / "pretrained.pt"
-        if args.resume and pre.exists():
-            for e, sd in zip(estimators, torch.load(pre, weights_only=False, map_location="cpu")):
-                e.load_state_dict(sd)
-        else:
-            pretrain(estimators, sim_data, epochs=args.pretrain_epochs, seed=args.seed, progress=not args.quiet, device=args.device)
-            torch.save([e.state_dict() for e in estimators], pre)
+        if main:  # the other ranks wait for rank 0's weights (broadcast by self_train)
+            if args.resume and pre.exists():
+                for e, sd in zip(estimators, torch.load(pre, weights_only=False, map_location="cpu")):
+                    e.load_state_dict(sd)
+            else:
+                pretrain(estimators, sim_data, epochs=args.pretrain_epochs, seed=args.seed, progress=not args.quiet, device=device)
+                torch.save([e.state_dict() for e in estimators], pre)
         # Keys ending in _k refer to estimators[k] (in preference order).
         report = {"estimators": [type(e).__name__ for e in estimators]}
         evaluator = None
-        if test_data is not None:
-            report["sim_only"] = evaluate(engine, estimators, test_data, config=config, device=args.device).summary()
-            evaluator = lambda: evaluate(engine, estimators, test_data, config=config, device=args.device).summary()
-        log = self_train(engine, estimators, real_data, config, out=out, resume=args.resume and (out / "checkpoint.pt").exists(), evaluator=evaluator, progress=not args.quiet,
-                         device=args.device)
+        if test_data is not None and main:  # evaluation: rank 0 alone
+            report["sim_only"] = evaluate(engine, estimators, test_data, config=config, device=device).summary()
+            evaluator = lambda: evaluate(engine, estimators, test_data, config=config, device=device).summary()
+        resume = dist.broadcast_object(args.resume and (out / "checkpoint.pt").exists())  # rank 0's files decide
+        log = self_train(engine, estimators, real_data, config, out=out, resume=resume, evaluator=evaluator, progress=not args.quiet and main,
+                         device=device, distributed=dist)
+        if not main:
+            continue
         torch.save([e.state_dict() for e in estimators], out / "final.pt")
         if test_data is not None:
-            report["self_trained"] = evaluate(engine, estimators, test_data, config=config, device=args.device).summary()
+            report["self_trained"] = evaluate(engine, estimators, test_data, config=config, device=device).summary()
         report["certified_first"] = log[0]["certified_ensemble"] if log else None
         report["certified_last"] = log[-1]["certified_ensemble"] if log else None
         (out / "eval.json").write_text(json.dumps(report, indent=2))
@@ -142,6 +167,7 @@ def run(args: argparse.Namespace) -> None:
         if test_data is not None:
             line += f"; AUC@0.1D ensemble {report['sim_only']['auc_ensemble']:.1f} → {report['self_trained']['auc_ensemble']:.1f}"
         print(line)
+    dist.barrier()  # every rank leaves together, after rank 0's last files
 
 
 def main(argv=None) -> int:

@@ -26,6 +26,7 @@ from .. import Engine, auc, estimate_depth_noise
 from ..bop import Observations
 from ..torch import SelfTrainingLoss
 from .data import Prepared, gt_keypoints
+from .distributed import Distributed
 from .estimators import keypoints_of
 
 __all__ = ["SelfTrainConfig", "pretrain", "supervise", "self_train", "self_train_batches", "evaluate", "Progress", "reproducible", "place"]
@@ -253,6 +254,7 @@ def self_train(
     progress: bool = True,
     callback: Optional[Callable[[dict], None]] = None,
     device=None,
+    distributed: Optional[Distributed] = None,
 ) -> List[dict]:
     """Self-trains ``estimators`` on the unlabeled ``data`` with the engine's loss.
 
@@ -269,7 +271,19 @@ def self_train(
     left in ``out`` by an earlier run is removed first. ``callback(row)``, when given, gets each
     iteration's log row (for logging to TensorBoard, wandb, …). ``device``: see :func:`place`
     (a checkpoint written on one device resumes on another).
+
+    ``distributed`` (:func:`certipose.selftrain.distributed.init` under torchrun; without it,
+    or with one process, the loop is the single-process one): every rank draws the same global
+    batch and handles its share of it; the gradients and the logged statistics are summed over
+    the ranks and divided by the global batch size, so the log and the weights are those of one
+    process with the same batch (within float rounding: the float64 loss is not rounded to the
+    outputs' dtype). Rank 0 alone writes ``out`` (checkpoint, log), reads the checkpoint to
+    resume (then broadcasts it), calls ``evaluator`` and shows progress; every rank returns the
+    log and calls ``callback``. Every rank starts from rank 0's weights.
     """
+    dist = distributed if distributed is not None and distributed.enabled else None
+    if dist is not None:
+        return _self_train_distributed(engine, estimators, data, config, out, resume, evaluator, progress, callback, device, dist)
     check_estimators(estimators, "self_train")
     dev = place(estimators, device, "self_train")
     # Self-training must not see labels: only the observations go on (the poses are not read).
@@ -372,6 +386,128 @@ def _step(loss: torch.Tensor, opts: List[torch.optim.Optimizer], loss_fn: SelfTr
         "certified": [float(x) for x in oc.mean(axis=1)],
         "certified_ensemble": float(oc.any(axis=0).mean()),
     }
+
+
+def _self_train_distributed(engine, estimators, data, config, out, resume, evaluator, progress, callback, device,
+                            dist: Distributed) -> List[dict]:
+    """:func:`self_train` on ``dist.world_size`` > 1 ranks (see its ``distributed``)."""
+    check_estimators(estimators, "self_train")
+    dev = place(estimators, device, "self_train")
+    o = data.obs
+    unlabeled = Observations(points=o.points, masks=o.masks, K=o.K, obj_ids=o.obj_ids, keys=o.keys, skipped=o.skipped, depth=o.depth)
+    data = Prepared(**{**data.__dict__, "obs": unlabeled}).to(dev)
+    # Each rank sums its share; the sum is divided by the global batch size below.
+    loss_fn = SelfTrainingLoss(
+        engine,
+        rule=config.rule,
+        weight=config.weight,
+        corrector=config.corrector,
+        certificate=with_estimated_noise(config.certificate, unlabeled),
+        method=config.method,
+        reduction="sum",
+    )
+    opts = [torch.optim.Adam(e.parameters(), lr=config.lr) for e in estimators]
+    log: List[dict] = []
+    start = 0
+    main = dist.is_main
+    ckpt = None if out is None else Path(out) / "checkpoint.pt"
+    if out is not None and main:
+        Path(out).mkdir(parents=True, exist_ok=True)
+    if resume:
+        state = None
+        if main and ckpt is not None and ckpt.exists():
+            state = torch.load(ckpt, weights_only=False, map_location="cpu")
+        state = dist.broadcast_object(state)  # every rank raises alike below
+        if state is None:
+            raise ValueError(f"resume: no checkpoint at {ckpt}")
+        changed = _changed_settings(state.get("config"), asdict(config))
+        if changed:
+            raise ValueError(f"resume: {ckpt} was written with other settings ({changed}); "
+                             "resume with the same settings, or start again without resume")
+        if len(state["estimators"]) != len(estimators):
+            raise ValueError(f"{ckpt}: estimators: checkpoint has {len(state['estimators'])}, {len(estimators)} given")
+        for e, sd in zip(estimators, state["estimators"]):
+            e.load_state_dict(sd)
+        for opt, sd in zip(opts, state["optimizers"]):
+            opt.load_state_dict(sd)
+        start, log = state["iteration"], state["log"]
+    elif main and ckpt is not None and ckpt.exists():
+        ckpt.unlink()  # an earlier run's: a later resume must not continue it
+    dist.broadcast_modules(estimators)  # every rank starts from rank 0's weights
+    dist.barrier()
+    obs = data.obs
+    k = len(estimators)
+    bar = Progress(config.iterations, "self-train", progress and main)
+    logf = open(Path(out) / "log.jsonl", "w") if out is not None and main else None
+    try:
+        for row in log:
+            if logf:
+                logf.write(json.dumps(row) + "\n")
+        for it in range(start, config.iterations):
+            # The global batch, drawn as in one process; this rank's share of it.
+            rng = np.random.default_rng([config.seed, it])
+            index = rng.choice(len(data), min(config.batch_size, len(data)), replace=False)
+            local = dist.shard(index)
+            for e in estimators:
+                e.train()
+            for opt in opts:
+                opt.zero_grad()
+            stats = np.zeros(2 + k)  # loss sum, ensemble certified count, per-estimator certified counts
+            if len(local):
+                idx = torch.from_numpy(local).to(dev)
+                outputs = [e(data, idx) for e in estimators]
+                loss = loss_fn(
+                    [obs.points[i] for i in local],
+                    [obs.masks[i] for i in local],
+                    obs.K[local],
+                    obs.obj_ids[local],
+                    outputs,
+                    depth=[obs.depth[i] for i in local] if obs.depth else None,
+                )
+                (loss * (1.0 / len(index))).backward()
+                oc = np.stack([np.asarray(s["oc"], bool) for s in loss_fn.last])
+                stats[0] = sum(float(np.sum(s["loss"], dtype=np.float64)) for s in loss_fn.last)
+                stats[1] = oc.any(axis=0).sum()
+                stats[2:] = oc.sum(axis=1)
+            dist.all_reduce_gradients(estimators)
+            for opt in opts:
+                opt.step()
+            total = dist.all_reduce_sum(stats)
+            b = len(index)
+            row = {
+                "iteration": it + 1,
+                "loss": float(total[0] / b),
+                "certified": [float(c / b) for c in total[2:]],
+                "certified_ensemble": float(total[1] / b),
+            }
+            if main and evaluator is not None and config.eval_every and (it + 1) % config.eval_every == 0:
+                row["eval"] = evaluator()
+            log.append(row)
+            if callback is not None:
+                callback(row)
+            if logf:
+                logf.write(json.dumps(row) + "\n")
+                logf.flush()
+            if ckpt is not None and config.checkpoint_every and (it + 1) % config.checkpoint_every == 0:
+                if main:
+                    _save(
+                        ckpt,
+                        {
+                            "iteration": it + 1,
+                            "estimators": [e.state_dict() for e in estimators],
+                            "optimizers": [opt.state_dict() for opt in opts],
+                            "log": log,
+                            "config": asdict(config),
+                        },
+                    )
+                dist.barrier()
+            cert = "/".join(f"{c:.0%}" for c in row["certified"])
+            bar.update(it + 1, f"loss {row['loss']:.4f} certified {cert}")
+    finally:
+        if logf:
+            logf.close()
+    dist.barrier()
+    return log
 
 
 BATCH_KEYS = ("points", "masks", "K", "obj_ids")
