@@ -208,3 +208,13 @@ pub enum Samples {
     /// The 3D certificate's samples ([`crate::model::CadModel::certificate_index`]).
     Certificate,
 }
+
+/// One depth render: a model of the library at a pose, seen by a camera over the region
+/// `(u0, v0, width, height)` of its image.
+#[derive(Clone, Copy, Debug)]
+pub struct DepthRender {
+    pub model: usize,
+    pub pose: crate::math::Pose,
+    pub camera: crate::scene::Camera,
+    pub region: (u32, u32, u32, u32),
+}

@@ -12,6 +12,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
+use certipose::backend::CpuBackend;
 use certipose::bop::read_results;
 use certipose::evaluation::{evaluate_bop19, Bop19Options};
 use certipose::model::{load_models_dir, CadModelOptions};
@@ -51,7 +52,17 @@ fn bop19_errors_and_recalls_equal_bop_toolkits() {
         targets: Some(dir.join("test_targets_bop19.json")),
         ..Default::default()
     };
-    let report = evaluate_bop19(&tmp, "test", &models, &results, &rows, &library, &opts).unwrap();
+    let report = evaluate_bop19(
+        &tmp,
+        "test",
+        &models,
+        &results,
+        &rows,
+        &library,
+        &CpuBackend,
+        &opts,
+    )
+    .unwrap();
     std::fs::remove_dir_all(&tmp).unwrap();
 
     assert_eq!(
@@ -182,6 +193,7 @@ fn without_a_targets_file_every_visible_instance_is_a_target() {
         &results,
         &rows,
         &library,
+        &CpuBackend,
         &Bop19Options::default(),
     )
     .unwrap();

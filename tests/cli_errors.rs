@@ -382,6 +382,59 @@ fn eval_with_bad_ground_truth_pose() {
 }
 
 #[test]
+fn eval_bop19_with_bad_targets_or_symmetries() {
+    let dir = TempDir::new("eval-bop19");
+    let ds = tiny_dataset(dir.path());
+    let targets = dir.path().join("targets.json");
+    std::fs::write(&targets, r#"[{"scene_id": 1, "im_id": 0, "obj_id": 1}]"#).unwrap();
+    let errors = dir.path().join("out").join("errors.jsonl");
+    let results = kp_csv(&ds);
+    let base = [
+        "eval",
+        "--dataset",
+        s(&ds),
+        "--results",
+        s(&results),
+        "--bop19",
+    ];
+    let mut args = base.to_vec();
+    args.extend([
+        "--backend",
+        "cpu",
+        "--targets",
+        s(&targets),
+        "--bop19-errors",
+        s(&errors),
+    ]);
+    let out = certipose(&args);
+    assert_error(dir.path(), &out, &["targets.json", "[0]", "inst_count"]);
+    let info = ds.join("models").join("models_info.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&info).unwrap()).unwrap();
+    v["1"]["symmetries_discrete"] = serde_json::json!([[1, 0, 0]]);
+    std::fs::write(&info, v.to_string()).unwrap();
+    let mut args = base.to_vec();
+    args.extend(["--backend", "cpu", "--bop19-errors", s(&errors)]);
+    let out = certipose(&args);
+    assert_error(
+        dir.path(),
+        &out,
+        &["models_info.json", "1.symmetries_discrete[0]"],
+    );
+    // --targets needs --bop19.
+    let out = certipose(&[
+        "eval",
+        "--dataset",
+        s(&ds),
+        "--results",
+        s(&kp_csv(&ds)),
+        "--targets",
+        s(&targets),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
 fn synth_with_negative_depth_noise() {
     let dir = TempDir::new("synth-noise");
     let out = certipose(&[

@@ -335,8 +335,81 @@ fn gpu_kernel_matches_cpu_twin() {
     assert!(g.iter().any(|x| x.oc) && g.iter().any(|x| !x.oc));
 }
 
+/// The z-buffers `Backend::render_depth` returns (what BOP19's VSD compares): the GPU kernel's
+/// equal the CPU twin's at every pixel but those a triangle edge passes through (the two
+/// evaluate the same edge functions in different orders), to 1e-5 relative where both draw; a pose
+/// behind the camera and an empty region draw nothing on either.
+fn gpu_depth_renders_match_cpu_twin() {
+    use certipose::batch::DepthRender;
+    let Some(gpu) = gpu_support::gpu_backend() else {
+        return;
+    };
+    let lib = common::bundled_models();
+    let camera = default_camera();
+    let mut rng = Rng::new(23);
+    let mut renders = Vec::new();
+    for (mi, model) in lib.models.iter().enumerate() {
+        for _ in 0..3 {
+            let pose = pose_for(&mut rng, model.diameter);
+            let region = render_region(model, &pose, &camera);
+            renders.push(DepthRender {
+                model: mi,
+                pose,
+                camera,
+                region,
+            });
+        }
+        let behind = Pose::new(Mat3::IDENTITY, Vec3::new(0.0, 0.0, -3.0 * model.diameter));
+        renders.push(DepthRender {
+            model: mi,
+            pose: behind,
+            camera,
+            region: (0, 0, 64, 48),
+        });
+        renders.push(DepthRender {
+            model: mi,
+            pose: renders[0].pose,
+            camera,
+            region: (0, 0, 0, 0),
+        });
+    }
+    let g = gpu.render_depth(&lib, &renders).unwrap();
+    let c = CpuBackend.render_depth(&lib, &renders).unwrap();
+    assert_eq!(
+        g,
+        gpu.render_depth(&lib, &renders).unwrap(),
+        "GPU renders not deterministic"
+    );
+    let (mut drawn, mut differ) = (0usize, 0usize);
+    for (k, (a, b)) in g.iter().zip(&c).enumerate() {
+        let (_, _, w, h) = renders[k].region;
+        assert_eq!(a.len(), (w * h) as usize);
+        assert_eq!(b.len(), a.len());
+        for (za, zb) in a.iter().zip(b) {
+            if *za > 0.0 && *zb > 0.0 {
+                drawn += 1;
+                assert!((za - zb).abs() < 1e-5 * zb, "render {k}: {za} vs {zb}");
+            } else if (*za > 0.0) != (*zb > 0.0) {
+                differ += 1;
+            }
+        }
+    }
+    assert!(
+        g.iter()
+            .skip(3)
+            .step_by(5)
+            .all(|z| z.iter().all(|&v| v == 0.0)),
+        "a pose behind the camera drew"
+    );
+    assert!(drawn > 10_000, "{drawn}");
+    assert!(
+        (differ as f64) < 1e-3 * drawn as f64,
+        "{differ} of {drawn} pixels drawn by one side only"
+    );
+}
+
 gpu_test_main!(
-    gpu: [gpu_kernel_matches_cpu_twin],
+    gpu: [gpu_kernel_matches_cpu_twin, gpu_depth_renders_match_cpu_twin],
     cpu: [
         z_buffer_matches_ray_casting,
         true_poses_pass_with_bad_masks_and_moved_poses_fail,

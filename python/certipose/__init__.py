@@ -34,6 +34,7 @@ def evaluate(
     certificates: Optional[_Path] = None,
     bop19: bool = False,
     targets: Optional[_Path] = None,
+    backend: str = "cpu",
 ) -> Dict[str, Any]:
     """``certipose eval`` of a BOP results CSV against ``dataset/split``: a dict with
     ``overall`` and ``per_object`` ADD-S metrics (as ``eval --json``) and, with ``bop19``,
@@ -41,10 +42,11 @@ def evaluate(
     ``ar``, ``ar_vsd``, ``ar_mssd``, ``ar_mspd``, ``targets``), ``estimates``,
     ``targets_source`` and ``errors`` (per evaluated estimate and ground truth of its object:
     ``row``, ``gt_id``, ``vsd`` per τ = 0.05..0.5, ``mssd`` mm (None: ∞), ``mspd`` px).
-    ``targets`` defaults to ``dataset/test_targets_bop19.json`` when it exists. A missing or
-    malformed file raises ``ValueError`` naming it."""
+    ``targets`` defaults to ``dataset/test_targets_bop19.json`` when it exists. ``backend``
+    (``"cpu"``, ``"gpu"``, ``"auto"``) runs VSD's depth renders; both give the same z-buffers
+    up to float rounding. A missing or malformed file raises ``ValueError`` naming it."""
     f = lambda p: None if p is None else _os.fspath(p)  # noqa: E731
-    text = _evaluate(_os.fspath(dataset), _os.fspath(results), split, f(models), f(certificates), bool(bop19), f(targets))
+    text = _evaluate(_os.fspath(dataset), _os.fspath(results), split, f(models), f(certificates), bool(bop19), f(targets), backend)
     return _json.loads(text)
 
 

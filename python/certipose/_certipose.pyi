@@ -212,6 +212,7 @@ def evaluate(
     certificates: Optional[str] = None,
     bop19: bool = False,
     targets: Optional[str] = None,
+    backend: str = "cpu",
 ) -> str:
     """The raw function behind :func:`certipose.evaluate`: the report as JSON text."""
 

@@ -67,3 +67,17 @@ def test_gpu_and_cpu_agree(gpu, engine, small):
     np.testing.assert_array_equal(ta["oc"], tb["oc"])
     np.testing.assert_allclose(ta["loss"], tb["loss"], rtol=1e-3, atol=1e-6)
     np.testing.assert_allclose(ta["grad_t"], tb["grad_t"], rtol=1e-2, atol=1e-6)
+
+
+def test_bop19_renders_on_the_gpu_give_the_cpu_recalls(gpu, dataset):
+    # `gpu` only checks for an adapter; evaluate opens its own backend.
+    results = dataset / "predictions" / "pose_s0.30.csv"
+    c = cp.evaluate(dataset, results, bop19=True, backend="cpu")["bop19"]
+    g = cp.evaluate(dataset, results, bop19=True, backend="gpu")["bop19"]
+    # The z-buffers differ at most on triangle-edge pixels: VSD per estimate within 0.005.
+    assert len(g["errors"]) == len(c["errors"])
+    for a, b in zip(g["errors"], c["errors"]):
+        assert (a["row"], a["gt_id"]) == (b["row"], b["gt_id"])
+        assert np.max(np.abs(np.array(a["vsd"]) - np.array(b["vsd"]))) <= 0.005
+        assert a["mssd"] == b["mssd"] and a["mspd"] == b["mspd"]
+    assert abs(g["overall"]["ar_vsd"] - c["overall"]["ar_vsd"]) <= 0.01

@@ -103,6 +103,24 @@ impl Backend for CpuBackend {
             .collect()
     }
 
+    fn render_depth(
+        &self,
+        library: &ModelLibrary,
+        renders: &[crate::batch::DepthRender],
+    ) -> Result<Vec<Vec<f32>>> {
+        Ok(renders
+            .par_iter()
+            .map(|r| {
+                crate::certificate::depth::render_depth(
+                    &library.models[r.model],
+                    &r.pose,
+                    &r.camera,
+                    r.region,
+                )
+            })
+            .collect())
+    }
+
     fn nearest(
         &self,
         library: &ModelLibrary,

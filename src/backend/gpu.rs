@@ -126,6 +126,15 @@ impl Backend for GpuBackend {
         Ok(out)
     }
 
+    fn render_depth(
+        &self,
+        library: &ModelLibrary,
+        renders: &[crate::batch::DepthRender],
+    ) -> Result<Vec<Vec<f32>>> {
+        let models = self.models(library)?;
+        depth_certificate::render_depths(&self.ctx, &models, renders)
+    }
+
     fn nearest(
         &self,
         library: &ModelLibrary,

@@ -97,7 +97,18 @@ pub trait Backend: Send + Sync {
     /// Evaluates the self-training loss terms (values and pose derivatives) of
     /// [`crate::ensemble::terms`].
     fn loss_terms(&self, library: &ModelLibrary, batch: &LossTermBatch) -> Result<Vec<TermValue>>;
+
+    /// The z-buffer of each render over its region, row-major, mm (0 where nothing is drawn):
+    /// the depth certificate's rasteriser ([`crate::certificate::depth::render_depth`], on the
+    /// GPU `depth_certificate.wgsl`'s z-buffer). What BOP19's VSD compares.
+    fn render_depth(
+        &self,
+        library: &ModelLibrary,
+        renders: &[DepthRender],
+    ) -> Result<Vec<Vec<f32>>>;
 }
+
+pub use crate::batch::DepthRender;
 
 /// The backend to use when none is named: the GPU when a hardware adapter exists, else the CPU
 /// twin — also over a software adapter (lavapipe, llvmpipe), which computes the same results

@@ -5,9 +5,11 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use certipose::evaluation::{evaluate, format_table, Bop19Options, EvalOptions};
+use certipose::backend::BackendKind;
+use certipose::evaluation::{evaluate, evaluate_with, format_table, Bop19Options, EvalOptions};
 use certipose::Result;
 
+use super::backend::choose_backend;
 use super::common::{load_library, DatasetArgs};
 
 #[derive(Debug, Args)]
@@ -38,6 +40,10 @@ pub struct EvalArgs {
     /// object, one JSON object per line (row, gt_id, vsd per tau, mssd mm, mspd px).
     #[arg(long, value_name = "JSONL", requires = "bop19")]
     pub bop19_errors: Option<PathBuf>,
+    /// Where BOP19's depth renders (VSD) run: gpu (the depth certificate's kernel) or cpu (its
+    /// twin); default: a hardware GPU, else the CPU. Both give the same z-buffers.
+    #[arg(long, value_parser = super::choices::backend(), requires = "bop19")]
+    pub backend: Option<BackendKind>,
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
@@ -57,7 +63,11 @@ pub fn run(args: EvalArgs) -> Result<()> {
             )
         }),
     };
-    let report = evaluate(&opts, &library)?;
+    let report = if args.bop19 {
+        evaluate_with(&opts, &library, choose_backend(args.backend)?.as_ref())?
+    } else {
+        evaluate(&opts, &library)?
+    };
     print!("{}", format_table(&report));
     if let (Some(path), Some(b)) = (&args.bop19_errors, &report.bop19) {
         certipose::io::write_atomic_with(path, |w| {

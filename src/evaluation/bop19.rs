@@ -19,8 +19,10 @@
 //!   threshold. Recall = matched / valid ground truths, for thresholds 0.05…0.5 (VSD, MSSD)
 //!   and 5…50 px (MSPD); AR of a metric is the mean recall over its thresholds (and τ).
 //!
-//! Renders for VSD are the CPU z-buffer of the depth certificate
-//! ([`crate::certificate::depth::render_depth`]) over the whole image.
+//! Renders for VSD are the depth certificate's z-buffer on the run's backend
+//! ([`Backend::render_depth`]: `depth_certificate.wgsl` on the GPU, its CPU twin
+//! [`crate::certificate::depth::render_depth`]), each over the image rectangle its model can
+//! cover (nothing is drawn outside it, so this is the whole-image render).
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -31,12 +33,15 @@ use serde::Serialize;
 use super::pose_error::{
     mspd, mssd, sphere_projections_overlap, vsd, DistanceFactors, Intrinsics, PoseD,
 };
+use crate::backend::Backend;
+use crate::batch::DepthRender;
 use crate::bop::layout::list_scenes;
 use crate::bop::{
     read_depth, read_targets, read_visib_fract, ResultRow, SceneFiles, Target, TARGETS_FILE,
 };
-use crate::certificate::depth::render_depth;
+use crate::certificate::depth::render_region;
 use crate::error::{Error, Result};
+use crate::math::Pose;
 use crate::model::library::parse_models_info;
 use crate::model::symmetry::{transformations, validate, Symmetry};
 use crate::model::ModelLibrary;
@@ -254,6 +259,7 @@ pub fn evaluate_bop19(
     results: &Path,
     rows: &[ResultRow],
     library: &ModelLibrary,
+    backend: &dyn Backend,
     opts: &Bop19Options,
 ) -> Result<Bop19Report> {
     let extras = model_extras(models_dir, library, opts.max_sym_disc_step)?;
@@ -289,6 +295,7 @@ pub fn evaluate_bop19(
         }
     }
     let ctx = Context {
+        backend,
         rows,
         library,
         extras: &extras,
@@ -307,6 +314,7 @@ pub fn evaluate_bop19(
 }
 
 struct Context<'a> {
+    backend: &'a dyn Backend,
     rows: &'a [ResultRow],
     library: &'a ModelLibrary,
     extras: &'a HashMap<u32, ModelExtras>,
@@ -377,10 +385,49 @@ impl Context<'_> {
             .map(|&v| v as f32 * cam.depth_scale)
             .collect();
         let dist_test = factors.distance(&test);
-        let full = (0, 0, depth.width, depth.height);
         let width_scale = 640.0 / depth.width as f64;
         let taus = fraction_thresholds();
-        let mut gt_dist: HashMap<usize, Vec<f64>> = HashMap::new();
+        // Every render this image needs, in one backend call: each finite estimate, and each
+        // ground truth some estimate's bounding-sphere projection overlaps.
+        let mut renders = Vec::new();
+        let mut est_render: HashMap<usize, usize> = HashMap::new();
+        let mut gt_render: HashMap<usize, usize> = HashMap::new();
+        let render = |model: usize, pose: Pose, renders: &mut Vec<DepthRender>| {
+            let region = render_region(&self.library.models[model], &pose, &camera);
+            renders.push(DepthRender {
+                model,
+                pose,
+                camera,
+                region,
+            });
+            renders.len() - 1
+        };
+        for (obj_id, list) in &chosen {
+            let m = self
+                .library
+                .index_of(*obj_id)
+                .expect("checked with the rows");
+            let radius = 0.5 * self.extras[obj_id].diameter;
+            for &row in list {
+                let r = &self.rows[row];
+                if !r.r.iter().chain(&r.t).all(|x| x.is_finite()) {
+                    continue;
+                }
+                est_render.insert(row, render(m, r.pose(), &mut renders));
+                let t = PoseD::from_rows(&r.r, &r.t).t;
+                for (g, inst) in insts.iter().enumerate() {
+                    let gt_pose = inst.pose.expect("read with poses");
+                    if inst.obj_id == *obj_id
+                        && !gt_render.contains_key(&g)
+                        && sphere_projections_overlap(radius, t, gt_pose.translation.as_dvec3())
+                    {
+                        gt_render.insert(g, render(m, gt_pose, &mut renders));
+                    }
+                }
+            }
+        }
+        let zs = self.backend.render_depth(self.library, &renders)?;
+        let view = |k: usize| (renders[k].region, zs[k].as_slice());
         for (obj_id, list) in chosen {
             let model = self.library.get(obj_id).expect("checked with the rows");
             let ex = &self.extras[&obj_id];
@@ -388,24 +435,23 @@ impl Context<'_> {
             for row in list {
                 let r = &self.rows[row];
                 let est = PoseD::from_rows(&r.r, &r.t);
-                let finite = r.r.iter().chain(&r.t).all(|x| x.is_finite());
-                let est_dist = finite
-                    .then(|| factors.distance(&render_depth(model, &r.pose(), &camera, full)));
                 let mut errors = Vec::new();
                 for (g, inst) in insts.iter().enumerate() {
                     if inst.obj_id != obj_id {
                         continue;
                     }
-                    let gt_pose = inst.pose.expect("read with poses");
-                    let gt = PoseD::from(&gt_pose);
-                    let (v, s, p) = match &est_dist {
+                    let gt = PoseD::from(&inst.pose.expect("read with poses"));
+                    let (v, s, p) = match est_render.get(&row) {
                         None => (vec![1.0; taus.len()], f64::INFINITY, f64::INFINITY),
-                        Some(de) => {
+                        Some(&e) => {
                             let v = if sphere_projections_overlap(0.5 * ex.diameter, est.t, gt.t) {
-                                let dg = gt_dist.entry(g).or_insert_with(|| {
-                                    factors.distance(&render_depth(model, &gt_pose, &camera, full))
-                                });
-                                vsd(&dist_test, dg, de, self.opts.vsd_delta, &taus, ex.diameter)
+                                let (test, dg, de) = union_distances(
+                                    &factors,
+                                    &dist_test,
+                                    view(gt_render[&g]),
+                                    view(e),
+                                );
+                                vsd(&test, &dg, &de, self.opts.vsd_delta, &taus, ex.diameter)
                             } else {
                                 vec![1.0; taus.len()]
                             };
@@ -440,6 +486,42 @@ impl Context<'_> {
         }
         Ok(out)
     }
+}
+
+/// The distance images of the test depth and of two renders over the union of the renders'
+/// regions (outside its region a render draws nothing, so the union is the whole image as far
+/// as VSD goes).
+fn union_distances(
+    factors: &DistanceFactors,
+    dist_test: &[f64],
+    a: ((u32, u32, u32, u32), &[f32]),
+    b: ((u32, u32, u32, u32), &[f32]),
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let ((au, av, aw, ah), az) = a;
+    let ((bu, bv, bw, bh), bz) = b;
+    let (u0, v0) = (au.min(bu), av.min(bv));
+    let (u1, v1) = ((au + aw).max(bu + bw), (av + ah).max(bv + bh));
+    let n = ((u1 - u0) * (v1 - v0)) as usize;
+    let (mut t, mut da, mut db) = (
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+    );
+    let at = |(ru, rv, rw, rh): (u32, u32, u32, u32), z: &[f32], u: u32, v: u32| {
+        if u >= ru && v >= rv && u < ru + rw && v < rv + rh {
+            z[((v - rv) * rw + (u - ru)) as usize]
+        } else {
+            0.0
+        }
+    };
+    for v in v0..v1 {
+        for u in u0..u1 {
+            t.push(dist_test[(v * factors.width + u) as usize]);
+            da.push(factors.distance_at(u, v, at(a.0, az, u, v)));
+            db.push(factors.distance_at(u, v, at(b.0, bz, u, v)));
+        }
+    }
+    (t, da, db)
 }
 
 /// Matched counts per object of one threshold on one error.

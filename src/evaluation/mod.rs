@@ -9,4 +9,4 @@ pub mod pose_error;
 pub mod report;
 
 pub use bop19::{evaluate_bop19, Bop19Options, Bop19Report};
-pub use report::{evaluate, format_table, EvalOptions, EvalReport, Metrics};
+pub use report::{evaluate, evaluate_with, format_table, EvalOptions, EvalReport, Metrics};

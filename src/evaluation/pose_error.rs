@@ -151,6 +151,14 @@ impl DistanceFactors {
         }
     }
 
+    /// The distance of depth `d` (mm; 0 stays 0) at pixel (u, v).
+    #[inline]
+    pub fn distance_at(&self, u: u32, v: u32, d: f32) -> f64 {
+        let d = d as f64;
+        let (x, y) = (self.xs[u as usize] * d, self.ys[v as usize] * d);
+        (x * x + y * y + d * d).sqrt()
+    }
+
     /// The distance image of a row-major depth image (mm; 0 stays 0).
     pub fn distance(&self, depth: &[f32]) -> Vec<f64> {
         let w = self.width as usize;

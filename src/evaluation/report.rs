@@ -98,8 +98,17 @@ fn metrics(err_mm: &[f32], diam: &[f32], certified: Option<&[bool]>) -> Metrics 
     }
 }
 
-/// Evaluates `opts.results` with the models of `library`.
+/// Evaluates `opts.results` with the models of `library` (BOP19's renders on the CPU).
 pub fn evaluate(opts: &EvalOptions, library: &ModelLibrary) -> Result<EvalReport> {
+    evaluate_with(opts, library, &crate::backend::CpuBackend)
+}
+
+/// [`evaluate`], the BOP19 renders on `backend`.
+pub fn evaluate_with(
+    opts: &EvalOptions,
+    library: &ModelLibrary,
+    backend: &dyn crate::backend::Backend,
+) -> Result<EvalReport> {
     crate::pipeline::journal::refuse_interrupted(crate::pipeline::records::parent_dir(
         &opts.results,
     ))?;
@@ -189,6 +198,7 @@ pub fn evaluate(opts: &EvalOptions, library: &ModelLibrary) -> Result<EvalReport
             &opts.results,
             &rows,
             library,
+            backend,
             bop,
         )?);
     }

@@ -8,7 +8,7 @@ use super::readback::{output, upload, Staging};
 use super::scheduler::{plan_chunks, run_chunks, InFlight};
 use super::types::{mat3_cols, DepthInstance, ImageRegion};
 use super::GpuContext;
-use crate::batch::CertificateBatch;
+use crate::batch::{CertificateBatch, DepthRender};
 use crate::certificate::depth::{decide, mask_with_depth, render_region, tolerance, DepthCounts};
 use crate::certificate::{Certificate, CertificateParams};
 use crate::error::{Error, Result};
@@ -174,6 +174,127 @@ pub fn certify_depth(
                     mask.count(),
                     p,
                 ))
+            })
+            .collect::<Result<Vec<_>>>()
+    };
+    run_chunks(device, &chunks, submit, finish)
+}
+
+/// The kernel's z-buffer of each render (its classification pass sees no observed depth and
+/// is ignored): row-major over the render's region, mm, 0 where nothing is drawn. The CPU twin
+/// is [`crate::certificate::depth::render_depth`].
+pub fn render_depths(
+    ctx: &GpuContext,
+    models: &GpuModels,
+    renders: &[DepthRender],
+) -> Result<Vec<Vec<f32>>> {
+    let pixels = |j: usize| renders[j].region.2 as u64 * renders[j].region.3 as u64;
+    let chunks = plan_chunks(renders.len(), 5, &ctx.chunk_limits, |j, b| {
+        let px = pixels(j);
+        b[0] = std::mem::size_of::<DepthInstance>() as u64;
+        b[1] = 4 * px;
+        b[2] = 4;
+        b[3] = 4 * px;
+        b[4] = 32;
+    })?;
+    let device = &ctx.device;
+    let kernel = &ctx.kernels.depth_certificate;
+    let submit = |range: std::ops::Range<usize>| -> Result<InFlight<Vec<usize>>> {
+        let mut instances = Vec::with_capacity(range.len());
+        let mut offsets = Vec::with_capacity(range.len());
+        let mut total = 0usize;
+        for r in &renders[range.clone()] {
+            let (u0, v0, w, h) = r.region;
+            let cam = &r.camera;
+            offsets.push(total);
+            instances.push(DepthInstance {
+                rotation: mat3_cols(r.pose.rotation),
+                translation: r.pose.translation.to_array(),
+                tol_base: 0.0,
+                model: r.model as u32,
+                view: ImageRegion {
+                    word_offset: 0,
+                    u0,
+                    v0,
+                    width: w,
+                    height: h,
+                    fx: cam.fx,
+                    fy: cam.fy,
+                    cx: cam.cx,
+                    cy: cam.cy,
+                },
+                pixel_offset: total as u32,
+                tol_quad: 0.0,
+                tol_lin: 0.0,
+                _pad: [0; 3],
+            });
+            total += w as usize * h as usize;
+        }
+        // No observed depth: every drawn pixel classifies as "missing". Bindings must not be
+        // empty, and the mask words are never read (nothing agrees).
+        let observed = vec![0.0f32; total.max(1)];
+        let n = instances.len() as u64;
+        let inst = upload(device, "certipose.render_depth.instances", &instances);
+        let obs = upload(device, "certipose.render_depth.observed", &observed);
+        let mask = upload(device, "certipose.render_depth.mask_bits", &[0u32]);
+        let zbytes = 4 * observed.len() as u64;
+        let zbuf = output(device, "certipose.render_depth.zbuf", zbytes);
+        let counts = output(device, "certipose.render_depth.counts", 32 * n);
+        let group = kernel.bind_group(
+            device,
+            &[
+                &models.certificate.models,
+                &models.vertices,
+                &models.triangles,
+                &inst,
+                &obs,
+                &mask,
+                &zbuf,
+                &counts,
+            ],
+        );
+        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("certipose.render_depth"),
+        });
+        kernel.dispatch(ctx, &mut encoder, &group, n as u32);
+        let staging = Staging::record(
+            device,
+            &mut encoder,
+            "certipose.render_depth.readback",
+            &[(&counts, 32 * n), (&zbuf, zbytes)],
+        );
+        let submission = ctx.queue.submit([encoder.finish()]);
+        Ok(InFlight {
+            range,
+            staging,
+            submission,
+            payload: offsets,
+        })
+    };
+    let finish = |range: std::ops::Range<usize>, offsets: Vec<usize>, bytes: Vec<Vec<u8>>| {
+        let counts: &[[u32; 8]] = bytemuck::cast_slice(&bytes[0]);
+        let zbits: &[u32] = bytemuck::cast_slice(&bytes[1]);
+        range
+            .enumerate()
+            .map(|(k, j)| {
+                if counts[k][6] != 0 {
+                    return Err(Error::Gpu(format!(
+                        "depth render {j}: the depth kernel stopped early. Software rasterizers \
+                         cap shader loops (lavapipe: 65,535 iterations per invocation); use \
+                         --backend cpu"
+                    )));
+                }
+                let px = pixels(j) as usize;
+                Ok(zbits[offsets[k]..offsets[k] + px]
+                    .iter()
+                    .map(|&b| {
+                        if b == u32::MAX {
+                            0.0
+                        } else {
+                            f32::from_bits(b)
+                        }
+                    })
+                    .collect())
             })
             .collect::<Result<Vec<_>>>()
     };
