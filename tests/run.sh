@@ -10,9 +10,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON="${PYTHON:-python3}"
 
-# (a) Python tools, each installed only when not importable already.
+# (a) Python tools, each installed only when not importable already (ray: the optional
+# dependency python/tests/test_ray.py needs; without it that test is skipped).
 missing=()
-for pkg in maturin pytest numpy torch hypothesis; do
+for pkg in maturin pytest numpy torch hypothesis ray; do
   "$PYTHON" -c "import $pkg" >/dev/null 2>&1 || missing+=("$pkg")
 done
 if [ ${#missing[@]} -gt 0 ]; then

@@ -2,7 +2,7 @@
 //! printed as one comparison table. Runs the GPU and the CPU backend where a GPU adapter
 //! exists, the CPU alone (saying so) otherwise.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::Args;
@@ -265,6 +265,65 @@ fn demo(args: &DemoArgs, root: &std::path::Path) -> Result<()> {
             }
         }
     }
+    open3d_peer(&dataset, &kp_json, &args.masks, root);
     say!("\ntime: correction + certification of both estimators, file I/O excluded (raw and depth-certificate rows: certification only, shared by the two estimators; cert|acc: certified among the accurate; each ensemble shares its corrector's run; multistart is beyond the paper, docs/RESULTS.md); Naive and ICP run on the CPU in every row");
     Ok(())
+}
+
+/// The peer rows: `benches/icp_open3d.py` (Open3D's point-to-point `registration_icp` and
+/// certipose's ICP, both from the Naive poses, on the keypoint estimator's estimates) where
+/// `python3` can import `open3d` and `certipose`; one line saying how to get them otherwise.
+fn open3d_peer(dataset: &Path, kp_json: &Path, masks: &str, root: &Path) {
+    let script = bundled_models().join("../../benches/icp_open3d.py");
+    let ready = std::process::Command::new("python3")
+        .args(["-c", "import open3d, certipose"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !(ready && script.is_file()) {
+        say!("\nOpen3D peer rows: `pip install open3d` (and the certipose package), then `python3 benches/icp_open3d.py DATASET --keypoints KP.json` (docs/RESULTS.md)");
+        return;
+    }
+    let json = root.join("open3d_peer.json");
+    let run = std::process::Command::new("python3")
+        .arg(&script)
+        .arg(dataset)
+        .arg("--keypoints")
+        .arg(kp_json)
+        .args([
+            "--masks",
+            masks,
+            "--fractions",
+            "0.05",
+            "--directions",
+            "points",
+            "--json",
+        ])
+        .arg(&json)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .output();
+    let rows = run
+        .ok()
+        .filter(|o| o.status.success())
+        .and_then(|_| std::fs::read(&json).ok())
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok());
+    let Some(rows) = rows else {
+        say!("\nOpen3D peer rows: benches/icp_open3d.py failed (run it by hand to see why)");
+        return;
+    };
+    say!(
+        "\npeer (benches/icp_open3d.py, {} instances with one estimate, from the Naive poses, CPU):",
+        rows["estimates"]
+    );
+    for r in rows["rows"].as_array().into_iter().flatten() {
+        say!(
+            "{:<48} ADD-S<.05D {:>5} AUC@.1D {:>5} time {:>6.2} s",
+            r["method"].as_str().unwrap_or("?"),
+            pct(r["accuracy"].as_f64().unwrap_or(f64::NAN) as f32),
+            pct(r["auc"].as_f64().unwrap_or(f64::NAN) as f32),
+            r["seconds"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
 }
