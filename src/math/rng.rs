@@ -155,8 +155,8 @@ mod tests {
         assert_eq!(Rng::new(0).range(2.0, 4.0), 2.0 + 2.0 * Rng::new(0).f32());
     }
 
-    /// The distributions: normal with mean 0 and variance 1, unit vectors of length 1 spread over
-    /// the sphere (mean near 0), uniform cubes within their half-size, rotations orthonormal with
+    /// The distributions: normal with mean 0 and variance 1, unit vectors of length 1 spread
+    /// uniformly over the sphere (mean near 0, coordinates uniform), uniform cubes within their half-size, rotations orthonormal with
     /// det +1 whose z axes spread over the sphere, and ordered index samples of the right size,
     /// distinct, increasing and covering the range.
     #[test]
@@ -169,12 +169,18 @@ mod tests {
         assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.05, "{mean} {var}");
         assert!(xs.iter().any(|x| *x < -2.5) && xs.iter().any(|x| *x > 2.5));
         let mut sum = Vec3::ZERO;
+        let mut polar = 0;
         for _ in 0..n {
             let v = r.unit_vector();
             assert!((v.length() - 1.0).abs() < 1e-5);
             sum += v;
+            polar += (v.x.abs() > 0.9) as usize;
         }
         assert!((sum / n as f32).length() < 0.03, "{sum}");
+        // On the uniform sphere each coordinate is uniform in [-1, 1] (Archimedes), so
+        // |x| > 0.9 has probability 0.1; directions of points of the whole cube give 0.062.
+        let polar = polar as f32 / n as f32;
+        assert!((polar - 0.1).abs() < 0.01, "{polar}");
         let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
         for _ in 0..n {
             let c = r.in_cube(2.0);
