@@ -44,8 +44,6 @@ pub fn certify_depth(
         b[3] = 4 * px;
         b[4] = 32;
     })?;
-    let device = &ctx.device;
-    let kernel = &ctx.kernels.depth_certificate;
     let submit = |range: std::ops::Range<usize>| -> Result<InFlight<()>> {
         let mut instances = Vec::with_capacity(range.len());
         let mut observed: Vec<f32> = Vec::new();
@@ -99,40 +97,7 @@ pub fn certify_depth(
         if bits.is_empty() {
             bits.push(0);
         }
-        let n = instances.len() as u64;
-        let inst = upload(device, "certipose.depth_certificate.instances", &instances);
-        let obs = upload(device, "certipose.depth_certificate.observed", &observed);
-        let mask = upload(device, "certipose.depth_certificate.mask_bits", &bits);
-        let zbuf = output(
-            device,
-            "certipose.depth_certificate.zbuf",
-            4 * observed.len() as u64,
-        );
-        let counts = output(device, "certipose.depth_certificate.counts", 32 * n);
-        let group = kernel.bind_group(
-            device,
-            &[
-                &models.certificate.models,
-                &models.vertices,
-                &models.triangles,
-                &inst,
-                &obs,
-                &mask,
-                &zbuf,
-                &counts,
-            ],
-        );
-        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("certipose.depth_certificate"),
-        });
-        kernel.dispatch(ctx, &mut encoder, &group, n as u32);
-        let staging = Staging::record(
-            device,
-            &mut encoder,
-            "certipose.depth_certificate.readback",
-            &[(&counts, 32 * n)],
-        );
-        let submission = ctx.queue.submit([encoder.finish()]);
+        let (staging, submission) = dispatch(ctx, models, &instances, &observed, &bits, false);
         Ok(InFlight {
             range,
             staging,
@@ -177,7 +142,57 @@ pub fn certify_depth(
             })
             .collect::<Result<Vec<_>>>()
     };
-    run_chunks(device, &chunks, submit, finish)
+    run_chunks(&ctx.device, &chunks, submit, finish)
+}
+
+/// Uploads one chunk, dispatches the kernel on it and records the readback of the counts
+/// (`[u32; 8]` per instance) and, with `read_zbuf`, of the z-buffer (float bits, `u32::MAX`
+/// where nothing was drawn).
+fn dispatch(
+    ctx: &GpuContext,
+    models: &GpuModels,
+    instances: &[DepthInstance],
+    observed: &[f32],
+    bits: &[u32],
+    read_zbuf: bool,
+) -> (Staging, wgpu::SubmissionIndex) {
+    let device = &ctx.device;
+    let kernel = &ctx.kernels.depth_certificate;
+    let n = instances.len() as u64;
+    let zbytes = 4 * observed.len() as u64;
+    let inst = upload(device, "certipose.depth_certificate.instances", instances);
+    let obs = upload(device, "certipose.depth_certificate.observed", observed);
+    let mask = upload(device, "certipose.depth_certificate.mask_bits", bits);
+    let zbuf = output(device, "certipose.depth_certificate.zbuf", zbytes);
+    let counts = output(device, "certipose.depth_certificate.counts", 32 * n);
+    let group = kernel.bind_group(
+        device,
+        &[
+            &models.certificate.models,
+            &models.vertices,
+            &models.triangles,
+            &inst,
+            &obs,
+            &mask,
+            &zbuf,
+            &counts,
+        ],
+    );
+    let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+        label: Some("certipose.depth_certificate"),
+    });
+    kernel.dispatch(ctx, &mut encoder, &group, n as u32);
+    let mut reads = vec![(&counts, 32 * n)];
+    if read_zbuf {
+        reads.push((&zbuf, zbytes));
+    }
+    let staging = Staging::record(
+        device,
+        &mut encoder,
+        "certipose.depth_certificate.readback",
+        &reads,
+    );
+    (staging, ctx.queue.submit([encoder.finish()]))
 }
 
 /// The kernel's z-buffer of each render (its classification pass sees no observed depth and
@@ -197,8 +212,6 @@ pub fn render_depths(
         b[3] = 4 * px;
         b[4] = 32;
     })?;
-    let device = &ctx.device;
-    let kernel = &ctx.kernels.depth_certificate;
     let submit = |range: std::ops::Range<usize>| -> Result<InFlight<Vec<usize>>> {
         let mut instances = Vec::with_capacity(range.len());
         let mut offsets = Vec::with_capacity(range.len());
@@ -233,37 +246,7 @@ pub fn render_depths(
         // No observed depth: every drawn pixel classifies as "missing". Bindings must not be
         // empty, and the mask words are never read (nothing agrees).
         let observed = vec![0.0f32; total.max(1)];
-        let n = instances.len() as u64;
-        let inst = upload(device, "certipose.render_depth.instances", &instances);
-        let obs = upload(device, "certipose.render_depth.observed", &observed);
-        let mask = upload(device, "certipose.render_depth.mask_bits", &[0u32]);
-        let zbytes = 4 * observed.len() as u64;
-        let zbuf = output(device, "certipose.render_depth.zbuf", zbytes);
-        let counts = output(device, "certipose.render_depth.counts", 32 * n);
-        let group = kernel.bind_group(
-            device,
-            &[
-                &models.certificate.models,
-                &models.vertices,
-                &models.triangles,
-                &inst,
-                &obs,
-                &mask,
-                &zbuf,
-                &counts,
-            ],
-        );
-        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("certipose.render_depth"),
-        });
-        kernel.dispatch(ctx, &mut encoder, &group, n as u32);
-        let staging = Staging::record(
-            device,
-            &mut encoder,
-            "certipose.render_depth.readback",
-            &[(&counts, 32 * n), (&zbuf, zbytes)],
-        );
-        let submission = ctx.queue.submit([encoder.finish()]);
+        let (staging, submission) = dispatch(ctx, models, &instances, &observed, &[0u32], true);
         Ok(InFlight {
             range,
             staging,
@@ -298,5 +281,5 @@ pub fn render_depths(
             })
             .collect::<Result<Vec<_>>>()
     };
-    run_chunks(device, &chunks, submit, finish)
+    run_chunks(&ctx.device, &chunks, submit, finish)
 }

@@ -137,12 +137,22 @@ mod tests {
     #[test]
     fn streams_equal_the_reference_algorithms() {
         let mut r = Rng::new(0);
-        let want = [0x99ec5f36cb75f2b4, 0xbf6e1f784956452a, 0x1a5f849d4933e6e0, 0x6aa594f1262d2d2c];
+        let want = [
+            0x99ec5f36cb75f2b4,
+            0xbf6e1f784956452a,
+            0x1a5f849d4933e6e0,
+            0x6aa594f1262d2d2c,
+        ];
         for w in want {
             assert_eq!(r.next_u64(), w);
         }
         let mut r = Rng::new(42);
-        let want = [0x15780b2e0c2ec716, 0x6104d9866d113a7e, 0xae17533239e499a1, 0xecb8ad4703b360a1];
+        let want = [
+            0x15780b2e0c2ec716,
+            0x6104d9866d113a7e,
+            0xae17533239e499a1,
+            0xecb8ad4703b360a1,
+        ];
         for w in want {
             assert_eq!(r.next_u64(), w);
         }
@@ -151,7 +161,10 @@ mod tests {
         let top = 0x99ec5f36cb75f2b4u64;
         assert_eq!(Rng::new(0).f32(), (top >> 40) as f32 / (1u64 << 24) as f32);
         assert_eq!(Rng::new(0).f64(), (top >> 11) as f64 / (1u64 << 53) as f64);
-        assert_eq!(Rng::new(0).below(1000), (((top >> 32) * 1000) >> 32) as usize);
+        assert_eq!(
+            Rng::new(0).below(1000),
+            (((top >> 32) * 1000) >> 32) as usize
+        );
         assert_eq!(Rng::new(0).range(2.0, 4.0), 2.0 + 2.0 * Rng::new(0).f32());
     }
 
@@ -166,7 +179,10 @@ mod tests {
         let xs: Vec<f64> = (0..n).map(|_| r.normal() as f64).collect();
         let mean = xs.iter().sum::<f64>() / n as f64;
         let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
-        assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.05, "{mean} {var}");
+        assert!(
+            mean.abs() < 0.03 && (var - 1.0).abs() < 0.05,
+            "{mean} {var}"
+        );
         assert!(xs.iter().any(|x| *x < -2.5) && xs.iter().any(|x| *x > 2.5));
         let mut sum = Vec3::ZERO;
         let mut polar = 0;
@@ -187,8 +203,14 @@ mod tests {
             lo = lo.min(c);
             hi = hi.max(c);
         }
-        assert!(lo.cmpge(Vec3::splat(-2.0)).all() && lo.cmplt(Vec3::splat(-1.99)).all(), "{lo}");
-        assert!(hi.cmplt(Vec3::splat(2.0)).all() && hi.cmpgt(Vec3::splat(1.99)).all(), "{hi}");
+        assert!(
+            lo.cmpge(Vec3::splat(-2.0)).all() && lo.cmplt(Vec3::splat(-1.99)).all(),
+            "{lo}"
+        );
+        assert!(
+            hi.cmplt(Vec3::splat(2.0)).all() && hi.cmpgt(Vec3::splat(1.99)).all(),
+            "{hi}"
+        );
         let mut z = Vec3::ZERO;
         for _ in 0..2000 {
             let m = r.rotation();
@@ -199,7 +221,10 @@ mod tests {
         assert!((z / 2000.0).length() < 0.06, "{z}");
         let f: Vec<f32> = (0..n).map(|_| r.f32()).collect();
         let fm = f.iter().sum::<f32>() / n as f32;
-        assert!((fm - 0.5).abs() < 0.01 && f.iter().any(|x| *x > 0.999), "{fm}");
+        assert!(
+            (fm - 0.5).abs() < 0.01 && f.iter().any(|x| *x > 0.999),
+            "{fm}"
+        );
         let g: Vec<f64> = (0..n).map(|_| r.f64()).collect();
         assert!((g.iter().sum::<f64>() / n as f64 - 0.5).abs() < 0.01);
         assert!(g.iter().all(|x| (0.0..1.0).contains(x)));
