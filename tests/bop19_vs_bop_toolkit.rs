@@ -22,6 +22,41 @@ fn data_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/bop19")
 }
 
+/// `certipose synth --out dir ARGS`.
+fn synth(dir: &Path, args: &[String]) {
+    let status = Command::new(env!("CARGO_BIN_EXE_certipose"))
+        .args(["synth", "--out"])
+        .arg(dir)
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+}
+
+/// BOP19 of the results file `results` against `dataset` (its models), on the CPU.
+fn bop19(
+    dataset: &Path,
+    results: &Path,
+    opts: &Bop19Options,
+) -> certipose::evaluation::Bop19Report {
+    let models = dataset.join("models");
+    let library = load_models_dir(&models, &CadModelOptions::default()).unwrap();
+    let rows = read_results(results).unwrap();
+    evaluate_bop19(
+        dataset,
+        "test",
+        &models,
+        results,
+        &rows,
+        &library,
+        &CpuBackend,
+        opts,
+    )
+    .unwrap()
+}
+
 #[test]
 fn bop19_errors_and_recalls_equal_bop_toolkits() {
     let dir = data_dir();
@@ -29,40 +64,18 @@ fn bop19_errors_and_recalls_equal_bop_toolkits() {
         serde_json::from_slice(&std::fs::read(dir.join("expected.json")).unwrap()).unwrap();
     let tmp = std::env::temp_dir().join(format!("certipose_bop19_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
-    let synth: Vec<String> = expected["synth"]
+    let synth_args: Vec<String> = expected["synth"]
         .as_array()
         .unwrap()
         .iter()
         .map(|v| v.as_str().unwrap().to_string())
         .collect();
-    let status = Command::new(env!("CARGO_BIN_EXE_certipose"))
-        .args(["synth", "--out"])
-        .arg(&tmp)
-        .args(&synth)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let models = tmp.join("models");
-    let library = load_models_dir(&models, &CadModelOptions::default()).unwrap();
-    let results = dir.join("results.csv");
-    let rows = read_results(&results).unwrap();
+    synth(&tmp, &synth_args);
     let opts = Bop19Options {
         targets: Some(dir.join("test_targets_bop19.json")),
         ..Default::default()
     };
-    let report = evaluate_bop19(
-        &tmp,
-        "test",
-        &models,
-        &results,
-        &rows,
-        &library,
-        &CpuBackend,
-        &opts,
-    )
-    .unwrap();
+    let report = bop19(&tmp, &dir.join("results.csv"), &opts);
     std::fs::remove_dir_all(&tmp).unwrap();
 
     assert_eq!(
@@ -143,14 +156,10 @@ fn without_a_targets_file_every_visible_instance_is_a_target() {
     // threshold but VSD's smallest τ at most.
     let tmp = std::env::temp_dir().join(format!("certipose_bop19_gt_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
-    let status = Command::new(env!("CARGO_BIN_EXE_certipose"))
-        .args(["synth", "--scenes", "1", "--images", "3", "--out"])
-        .arg(&tmp)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .unwrap();
-    assert!(status.success());
+    synth(
+        &tmp,
+        &["--scenes".into(), "1".into(), "--images".into(), "3".into()],
+    );
     let mut text = String::from("scene_id,im_id,obj_id,score,R,t,time\n");
     let gt: Value =
         serde_json::from_slice(&std::fs::read(tmp.join("test/000001/scene_gt.json")).unwrap())
@@ -183,20 +192,7 @@ fn without_a_targets_file_every_visible_instance_is_a_target() {
     }
     let results = tmp.join("gt.csv");
     std::fs::write(&results, text).unwrap();
-    let models = tmp.join("models");
-    let library = load_models_dir(&models, &CadModelOptions::default()).unwrap();
-    let rows = read_results(&results).unwrap();
-    let report = evaluate_bop19(
-        &tmp,
-        "test",
-        &models,
-        &results,
-        &rows,
-        &library,
-        &CpuBackend,
-        &Bop19Options::default(),
-    )
-    .unwrap();
+    let report = bop19(&tmp, &results, &Bop19Options::default());
     std::fs::remove_dir_all(&tmp).unwrap();
     assert_eq!(report.overall.targets, visible);
     assert!(report.targets_source.contains("scene_gt.json"));

@@ -203,6 +203,12 @@ fn model_extras(
     Ok(out)
 }
 
+/// The scene's `scene_gt_info.json` visible fractions, when the file exists.
+fn visib_fract(files: &SceneFiles) -> Result<Option<VisibFract>> {
+    let path = files.dir.scene_gt_info();
+    path.exists().then(|| read_visib_fract(&path)).transpose()
+}
+
 /// The targets and where they came from.
 fn load_targets(dataset: &Path, split: &str, opts: &Bop19Options) -> Result<(Vec<Target>, String)> {
     let file = opts.targets.clone().or_else(|| {
@@ -216,12 +222,7 @@ fn load_targets(dataset: &Path, split: &str, opts: &Bop19Options) -> Result<(Vec
     let mut targets = Vec::new();
     for scene_id in list_scenes(dataset, split)? {
         let files = SceneFiles::load(dataset, split, scene_id, false)?;
-        let info_path = files.dir.scene_gt_info();
-        let visib = if info_path.exists() {
-            Some(read_visib_fract(&info_path)?)
-        } else {
-            None
-        };
+        let visib = visib_fract(&files)?;
         for (&im_id, insts) in &files.gt {
             let mut count: BTreeMap<u32, u32> = BTreeMap::new();
             for (g, inst) in insts.iter().enumerate() {
@@ -285,12 +286,7 @@ pub fn evaluate_bop19(
     for &(scene_id, _) in by_image.keys() {
         if let std::collections::btree_map::Entry::Vacant(e) = scenes.entry(scene_id) {
             let files = SceneFiles::load(dataset, split, scene_id, true)?;
-            let info_path = files.dir.scene_gt_info();
-            let visib = if info_path.exists() {
-                Some(read_visib_fract(&info_path)?)
-            } else {
-                None
-            };
+            let visib = visib_fract(&files)?;
             e.insert((files, visib));
         }
     }

@@ -284,20 +284,7 @@ def self_train(
     dist = distributed if distributed is not None and distributed.enabled else None
     if dist is not None:
         return _self_train_distributed(engine, estimators, data, config, out, resume, evaluator, progress, callback, device, dist)
-    check_estimators(estimators, "self_train")
-    dev = place(estimators, device, "self_train")
-    # Self-training must not see labels: only the observations go on (the poses are not read).
-    o = data.obs
-    unlabeled = Observations(points=o.points, masks=o.masks, K=o.K, obj_ids=o.obj_ids, keys=o.keys, skipped=o.skipped, depth=o.depth)
-    data = Prepared(**{**data.__dict__, "obs": unlabeled}).to(dev)
-    loss_fn = SelfTrainingLoss(
-        engine,
-        rule=config.rule,
-        weight=config.weight,
-        corrector=config.corrector,
-        certificate=with_estimated_noise(config.certificate, unlabeled),
-        method=config.method,
-    )
+    dev, data, loss_fn = _self_train_setup(engine, estimators, data, config, device)
     opts = [torch.optim.Adam(e.parameters(), lr=config.lr) for e in estimators]
     log: List[dict] = []
     start = 0
@@ -308,17 +295,7 @@ def self_train(
         if ckpt is None or not ckpt.exists():
             raise ValueError(f"resume: no checkpoint at {ckpt}")
         state = torch.load(ckpt, weights_only=False, map_location=dev)
-        changed = _changed_settings(state.get("config"), asdict(config))
-        if changed:
-            raise ValueError(f"resume: {ckpt} was written with other settings ({changed}); "
-                             "resume with the same settings, or start again without resume")
-        if len(state["estimators"]) != len(estimators):
-            raise ValueError(f"{ckpt}: estimators: checkpoint has {len(state['estimators'])}, {len(estimators)} given")
-        for e, sd in zip(estimators, state["estimators"]):
-            e.load_state_dict(sd)
-        for o, sd in zip(opts, state["optimizers"]):
-            o.load_state_dict(sd)
-        start, log = state["iteration"], state["log"]
+        start, log = _restore(state, ckpt, config, estimators, opts)
     elif ckpt is not None and ckpt.exists():
         ckpt.unlink()  # an earlier run's: a later resume must not continue it
     obs = data.obs
@@ -388,15 +365,17 @@ def _step(loss: torch.Tensor, opts: List[torch.optim.Optimizer], loss_fn: SelfTr
     }
 
 
-def _self_train_distributed(engine, estimators, data, config, out, resume, evaluator, progress, callback, device,
-                            dist: Distributed) -> List[dict]:
-    """:func:`self_train` on ``dist.world_size`` > 1 ranks (see its ``distributed``)."""
+
+def _self_train_setup(engine, estimators, data, config, device, reduction: Optional[str] = None):
+    """The estimators checked and placed, the data without its labels on their device, and the
+    loss (``reduction="sum"``: each rank sums its share). Self-training must not see labels:
+    only the observations go on (the poses are not read)."""
     check_estimators(estimators, "self_train")
     dev = place(estimators, device, "self_train")
     o = data.obs
     unlabeled = Observations(points=o.points, masks=o.masks, K=o.K, obj_ids=o.obj_ids, keys=o.keys, skipped=o.skipped, depth=o.depth)
     data = Prepared(**{**data.__dict__, "obs": unlabeled}).to(dev)
-    # Each rank sums its share; the sum is divided by the global batch size below.
+    extra = {} if reduction is None else {"reduction": reduction}
     loss_fn = SelfTrainingLoss(
         engine,
         rule=config.rule,
@@ -404,8 +383,31 @@ def _self_train_distributed(engine, estimators, data, config, out, resume, evalu
         corrector=config.corrector,
         certificate=with_estimated_noise(config.certificate, unlabeled),
         method=config.method,
-        reduction="sum",
+        **extra,
     )
+    return dev, data, loss_fn
+
+
+def _restore(state, ckpt, config, estimators, opts):
+    """Loads a checkpoint's weights and optimiser states after checking that it was written
+    with these settings and estimators; returns its iteration and log."""
+    changed = _changed_settings(state.get("config"), asdict(config))
+    if changed:
+        raise ValueError(f"resume: {ckpt} was written with other settings ({changed}); "
+                         "resume with the same settings, or start again without resume")
+    if len(state["estimators"]) != len(estimators):
+        raise ValueError(f"{ckpt}: estimators: checkpoint has {len(state['estimators'])}, {len(estimators)} given")
+    for e, sd in zip(estimators, state["estimators"]):
+        e.load_state_dict(sd)
+    for opt, sd in zip(opts, state["optimizers"]):
+        opt.load_state_dict(sd)
+    return state["iteration"], state["log"]
+
+def _self_train_distributed(engine, estimators, data, config, out, resume, evaluator, progress, callback, device,
+                            dist: Distributed) -> List[dict]:
+    """:func:`self_train` on ``dist.world_size`` > 1 ranks (see its ``distributed``)."""
+    # Each rank sums its share; the sum is divided by the global batch size below.
+    dev, data, loss_fn = _self_train_setup(engine, estimators, data, config, device, reduction="sum")
     opts = [torch.optim.Adam(e.parameters(), lr=config.lr) for e in estimators]
     log: List[dict] = []
     start = 0
@@ -420,17 +422,7 @@ def _self_train_distributed(engine, estimators, data, config, out, resume, evalu
         state = dist.broadcast_object(state)  # every rank raises alike below
         if state is None:
             raise ValueError(f"resume: no checkpoint at {ckpt}")
-        changed = _changed_settings(state.get("config"), asdict(config))
-        if changed:
-            raise ValueError(f"resume: {ckpt} was written with other settings ({changed}); "
-                             "resume with the same settings, or start again without resume")
-        if len(state["estimators"]) != len(estimators):
-            raise ValueError(f"{ckpt}: estimators: checkpoint has {len(state['estimators'])}, {len(estimators)} given")
-        for e, sd in zip(estimators, state["estimators"]):
-            e.load_state_dict(sd)
-        for opt, sd in zip(opts, state["optimizers"]):
-            opt.load_state_dict(sd)
-        start, log = state["iteration"], state["log"]
+        start, log = _restore(state, ckpt, config, estimators, opts)
     elif main and ckpt is not None and ckpt.exists():
         ckpt.unlink()  # an earlier run's: a later resume must not continue it
     dist.broadcast_modules(estimators)  # every rank starts from rank 0's weights
