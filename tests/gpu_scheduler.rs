@@ -9,7 +9,8 @@ use certipose::corrector::CorrectorParams;
 use certipose::gpu::certificate::certify;
 use certipose::gpu::corrector::correct;
 use certipose::gpu::models::GpuModels;
-use certipose::gpu::scheduler::{plan_chunks, ChunkLimits};
+use certipose::gpu::readback::Staging;
+use certipose::gpu::scheduler::{plan_chunks, run_chunks, ChunkLimits, InFlight};
 use certipose::synth::instance::default_camera;
 use gpu_support::{compare, gpu, instances, library};
 
@@ -247,8 +248,53 @@ fn timestamps_time_every_pass_only_while_profiling() {
     assert_eq!(plain_certs.pairs, profiled_certs.pairs);
 }
 
+/// `run_chunks` keeps exactly two chunks in flight (submits the next before reading the
+/// previous, never more) and returns the chunks' outputs in input order: each chunk's buffer
+/// holds its own indices, read back through a staging buffer.
+fn run_chunks_keeps_two_chunks_in_flight_and_input_order() {
+    use std::cell::Cell;
+    use wgpu::util::DeviceExt;
+    let Some(ctx) = gpu() else { return };
+    let chunks: Vec<std::ops::Range<usize>> = (0..6).map(|c| 2 * c..2 * c + 2).collect();
+    let (in_flight, most) = (Cell::new(0), Cell::new(0));
+    let submit = |range: std::ops::Range<usize>| {
+        in_flight.set(in_flight.get() + 1);
+        most.set(most.get().max(in_flight.get()));
+        let values: Vec<u32> = range.clone().map(|i| i as u32).collect();
+        let buffer = ctx
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("run_chunks test"),
+                contents: bytemuck::cast_slice(&values),
+                usage: wgpu::BufferUsages::COPY_SRC,
+            });
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        let staging = Staging::record(
+            &ctx.device,
+            &mut encoder,
+            "run_chunks test",
+            &[(&buffer, 8)],
+        );
+        let submission = ctx.queue.submit([encoder.finish()]);
+        Ok(InFlight {
+            range,
+            staging,
+            submission,
+            payload: (),
+        })
+    };
+    let finish = |_: std::ops::Range<usize>, _: (), bytes: Vec<Vec<u8>>| {
+        in_flight.set(in_flight.get() - 1);
+        Ok(bytemuck::cast_slice::<u8, u32>(&bytes[0]).to_vec())
+    };
+    let out = run_chunks(&ctx.device, &chunks, submit, finish).unwrap();
+    assert_eq!(out, (0..12).collect::<Vec<u32>>());
+    assert_eq!(most.get(), 2, "chunks in flight at most");
+}
+
 gpu_test_main!(
     gpu: [
+        run_chunks_keeps_two_chunks_in_flight_and_input_order,
         timestamps_time_every_pass_only_while_profiling,
         many_small_chunks_equal_one_chunk,
         more_keypoints_than_the_kernel_holds_is_a_limit_error,

@@ -193,6 +193,23 @@ mod tests {
                 ..
             })
         ));
+        // A buffer of exactly max_binding_bytes fits its binding: over the budget in all, the
+        // error names the budget, not the binding limit.
+        let at_binding = plan_chunks(1, 2, &limits, |_, b| {
+            b[0] = 100;
+            b[1] = 60;
+        });
+        assert!(
+            matches!(
+                at_binding,
+                Err(Error::Limit {
+                    requested: 160,
+                    max: 150,
+                    ..
+                })
+            ),
+            "{at_binding:?}"
+        );
         // An instance that fits no chunk after others were packed: an error, not an empty
         // chunk or a chunk over the limits.
         let late = plan_chunks(3, 2, &limits, |i, b| {
