@@ -76,12 +76,10 @@ pub fn certify_depth(
                 tol_lin,
                 _pad: [0; 3],
             });
+            // The mask cropped to the region (`set` ignores pixels outside it).
             let mut crop = MaskRegion::empty(u0, v0, w, h);
-            let mask = &batch.masks[i];
-            for (u, v) in mask.pixels() {
-                if u >= u0 && v >= v0 && u < u0 + w && v < v0 + h {
-                    crop.set(u, v);
-                }
+            for (u, v) in batch.masks[i].pixels() {
+                crop.set(u, v);
             }
             for v in v0..v0 + h {
                 for u in u0..u0 + w {
