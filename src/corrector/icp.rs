@@ -151,3 +151,50 @@ pub fn icp(model: &CadModel, points: &[Vec3], init: Pose, params: &IcpParams) ->
     }
     pose
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::Rng;
+    use crate::model::{load_models_dir, CadModelOptions};
+    use crate::nn::nearest_one_brute;
+
+    /// The pairing is exact within the correspondence distance on both of its paths: the grid
+    /// (distance within its radius) and the k-d tree beyond it. Points 0–0.3·D off the
+    /// surface of every bundled model get brute force's nearest certificate sample at 0.3·D,
+    /// and those within 0.05·D at 0.05·D.
+    #[test]
+    fn pairs_are_the_exact_nearest_samples_on_the_grid_and_beyond_it() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models");
+        let lib = load_models_dir(&dir, &CadModelOptions::default()).unwrap();
+        let mut rng = Rng::new(3);
+        for model in &lib.models {
+            let d = model.diameter;
+            let grid_radius = model.certificate_grid.as_ref().unwrap().radius;
+            assert!(0.05 <= grid_radius && grid_radius < 0.3);
+            let samples = &model.certificate_samples_normalized;
+            let points: Vec<Vec3> = (0..300)
+                .map(|k| {
+                    let s = samples[rng.below(samples.len())] * d;
+                    s + rng.unit_vector() * rng.range(0.0, if k % 2 == 0 { 0.3 } else { 0.05 }) * d
+                })
+                .collect();
+            for r in [0.3f32, 0.05] {
+                let mut out = Vec::new();
+                pair(model, &points, &Pose::default(), r, &mut out, &mut 0);
+                let mut checked = 0;
+                for (x, nn) in points.iter().zip(&out) {
+                    let truth = nearest_one_brute(samples, *x / d, &mut 0);
+                    if truth.distance_sq < r * r {
+                        assert!(
+                            (nn.distance_sq - truth.distance_sq).abs() <= 1e-7,
+                            "r {r}: {nn:?} vs {truth:?}"
+                        );
+                        checked += 1;
+                    }
+                }
+                assert!(checked > 100, "r {r}: only {checked} points within it");
+            }
+        }
+    }
+}
