@@ -171,7 +171,7 @@ mod tests {
         for model in &lib.models {
             let d = model.diameter;
             let grid_radius = model.certificate_grid.as_ref().unwrap().radius;
-            assert!(0.05 <= grid_radius && grid_radius < 0.3);
+            assert!((0.05..0.3).contains(&grid_radius));
             let samples = &model.certificate_samples_normalized;
             let points: Vec<Vec3> = (0..300)
                 .map(|k| {
