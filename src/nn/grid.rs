@@ -137,11 +137,17 @@ impl CandidateGrid {
     /// The cell holding `q`, or `None` outside the grid.
     #[inline]
     pub fn cell_of(&self, q: Vec3) -> Option<usize> {
-        let f = ((q - self.origin) / self.cell_size).floor();
-        if f.cmplt(Vec3::ZERO).any() || f.cmpge(self.dims.as_vec3()).any() {
+        // Truncation, not `floor`: the same cell wherever the coordinate is ≥ 0 (below 0 is
+        // outside either way, and NaN lands in cell 0 either way), without a libm call per
+        // axis on targets whose SIMD has no rounding instruction (SSE2). `nn.wgsl` floors.
+        let f = (q - self.origin) / self.cell_size;
+        if f.cmplt(Vec3::ZERO).any() {
             return None;
         }
         let c = f.as_uvec3();
+        if c.cmpge(self.dims).any() {
+            return None;
+        }
         Some((c.x + self.dims.x * (c.y + self.dims.y * c.z)) as usize)
     }
 
@@ -205,6 +211,47 @@ mod tests {
     use super::*;
     use crate::math::Rng;
     use crate::nn::nearest_one_brute;
+
+    /// `cell_of` truncates instead of flooring: the same cell as the floor-based definition
+    /// (and as `nn.wgsl`'s) for points inside, on and just outside every face, at -0, NaN and
+    /// far away.
+    #[test]
+    fn cell_of_equals_the_floor_definition() {
+        let mut rng = Rng::new(9);
+        let samples: Vec<Vec3> = (0..200).map(|_| rng.in_cube(0.5)).collect();
+        let g = CandidateGrid::build(&samples, 0.1).unwrap();
+        let floor_cell = |q: Vec3| {
+            let f = ((q - g.origin) / g.cell_size).floor();
+            if f.cmplt(Vec3::ZERO).any() || f.cmpge(g.dims.as_vec3()).any() {
+                return None;
+            }
+            let c = f.as_uvec3();
+            Some((c.x + g.dims.x * (c.y + g.dims.y * c.z)) as usize)
+        };
+        let hi = g.origin + g.dims.as_vec3() * g.cell_size;
+        let mut qs: Vec<Vec3> = (0..5000).map(|_| rng.in_cube(1.0)).collect();
+        for t in [0.0, 1e-7, -1e-7, 0.5, 1.0 - 1e-7, 1.0, 1.0 + 1e-6] {
+            let p = g.origin + (hi - g.origin) * t;
+            qs.extend([
+                p,
+                Vec3::new(p.x, 0.0, 0.0),
+                Vec3::new(0.0, p.y, 0.0),
+                Vec3::new(0.0, 0.0, p.z),
+            ]);
+        }
+        qs.extend([
+            g.origin,
+            Vec3::new(g.origin.x, -0.0, -0.0),
+            Vec3::splat(f32::NAN),
+            Vec3::new(f32::NAN, 0.0, 0.0),
+            Vec3::splat(1e30),
+            Vec3::splat(-1e30),
+            Vec3::new(f32::INFINITY, 0.0, 0.0),
+        ]);
+        for q in qs {
+            assert_eq!(g.cell_of(q), floor_cell(q), "{q}");
+        }
+    }
 
     #[test]
     fn no_grid_without_samples_or_without_a_positive_radius() {
