@@ -37,7 +37,8 @@ pub struct EvalArgs {
     #[arg(long, value_name = "JSON", requires = "bop19")]
     pub targets: Option<PathBuf>,
     /// Write the BOP19 errors of every evaluated estimate against every ground truth of its
-    /// object, one JSON object per line (row, gt_id, vsd per tau, mssd mm, mspd px).
+    /// object, one JSON object per line (row, gt_id, vsd per tau, mssd mm or null when
+    /// infinite, mspd px).
     #[arg(long, value_name = "JSONL", requires = "bop19")]
     pub bop19_errors: Option<PathBuf>,
     /// Where BOP19's depth renders (VSD) run: gpu (the depth certificate's kernel) or cpu (its
