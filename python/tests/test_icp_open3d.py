@@ -27,9 +27,12 @@ def test_icp_matches_open3d_point_to_point(dataset, engine, obs, gt):
     reg = o3d.pipelines.registration
     o3d.utility.random.seed(1)
     theirs_R, theirs_t = [], []
-    for i, o in enumerate(obs.obj_ids):
+    models = {}
+    for o in np.unique(obs.obj_ids):
         mesh = o3d.io.read_triangle_mesh(str(dataset / "models" / f"obj_{int(o):06d}.ply"))
-        model = mesh.sample_points_uniformly(10000)
+        models[int(o)] = mesh.sample_points_uniformly(10000)
+    for i, o in enumerate(obs.obj_ids):
+        model = models[int(o)]
         scene = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(obs.points[i].astype(np.float64)))
         init = np.eye(4)
         init[:3, :3], init[:3, 3] = naive["R"][i], naive["t"][i]

@@ -23,6 +23,20 @@ impl DepthImage {
     pub fn mm(&self, u: u32, v: u32, depth_scale: f32) -> f32 {
         self.values[(v * self.width + u) as usize] as f32 * depth_scale
     }
+
+    /// The whole image in millimetres (stored value × `depth_scale`; 0 = missing): the one
+    /// conversion of stored depth to mm.
+    pub fn to_mm(&self, depth_scale: f32) -> crate::scene::DepthMap {
+        crate::scene::DepthMap {
+            width: self.width,
+            height: self.height,
+            mm: self
+                .values
+                .iter()
+                .map(|&v| v as f32 * depth_scale)
+                .collect(),
+        }
+    }
 }
 
 /// The most pixels a depth or mask PNG may have: 2²⁵ (e.g. 8192 × 4096, 64 MiB as uint16

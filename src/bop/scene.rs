@@ -159,16 +159,7 @@ pub struct ImageData {
 impl ImageData {
     /// The observed depth in millimetres (stored value × `depth_scale`; 0 = missing).
     pub fn depth_mm(&self) -> DepthMap {
-        DepthMap {
-            width: self.depth.width,
-            height: self.depth.height,
-            mm: self
-                .depth
-                .values
-                .iter()
-                .map(|&v| v as f32 * self.depth_scale)
-                .collect(),
-        }
+        self.depth.to_mm(self.depth_scale)
     }
 }
 

@@ -117,18 +117,16 @@ pub fn icp(model: &CadModel, points: &[Vec3], init: Pose, params: &IcpParams) ->
     let mut pose = init;
     let mut pairs = 0u64;
     let mut nearest = Vec::with_capacity(points.len());
+    // Fitness (paired fraction) and inlier RMSE, in one pass without allocating.
     let fit = |nearest: &[Nearest]| {
-        let inl: Vec<f32> = nearest
+        let (n, sum) = nearest
             .iter()
-            .map(|n| n.distance_sq)
-            .filter(|d| *d < r * r)
-            .collect();
-        let rmse = if inl.is_empty() {
-            0.0
-        } else {
-            (inl.iter().map(|d| *d as f64).sum::<f64>() / inl.len() as f64).sqrt()
-        };
-        (inl.len() as f64 / points.len().max(1) as f64, rmse)
+            .filter(|x| x.distance_sq < r * r)
+            .fold((0usize, 0.0f64), |(n, s), x| {
+                (n + 1, s + x.distance_sq as f64)
+            });
+        let rmse = if n == 0 { 0.0 } else { (sum / n as f64).sqrt() };
+        (n as f64 / points.len().max(1) as f64, rmse)
     };
     pair(model, points, &pose, r, &mut nearest, &mut pairs);
     let mut last = fit(&nearest);

@@ -135,21 +135,14 @@ struct GroundTruth {
     valid: bool,
 }
 
-/// An estimate's errors against one ground truth, as the thresholds see them.
-struct Scaled {
-    gt_id: usize,
-    /// VSD per τ.
-    vsd: Vec<f64>,
-    /// MSSD / D.
-    mssd: f64,
-    /// MSPD × 640 / width.
-    mspd: f64,
-}
-
+/// One evaluated estimate: its errors against each ground truth of its object (a range of
+/// [`ImageResult::errors`]) and the scales the thresholds see them at: MSSD / D, MSPD × 640 /
+/// width.
 struct Evaluated {
     obj_id: u32,
-    /// Per ground truth of its object.
-    errors: Vec<Scaled>,
+    errors: std::ops::Range<usize>,
+    diameter: f64,
+    width_scale: f64,
 }
 
 /// Per image, the visible fraction of each instance (`scene_gt_info.json`).
@@ -209,20 +202,41 @@ fn visib_fract(files: &SceneFiles) -> Result<Option<VisibFract>> {
     path.exists().then(|| read_visib_fract(&path)).transpose()
 }
 
-/// The targets and where they came from.
-fn load_targets(dataset: &Path, split: &str, opts: &Bop19Options) -> Result<(Vec<Target>, String)> {
+/// A scene's annotations with poses and visible fractions.
+type Scenes = BTreeMap<u32, (SceneFiles, Option<VisibFract>)>;
+
+/// Loads scene `scene_id` into `scenes` unless it is there.
+fn load_scene(scenes: &mut Scenes, dataset: &Path, split: &str, scene_id: u32) -> Result<()> {
+    if let std::collections::btree_map::Entry::Vacant(e) = scenes.entry(scene_id) {
+        let files = SceneFiles::load(dataset, split, scene_id, true)?;
+        let visib = visib_fract(&files)?;
+        e.insert((files, visib));
+    }
+    Ok(())
+}
+
+/// The targets, where they came from, and the scenes they need (each read once).
+fn load_targets(
+    dataset: &Path,
+    split: &str,
+    opts: &Bop19Options,
+) -> Result<(Vec<Target>, String, Scenes)> {
+    let mut scenes = Scenes::new();
     let file = opts.targets.clone().or_else(|| {
         let p = dataset.join(TARGETS_FILE);
         p.exists().then_some(p)
     });
     if let Some(path) = file {
-        let t = read_targets(&path)?;
-        return Ok((t, path.display().to_string()));
+        let targets = read_targets(&path)?;
+        for t in &targets {
+            load_scene(&mut scenes, dataset, split, t.scene_id)?;
+        }
+        return Ok((targets, path.display().to_string(), scenes));
     }
     let mut targets = Vec::new();
     for scene_id in list_scenes(dataset, split)? {
-        let files = SceneFiles::load(dataset, split, scene_id, false)?;
-        let visib = visib_fract(&files)?;
+        load_scene(&mut scenes, dataset, split, scene_id)?;
+        let (files, visib) = &scenes[&scene_id];
         for (&im_id, insts) in &files.gt {
             let mut count: BTreeMap<u32, u32> = BTreeMap::new();
             for (g, inst) in insts.iter().enumerate() {
@@ -243,13 +257,11 @@ fn load_targets(dataset: &Path, split: &str, opts: &Bop19Options) -> Result<(Vec
             }));
         }
     }
-    Ok((
-        targets,
-        format!(
-            "scene_gt.json (instances with visib_fract >= {})",
-            opts.visib_gt_min
-        ),
-    ))
+    let source = format!(
+        "scene_gt.json (instances with visib_fract >= {})",
+        opts.visib_gt_min
+    );
+    Ok((targets, source, scenes))
 }
 
 /// Scores `rows` (a BOP results file read from `results`) against `dataset/split`.
@@ -264,7 +276,7 @@ pub fn evaluate_bop19(
     opts: &Bop19Options,
 ) -> Result<Bop19Report> {
     let extras = model_extras(models_dir, library, opts.max_sym_disc_step)?;
-    let (targets, targets_source) = load_targets(dataset, split, opts)?;
+    let (targets, targets_source, scenes) = load_targets(dataset, split, opts)?;
     let mut by_image: BTreeMap<(u32, u32), Vec<&Target>> = BTreeMap::new();
     for t in &targets {
         by_image.entry((t.scene_id, t.im_id)).or_default().push(t);
@@ -281,14 +293,6 @@ pub fn evaluate_bop19(
         ests.entry((r.scene_id, r.im_id, r.obj_id))
             .or_default()
             .push(i);
-    }
-    let mut scenes: BTreeMap<u32, (SceneFiles, Option<VisibFract>)> = BTreeMap::new();
-    for &(scene_id, _) in by_image.keys() {
-        if let std::collections::btree_map::Entry::Vacant(e) = scenes.entry(scene_id) {
-            let files = SceneFiles::load(dataset, split, scene_id, true)?;
-            let visib = visib_fract(&files)?;
-            e.insert((files, visib));
-        }
     }
     let ctx = Context {
         backend,
@@ -375,12 +379,7 @@ impl Context<'_> {
         let camera = Camera::from_k(cam.k, depth.width, depth.height);
         let k = Intrinsics::from(&camera);
         let factors = DistanceFactors::new(&k, depth.width, depth.height);
-        let test: Vec<f32> = depth
-            .values
-            .iter()
-            .map(|&v| v as f32 * cam.depth_scale)
-            .collect();
-        let dist_test = factors.distance(&test);
+        let dist_test = factors.distance(&depth.to_mm(cam.depth_scale).mm);
         let width_scale = 640.0 / depth.width as f64;
         let taus = fraction_thresholds();
         // Every render this image needs, in one backend call: each finite estimate, and each
@@ -431,7 +430,7 @@ impl Context<'_> {
             for row in list {
                 let r = &self.rows[row];
                 let est = PoseD::from_rows(&r.r, &r.t);
-                let mut errors = Vec::new();
+                let first = out.errors.len();
                 for (g, inst) in insts.iter().enumerate() {
                     if inst.obj_id != obj_id {
                         continue;
@@ -466,18 +465,17 @@ impl Context<'_> {
                         row,
                         score: r.score,
                         gt_id: g,
-                        vsd: v.clone(),
+                        vsd: v,
                         mssd: s,
                         mspd: p,
                     });
-                    errors.push(Scaled {
-                        gt_id: g,
-                        vsd: v,
-                        mssd: s / ex.diameter,
-                        mspd: p * width_scale,
-                    });
                 }
-                out.ests.push(Evaluated { obj_id, errors });
+                out.ests.push(Evaluated {
+                    obj_id,
+                    errors: first..out.errors.len(),
+                    diameter: ex.diameter,
+                    width_scale,
+                });
             }
         }
         Ok(out)
@@ -523,7 +521,7 @@ fn union_distances(
 /// Matched counts per object of one threshold on one error.
 fn matched(
     images: &[ImageResult],
-    error: &dyn Fn(&Scaled) -> f64,
+    error: &dyn Fn(&Evaluated, &EstimateError) -> f64,
     th: f64,
 ) -> BTreeMap<u32, usize> {
     let mut tp = BTreeMap::new();
@@ -532,9 +530,9 @@ fn matched(
         for e in &img.ests {
             let mut best: Option<usize> = None;
             let mut best_err = th;
-            for err in &e.errors {
+            for err in &img.errors[e.errors.clone()] {
                 let g = err.gt_id;
-                let x = error(err);
+                let x = error(e, err);
                 if img.gts[g].valid && !taken[g] && x < best_err {
                     best = Some(g);
                     best_err = x;
@@ -570,14 +568,18 @@ fn score(images: Vec<ImageResult>, targets_source: String) -> Bop19Report {
     let fractions = fraction_thresholds();
     for (t, _) in fractions.iter().enumerate() {
         for &th in &fractions {
-            add(0, matched(&images, &|e| e.vsd[t], th), 0.01);
+            add(0, matched(&images, &|_, e| e.vsd[t], th), 0.01);
         }
     }
     for &th in &fractions {
-        add(1, matched(&images, &|e| e.mssd, th), 0.1);
+        add(1, matched(&images, &|ev, e| e.mssd / ev.diameter, th), 0.1);
     }
     for &th in &pixel_thresholds() {
-        add(2, matched(&images, &|e| e.mspd, th), 0.1);
+        add(
+            2,
+            matched(&images, &|ev, e| e.mspd * ev.width_scale, th),
+            0.1,
+        );
     }
     let recalls = |s: [f64; 3], n: usize| Recalls {
         ar: (s[0] + s[1] + s[2]) / 3.0,

@@ -165,11 +165,7 @@ impl DistanceFactors {
         depth
             .iter()
             .enumerate()
-            .map(|(i, &d)| {
-                let d = d as f64;
-                let (x, y) = (self.xs[i % w] * d, self.ys[i / w] * d);
-                (x * x + y * y + d * d).sqrt()
-            })
+            .map(|(i, &d)| self.distance_at((i % w) as u32, (i / w) as u32, d))
             .collect()
     }
 }

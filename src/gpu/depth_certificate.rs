@@ -54,28 +54,14 @@ pub fn certify_depth(
             let (pose, cam) = (&batch.poses[i], &batch.cameras[i]);
             let depth = batch.depth[i].as_ref().expect("checked above");
             let (u0, v0, w, h) = regions[j];
-            let [tol_base, tol_lin, tol_quad] = tolerance(&library.models[m], &params[m]);
-            instances.push(DepthInstance {
-                rotation: mat3_cols(pose.rotation),
-                translation: pose.translation.to_array(),
-                tol_base,
-                model: m as u32,
-                view: ImageRegion {
-                    word_offset: bits.len() as u32,
-                    u0,
-                    v0,
-                    width: w,
-                    height: h,
-                    fx: cam.fx,
-                    fy: cam.fy,
-                    cx: cam.cx,
-                    cy: cam.cy,
-                },
-                pixel_offset: observed.len() as u32,
-                tol_quad,
-                tol_lin,
-                _pad: [0; 3],
-            });
+            instances.push(depth_instance(
+                m,
+                pose,
+                cam,
+                regions[j],
+                (bits.len(), observed.len()),
+                tolerance(&library.models[m], &params[m]),
+            ));
             // The mask cropped to the region (`set` ignores pixels outside it).
             let mut crop = MaskRegion::empty(u0, v0, w, h);
             for (u, v) in batch.masks[i].pixels() {
@@ -141,6 +127,40 @@ pub fn certify_depth(
             .collect::<Result<Vec<_>>>()
     };
     run_chunks(&ctx.device, &chunks, submit, finish)
+}
+
+/// One kernel instance: model `model` at `pose` seen by `cam` over `region`, its mask words and
+/// pixels at `(word_offset, pixel_offset)` in the chunk's buffers, tolerance terms
+/// `[base, linear, quadratic]` ([`tolerance`]).
+fn depth_instance(
+    model: usize,
+    pose: &crate::math::Pose,
+    cam: &crate::scene::Camera,
+    (u0, v0, width, height): (u32, u32, u32, u32),
+    (word_offset, pixel_offset): (usize, usize),
+    [tol_base, tol_lin, tol_quad]: [f32; 3],
+) -> DepthInstance {
+    DepthInstance {
+        rotation: mat3_cols(pose.rotation),
+        translation: pose.translation.to_array(),
+        tol_base,
+        model: model as u32,
+        view: ImageRegion {
+            word_offset: word_offset as u32,
+            u0,
+            v0,
+            width,
+            height,
+            fx: cam.fx,
+            fy: cam.fy,
+            cx: cam.cx,
+            cy: cam.cy,
+        },
+        pixel_offset: pixel_offset as u32,
+        tol_quad,
+        tol_lin,
+        _pad: [0; 3],
+    }
 }
 
 /// Uploads one chunk, dispatches the kernel on it and records the readback of the counts
@@ -215,31 +235,16 @@ pub fn render_depths(
         let mut offsets = Vec::with_capacity(range.len());
         let mut total = 0usize;
         for r in &renders[range.clone()] {
-            let (u0, v0, w, h) = r.region;
-            let cam = &r.camera;
             offsets.push(total);
-            instances.push(DepthInstance {
-                rotation: mat3_cols(r.pose.rotation),
-                translation: r.pose.translation.to_array(),
-                tol_base: 0.0,
-                model: r.model as u32,
-                view: ImageRegion {
-                    word_offset: 0,
-                    u0,
-                    v0,
-                    width: w,
-                    height: h,
-                    fx: cam.fx,
-                    fy: cam.fy,
-                    cx: cam.cx,
-                    cy: cam.cy,
-                },
-                pixel_offset: total as u32,
-                tol_quad: 0.0,
-                tol_lin: 0.0,
-                _pad: [0; 3],
-            });
-            total += w as usize * h as usize;
+            instances.push(depth_instance(
+                r.model,
+                &r.pose,
+                &r.camera,
+                r.region,
+                (0, total),
+                [0.0; 3],
+            ));
+            total += r.region.2 as usize * r.region.3 as usize;
         }
         // No observed depth: every drawn pixel classifies as "missing". Bindings must not be
         // empty, and the mask words are never read (nothing agrees).
