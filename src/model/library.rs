@@ -1,6 +1,7 @@
 //! Loading a BOP `models/` folder: `obj_XXXXXX.ply` (or `.obj`), `models_info.json` for
 //! diameters and `obj_XXXXXX.keypoints.json` for keypoints.
 
+use rayon::prelude::*;
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
@@ -110,30 +111,33 @@ pub fn load_models_dir(dir: &Path, base: &CadModelOptions) -> Result<ModelLibrar
     } else {
         BTreeMap::new()
     };
-    let mut models = Vec::with_capacity(meshes.len());
-    for (id, path) in meshes {
-        let mesh = load_mesh(&path)?;
-        let kp_path = dir.join(format!("obj_{id:06}.keypoints.json"));
-        let keypoints = if kp_path.exists() {
-            Some(read_keypoints(&kp_path)?)
-        } else {
-            None
-        };
-        let diameter = info
-            .get(&id.to_string())
-            .and_then(|i| i.diameter)
-            .map(|d| d as f32);
-        let options = CadModelOptions {
-            keypoints,
-            diameter,
-            ..base.clone()
-        };
-        models.push(CadModel::new(
-            id,
-            mesh,
-            options,
-            &path.display().to_string(),
-        )?);
-    }
+    // Each model's samples, grids, trees and BVH are built on their own thread; the models
+    // come back in id order, and the first failing model (in id order) names the error, as a
+    // sequential load would.
+    let meshes: Vec<(u32, std::path::PathBuf)> = meshes.into_iter().collect();
+    let built: Vec<Result<CadModel>> = meshes
+        .par_iter()
+        .map(|(id, path)| {
+            let id = *id;
+            let mesh = load_mesh(path)?;
+            let kp_path = dir.join(format!("obj_{id:06}.keypoints.json"));
+            let keypoints = if kp_path.exists() {
+                Some(read_keypoints(&kp_path)?)
+            } else {
+                None
+            };
+            let diameter = info
+                .get(&id.to_string())
+                .and_then(|i| i.diameter)
+                .map(|d| d as f32);
+            let options = CadModelOptions {
+                keypoints,
+                diameter,
+                ..base.clone()
+            };
+            CadModel::new(id, mesh, options, &path.display().to_string())
+        })
+        .collect();
+    let models = built.into_iter().collect::<Result<Vec<_>>>()?;
     Ok(ModelLibrary::new(models))
 }

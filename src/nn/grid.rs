@@ -33,12 +33,22 @@ pub struct CandidateGrid {
     pub candidates: Vec<u32>,
 }
 
-fn box_dist_sq(p: Vec3, lo: Vec3, hi: Vec3) -> f32 {
-    (lo - p).max(p - hi).max(Vec3::ZERO).length_squared()
-}
-
-fn box_maxdist_sq(p: Vec3, lo: Vec3, hi: Vec3) -> f32 {
-    (p - lo).abs().max((p - hi).abs()).length_squared()
+/// The per-axis terms of a box distance for the cells `range.0 ..= range.1` around `p`:
+/// `terms[k][i]` is `term(p[k], lo, hi)` for the cell slab `range.0[k] + i` of axis `k`.
+fn axis_terms(
+    terms: &mut [Vec<f32>; 3],
+    p: Vec3,
+    range: (UVec3, UVec3),
+    axis_box: impl Fn(usize, u32) -> (f32, f32),
+    term: impl Fn(f32, f32, f32) -> f32,
+) {
+    for (k, t) in terms.iter_mut().enumerate() {
+        t.clear();
+        t.extend((range.0[k]..=range.1[k]).map(|i| {
+            let (lo, hi) = axis_box(k, i);
+            term(p[k], lo, hi)
+        }));
+    }
 }
 
 impl CandidateGrid {
@@ -59,10 +69,6 @@ impl CandidateGrid {
         let n_cells = (dims.x * dims.y * dims.z) as usize;
         // Slack for queries that rounding puts a hair outside their cell.
         let slack = 1e-4 * cell_size;
-        let cell_box = |c: UVec3| {
-            let lo = origin + c.as_vec3() * cell_size;
-            (lo, lo + Vec3::splat(cell_size))
-        };
         let cell_range = |p: Vec3, reach: f32| {
             let a = ((p - Vec3::splat(reach) - origin) / cell_size)
                 .floor()
@@ -76,53 +82,98 @@ impl CandidateGrid {
         };
         let index = |c: UVec3| (c.x + dims.x * (c.y + dims.y * c.z)) as usize;
 
+        // The cell boxes along axis `k`: the same bits as `origin + c.as_vec3() * cell_size`.
+        let axis_box = |k: usize, i: u32| {
+            let lo = origin[k] + i as f32 * cell_size;
+            (lo, lo + cell_size)
+        };
+        // Both distances below are sums of one term per axis (`(tx + ty) + tz`, the order of
+        // `length_squared`), so each sample computes its terms once per axis and a cell costs
+        // two additions: the same bits as the whole-vector box distances per cell
+        // (`reference_lists` in the tests builds the lists cell by cell that way and must
+        // agree).
+        let mut terms: [Vec<f32>; 3] = Default::default();
+        let max_term = |p: f32, lo: f32, hi: f32| {
+            let (s, t) = ((p - lo).abs(), (p - hi).abs());
+            let m = if s > t { s } else { t };
+            m * m
+        };
+        let dist_term = |p: f32, lo: f32, hi: f32| {
+            let (s, t) = (lo - p, p - hi);
+            let m = if s > t { s } else { t };
+            let m = if m > 0.0 { m } else { 0.0 };
+            m * m
+        };
+
         // Pass 1: u(c). Only samples within r + diagonal of a cell can give the minimum for a
         // cell whose list is non-empty.
         let diag = cell_size * 3f32.sqrt();
         let mut upper = vec![f32::INFINITY; n_cells];
         for p in samples {
             let (a, b) = cell_range(*p, radius + diag);
-            for z in a.z..=b.z {
-                for y in a.y..=b.y {
-                    for x in a.x..=b.x {
-                        let c = UVec3::new(x, y, z);
-                        let (blo, bhi) = cell_box(c);
-                        let u = &mut upper[index(c)];
-                        *u = u.min(box_maxdist_sq(*p, blo, bhi));
+            if a.cmpgt(b).any() {
+                continue;
+            }
+            axis_terms(&mut terms, *p, (a, b), axis_box, max_term);
+            let [tx, ty, tz] = &terms;
+            for (z, &tz) in (a.z..=b.z).zip(tz.iter()) {
+                for (y, &ty) in (a.y..=b.y).zip(ty.iter()) {
+                    let row = index(UVec3::new(a.x, y, z));
+                    for (u, &tx) in upper[row..row + tx.len()].iter_mut().zip(tx) {
+                        *u = u.min(tx + ty + tz);
                     }
                 }
             }
         }
-        // Pass 2: the lists, in sample order.
-        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); n_cells];
-        for (j, p) in samples.iter().enumerate() {
-            let (a, b) = cell_range(*p, radius + slack);
-            for z in a.z..=b.z {
-                for y in a.y..=b.y {
-                    for x in a.x..=b.x {
-                        let c = UVec3::new(x, y, z);
-                        let (blo, bhi) = cell_box(c);
-                        let limit = (upper[index(c)].sqrt().min(radius) + slack).powi(2);
-                        if box_dist_sq(*p, blo, bhi) <= limit {
-                            lists[index(c)].push(j as u32);
+        // Pass 2: the lists, in sample order, counted first and then filled in place (CSR).
+        let limits: Vec<f32> = upper
+            .iter()
+            .map(|u| (u.sqrt().min(radius) + slack).powi(2))
+            .collect();
+        let mut cell_start = vec![0u32; n_cells + 1];
+        let mut candidates = Vec::new();
+        for fill in [false, true] {
+            let mut next = cell_start.clone();
+            for (j, p) in samples.iter().enumerate() {
+                let (a, b) = cell_range(*p, radius + slack);
+                if a.cmpgt(b).any() {
+                    continue;
+                }
+                axis_terms(&mut terms, *p, (a, b), axis_box, dist_term);
+                let [tx, ty, tz] = &terms;
+                for (z, &tz) in (a.z..=b.z).zip(tz.iter()) {
+                    for (y, &ty) in (a.y..=b.y).zip(ty.iter()) {
+                        let row = index(UVec3::new(a.x, y, z));
+                        for (x, &tx) in tx.iter().enumerate() {
+                            let c = row + x;
+                            if tx + ty + tz <= limits[c] {
+                                if fill {
+                                    candidates[next[c] as usize] = j as u32;
+                                }
+                                next[c] += 1;
+                            }
                         }
                     }
                 }
             }
+            if !fill {
+                // Counts to offsets.
+                let mut total = 0u32;
+                for (k, n) in next.iter().take(n_cells).enumerate() {
+                    cell_start[k] = total;
+                    total += n;
+                }
+                cell_start[n_cells] = total;
+                candidates = vec![0u32; total as usize];
+            }
         }
-        let non_empty = lists.iter().filter(|l| !l.is_empty()).count().max(1);
-        let total: usize = lists.iter().map(Vec::len).sum();
+        let list = |c: usize| &candidates[cell_start[c] as usize..cell_start[c + 1] as usize];
+        let non_empty = (0..n_cells).filter(|&c| !list(c).is_empty()).count().max(1);
+        let total = candidates.len();
         if total as f32 / non_empty as f32 > MAX_MEAN_LIST_FRACTION * samples.len() as f32
             && samples.len() > 64
         {
             return None;
-        }
-        let mut cell_start = Vec::with_capacity(n_cells + 1);
-        let mut candidates = Vec::with_capacity(total);
-        cell_start.push(0);
-        for l in &lists {
-            candidates.extend_from_slice(l);
-            cell_start.push(candidates.len() as u32);
         }
         Some(CandidateGrid {
             origin,
@@ -135,7 +186,7 @@ impl CandidateGrid {
     }
 
     /// The cell holding `q`, or `None` outside the grid.
-    #[inline]
+    #[inline(always)]
     pub fn cell_of(&self, q: Vec3) -> Option<usize> {
         // Truncation, not `floor`: the same cell wherever the coordinate is ≥ 0 (below 0 is
         // outside either way, and NaN lands in cell 0 either way), without a libm call per
@@ -152,7 +203,7 @@ impl CandidateGrid {
     }
 
     /// The candidate list of the cell holding `q` (empty outside the grid).
-    #[inline]
+    #[inline(always)]
     pub fn candidates_of(&self, q: Vec3) -> &[u32] {
         match self.cell_of(q) {
             Some(c) => {
@@ -163,7 +214,7 @@ impl CandidateGrid {
     }
 
     /// The nearest sample to `q`, exact whenever it lies within `self.radius`.
-    #[inline]
+    #[inline(always)]
     pub fn nearest_one(&self, samples: &[Vec3], q: Vec3, pairs: &mut u64) -> Nearest {
         let mut best = Nearest::NONE;
         let list = self.candidates_of(q);
@@ -211,6 +262,115 @@ mod tests {
     use super::*;
     use crate::math::Rng;
     use crate::nn::nearest_one_brute;
+
+    fn box_dist_sq(p: Vec3, lo: Vec3, hi: Vec3) -> f32 {
+        (lo - p).max(p - hi).max(Vec3::ZERO).length_squared()
+    }
+
+    fn box_maxdist_sq(p: Vec3, lo: Vec3, hi: Vec3) -> f32 {
+        (p - lo).abs().max((p - hi).abs()).length_squared()
+    }
+
+    /// The lists of `g`'s cells built cell by cell with whole-vector box distances (the
+    /// construction before the per-axis terms): `(cell_start, candidates)`.
+    fn reference_lists(samples: &[Vec3], g: &CandidateGrid) -> (Vec<u32>, Vec<u32>) {
+        let (origin, cell_size, dims, radius) = (g.origin, g.cell_size, g.dims, g.radius);
+        let n_cells = (dims.x * dims.y * dims.z) as usize;
+        let slack = 1e-4 * cell_size;
+        let cell_box = |c: UVec3| {
+            let lo = origin + c.as_vec3() * cell_size;
+            (lo, lo + Vec3::splat(cell_size))
+        };
+        let cell_range = |p: Vec3, reach: f32| {
+            let a = ((p - Vec3::splat(reach) - origin) / cell_size)
+                .floor()
+                .max(Vec3::ZERO)
+                .as_uvec3();
+            let b = ((p + Vec3::splat(reach) - origin) / cell_size)
+                .floor()
+                .as_uvec3()
+                .min(dims - UVec3::ONE);
+            (a, b)
+        };
+        let index = |c: UVec3| (c.x + dims.x * (c.y + dims.y * c.z)) as usize;
+        let diag = cell_size * 3f32.sqrt();
+        let mut upper = vec![f32::INFINITY; n_cells];
+        for p in samples {
+            let (a, b) = cell_range(*p, radius + diag);
+            for z in a.z..=b.z {
+                for y in a.y..=b.y {
+                    for x in a.x..=b.x {
+                        let c = UVec3::new(x, y, z);
+                        let (blo, bhi) = cell_box(c);
+                        let u = &mut upper[index(c)];
+                        *u = u.min(box_maxdist_sq(*p, blo, bhi));
+                    }
+                }
+            }
+        }
+        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); n_cells];
+        for (j, p) in samples.iter().enumerate() {
+            let (a, b) = cell_range(*p, radius + slack);
+            for z in a.z..=b.z {
+                for y in a.y..=b.y {
+                    for x in a.x..=b.x {
+                        let c = UVec3::new(x, y, z);
+                        let (blo, bhi) = cell_box(c);
+                        let limit = (upper[index(c)].sqrt().min(radius) + slack).powi(2);
+                        if box_dist_sq(*p, blo, bhi) <= limit {
+                            lists[index(c)].push(j as u32);
+                        }
+                    }
+                }
+            }
+        }
+        let mut cell_start = vec![0];
+        let mut candidates = Vec::new();
+        for l in &lists {
+            candidates.extend_from_slice(l);
+            cell_start.push(candidates.len() as u32);
+        }
+        (cell_start, candidates)
+    }
+
+    /// The per-axis construction gives the cell-by-cell construction's lists exactly, on the
+    /// bundled meshes' samples at the corrector's and the certificate's sizes and on random
+    /// shells, clumps and a flat sheet (cells on the grid's faces, samples on cell faces).
+    #[test]
+    fn per_axis_build_equals_the_cell_by_cell_build() {
+        let library = crate::model::load_models_dir(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models"),
+            &Default::default(),
+        )
+        .expect("bundled models");
+        let mut sets: Vec<(Vec<Vec3>, f32)> = Vec::new();
+        for m in &library.models {
+            sets.push((m.samples_normalized.clone(), 0.1));
+            sets.push((m.certificate_samples_normalized.clone(), 0.1));
+            sets.push((m.samples_normalized.clone(), 0.037));
+        }
+        let mut rng = Rng::new(4);
+        sets.push(((0..700).map(|_| rng.unit_vector() * 0.5).collect(), 0.08));
+        sets.push((
+            (0..500)
+                .map(|_| Vec3::new(0.2, 0.1, 0.0) + rng.in_cube(0.02))
+                .collect(),
+            0.05,
+        ));
+        // A flat sheet on a grid of exact cell-face coordinates.
+        sets.push((
+            (0..400)
+                .map(|k| Vec3::new((k % 20) as f32 * 0.05, (k / 20) as f32 * 0.05, 0.0))
+                .collect(),
+            0.1,
+        ));
+        for (k, (samples, r)) in sets.iter().enumerate() {
+            let g = CandidateGrid::build(samples, *r).expect("grid");
+            let (cell_start, candidates) = reference_lists(samples, &g);
+            assert_eq!(g.cell_start, cell_start, "set {k}");
+            assert_eq!(g.candidates, candidates, "set {k}");
+        }
+    }
 
     /// `cell_of` truncates instead of flooring: the same cell as the floor-based definition
     /// (and as `nn.wgsl`'s) for points inside, on and just outside every face, at -0, NaN and
