@@ -193,6 +193,61 @@ fn candidate_grid_gives_the_brute_force_correction() {
     );
 }
 
+/// The corrector compiled for AVX2 + FMA (`math::isa`) returns the baseline build's bits:
+/// keypoints, pose, objective, iterations and pair counts, with the grid and with brute force,
+/// robust and not. On a CPU without AVX2 both runs take the baseline and the test says so.
+#[test]
+fn every_instruction_set_gives_the_same_correction_bits() {
+    use certipose::corrector::correct_on;
+    use certipose::math::isa::{detected, Isa};
+    let lib = common::bundled_models();
+    let sim = SimulationParams {
+        outlier_rate: 0.3,
+        ..SimulationParams::default()
+    };
+    if detected() != Isa::Avx2Fma {
+        println!(
+            "this CPU (or CERTIPOSE_SIMD) runs the baseline only: both runs are the same code"
+        );
+    }
+    let bits = |c: &certipose::corrector::Correction| {
+        let mut v: Vec<u32> = c
+            .keypoints
+            .iter()
+            .flat_map(|k| k.to_array())
+            .map(f32::to_bits)
+            .collect();
+        v.extend(c.pose.rotation.to_cols_array().map(f32::to_bits));
+        v.extend(c.pose.translation.to_array().map(f32::to_bits));
+        v.extend([
+            c.objective.to_bits(),
+            c.iterations,
+            c.inlier_fraction.to_bits(),
+        ]);
+        (v, c.pairs, c.converged, c.diverged)
+    };
+    for params in [
+        CorrectorParams::default(),
+        CorrectorParams {
+            nn: NnMethod::Brute,
+            max_iterations: 20,
+            ..Default::default()
+        },
+        CorrectorParams::non_robust(),
+    ] {
+        for (mi, model) in lib.models.iter().enumerate() {
+            for s in 0..2 {
+                let inst = simulate_instance(model, mi, &sim, 300 + s);
+                let (x, y) = (&inst.observation.points, &inst.keypoints);
+                let a = correct_on(Isa::Baseline, model, x, y, &params).unwrap();
+                let b = correct_on(Isa::Avx2Fma, model, x, y, &params).unwrap();
+                assert!(a.iterations > 0);
+                assert_eq!(bits(&a), bits(&b), "model {} seed {s} {params:?}", model.id);
+            }
+        }
+    }
+}
+
 #[test]
 fn true_poses_of_clean_clouds_are_certified() {
     let lib = common::bundled_models();

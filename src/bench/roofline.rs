@@ -127,14 +127,15 @@ impl Machine {
     pub fn describe(&self) -> String {
         let f = |x: Option<f64>| x.map_or("?".into(), |x| format!("{x:.0}"));
         format!(
-            "machine: {} threads; CPU SIMD {} f32 lanes{}, this build {} lanes{}; clock {} GHz ({}); \
-             CPU peak {} GFLOP/s; measured ceilings of this build {:.1} GFLOP/s and {:.2} G \
+            "machine: {} threads; CPU SIMD {} f32 lanes{}, this build {} lanes{} (the corrector \
+             dispatches at run time to {}); clock {} GHz ({}); CPU peak {} GFLOP/s; measured ceilings of this build {:.1} GFLOP/s and {:.2} G \
              gathers/s (all threads)",
             self.threads,
             self.cpu_simd_lanes,
             if self.cpu_fma { " + FMA" } else { "" },
             self.build_simd_lanes,
             if self.build_fma { " + FMA" } else { "" },
+            crate::math::isa::detected().name(),
             self.clock_ghz.map_or("?".into(), |c| format!("{c:.2}")),
             self.clock_source,
             f(self.cpu_peak_gflops),

@@ -10,7 +10,7 @@ pub mod solve;
 pub use icp::{icp, IcpEstimation, IcpParams};
 pub use params::{CorrectorParams, StopRule};
 pub use solve::{
-    backward_delta, correct, diverged, keypoints_from_pose, naive_pose, Correction,
+    backward_delta, correct, correct_on, diverged, keypoints_from_pose, naive_pose, Correction,
     DIVERGENCE_FACTOR,
 };
 

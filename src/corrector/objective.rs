@@ -77,6 +77,7 @@ pub struct Evaluation {
 /// Evaluates F and ∇F at `y = y_tilde + delta` (all normalized by D). `points` are the observed
 /// points / D; `samples` the model's normalized dense samples (with their grid); `b` its
 /// normalized keypoints.
+#[inline(always)]
 pub fn evaluate(
     b: &[Vec3],
     samples: SampleIndex<'_>,

@@ -17,6 +17,7 @@ use glam::Vec3;
 use super::objective::evaluate;
 use super::params::CorrectorParams;
 use crate::error::{Error, Result};
+use crate::math::isa::{self, Isa};
 use crate::math::{kabsch, Pose};
 use crate::model::CadModel;
 
@@ -91,14 +92,39 @@ pub fn check_problem(model: &CadModel, points: &[Vec3], keypoints: &[Vec3]) -> R
 }
 
 /// Corrects the detected keypoints `y_tilde` (camera frame, mm) of one instance of `model`
-/// against the observed `points` (camera frame, mm).
+/// against the observed `points` (camera frame, mm), compiled for the widest instruction set this
+/// CPU runs ([`isa::detected`]; every instruction set returns the same bits).
 pub fn correct(
     model: &CadModel,
     points: &[Vec3],
     y_tilde: &[Vec3],
     params: &CorrectorParams,
 ) -> Result<Correction> {
+    correct_on(isa::detected(), model, points, y_tilde, params)
+}
+
+/// [`correct`] compiled for `isa` (the baseline where this CPU lacks it).
+pub fn correct_on(
+    isa: Isa,
+    model: &CadModel,
+    points: &[Vec3],
+    y_tilde: &[Vec3],
+    params: &CorrectorParams,
+) -> Result<Correction> {
     check_problem(model, points, y_tilde)?;
+    Ok(isa::with_isa(isa, || {
+        descend(model, points, y_tilde, params)
+    }))
+}
+
+/// The descent of [`correct`] on a checked problem. Inlined into each instruction set's copy.
+#[inline(always)]
+fn descend(
+    model: &CadModel,
+    points: &[Vec3],
+    y_tilde: &[Vec3],
+    params: &CorrectorParams,
+) -> Correction {
     let inv_d = 1.0 / model.diameter;
     let x: Vec<Vec3> = points.iter().map(|p| *p * inv_d).collect();
     let y0: Vec<Vec3> = y_tilde.iter().map(|p| *p * inv_d).collect();
@@ -136,7 +162,7 @@ pub fn correct(
     let reg = eval.registration;
     let keypoints: Vec<Vec3> = y.iter().map(|p| *p * model.diameter).collect();
     let pose = Pose::new(reg.rotation, reg.translation * model.diameter);
-    Ok(Correction {
+    Correction {
         diverged: diverged(initial, eval.objective, &pose, &keypoints),
         keypoints,
         pose,
@@ -145,7 +171,7 @@ pub fn correct(
         converged,
         inlier_fraction: eval.inliers as f32 / x.len() as f32,
         pairs,
-    })
+    }
 }
 
 /// The Naive baseline: `T = Kabsch(b → ỹ)` (mm).

@@ -2,6 +2,7 @@
 //! Kabsch registration and rigid poses. The SVD and Kabsch are written so that
 //! `shaders/shared/svd3.wgsl` and `shaders/shared/kabsch.wgsl` are line-by-line ports.
 
+pub mod isa;
 pub mod kabsch;
 pub mod pose;
 pub mod rng;

@@ -50,7 +50,7 @@ impl SampleIndex<'_> {
     /// The exact nearest sample when it lies within `max_dist` (using the grid when it covers
     /// that radius); beyond `max_dist` the answer is only guaranteed to be farther than
     /// `max_dist`.
-    #[inline]
+    #[inline(always)]
     pub fn nearest_one_with_max_dist(
         &self,
         q: glam::Vec3,
@@ -67,7 +67,7 @@ impl SampleIndex<'_> {
     /// grid's radius (then it is exact, see [`CandidateGrid`]), else all samples. Ties go to
     /// the lowest index either way. Keep in sync with `nearest_exact` in
     /// `shaders/shared/nn.wgsl`.
-    #[inline]
+    #[inline(always)]
     pub fn nearest_one_exact(&self, q: glam::Vec3, pairs: &mut u64) -> Nearest {
         if let Some(g) = self.grid {
             let nn = g.nearest_one(self.samples, q, pairs);

@@ -1,0 +1,74 @@
+//! Runtime instruction-set dispatch for the CPU hot loops. The crate is built for the target's
+//! baseline (SSE2 on x86-64); [`with_wide_simd`] runs a closure inside a function compiled for
+//! AVX2 + FMA when the CPU has both, so that the code inlined into it (the corrector's point
+//! loop and its nearest-neighbour scans, marked `#[inline(always)]`) uses 256-bit registers and
+//! the wider instruction set. Rust never contracts `a * b + c` into an FMA and never
+//! reassociates, so both paths compute the same operations in the same order and return the
+//! same bits (tested in `tests/corrector_accuracy.rs`).
+//!
+//! This is the crate's one module with `unsafe`: calling a `#[target_feature]` function is
+//! unsafe because it is undefined on a CPU without those features, which is what the runtime
+//! check rules out.
+#![allow(unsafe_code)]
+
+/// Which instruction set [`with_wide_simd`] runs its closure with on this CPU.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    /// The build's baseline (SSE2 on x86-64).
+    Baseline,
+    /// AVX2 + FMA, detected at run time.
+    Avx2Fma,
+}
+
+impl Isa {
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Baseline => "baseline",
+            Isa::Avx2Fma => "AVX2+FMA",
+        }
+    }
+}
+
+/// The widest instruction set of [`Isa`] this CPU runs, unless `CERTIPOSE_SIMD=baseline` asks
+/// for the baseline (to compare the two paths on one machine).
+pub fn detected() -> Isa {
+    static DETECTED: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
+    *DETECTED.get_or_init(|| {
+        if std::env::var("CERTIPOSE_SIMD").is_ok_and(|v| v == "baseline") {
+            return Isa::Baseline;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            return Isa::Avx2Fma;
+        }
+        Isa::Baseline
+    })
+}
+
+/// Runs `f` compiled for [`detected`]'s instruction set.
+#[inline(always)]
+pub fn with_wide_simd<R>(f: impl FnOnce() -> R) -> R {
+    with_isa(detected(), f)
+}
+
+/// Runs `f` compiled for `isa`, falling back to the baseline where this CPU lacks `isa`.
+#[inline(always)]
+pub fn with_isa<R>(isa: Isa, f: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    if isa == Isa::Avx2Fma
+        && std::is_x86_feature_detected!("avx2")
+        && std::is_x86_feature_detected!("fma")
+    {
+        // SAFETY: `avx2_fma` is compiled for AVX2 and FMA, and this CPU executes both (checked
+        // just above).
+        return unsafe { avx2_fma(f) };
+    }
+    let _ = isa;
+    f()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn avx2_fma<R>(f: impl FnOnce() -> R) -> R {
+    f()
+}
