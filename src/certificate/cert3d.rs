@@ -11,7 +11,19 @@ use crate::math::Pose;
 use crate::model::CadModel;
 
 /// Number of `points` (camera frame, mm) within `eps_3d·D` of the posed dense samples.
+/// Compiled for the widest instruction set this CPU runs (`math::isa`, the same count on each).
 pub fn explained_points(
+    model: &CadModel,
+    points: &[Vec3],
+    pose: &Pose,
+    eps_3d: f32,
+    pairs: &mut u64,
+) -> u32 {
+    crate::math::isa::with_wide_simd(|| count_explained(model, points, pose, eps_3d, pairs))
+}
+
+#[inline(always)]
+fn count_explained(
     model: &CadModel,
     points: &[Vec3],
     pose: &Pose,
@@ -21,7 +33,7 @@ pub fn explained_points(
     let inv_d = 1.0 / model.diameter;
     let rt = pose.rotation.transpose();
     let t = pose.translation * inv_d;
-    let index = model.certificate_index();
+    let index = model.certificate_index_within(eps_3d);
     let e2 = eps_3d * eps_3d;
     points
         .iter()

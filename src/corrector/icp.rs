@@ -89,7 +89,20 @@ impl crate::error::Ranged for IcpParams {
 
 /// The nearest certificate sample of each point of `points` (camera frame) posed into the
 /// model frame by `pose`, in units of D; beyond `r` only "farther than r" is guaranteed.
+/// Compiled for the widest instruction set this CPU runs (`math::isa`, the same bits on each).
 fn pair(
+    model: &CadModel,
+    points: &[Vec3],
+    pose: &Pose,
+    r: f32,
+    out: &mut Vec<Nearest>,
+    pairs: &mut u64,
+) {
+    crate::math::isa::with_wide_simd(|| pair_points(model, points, pose, r, out, pairs))
+}
+
+#[inline(always)]
+fn pair_points(
     model: &CadModel,
     points: &[Vec3],
     pose: &Pose,
@@ -99,7 +112,7 @@ fn pair(
 ) {
     let inv_d = 1.0 / model.diameter;
     out.clear();
-    let index = model.certificate_index();
+    let index = model.certificate_index_within(r);
     let grid = index.grid.filter(|g| r <= g.radius);
     for x in points {
         let q = pose.inverse_transform_point(*x) * inv_d;

@@ -18,6 +18,11 @@ pub const DEFAULT_DENSE_SAMPLES: usize = 1000;
 pub const DEFAULT_CERTIFICATE_SAMPLES: usize = 4000;
 /// Truncation radius of the default candidate grid, as a fraction of D (the corrector's c̄).
 pub const DEFAULT_GRID_RADIUS: f32 = 0.1;
+/// Radius of the certificate samples' second, finer grid (fraction of D): ICP's default
+/// correspondence distance, above the 3D certificate's default ε3D (0.04). Its lists hold the
+/// samples within this radius instead of [`DEFAULT_GRID_RADIUS`], about a quarter as many on a
+/// surface, which is what the queries of points far from the model scan.
+pub const FINE_GRID_RADIUS: f32 = 0.05;
 
 /// How to assemble a [`CadModel`].
 #[derive(Clone, Debug)]
@@ -69,6 +74,10 @@ pub struct CadModel {
     /// Unit normal of the triangle each certificate sample lies on (model frame).
     pub certificate_normals: Vec<Vec3>,
     pub certificate_grid: Option<CandidateGrid>,
+    /// The certificate samples' grid at [`FINE_GRID_RADIUS`], for the queries truncated there
+    /// ([`CadModel::certificate_index_within`]; CPU only, the GPU kernels use
+    /// `certificate_grid`).
+    pub certificate_grid_fine: Option<CandidateGrid>,
     /// A k-d tree over the certificate samples / D, for nearest samples beyond the grid's
     /// radius (ICP at a correspondence distance above it).
     pub certificate_tree: KdTree,
@@ -141,6 +150,9 @@ impl CadModel {
             .collect();
         let certificate_grid =
             CandidateGrid::build(&certificate_samples_normalized, options.grid_radius);
+        let certificate_grid_fine = (FINE_GRID_RADIUS < options.grid_radius)
+            .then(|| CandidateGrid::build(&certificate_samples_normalized, FINE_GRID_RADIUS))
+            .flatten();
         let certificate_tree = KdTree::new(&certificate_samples_normalized);
         let bvh = MeshBvh::new(&mesh);
         let vertex_tree = KdTree::new(&mesh.vertices);
@@ -156,6 +168,7 @@ impl CadModel {
             certificate_samples_normalized,
             certificate_normals,
             certificate_grid,
+            certificate_grid_fine,
             certificate_tree,
             bvh,
             vertex_tree,
@@ -172,6 +185,19 @@ impl CadModel {
         SampleIndex {
             samples: &self.certificate_samples_normalized,
             grid: self.certificate_grid.as_ref(),
+        }
+    }
+
+    /// The certificate samples with the finest grid exact within `r` (units of D): the same
+    /// answers as [`Self::certificate_index`] for queries truncated at `r`, from shorter lists.
+    pub fn certificate_index_within(&self, r: f32) -> SampleIndex<'_> {
+        let fine = self
+            .certificate_grid_fine
+            .as_ref()
+            .filter(|g| r <= g.radius);
+        SampleIndex {
+            samples: &self.certificate_samples_normalized,
+            grid: fine.or(self.certificate_grid.as_ref()),
         }
     }
 
