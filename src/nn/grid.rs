@@ -33,6 +33,20 @@ pub struct CandidateGrid {
     pub candidates: Vec<u32>,
 }
 
+/// The cells (first and last, inclusive) of the grid at `origin` with `cell_size` and `dims`
+/// that lie within `reach` of `p` along every axis.
+fn cell_range(origin: Vec3, cell_size: f32, dims: UVec3, p: Vec3, reach: f32) -> (UVec3, UVec3) {
+    let a = ((p - Vec3::splat(reach) - origin) / cell_size)
+        .floor()
+        .max(Vec3::ZERO)
+        .as_uvec3();
+    let b = ((p + Vec3::splat(reach) - origin) / cell_size)
+        .floor()
+        .as_uvec3()
+        .min(dims - UVec3::ONE);
+    (a, b)
+}
+
 /// The per-axis terms of a box distance for the cells `range.0 ..= range.1` around `p`:
 /// `terms[k][i]` is `term(p[k], lo, hi)` for the cell slab `range.0[k] + i` of axis `k`.
 fn axis_terms(
@@ -69,17 +83,7 @@ impl CandidateGrid {
         let n_cells = (dims.x * dims.y * dims.z) as usize;
         // Slack for queries that rounding puts a hair outside their cell.
         let slack = 1e-4 * cell_size;
-        let cell_range = |p: Vec3, reach: f32| {
-            let a = ((p - Vec3::splat(reach) - origin) / cell_size)
-                .floor()
-                .max(Vec3::ZERO)
-                .as_uvec3();
-            let b = ((p + Vec3::splat(reach) - origin) / cell_size)
-                .floor()
-                .as_uvec3()
-                .min(dims - UVec3::ONE);
-            (a, b)
-        };
+        let cell_range = |p: Vec3, reach: f32| cell_range(origin, cell_size, dims, p, reach);
         let index = |c: UVec3| (c.x + dims.x * (c.y + dims.y * c.z)) as usize;
 
         // The cell boxes along axis `k`: the same bits as `origin + c.as_vec3() * cell_size`.
@@ -281,17 +285,7 @@ mod tests {
             let lo = origin + c.as_vec3() * cell_size;
             (lo, lo + Vec3::splat(cell_size))
         };
-        let cell_range = |p: Vec3, reach: f32| {
-            let a = ((p - Vec3::splat(reach) - origin) / cell_size)
-                .floor()
-                .max(Vec3::ZERO)
-                .as_uvec3();
-            let b = ((p + Vec3::splat(reach) - origin) / cell_size)
-                .floor()
-                .as_uvec3()
-                .min(dims - UVec3::ONE);
-            (a, b)
-        };
+        let cell_range = |p: Vec3, reach: f32| cell_range(origin, cell_size, dims, p, reach);
         let index = |c: UVec3| (c.x + dims.x * (c.y + dims.y * c.z)) as usize;
         let diag = cell_size * 3f32.sqrt();
         let mut upper = vec![f32::INFINITY; n_cells];
