@@ -15,7 +15,7 @@ use serde::Serialize;
 
 use crate::backend::{make_backend, Backend, BackendKind};
 use crate::batch::{CertificateBatch, CorrectionBatch};
-use crate::certificate::cert3d::explained_points;
+use crate::certificate::cert3d::explained_points_in;
 use crate::certificate::CertificateParams;
 use crate::corrector::CorrectorParams;
 use crate::error::{Error, Result};
@@ -181,15 +181,22 @@ pub fn run(opts: &BenchOptions) -> Result<(Vec<BenchRow>, Option<roofline::Machi
             })?;
             rows.push(r);
             let (ms, _) = time(reps, || backend.certify(&library, &cert_params, &cert))?;
-            // Distance evaluations of the 3D certificate (the same on both backends).
+            // Distance evaluations of the 3D certificate, in the grid this backend searches
+            // (the GPU kernel reads the 0.1·D certificate grid, the CPU the finer one).
             let mut p = 0u64;
             for i in 0..cert.len() {
                 let m = &library.models[cert.model[i] as usize];
-                explained_points(
-                    m,
+                let eps = cert_params[0].eps_3d;
+                let index = match kind {
+                    BackendKind::Gpu => m.certificate_index(),
+                    BackendKind::Cpu => m.certificate_index_within(eps),
+                };
+                explained_points_in(
+                    index,
+                    m.diameter,
                     cert.points_of(i),
                     &cert.poses[i],
-                    cert_params[0].eps_3d,
+                    eps,
                     &mut p,
                 );
             }

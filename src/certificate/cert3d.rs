@@ -9,9 +9,12 @@ use glam::Vec3;
 use super::CertificateParams;
 use crate::math::Pose;
 use crate::model::CadModel;
+use crate::nn::SampleIndex;
 
-/// Number of `points` (camera frame, mm) within `eps_3d·D` of the posed dense samples.
-/// Compiled for the widest instruction set this CPU runs (`math::isa`, the same count on each).
+/// Number of `points` (camera frame, mm) within `eps_3d·D` of the posed dense samples,
+/// searched in the finest certificate grid exact within ε3D
+/// ([`CadModel::certificate_index_within`]) and compiled for the widest instruction set this
+/// CPU runs (`math::isa`, the same count on each).
 pub fn explained_points(
     model: &CadModel,
     points: &[Vec3],
@@ -19,21 +22,28 @@ pub fn explained_points(
     eps_3d: f32,
     pairs: &mut u64,
 ) -> u32 {
-    crate::math::isa::with_wide_simd(|| count_explained(model, points, pose, eps_3d, pairs))
+    let index = model.certificate_index_within(eps_3d);
+    crate::math::isa::with_wide_simd(|| {
+        explained_points_in(index, model.diameter, points, pose, eps_3d, pairs)
+    })
 }
 
+/// [`explained_points`] searched in `index` (the certificate samples of a model of diameter
+/// `diameter`, with a grid exact within ε3D or none). Every such index gives the same count;
+/// the distance evaluations added to `pairs` are those of that index: `certificate_3d.wgsl`
+/// reads [`CadModel::certificate_index`]'s grid, the CPU the finer one.
 #[inline(always)]
-fn count_explained(
-    model: &CadModel,
+pub fn explained_points_in(
+    index: SampleIndex<'_>,
+    diameter: f32,
     points: &[Vec3],
     pose: &Pose,
     eps_3d: f32,
     pairs: &mut u64,
 ) -> u32 {
-    let inv_d = 1.0 / model.diameter;
+    let inv_d = 1.0 / diameter;
     let rt = pose.rotation.transpose();
     let t = pose.translation * inv_d;
-    let index = model.certificate_index_within(eps_3d);
     let e2 = eps_3d * eps_3d;
     points
         .iter()

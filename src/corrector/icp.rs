@@ -89,20 +89,8 @@ impl crate::error::Ranged for IcpParams {
 
 /// The nearest certificate sample of each point of `points` (camera frame) posed into the
 /// model frame by `pose`, in units of D; beyond `r` only "farther than r" is guaranteed.
-/// Compiled for the widest instruction set this CPU runs (`math::isa`, the same bits on each).
-fn pair(
-    model: &CadModel,
-    points: &[Vec3],
-    pose: &Pose,
-    r: f32,
-    out: &mut Vec<Nearest>,
-    pairs: &mut u64,
-) {
-    crate::math::isa::with_wide_simd(|| pair_points(model, points, pose, r, out, pairs))
-}
-
 #[inline(always)]
-fn pair_points(
+fn pair(
     model: &CadModel,
     points: &[Vec3],
     pose: &Pose,
@@ -124,8 +112,15 @@ fn pair_points(
 }
 
 /// Refines `init` by ICP of the observed `points` (camera frame, mm) onto the model's
-/// certificate samples (see the module docs).
+/// certificate samples (see the module docs), compiled for the widest instruction set this CPU
+/// runs (`math::isa`, the same pose on each).
 pub fn icp(model: &CadModel, points: &[Vec3], init: Pose, params: &IcpParams) -> Pose {
+    crate::math::isa::with_wide_simd(|| refine(model, points, init, params))
+}
+
+/// The iterations of [`icp`], inlined into each instruction set's copy.
+#[inline(always)]
+fn refine(model: &CadModel, points: &[Vec3], init: Pose, params: &IcpParams) -> Pose {
     let r = params.max_correspondence;
     let mut pose = init;
     let mut pairs = 0u64;
