@@ -813,3 +813,104 @@ fn icp_iterates_while_the_pose_moves_and_keeps_its_start_without_correspondences
         "1 iteration {one:.4}·D, 30 iterations {thirty:.4}·D"
     );
 }
+
+/// Views of bundled model `id` with depth noise of `sigma_mm` along the viewing rays (a depth
+/// sensor's) and the true keypoints as ỹ: the batch, the model index and the true poses.
+fn views_with_depth_noise(
+    lib: &certipose::model::ModelLibrary,
+    id: u32,
+    sigma_mm: f32,
+    views: u64,
+) -> (certipose::batch::CorrectionBatch, usize, Vec<Pose>) {
+    let mi = lib
+        .models
+        .iter()
+        .position(|m| m.id == id)
+        .expect("a bundled model");
+    let sim = SimulationParams {
+        sigma: 0.0,
+        outlier_rate: 0.0,
+        point_noise_mm: 0.0,
+        max_points: 1000,
+        ..Default::default()
+    };
+    let mut batch = certipose::batch::CorrectionBatch::new();
+    let mut truth = Vec::new();
+    let mut rng = certipose::math::Rng::new(91);
+    for s in 0..views {
+        let inst = simulate_instance(&lib.models[mi], mi, &sim, 9100 + s);
+        let points: Vec<glam::Vec3> = inst
+            .observation
+            .points
+            .iter()
+            .map(|x| *x + x.normalize() * sigma_mm * rng.normal())
+            .collect();
+        batch.push(lib, mi, &points, &inst.keypoints).unwrap();
+        truth.push(inst.truth);
+    }
+    (batch, mi, truth)
+}
+
+/// Multistart's results on `batch` with `params`: ADD-S / D, and the shift of the model's
+/// centre along the viewing ray / D (signed: + away from the camera).
+fn errors_from_truth(
+    lib: &certipose::model::ModelLibrary,
+    (batch, mi, truth): &(certipose::batch::CorrectionBatch, usize, Vec<Pose>),
+    params: &certipose::multistart::MultistartParams,
+) -> (Vec<f32>, Vec<f32>) {
+    use certipose::backend::CpuBackend;
+    let model = &lib.models[*mi];
+    let base = vec![CorrectorParams::default(); lib.models.len()];
+    let out =
+        certipose::multistart::correct_multistart(&CpuBackend, lib, &base, params, batch).unwrap();
+    out.iter()
+        .zip(truth)
+        .map(|(c, t)| {
+            let along = (c.pose.translation - t.translation).dot(t.translation.normalize());
+            (
+                model.add_s(&c.pose, t) / model.diameter,
+                along / model.diameter,
+            )
+        })
+        .unzip()
+}
+
+fn mean(e: &[f32]) -> f32 {
+    e.iter().sum::<f32>() / e.len() as f32
+}
+
+/// The TLS refinement leaves points unpaired whose nearest sample faces away from the camera.
+/// On the bundled mug (walls 3–6 mm thick) with 3 mm of depth noise along the viewing rays,
+/// started from the true keypoints, pairing them with the inside of the wall pulls the result
+/// toward the camera; left unpaired, the result stays closer on most views and on average.
+#[test]
+fn tls_refinement_ignores_the_far_side_of_thin_walls() {
+    use certipose::multistart::MultistartParams;
+    let lib = common::bundled_models();
+    let views = views_with_depth_noise(&lib, 3, 3.0, 16);
+    let (gated, gated_along) = errors_from_truth(&lib, &views, &MultistartParams::default());
+    let (all, all_along) = errors_from_truth(
+        &lib,
+        &views,
+        &MultistartParams {
+            tls_back_facing: 1.0,
+            ..Default::default()
+        },
+    );
+    let closer = gated.iter().zip(&all).filter(|(g, a)| g < a).count();
+    println!(
+        "mug, 3 mm depth noise, from the truth: mean ADD-S/D {:.4} unpaired, {:.4} paired; closer on {closer} of {}; mean shift along the view {:.4}·D, {:.4}·D",
+        mean(&gated),
+        mean(&all),
+        gated.len(),
+        mean(&gated_along),
+        mean(&all_along)
+    );
+    // Measured: −0.0061·D against −0.0171·D (toward the camera), ADD-S 0.0146 against 0.0182.
+    assert!(
+        mean(&gated_along).abs() < 0.5 * mean(&all_along).abs(),
+        "{gated_along:?} vs {all_along:?}"
+    );
+    assert!(mean(&gated) < 0.9 * mean(&all), "{gated:?} vs {all:?}");
+    assert!(closer >= 10, "{gated:?} vs {all:?}");
+}

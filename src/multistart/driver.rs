@@ -18,7 +18,7 @@ use crate::corrector::refine::{tls_step, tls_step_plane};
 use crate::corrector::{naive_pose, Correction, CorrectorParams};
 use crate::error::Result;
 use crate::math::Pose;
-use crate::model::ModelLibrary;
+use crate::model::{CadModel, ModelLibrary};
 use crate::nn::NnMethod;
 
 /// Evidence the corrector's objective does not see, to choose among its hypotheses: the
@@ -269,7 +269,10 @@ fn finish(
             let found = &nearest[offset..offset + points.len()];
             offset += points.len();
             let model = &library.models[batch.model[i] as usize];
-            let pairs: Vec<_> = found.iter().map(|(nn, _)| *nn).collect();
+            let mut pairs: Vec<_> = found.iter().map(|(nn, _)| *nn).collect();
+            if params.tls_back_facing < 1.0 {
+                drop_back_facing(model, params, &out[j].pose, points, &mut pairs);
+            }
             out[j].pairs += found.iter().map(|(_, p)| p).sum::<u64>();
             out[j].iterations += 1;
             let (pose, count) = if params.tls_plane {
@@ -299,6 +302,41 @@ fn finish(
         }
     }
     Ok(out)
+}
+
+/// Unpairs the points seen through the model's far side: those whose nearest certificate
+/// sample faces away from the camera at `pose` (its triangle's normal makes a cosine above
+/// [`MultistartParams::tls_back_facing`] with the viewing ray) and that lie off it mostly
+/// along that normal (the offset within `acos(`[`MultistartParams::tls_back_facing_along`]`)`
+/// of it; by default every such point). The sensor cannot see such a surface: a point near it
+/// belongs to the surface in front, as where depth noise pushes points past the middle of a
+/// thin wall and the nearest sample is on its inside, which pulled poses toward the camera.
+fn drop_back_facing(
+    model: &CadModel,
+    params: &MultistartParams,
+    pose: &Pose,
+    points: &[Vec3],
+    pairs: &mut [crate::nn::Nearest],
+) {
+    let inv_d = 1.0 / model.diameter;
+    let r_t = pose.rotation.transpose();
+    // The camera centre in the model frame, in units of D.
+    let eye = r_t * -pose.translation * inv_d;
+    for (x, nn) in points.iter().zip(pairs.iter_mut()) {
+        if nn.item == u32::MAX {
+            continue;
+        }
+        let k = nn.item as usize;
+        let q = model.certificate_samples_normalized[k];
+        let n = model.certificate_normals[k];
+        if n.dot((q - eye).normalize_or_zero()) <= params.tls_back_facing {
+            continue;
+        }
+        let offset = r_t * (*x - pose.translation) * inv_d - q;
+        if n.dot(offset).abs() >= params.tls_back_facing_along * offset.length() {
+            nn.item = u32::MAX;
+        }
+    }
 }
 
 /// The check first: ỹ alone is probed, converged and refined; the instances whose result passes

@@ -27,6 +27,14 @@
 //!    the normals of the samples' triangles ([`crate::corrector::refine::tls_step_plane`]),
 //!    else the Kabsch fit of the pairs ([`crate::corrector::refine::tls_step`]), repeated until
 //!    the pose stops moving ([`starts::settled`]) or [`MultistartParams::tls_iterations`].
+//!    A point whose nearest sample faces away from the camera at the current pose, and that
+//!    lies off it mostly along its normal ([`MultistartParams::tls_back_facing`],
+//!    [`MultistartParams::tls_back_facing_along`]), is left unpaired: the sensor cannot see
+//!    that surface, so the point belongs to the one in front. On a thin wall (the bundled mug's is
+//!    3–6 mm) depth noise pushes points past the wall's middle, where the nearest sample is
+//!    on the inside; paired with it, they pulled the pose about 0.02·D along the view and the
+//!    depth certificate passed 20% of the mug's results started from the true pose (98% of
+//!    the true poses pass); unpaired, 95% (docs/SELF_TRAINING.md, "The thin-wall bias").
 //! 5. **Pose check** (where the caller has evidence the objective does not see; the pipeline
 //!    passes the depth certificate against the depth image). The objective alone cannot pick
 //!    the right basin when a wrong pose fits the visible surface better than the true one (the

@@ -48,6 +48,13 @@ pub struct MultistartParams {
     pub tls_iterations: u32,
     /// Point-to-plane TLS steps ([`tls_step_plane`]) instead of point-to-point ([`tls_step`]).
     pub tls_plane: bool,
+    /// The TLS refinement leaves a point unpaired when its nearest sample's normal makes a
+    /// cosine above this with the viewing ray (the sample faces away from the camera; 1: none
+    /// is left out) and the point lies off the sample within acos(`tls_back_facing_along`)
+    /// of that normal (see `drop_back_facing` in [`super::driver`]).
+    pub tls_back_facing: f32,
+    /// See `tls_back_facing` (0: every point whose sample faces away is left unpaired).
+    pub tls_back_facing_along: f32,
 }
 
 impl Default for MultistartParams {
@@ -70,6 +77,8 @@ impl Default for MultistartParams {
             tls_c: 0.03,
             tls_iterations: 15,
             tls_plane: true,
+            tls_back_facing: 0.0,
+            tls_back_facing_along: 0.0,
         }
     }
 }
@@ -155,6 +164,18 @@ impl crate::error::Ranged for MultistartParams {
                 "> 0",
             ),
             ("tls_c", self.tls_c, self.tls_c > 0.0, "> 0"),
+            (
+                "tls_back_facing",
+                self.tls_back_facing,
+                (-1.0..=1.0).contains(&self.tls_back_facing),
+                "in [-1, 1]",
+            ),
+            (
+                "tls_back_facing_along",
+                self.tls_back_facing_along,
+                (0.0..=1.0).contains(&self.tls_back_facing_along),
+                "in [0, 1]",
+            ),
             (
                 "refine_points",
                 self.refine_points as f32,
