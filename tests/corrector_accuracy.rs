@@ -906,11 +906,50 @@ fn tls_refinement_ignores_the_far_side_of_thin_walls() {
         mean(&gated_along),
         mean(&all_along)
     );
-    // Measured: −0.0061·D against −0.0171·D (toward the camera), ADD-S 0.0146 against 0.0182.
+    // Measured: −0.0062·D against −0.0171·D (toward the camera), ADD-S 0.0134 against 0.0182.
     assert!(
         mean(&gated_along).abs() < 0.5 * mean(&all_along).abs(),
         "{gated_along:?} vs {all_along:?}"
     );
     assert!(mean(&gated) < 0.9 * mean(&all), "{gated:?} vs {all:?}");
     assert!(closer >= 10, "{gated:?} vs {all:?}");
+}
+
+/// Only points off a back-facing sample along its normal are unpaired: on the bundled box with
+/// a handle (1 mm of depth noise along the rays, from the true keypoints), unpairing also the
+/// points beside its back faces' edges (`tls_back_facing_along` = 0) ends further from the
+/// truth than the default.
+#[test]
+fn tls_refinement_keeps_points_beside_back_face_edges() {
+    use certipose::multistart::MultistartParams;
+    let lib = common::bundled_models();
+    let views = views_with_depth_noise(&lib, 2, 1.0, 16);
+    let (default, _) = errors_from_truth(&lib, &views, &MultistartParams::default());
+    let (every, _) = errors_from_truth(
+        &lib,
+        &views,
+        &MultistartParams {
+            tls_back_facing_along: 0.0,
+            ..Default::default()
+        },
+    );
+    let (paired, _) = errors_from_truth(
+        &lib,
+        &views,
+        &MultistartParams {
+            tls_back_facing: 1.0,
+            ..Default::default()
+        },
+    );
+    println!(
+        "box with handle, 1 mm depth noise, from the truth: mean ADD-S/D {:.5} default, {:.5} every back-facing pair dropped, {:.5} all paired",
+        mean(&default),
+        mean(&every),
+        mean(&paired)
+    );
+    // Measured: 0.00116 against 0.00145 (pairing every point: 0.00096).
+    assert!(
+        mean(&default) < 0.9 * mean(&every),
+        "{default:?} vs {every:?}"
+    );
 }

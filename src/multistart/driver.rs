@@ -308,9 +308,12 @@ fn finish(
 /// sample faces away from the camera at `pose` (its triangle's normal makes a cosine above
 /// [`MultistartParams::tls_back_facing`] with the viewing ray) and that lie off it mostly
 /// along that normal (the offset within `acos(`[`MultistartParams::tls_back_facing_along`]`)`
-/// of it; by default every such point). The sensor cannot see such a surface: a point near it
-/// belongs to the surface in front, as where depth noise pushes points past the middle of a
-/// thin wall and the nearest sample is on its inside, which pulled poses toward the camera.
+/// of it). The sensor cannot see such a surface: a point near it belongs to the surface in
+/// front, as where depth noise pushes points past the middle of a thin wall and the nearest
+/// sample is on its inside, which pulled poses toward the camera. A point beside a back face's
+/// edge, off it along the surface, keeps its pair: it is on the visible face next to that edge,
+/// and unpairing those cost the box with a handle 1–2 points of AUC on
+/// `benches/corrected_from_truth.py`'s sets.
 fn drop_back_facing(
     model: &CadModel,
     params: &MultistartParams,

@@ -78,7 +78,7 @@ impl Default for MultistartParams {
             tls_iterations: 15,
             tls_plane: true,
             tls_back_facing: 0.0,
-            tls_back_facing_along: 0.0,
+            tls_back_facing_along: 0.5,
         }
     }
 }
