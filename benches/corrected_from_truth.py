@@ -19,14 +19,9 @@ import numpy as np
 
 import certipose as cp
 from certipose.selftrain.loop import with_estimated_noise
+from certificate_vs_adds import rotation  # benches/ is on sys.path when run as a script
 
 VARIANTS = {"back faces unpaired (default)": {}, "back faces paired": {"tls_back_facing": 1.0}}
-
-
-def rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    axis = axis / np.linalg.norm(axis)
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
 
 
 def main() -> None:
