@@ -270,9 +270,7 @@ fn finish(
             offset += points.len();
             let model = &library.models[batch.model[i] as usize];
             let mut pairs: Vec<_> = found.iter().map(|(nn, _)| *nn).collect();
-            if params.tls_back_facing < 1.0 {
-                drop_back_facing(model, params, &out[j].pose, points, &mut pairs);
-            }
+            drop_back_facing(model, params, &out[j].pose, points, &mut pairs);
             out[j].pairs += found.iter().map(|(_, p)| p).sum::<u64>();
             out[j].iterations += 1;
             let (pose, count) = if params.tls_plane {
@@ -321,6 +319,10 @@ fn drop_back_facing(
     points: &[Vec3],
     pairs: &mut [crate::nn::Nearest],
 ) {
+    // 1 leaves every pair in, also where rounding puts a cosine a hair above 1.
+    if params.tls_back_facing >= 1.0 {
+        return;
+    }
     let inv_d = 1.0 / model.diameter;
     let r_t = pose.rotation.transpose();
     // The camera centre in the model frame, in units of D.
