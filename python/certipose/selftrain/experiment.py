@@ -13,8 +13,11 @@ Data (one ``certipose synth`` call each; objects resting upright on a table):
 Conditions per object, all from the same pre-trained pair of estimators (KeypointNet: point
 cloud + robust centroid + robust pooling; PoseCNN: depth/mask crop): *sim-only*;
 *self-trained* (the engine's loss, corrector on); *self-trained without corrector* (Δ = 0, the
-bootstrapping ablation); *supervised on real* (real-train's labels, same number of steps: the
-upper reference).
+bootstrapping ablation; ``--no-ablation`` skips it, about a third of the run's time);
+*supervised on real* (real-train's labels, same number of steps: the upper reference).
+
+``OUT/results.json`` is rewritten after every object (``"complete": false`` until the last), so
+a run stopped part-way keeps the objects it finished and ``--report-only`` can report them.
 """
 
 from __future__ import annotations
@@ -37,6 +40,12 @@ from . import SelfTrainConfig, default_estimators, evaluate, pretrain, prepare, 
 from .svg import line_plot
 
 CONDITIONS = ["sim-only", "self-trained", "self-trained, no corrector", "supervised on real"]
+ABLATION = "self-trained, no corrector"
+
+
+def conditions(r: Dict) -> List[str]:
+    """The conditions one object's results hold (the ablation is absent under ``--no-ablation``)."""
+    return [c for c in CONDITIONS if c in r["summary"]]
 
 
 def find_certipose(given: str | None) -> str:
@@ -110,7 +119,15 @@ def certificate_check(engine: Engine, test, cert: Dict[str, float], seed: int = 
     return out
 
 
-def run(args) -> Dict:
+def save(results: Dict, out: Path) -> None:
+    """Write ``results.json`` whole or not at all (a stopped run never leaves half a file)."""
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / "results.json.tmp"
+    tmp.write_text(json.dumps(results, indent=1, default=_json_default))
+    tmp.replace(out / "results.json")
+
+
+def run(args, command: str = "") -> Dict:
     t_start = time.monotonic()
     reproducible(args.seed, args.threads)
     out = args.out
@@ -131,7 +148,7 @@ def run(args) -> Dict:
     real = load(data_dir / "real", "train", "mask_detected", False)
     real_labels = load(data_dir / "real", "train", "mask_detected", True)
     test = load(data_dir / "real", "test", "mask_detected", True)
-    results: Dict = {"certificate_check": certificate_check(engine, test, cert, args.seed), "objects": {}, "settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()} | {"certipose": binary}}
+    results: Dict = {"command": command, "backend_name": engine.device, "certificate_check": certificate_check(engine, test, cert, args.seed), "objects": {}, "settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()} | {"certipose": binary}}
     for obj in objects:
         pick = lambda o: o.subset(np.flatnonzero(o.obj_ids == obj))
         sd, rd = prepare(pick(sim), engine, obj, seed=args.seed), prepare(pick(real), engine, obj, seed=args.seed)
@@ -146,7 +163,8 @@ def run(args) -> Dict:
         evals["sim-only"] = evaluate(engine, base, td, config=pair, device=args.device)
         curves: Dict[str, list] = {}
         # Without the corrector: Δ = 0, the pose is the Kabsch fit of the outputs (Naive).
-        for name, method in [("self-trained", args.method), ("self-trained, no corrector", "naive")]:
+        todo = [("self-trained", args.method)] + ([] if args.no_ablation else [(ABLATION, "naive")])
+        for name, method in todo:
             est = copy.deepcopy(base)
             config = SelfTrainConfig(iterations=args.iterations, batch_size=args.batch_size, lr=args.lr, method=method,
                                      certificate=cert, checkpoint_every=0, eval_every=args.eval_every, seed=args.seed)
@@ -163,18 +181,21 @@ def run(args) -> Dict:
                   progress=not args.quiet, label="supervised", device=args.device)
         runs["supervised on real"] = {"seconds": time.monotonic() - t0}
         evals["supervised on real"] = evaluate(engine, est, td, config=pair, device=args.device)
+        have = [c for c in CONDITIONS if c in evals]
         results["objects"][obj] = {
             "labels": [type(e).__name__ for e in base],
             "counts": {"sim": len(sd), "real_train": len(rd), "real_test": len(td)},
             "pretrain_seconds": t_pre,
             "runs": runs,
-            "summary": {c: evals[c].summary() for c in CONDITIONS},
+            "summary": {c: evals[c].summary() for c in have},
             "curves": {c: [{k: r[k] for k in r} for r in curves[c]] for c in curves},
-            "cdf": {c: cdf(evals[c].adds_ensemble, evals[c].diameter) for c in CONDITIONS},
-            "cdf_members": {c: [cdf(a, evals[c].diameter) for a in evals[c].adds] for c in CONDITIONS},
+            "cdf": {c: cdf(evals[c].adds_ensemble, evals[c].diameter) for c in have},
+            "cdf_members": {c: [cdf(a, evals[c].diameter) for a in evals[c].adds] for c in have},
         }
+        results["seconds"] = time.monotonic() - t_start
+        save(results | {"complete": obj == objects[-1]}, out)
     results["seconds"] = time.monotonic() - t_start
-    results["backend_name"] = engine.device
+    results["complete"] = True
     return results
 
 
@@ -235,7 +256,7 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
                   f"{r['runs']['self-trained']['seconds']:.0f} s.", "",
                   f"| condition | {r['labels'][0]} raw | {r['labels'][0]} corrected | {r['labels'][1]} raw | {r['labels'][1]} corrected | ensemble | ensemble certified-only | certified {r['labels'][0]} / {r['labels'][1]} / ensemble % |",
                   "|---|---|---|---|---|---|---|---|"]
-        for cond in CONDITIONS:
+        for cond in conditions(r):
             s = r["summary"][cond]
             for k, v in s.items():
                 agg.setdefault(cond, {}).setdefault(k, []).append(v)
@@ -248,7 +269,8 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
         # Certified fraction over iterations (training batches, smoothed).
         series, dashed = [], []
         w = max(1, len(r["curves"]["self-trained"]) // 20)
-        for cond, dash in [("self-trained", False), ("self-trained, no corrector", True)]:
+        ablated = [(ABLATION, True)] if ABLATION in r["curves"] else []
+        for cond, dash in [("self-trained", False)] + ablated:
             log = r["curves"][cond]
             it = [row["iteration"] for row in log]
             tag = "" if not dash else " (no corrector)"
@@ -261,7 +283,7 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
         p.write_text(line_plot(series, f"{name}: certified fraction while self-training", "iteration", "% certified (batch, smoothed)", ylim=(0, 100), dashed=dashed))
         # AUC over iterations.
         series, dashed = [], []
-        for cond, dash in [("self-trained", False), ("self-trained, no corrector", True)]:
+        for cond, dash in [("self-trained", False)] + ablated:
             log = [row for row in r["curves"][cond] if "eval" in row]
             it = [0] + [row["iteration"] for row in log]
             s0 = r["summary"]["sim-only"]
@@ -274,16 +296,19 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
         q = plots / f"{name}_auc.svg"
         q.write_text(line_plot(series, f"{name}: AUC@0.1D on real-test while self-training", "iteration", "AUC (%)", ylim=(0, 100), dashed=dashed))
         # ADD-S CDFs.
-        series = [(cond, *r["cdf"][cond]) for cond in CONDITIONS]
+        series = [(cond, *r["cdf"][cond]) for cond in conditions(r)]
         series += [(f"self-trained {label}", *r["cdf_members"]["self-trained"][k]) for k, label in enumerate(r["labels"])]
         cd = plots / f"{name}_adds_cdf.svg"
-        cd.write_text(line_plot(series, f"{name}: ADD-S CDF on real-test (ensemble unless named)", "ADD-S threshold (fraction of D)", "% below", ylim=(0, 100), dashed=[False] * 4 + [True, True]))
+        cd.write_text(line_plot(series, f"{name}: ADD-S CDF on real-test (ensemble unless named)", "ADD-S threshold (fraction of D)", "% below", ylim=(0, 100), dashed=[False] * len(conditions(r)) + [True, True]))
         lines += [f"![certified]({rel(p)}) ![auc]({rel(q)}) ![cdf]({rel(cd)})", ""]
 
     mean = {c: {k: float(np.nanmean(v)) for k, v in d.items()} for c, d in agg.items()}
-    st, sup, so, nc = mean["self-trained"], mean["supervised on real"], mean["sim-only"], mean["self-trained, no corrector"]
+    st, sup, so = mean["self-trained"], mean["supervised on real"], mean["sim-only"]
     firsts, lasts = zip(*[_windows(r["curves"]["self-trained"], max(1, len(r["curves"]["self-trained"]) // 10)) for r in results["objects"].values()])
-    nfirsts, nlasts = zip(*[_windows(r["curves"]["self-trained, no corrector"], max(1, len(r["curves"]["self-trained"]) // 10)) for r in results["objects"].values()])
+    ablated = all(ABLATION in r["curves"] for r in results["objects"].values())
+    if ablated:
+        nc = mean[ABLATION]
+        nfirsts, nlasts = zip(*[_windows(r["curves"][ABLATION], max(1, len(r["curves"]["self-trained"]) // 10)) for r in results["objects"].values()])
     verdict = lambda ok: "**reproduced**" if ok else "**not reproduced**"
     members = max(st["auc_0"], st["auc_1"])
     lines += [
@@ -297,9 +322,14 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
         f"| self-training improves on sim-only, per object (ensemble AUC sim-only → self-trained → supervised) | "
         + "; ".join(f"obj {int(o)}: {r['summary']['sim-only']['auc_ensemble']:.1f} → {r['summary']['self-trained']['auc_ensemble']:.1f} → {r['summary']['supervised on real']['auc_ensemble']:.1f}" for o, r in results["objects"].items())
         + f" | {verdict(all(r['summary']['self-trained']['auc_ensemble'] > r['summary']['sim-only']['auc_ensemble'] for r in results['objects'].values()))} on every object |",
-        f"| the corrector is needed to bootstrap (without it, fewer certified, less gain) | no corrector: certified {np.mean(nfirsts):.0f}% → {np.mean(nlasts):.0f}%, AUC {nc['auc_ensemble']:.1f} | {verdict(nc['auc_ensemble'] < st['auc_ensemble'] and np.mean(nlasts) < np.mean(lasts))} |",
-        "",
     ]
+    if ablated:
+        lines.append(f"| the corrector is needed to bootstrap (without it, fewer certified, less gain) | no corrector: certified {np.mean(nfirsts):.0f}% → {np.mean(nlasts):.0f}%, AUC {nc['auc_ensemble']:.1f} | {verdict(nc['auc_ensemble'] < st['auc_ensemble'] and np.mean(nlasts) < np.mean(lasts))} |")
+    else:
+        lines.append("| the corrector is needed to bootstrap | not run (`--no-ablation`) | – |")
+    if not results.get("complete", True):
+        lines += ["", f"The run stopped after {len(results['objects'])} object(s); the rows above are the objects it finished."]
+    lines += [""]
     report.write_text("\n".join(lines))
 
 
@@ -380,6 +410,8 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (fixed: results depend on the thread count)")
     p.add_argument("--device", default="cpu", help="torch device of the estimators (e.g. cuda)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--no-ablation", action="store_true",
+                   help="skip the self-training run without the corrector (the bootstrapping ablation; about a third of the time)")
     p.add_argument("--report-only", action="store_true", help="rewrite the report and plots from OUT/results.json")
     p.add_argument("--seed-summary", type=Path, nargs="+", default=None, metavar="RESULTS_JSON",
                    help="print the mean ± spread table over these runs' results.json (one per seed) and exit")
@@ -394,13 +426,11 @@ def main(argv=None) -> int:
         print(f"wrote {args.report} and {args.plots}/")
         return 0
     try:
-        results = run(args)
+        results = run(args, command.strip())
     except (ValueError, subprocess.CalledProcessError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
-    args.out.mkdir(parents=True, exist_ok=True)
-    results["command"] = command.strip()
-    (args.out / "results.json").write_text(json.dumps(results, indent=1, default=_json_default))
+    save(results, args.out)
     write_report(results, args.report, args.plots, command.strip())
     print(f"wrote {args.report} and {args.plots}/ ({results['seconds'] / 60:.1f} min)")
     return 0
