@@ -9,11 +9,13 @@ use certipose::backend::cpu::nearest_cpu;
 use certipose::backend::{Backend, CpuBackend};
 use certipose::batch::{CertificateBatch, CorrectionBatch};
 use certipose::batch::{NnBatch, Samples};
+use certipose::certificate::cert3d::explained_points_in;
 use certipose::certificate::{rasterize_silhouette, CertificateParams};
 use certipose::corrector::CorrectorParams;
 use certipose::gpu::certificate::certify;
 use certipose::gpu::models::GpuModels;
 use certipose::gpu::nn::nearest;
+use certipose::model::cad::FINE_GRID_RADIUS;
 use certipose::nn::NnMethod;
 use certipose::scene::MaskRegion;
 use certipose::synth::instance::default_camera;
@@ -160,6 +162,80 @@ fn certificate_batch(inst: &[gpu_support::Instance], jitter: bool) -> Certificat
     b
 }
 
+/// The 3D certificate kernel searches the grid the CPU twin searches: the fine one at the
+/// default ε3D (0.04 ≤ `FINE_GRID_RADIUS`), the 0.1·D one above it. Its distance evaluations
+/// per batch match the CPU's in that grid (to 1%: a point on a cell face may fall on either
+/// side after the GPU's rounding) and not the other grid's, with the same counts of explained
+/// points (95% of instances exactly).
+fn grids_like_the_cpu(
+    ctx: &certipose::gpu::GpuContext,
+    models: &GpuModels,
+    lib: &certipose::model::ModelLibrary,
+    batch: &CertificateBatch,
+) {
+    for eps in [0.04f32, 0.08] {
+        let params = vec![
+            CertificateParams {
+                eps_3d: eps,
+                ..CertificateParams::default()
+            };
+            lib.models.len()
+        ];
+        let out = certify(ctx, models, lib, &params, batch, false).unwrap();
+        // Distance evaluations in the grid the CPU twin searches at this ε3D, and in the
+        // 0.1·D grid.
+        let (mut searched, mut coarse) = (0u64, 0u64);
+        let mut explained = Vec::new();
+        for i in 0..batch.len() {
+            let m = &lib.models[batch.model[i] as usize];
+            let (points, pose) = (batch.points_of(i), &batch.poses[i]);
+            explained.push(explained_points_in(
+                m.certificate_index_within(eps),
+                m.diameter,
+                points,
+                pose,
+                eps,
+                &mut searched,
+            ));
+            explained_points_in(
+                m.certificate_index(),
+                m.diameter,
+                points,
+                pose,
+                eps,
+                &mut coarse,
+            );
+        }
+        let gpu: u64 = out.pairs.iter().sum();
+        eprintln!(
+            "ε3D {eps}: GPU {gpu} distance evaluations, CPU {searched} (0.1·D grid {coarse})"
+        );
+        if eps <= FINE_GRID_RADIUS {
+            assert!(
+                searched * 10 < coarse * 9,
+                "the grids do not differ here: {searched} vs {coarse}"
+            );
+        } else {
+            assert_eq!(searched, coarse);
+        }
+        assert!(
+            gpu.abs_diff(searched) * 100 <= searched,
+            "ε3D {eps}: GPU {gpu} evaluations, CPU {searched} in the grid it searches"
+        );
+        let close = out
+            .certificates
+            .iter()
+            .zip(&explained)
+            .filter(|(c, &e)| params[0].decide_3d(e, c.points).0 == c.frac3d)
+            .count();
+        assert!(
+            close * 100 >= batch.len() * 95,
+            "ε3D {eps}: {close} of {} explained counts agree",
+            batch.len()
+        );
+    }
+}
+
 fn certificates_and_silhouettes_match_cpu() {
     let Some(ctx) = gpu() else { return };
     let lib = library();
@@ -193,6 +269,15 @@ fn certificates_and_silhouettes_match_cpu() {
         cpu.iter().any(|c| c.oc) && cpu.iter().any(|c| !c.oc),
         "decisions are not all alike"
     );
+    // Poses moved off by 0.07·D: many points then lie between the two grids' radii, where the
+    // fine grid's lists are shorter (near the surface both grids' lists are the same).
+    let mut off = CertificateBatch::new();
+    for (k, i) in inst.iter().enumerate() {
+        let mut pose = batch.poses[k];
+        pose.translation.x += 0.07 * lib.models[i.model].diameter;
+        off.push(i.model, pose, default_camera(), i.mask.clone(), &i.points);
+    }
+    grids_like_the_cpu(&ctx, &models, &lib, &off);
 
     // Silhouettes pixel by pixel against the CPU rasterizer on the same regions.
     let camera = default_camera();

@@ -181,18 +181,14 @@ pub fn run(opts: &BenchOptions) -> Result<(Vec<BenchRow>, Option<roofline::Machi
             })?;
             rows.push(r);
             let (ms, _) = time(reps, || backend.certify(&library, &cert_params, &cert))?;
-            // Distance evaluations of the 3D certificate, in the grid this backend searches
-            // (the GPU kernel reads the 0.1·D certificate grid, the CPU the finer one).
+            // Distance evaluations of the 3D certificate, in the grid both backends search
+            // (the finest exact within ε3D).
             let mut p = 0u64;
             for i in 0..cert.len() {
                 let m = &library.models[cert.model[i] as usize];
                 let eps = cert_params[0].eps_3d;
-                let index = match kind {
-                    BackendKind::Gpu => m.certificate_index(),
-                    BackendKind::Cpu => m.certificate_index_within(eps),
-                };
                 explained_points_in(
-                    index,
+                    m.certificate_index_within(eps),
                     m.diameter,
                     cert.points_of(i),
                     &cert.poses[i],

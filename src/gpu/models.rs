@@ -2,14 +2,17 @@
 //! into the concatenated normalized samples, keypoints, candidate grids and meshes, so one
 //! dispatch serves instances of different models.
 //!
-//! Two sample sets are uploaded, each with its own `ModelDesc` table: the corrector's dense
-//! samples ([`CadModel::sample_index`]) and the 3D certificate's denser samples
-//! ([`CadModel::certificate_index`]). Both tables carry the same keypoint and mesh offsets, so
-//! either serves the kernels that only read those.
+//! Three sample sets are uploaded, each with its own `ModelDesc` table: the corrector's dense
+//! samples ([`CadModel::sample_index`]), and the 3D certificate's denser samples twice, with
+//! their 0.1·D grid ([`CadModel::certificate_index`]) and with the fine grid exact within
+//! [`FINE_GRID_RADIUS`] ([`CadModel::certificate_index_within`]), as the CPU twin searches
+//! them. Every table carries the same keypoint and mesh offsets, so any serves the kernels that
+//! only read those.
 
 use super::readback::upload;
 use super::types::{vec4, ModelDesc};
 use crate::error::{Error, Result};
+use crate::model::cad::FINE_GRID_RADIUS;
 use crate::model::{CadModel, ModelLibrary};
 use crate::nn::SampleIndex;
 
@@ -40,8 +43,11 @@ impl SampleSet {
 pub struct GpuModels {
     /// The corrector's dense samples.
     pub corrector: SampleSet,
-    /// The 3D certificate's samples.
+    /// The 3D certificate's samples with their 0.1·D grid.
     pub certificate: SampleSet,
+    /// The same samples with the grid exact within [`FINE_GRID_RADIUS`] (shorter lists), for
+    /// certificates whose ε3D is within it (the default 0.04 is).
+    pub certificate_fine: SampleSet,
     pub keypoints: wgpu::Buffer,
     pub vertices: wgpu::Buffer,
     pub triangles: wgpu::Buffer,
@@ -143,9 +149,30 @@ impl GpuModels {
                 CadModel::certificate_index,
                 max,
             )?,
+            certificate_fine: sample_set(
+                device,
+                library,
+                "certificate_fine",
+                |m| m.certificate_index_within(FINE_GRID_RADIUS),
+                max,
+            )?,
             keypoints: storage(device, "certipose.models.keypoints", &keypoints, max)?,
             vertices: storage(device, "certipose.models.vertices", &vertices, max)?,
             triangles: storage(device, "certipose.models.triangles", &triangles, max)?,
         })
+    }
+}
+
+impl GpuModels {
+    /// The certificate sample set to search for queries truncated at `eps` (units of D): the
+    /// fine grid's where `eps` is within it, as [`CadModel::certificate_index_within`] picks on
+    /// the CPU. Either set gives the same answers (a model whose grid is not exact within `eps`
+    /// is searched brute force by the kernel); the fine one scans shorter lists.
+    pub fn certificate_within(&self, eps: f32) -> &SampleSet {
+        if eps <= FINE_GRID_RADIUS {
+            &self.certificate_fine
+        } else {
+            &self.certificate
+        }
     }
 }
