@@ -28,7 +28,8 @@ pub fn nearest_cpu(
     let t = pose.translation * inv_d;
     let mut index = match samples {
         Samples::Corrector => m.sample_index(),
-        Samples::Certificate => m.certificate_index(),
+        // The finest grid exact within the truncation (the GPU picks the same descriptor).
+        Samples::Certificate => m.certificate_index_within(batch.max_dist[i]),
     };
     if batch.method[i] == NnMethod::Brute {
         index.grid = None;

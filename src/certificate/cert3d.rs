@@ -31,7 +31,7 @@ pub fn explained_points(
 /// [`explained_points`] searched in `index` (the certificate samples of a model of diameter
 /// `diameter`, with a grid exact within ε3D or none). Every such index gives the same count;
 /// the distance evaluations added to `pairs` are those of that index (`certificate_3d.wgsl`
-/// searches the same grid as the CPU: `GpuModels::certificate_within`).
+/// searches the same grid as the CPU: `GpuModels::certificate_desc`).
 #[inline(always)]
 pub fn explained_points_in(
     index: SampleIndex<'_>,

@@ -59,7 +59,8 @@ pub fn certify(
                 rotation: mat3_cols(pose.rotation),
                 translation: pose.translation.to_array(),
                 inv_diameter: 1.0 / library.models[m].diameter,
-                model: m as u32,
+                // The fine grid's descriptor where ε3D is within it, as the CPU twin picks.
+                model: models.certificate_desc(m, params[m].eps_3d),
                 view: ImageRegion {
                     word_offset: mask_bits.len() as u32,
                     u0: mask.u0,
@@ -87,14 +88,9 @@ pub fn certify(
         let mask = upload(device, "certipose.raster.mask_bits", &mask_bits);
         let sil = output(device, "certipose.raster.silhouette_bits", 4 * words);
         let inter = output(device, "certipose.raster.intersections", 4 * n);
-        // The fine grid where every instance's ε3D is within it (the CPU twin's choice,
-        // per instance; the answers are the same in either grid).
-        let eps_max = instances.iter().map(|i| i.eps_3d).fold(0.0f32, f32::max);
         let g3 = kernels.certificate_3d.bind_group(
             device,
-            &models
-                .certificate_within(eps_max)
-                .bindings(&[&inst, &pts, &counts]),
+            &models.certificate.bindings(&[&inst, &pts, &counts]),
         );
         let g2 = kernels.raster.bind_group(
             device,

@@ -2,12 +2,14 @@
 //! into the concatenated normalized samples, keypoints, candidate grids and meshes, so one
 //! dispatch serves instances of different models.
 //!
-//! Three sample sets are uploaded, each with its own `ModelDesc` table: the corrector's dense
-//! samples ([`CadModel::sample_index`]), and the 3D certificate's denser samples twice, with
-//! their 0.1·D grid ([`CadModel::certificate_index`]) and with the fine grid exact within
-//! [`FINE_GRID_RADIUS`] ([`CadModel::certificate_index_within`]), as the CPU twin searches
-//! them. Every table carries the same keypoint and mesh offsets, so any serves the kernels that
-//! only read those.
+//! Two sample sets are uploaded, each with its own `ModelDesc` table: the corrector's dense
+//! samples ([`CadModel::sample_index`]) and the 3D certificate's denser samples. The
+//! certificate's table has two descriptors per model: model `m` with the 0.1·D grid
+//! ([`CadModel::certificate_index`]) and model `m + n` (n models) with the grid exact within
+//! [`FINE_GRID_RADIUS`] ([`CadModel::certificate_index_within`]), so that an instance whose
+//! queries are truncated within that radius searches the shorter lists, as its CPU twin does:
+//! [`GpuModels::certificate_desc`] picks it per instance. Every descriptor carries its model's
+//! keypoint and mesh offsets, so any serves the kernels that only read those.
 
 use super::readback::upload;
 use super::types::{vec4, ModelDesc};
@@ -43,11 +45,13 @@ impl SampleSet {
 pub struct GpuModels {
     /// The corrector's dense samples.
     pub corrector: SampleSet,
-    /// The 3D certificate's samples with their 0.1·D grid.
+    /// The 3D certificate's samples: descriptors `0..n` with the 0.1·D grid, `n..2n` (when
+    /// they fit the device's buffer limit) with the fine grid.
     pub certificate: SampleSet,
-    /// The same samples with the grid exact within [`FINE_GRID_RADIUS`] (shorter lists), for
-    /// certificates whose ε3D is within it (the default 0.04 is).
-    pub certificate_fine: SampleSet,
+    /// Models in the library (`n`).
+    pub model_count: usize,
+    /// Whether the certificate set holds the fine descriptors.
+    pub certificate_fine: bool,
     pub keypoints: wgpu::Buffer,
     pub vertices: wgpu::Buffer,
     pub triangles: wgpu::Buffer,
@@ -94,17 +98,20 @@ fn base_descs(library: &ModelLibrary) -> Vec<ModelDesc> {
         .collect()
 }
 
+/// One descriptor table of `tables.len()` × n entries: table `k` indexes every model with
+/// `tables[k]` (its samples and grid appended to the shared buffers).
 fn sample_set(
     device: &wgpu::Device,
     library: &ModelLibrary,
     name: &str,
-    index: impl Fn(&CadModel) -> SampleIndex<'_>,
+    tables: &[&dyn Fn(&CadModel) -> SampleIndex<'_>],
     max: u64,
 ) -> Result<SampleSet> {
-    let mut descs = base_descs(library);
+    let mut descs: Vec<ModelDesc> = tables.iter().flat_map(|_| base_descs(library)).collect();
     let (mut samples, mut cells, mut candidates) = (Vec::new(), Vec::<u32>::new(), Vec::new());
-    for (m, d) in library.models.iter().zip(&mut descs) {
-        let ix = index(m);
+    let n = library.models.len();
+    for (k, d) in descs.iter_mut().enumerate() {
+        let ix = tables[k / n](&library.models[k % n]);
         d.sample_offset = samples.len() as u32;
         d.sample_count = ix.samples.len() as u32;
         samples.extend(ix.samples.iter().map(|p| vec4(*p)));
@@ -140,22 +147,32 @@ impl GpuModels {
             vertices.extend(m.mesh.vertices.iter().map(|p| vec4(*p)));
             triangles.extend(m.mesh.triangles.iter().flatten().copied());
         }
+        fn fine(m: &CadModel) -> SampleIndex<'_> {
+            m.certificate_index_within(FINE_GRID_RADIUS)
+        }
+        let coarse = CadModel::certificate_index;
+        // Both grids where they fit the binding limit, else the 0.1·D grid alone (the same
+        // answers, longer lists).
+        let (certificate, certificate_fine) =
+            match sample_set(device, library, "certificate", &[&coarse, &fine], max) {
+                Ok(s) => (s, true),
+                Err(Error::Limit { .. }) => (
+                    sample_set(device, library, "certificate", &[&coarse], max)?,
+                    false,
+                ),
+                Err(e) => return Err(e),
+            };
         Ok(GpuModels {
-            corrector: sample_set(device, library, "corrector", CadModel::sample_index, max)?,
-            certificate: sample_set(
+            corrector: sample_set(
                 device,
                 library,
-                "certificate",
-                CadModel::certificate_index,
+                "corrector",
+                &[&CadModel::sample_index],
                 max,
             )?,
-            certificate_fine: sample_set(
-                device,
-                library,
-                "certificate_fine",
-                |m| m.certificate_index_within(FINE_GRID_RADIUS),
-                max,
-            )?,
+            certificate,
+            model_count: library.models.len(),
+            certificate_fine,
             keypoints: storage(device, "certipose.models.keypoints", &keypoints, max)?,
             vertices: storage(device, "certipose.models.vertices", &vertices, max)?,
             triangles: storage(device, "certipose.models.triangles", &triangles, max)?,
@@ -164,15 +181,15 @@ impl GpuModels {
 }
 
 impl GpuModels {
-    /// The certificate sample set to search for queries truncated at `eps` (units of D): the
-    /// fine grid's where `eps` is within it, as [`CadModel::certificate_index_within`] picks on
-    /// the CPU. Either set gives the same answers (a model whose grid is not exact within `eps`
-    /// is searched brute force by the kernel); the fine one scans shorter lists.
-    pub fn certificate_within(&self, eps: f32) -> &SampleSet {
-        if eps <= FINE_GRID_RADIUS {
-            &self.certificate_fine
+    /// The certificate descriptor of model `m` for queries truncated at `r` (units of D): the
+    /// fine grid's where `r` is within it, as [`CadModel::certificate_index_within`] picks on
+    /// the CPU. Either gives the same answers within `r` (a model whose grid is not exact
+    /// within `r` is searched brute force by the kernels); the fine one scans shorter lists.
+    pub fn certificate_desc(&self, m: usize, r: f32) -> u32 {
+        if self.certificate_fine && r <= FINE_GRID_RADIUS {
+            (m + self.model_count) as u32
         } else {
-            &self.certificate
+            m as u32
         }
     }
 }

@@ -42,7 +42,11 @@ pub fn nearest(
                 rotation: mat3_cols(batch.poses[i].rotation),
                 translation: batch.poses[i].translation.to_array(),
                 inv_diameter: 1.0 / library.models[m].diameter,
-                model: m as u32,
+                model: match samples {
+                    Samples::Corrector => m as u32,
+                    // The fine grid where the queries are truncated within it, as on the CPU.
+                    Samples::Certificate => models.certificate_desc(m, batch.max_dist[i]),
+                },
                 point_offset: points.len() as u32,
                 point_count: p.len() as u32,
                 flags: if batch.method[i] == NnMethod::Auto {

@@ -75,8 +75,8 @@ pub struct CadModel {
     pub certificate_normals: Vec<Vec3>,
     pub certificate_grid: Option<CandidateGrid>,
     /// The certificate samples' grid at [`FINE_GRID_RADIUS`], for the queries truncated there
-    /// ([`CadModel::certificate_index_within`]; the GPU's 3D certificate kernel reads it too,
-    /// uploaded as a sample set of its own).
+    /// ([`CadModel::certificate_index_within`]: the 3D certificate and the TLS refinement's
+    /// nearest neighbours, on both backends).
     pub certificate_grid_fine: Option<CandidateGrid>,
     /// A k-d tree over the certificate samples / D, for nearest samples beyond the grid's
     /// radius (ICP at a correspondence distance above it).
