@@ -822,6 +822,17 @@ fn views_with_depth_noise(
     sigma_mm: f32,
     views: u64,
 ) -> (certipose::batch::CorrectionBatch, usize, Vec<Pose>) {
+    dense_views_with_depth_noise(lib, id, sigma_mm, views, 1000)
+}
+
+/// [`views_with_depth_noise`] with at most `max_points` points per view.
+fn dense_views_with_depth_noise(
+    lib: &certipose::model::ModelLibrary,
+    id: u32,
+    sigma_mm: f32,
+    views: u64,
+    max_points: usize,
+) -> (certipose::batch::CorrectionBatch, usize, Vec<Pose>) {
     let mi = lib
         .models
         .iter()
@@ -831,7 +842,7 @@ fn views_with_depth_noise(
         sigma: 0.0,
         outlier_rate: 0.0,
         point_noise_mm: 0.0,
-        max_points: 1000,
+        max_points,
         ..Default::default()
     };
     let mut batch = certipose::batch::CorrectionBatch::new();
@@ -952,4 +963,50 @@ fn tls_refinement_keeps_points_beside_back_face_edges() {
         mean(&default) < 0.9 * mean(&every),
         "{default:?} vs {every:?}"
     );
+}
+
+/// The converge stage and the TLS refinement run on strided subsamples (`refine_points` =
+/// 2000, `tls_points` = 4000): on dense views (up to 12,000 points, as 640×480 images give)
+/// of the box with a handle and the mug, 1 mm of depth noise, started from the truth, the
+/// results stay as close to the truth as with every point, for less than 60% of the distance
+/// evaluations.
+#[test]
+fn subsampled_converge_and_refinement_keep_the_accuracy_of_all_points() {
+    use certipose::backend::CpuBackend;
+    use certipose::multistart::{correct_multistart, MultistartParams};
+    let lib = common::bundled_models();
+    let base = vec![CorrectorParams::default(); lib.models.len()];
+    let every = MultistartParams {
+        refine_points: 0,
+        tls_points: 0,
+        ..Default::default()
+    };
+    for id in [2, 3] {
+        let views = dense_views_with_depth_noise(&lib, id, 1.0, 8, 12_000);
+        assert!(
+            views.0.points_of(0).len() > 6000,
+            "{}",
+            views.0.points_of(0).len()
+        );
+        let run = |p: &MultistartParams| {
+            let out = correct_multistart(&CpuBackend, &lib, &base, p, &views.0).unwrap();
+            let pairs: u64 = out.iter().map(|c| c.pairs).sum();
+            (errors_from_truth(&lib, &views, p).0, pairs)
+        };
+        let (sub, sub_pairs) = run(&MultistartParams::default());
+        let (all, all_pairs) = run(&every);
+        println!(
+            "model {id}: mean ADD-S/D {:.5} subsampled, {:.5} all points; distance evaluations {sub_pairs} against {all_pairs}",
+            mean(&sub),
+            mean(&all)
+        );
+        assert!(
+            mean(&sub) <= 1.1 * mean(&all) + 5e-4,
+            "model {id}: {sub:?} vs {all:?}"
+        );
+        assert!(
+            sub_pairs * 10 < all_pairs * 6,
+            "model {id}: {sub_pairs} vs {all_pairs}"
+        );
+    }
 }

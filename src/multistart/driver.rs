@@ -228,15 +228,19 @@ fn finish(
     batch: &CorrectionBatch,
     starts: &[(usize, &[Vec3])],
 ) -> Result<Vec<Correction>> {
+    let subsample = |i: usize, n: usize| match n {
+        0 => Cow::Borrowed(batch.points_of(i)),
+        n => Cow::Owned(strided_subsample(batch.points_of(i), n)),
+    };
     let mut converge = CorrectionBatch::new();
     for &(i, keypoints) in starts {
-        let all = batch.points_of(i);
-        let points = match params.refine_points {
-            0 => Cow::Borrowed(all),
-            n => Cow::Owned(strided_subsample(all, n)),
-        };
+        let points = subsample(i, params.refine_points);
         converge.push(library, batch.model[i] as usize, &points, keypoints)?;
     }
+    let tls_points: Vec<Cow<[Vec3]>> = starts
+        .iter()
+        .map(|&(i, _)| subsample(i, params.tls_points))
+        .collect();
     let converge_params: Vec<CorrectorParams> = base.iter().map(|p| params.converge(p)).collect();
     let mut out = backend.correct(library, &converge_params, &converge)?;
     tame(library, &converge, &mut out);
@@ -252,13 +256,7 @@ fn finish(
         for &j in &active {
             let i = starts[j].0;
             let m = batch.model[i] as usize;
-            nn.push(
-                m,
-                out[j].pose,
-                params.tls_c,
-                NnMethod::Auto,
-                batch.points_of(i),
-            );
+            nn.push(m, out[j].pose, params.tls_c, NnMethod::Auto, &tls_points[j]);
         }
         let nearest = backend.nearest(library, &nn, Samples::Certificate)?;
         let mut offset = 0;

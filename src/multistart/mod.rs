@@ -19,9 +19,11 @@
 //!    keypoints and the points, so the starts are comparable. The defaults run one round of 60
 //!    iterations (`keep` = 1, no second round): pruning to the 3 best after 15 iterations
 //!    cost about as much on 640×480 views and lost 1.4 points of accuracy.
-//! 3. **Converge.** The winner's corrected keypoints restart the corrector on all points with a
-//!    tighter truncation ([`MultistartParams::refine_c_bar`]) until F stops changing.
-//! 4. **TLS refinement** ([`crate::corrector::refine`]): each observed point within
+//! 3. **Converge.** The winner's corrected keypoints restart the corrector on an evenly strided
+//!    subsample of at most [`MultistartParams::refine_points`] = 2000 points with a tighter
+//!    truncation ([`MultistartParams::refine_c_bar`]) until F stops changing.
+//! 4. **TLS refinement** ([`crate::corrector::refine`]), on at most
+//!    [`MultistartParams::tls_points`] = 4000 points (strided): each observed point within
 //!    [`MultistartParams::tls_c`]·D of the 4000 certificate samples pairs with its nearest one;
 //!    by default ([`MultistartParams::tls_plane`]) a Gauss–Newton step on the distances along
 //!    the normals of the samples' triangles ([`crate::corrector::refine::tls_step_plane`]),

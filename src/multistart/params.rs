@@ -29,7 +29,10 @@ pub struct MultistartParams {
     pub refine_c_bar: f32,
     /// Iteration cap of the converge stage.
     pub refine_iterations: u32,
-    /// Points per instance in the converge stage (an evenly strided subsample; 0: all).
+    /// Points per instance in the converge stage (an evenly strided subsample of at most this
+    /// many; 0: all). 2000: on 640×480 views (5,000–15,000 points per instance) the same
+    /// accuracy and certified fraction to 0.2 points as all points, at half the time (with
+    /// `tls_points`; docs/PERFORMANCE.md, "Fewer points where they add nothing").
     pub refine_points: usize,
     /// With a pose check (the pipeline's: the depth image), how many further distinct starts
     /// are converged and refined for an instance whose winner fails it (0: none).
@@ -46,6 +49,9 @@ pub struct MultistartParams {
     pub tls_c: f32,
     /// Iteration cap of the TLS refinement (0: none).
     pub tls_iterations: u32,
+    /// Points per instance in the TLS refinement (an evenly strided subsample of at most this
+    /// many; 0: all).
+    pub tls_points: usize,
     /// Point-to-plane TLS steps ([`tls_step_plane`]) instead of point-to-point ([`tls_step`]).
     pub tls_plane: bool,
     /// The TLS refinement leaves a point unpaired when its nearest sample's normal makes a
@@ -69,13 +75,14 @@ impl Default for MultistartParams {
             momentum: 0.9,
             refine_c_bar: 0.05,
             refine_iterations: 45,
-            refine_points: 0,
+            refine_points: 2000,
             alternates: 2,
             cascade: true,
             score_eps: 0.05,
             distinct: 0.05,
             tls_c: 0.03,
             tls_iterations: 15,
+            tls_points: 4000,
             tls_plane: true,
             tls_back_facing: 0.0,
             tls_back_facing_along: 0.5,
@@ -181,6 +188,12 @@ impl crate::error::Ranged for MultistartParams {
                 self.refine_points as f32,
                 self.refine_points == 0 || self.refine_points >= 3,
                 "0 (all) or >= 3",
+            ),
+            (
+                "tls_points",
+                self.tls_points as f32,
+                self.tls_points == 0 || self.tls_points >= 6,
+                "0 (all) or >= 6",
             ),
             ("distinct", self.distinct, self.distinct >= 0.0, ">= 0"),
             ("score_eps", self.score_eps, self.score_eps > 0.0, "> 0"),
