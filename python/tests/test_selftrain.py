@@ -120,6 +120,27 @@ def test_evaluation_picks_the_first_certified_estimate(selftrain_data):
         assert ev.oc_ensemble[i] == ev.oc[:, i].any()
     s = ev.summary()
     assert 0 <= s["auc_ensemble"] <= 100 and 0 <= s["certified_ensemble"] <= 100
+    # The scored ensemble: the certificate's agreement of each corrected pose, in [0, 1].
+    assert ev.score.shape == (2, m) and np.all((ev.score >= 0) & (ev.score <= 1))
+    assert 0 <= s["auc_ensemble_scored"] <= 100
+
+
+def test_the_scored_ensemble_takes_the_best_certified_estimate():
+    from certipose.selftrain.loop import Evaluation
+
+    # Three estimators, five observations (ADD-S in mm, D = 100 mm).
+    adds = np.array([[1.0, 2.0, 3.0, 4.0, 5.0], [10.0, 20.0, 30.0, 40.0, 50.0], [7.0, 8.0, 9.0, 6.0, 5.5]])
+    oc = np.array([[True, True, False, False, True], [True, False, True, False, True], [False, True, False, False, True]])
+    score = np.array([[0.5, 0.9, 0.99, 0.7, 0.8], [0.8, 0.3, 0.6, 0.9, 0.8], [0.99, 0.95, 0.1, 0.2, 0.6]])
+    first = oc.argmax(axis=0)
+    ev = Evaluation(adds, adds, oc, adds[first, range(5)], oc[first, range(5)], 100.0, score)
+    # 0: the certified 1 beats 0 (the uncertified 2 scores higher but does not count); 1: the
+    # certified 2 beats 0; 2: only 1 is certified; 3: none is, so estimator 0; 4: 0 and 1 tie
+    # at 0.8, preference order takes 0.
+    assert ev.scored_pick().tolist() == [1, 2, 1, 0, 0]
+    s = ev.summary()
+    assert s["acc_ensemble_scored"] == pytest.approx(100 * np.mean(adds[[1, 2, 1, 0, 0], range(5)] < 5.0))
+    assert "auc_ensemble_scored" not in Evaluation(adds, adds, oc, adds[0], oc[0], 100.0).summary()
 
 
 @pytest.fixture(scope="session")

@@ -264,6 +264,11 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
                 f"| {cond} | {_fmt(s['auc_raw_0'])} | {_fmt(s['auc_0'])} | {_fmt(s['auc_raw_1'])} | {_fmt(s['auc_1'])} | "
                 f"{_fmt(s['auc_ensemble'])} | {_fmt(s['auc_certified_ensemble'])} | "
                 f"{_fmt(s['certified_0'])} / {_fmt(s['certified_1'])} / {_fmt(s['certified_ensemble'])} |")
+        scored = [(cond, r["summary"][cond]) for cond in conditions(r) if "auc_ensemble_scored" in r["summary"][cond]]
+        if scored:
+            lines += ["", "Ensemble AUC when it takes, among the certified estimates, the one whose certificate agrees "
+                      "best (frac3d · ratio2d) instead of the first in preference order: "
+                      + "; ".join(f"{cond} {_fmt(s['auc_ensemble_scored'])} (first certified: {_fmt(s['auc_ensemble'])})" for cond, s in scored) + "."]
         lines.append("")
         name = f"obj_{int(obj):06d}"
         # Certified fraction over iterations (training batches, smoothed).

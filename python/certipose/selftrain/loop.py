@@ -593,7 +593,11 @@ class Evaluation:
     ``adds_raw[k]``, ``adds[k]`` (mm): ADD-S of estimator k's raw and corrected pose; ``oc[k]``
     its certificate; ``adds_ensemble``, ``oc_ensemble``: the ensemble's output (first certified
     estimate in preference order, else the first estimator's corrected one) and whether it is
-    certified; ``diameter`` D.
+    certified; ``diameter`` D. ``score[k]`` (optional): the certificate's agreement,
+    ``frac3d · ratio2d``, of estimator k's corrected pose; with it the summary also reports the
+    ensemble that takes, among the certified estimates, the one with the highest score
+    (``*_ensemble_scored``; ties to preference order) — a rule beyond the paper, which names
+    none for several certified outputs.
     """
 
     adds_raw: np.ndarray
@@ -602,6 +606,15 @@ class Evaluation:
     adds_ensemble: np.ndarray
     oc_ensemble: np.ndarray
     diameter: float
+    score: Optional[np.ndarray] = None
+
+    def scored_pick(self) -> np.ndarray:
+        """Per observation, the certified estimator with the highest ``score`` (the first in
+        preference order among equal scores), else estimator 0."""
+        if self.score is None:
+            raise ValueError("this evaluation has no certificate scores")
+        masked = np.where(self.oc, self.score, -np.inf)
+        return np.where(self.oc.any(axis=0), masked.argmax(axis=0), 0)
 
     def summary(self) -> Dict[str, float]:
         """AUC@0.1·D (VOCap) in %, certified fractions in %, accuracy@0.05·D in %."""
@@ -616,6 +629,10 @@ class Evaluation:
         s["certified_ensemble"] = 100 * float(self.oc_ensemble.mean())
         s["auc_certified_ensemble"] = 100 * auc(self.adds_ensemble[self.oc_ensemble], thr) if self.oc_ensemble.any() else float("nan")
         s["acc_ensemble"] = 100 * float((self.adds_ensemble < 0.05 * self.diameter).mean())
+        if self.score is not None:
+            scored = self.adds[self.scored_pick(), np.arange(self.adds.shape[1])]
+            s["auc_ensemble_scored"] = 100 * auc(scored, thr)
+            s["acc_ensemble_scored"] = 100 * float((scored < 0.05 * self.diameter).mean())
         return s
 
 
@@ -645,7 +662,7 @@ def evaluate(
     certificate = with_estimated_noise(certificate, obs)
     m = len(data)
     b = torch.from_numpy(data.model_keypoints).to(dev)
-    adds_raw, adds, ocs, poses = [], [], [], []
+    adds_raw, adds, ocs, scores = [], [], [], []
     for e in estimators:
         e.eval()
         kps, rs, ts = [], [], []
@@ -677,7 +694,8 @@ def evaluate(
         adds_raw.append(engine.adds(r_raw, t_raw, obs.gt_R, obs.gt_t, obs.obj_ids))
         adds.append(engine.adds(corr["R"], corr["t"], obs.gt_R, obs.gt_t, obs.obj_ids))
         ocs.append(np.asarray(cert["oc"], bool))
+        scores.append(np.asarray(cert["frac3d"], np.float64) * np.asarray(cert["ratio2d"], np.float64))
     adds_raw, adds, oc = np.stack(adds_raw), np.stack(adds), np.stack(ocs)
     pick = np.where(oc.any(axis=0), oc.argmax(axis=0), 0)
     cols = np.arange(m)
-    return Evaluation(adds_raw, adds, oc, adds[pick, cols], oc[pick, cols], data.diameter)
+    return Evaluation(adds_raw, adds, oc, adds[pick, cols], oc[pick, cols], data.diameter, np.stack(scores))
