@@ -22,7 +22,13 @@ torch = pytest.importorskip("torch")
 
 OBJ = 4
 CERT = ["--method", "robust", "--certificate", "paper", "--p-3d", "0.5", "--tau-2d", "0.5"]  # fast, certifies some
-RTOL = 1e-4  # measured: 2.7e-5 at most over 6 iterations (float32 sums in another order, amplified by Adam)
+# Loss curves of 1 and 2 processes agree within float rounding: float32 sums in another order,
+# amplified by Adam from the second step on. Measured, relative, over 10 iterations: 2.7e-5 at
+# most on a 2-core AMD EPYC (AVX2); on a 2-core Intel Xeon with AVX-512, 1.0e-8 at the first
+# iteration (the same weights on both sides) and 3.8e-4 at most after it. A wrong share of the
+# global batch or a missing all-reduce moves the loss by percents from the first steps on.
+RTOL_FIRST = 1e-5
+RTOL = 1e-3
 
 if not (torch.distributed.is_available() and torch.distributed.is_gloo_available()):
     pytest.skip("torch.distributed with gloo is not available", allow_module_level=True)
@@ -76,7 +82,8 @@ def _weights(out, name):
 def _same_curve(a, b):
     assert [r["iteration"] for r in a] == [r["iteration"] for r in b]
     for x, y in zip(a, b):
-        assert y["loss"] == pytest.approx(x["loss"], rel=RTOL), (x, y)
+        rtol = RTOL_FIRST if x["iteration"] == 1 else RTOL
+        assert y["loss"] == pytest.approx(x["loss"], rel=rtol), (x, y)
         # Counts over the same global batch: exactly equal (a certificate flipped by rounding would show here).
         assert y["certified"] == x["certified"] and y["certified_ensemble"] == x["certified_ensemble"], (x, y)
 
