@@ -866,14 +866,23 @@ fn dense_views_with_depth_noise(
 /// centre along the viewing ray / D (signed: + away from the camera).
 fn errors_from_truth(
     lib: &certipose::model::ModelLibrary,
-    (batch, mi, truth): &(certipose::batch::CorrectionBatch, usize, Vec<Pose>),
+    views: &(certipose::batch::CorrectionBatch, usize, Vec<Pose>),
     params: &certipose::multistart::MultistartParams,
 ) -> (Vec<f32>, Vec<f32>) {
     use certipose::backend::CpuBackend;
-    let model = &lib.models[*mi];
     let base = vec![CorrectorParams::default(); lib.models.len()];
-    let out =
-        certipose::multistart::correct_multistart(&CpuBackend, lib, &base, params, batch).unwrap();
+    let out = certipose::multistart::correct_multistart(&CpuBackend, lib, &base, params, &views.0)
+        .unwrap();
+    errors_of(lib, views, &out)
+}
+
+/// [`errors_from_truth`] of corrections already made.
+fn errors_of(
+    lib: &certipose::model::ModelLibrary,
+    (_, mi, truth): &(certipose::batch::CorrectionBatch, usize, Vec<Pose>),
+    out: &[certipose::corrector::Correction],
+) -> (Vec<f32>, Vec<f32>) {
+    let model = &lib.models[*mi];
     out.iter()
         .zip(truth)
         .map(|(c, t)| {
@@ -991,7 +1000,7 @@ fn subsampled_converge_and_refinement_keep_the_accuracy_of_all_points() {
         let run = |p: &MultistartParams| {
             let out = correct_multistart(&CpuBackend, &lib, &base, p, &views.0).unwrap();
             let pairs: u64 = out.iter().map(|c| c.pairs).sum();
-            (errors_from_truth(&lib, &views, p).0, pairs)
+            (errors_of(&lib, &views, &out).0, pairs)
         };
         let (sub, sub_pairs) = run(&MultistartParams::default());
         let (all, all_pairs) = run(&every);

@@ -586,6 +586,14 @@ def _changed_settings(saved: Optional[dict], now: dict) -> str:
     return ", ".join(f"{k} {saved.get(k)!r} -> {now.get(k)!r}" for k in keys if saved.get(k) != now.get(k))
 
 
+def certified_pick(oc: np.ndarray, score: Optional[np.ndarray] = None) -> np.ndarray:
+    """Per observation (columns of the K × M ``oc``), the certified estimator with the highest
+    ``score``, the first in preference order among equal ones (without scores: the first
+    certified, the paper's ensemble), else estimator 0."""
+    key = np.where(oc, 1.0 if score is None else score, -np.inf)
+    return np.where(oc.any(axis=0), key.argmax(axis=0), 0)
+
+
 @dataclass
 class Evaluation:
     """Per-observation results on a labelled set (M observations, K estimators).
@@ -613,8 +621,7 @@ class Evaluation:
         preference order among equal scores), else estimator 0."""
         if self.score is None:
             raise ValueError("this evaluation has no certificate scores")
-        masked = np.where(self.oc, self.score, -np.inf)
-        return np.where(self.oc.any(axis=0), masked.argmax(axis=0), 0)
+        return certified_pick(self.oc, self.score)
 
     def summary(self) -> Dict[str, float]:
         """AUC@0.1·D (VOCap) in %, certified fractions in %, accuracy@0.05·D in %."""
@@ -696,6 +703,6 @@ def evaluate(
         ocs.append(np.asarray(cert["oc"], bool))
         scores.append(np.asarray(cert["frac3d"], np.float64) * np.asarray(cert["ratio2d"], np.float64))
     adds_raw, adds, oc = np.stack(adds_raw), np.stack(adds), np.stack(ocs)
-    pick = np.where(oc.any(axis=0), oc.argmax(axis=0), 0)
+    pick = certified_pick(oc)
     cols = np.arange(m)
     return Evaluation(adds_raw, adds, oc, adds[pick, cols], oc[pick, cols], data.diameter, np.stack(scores))
