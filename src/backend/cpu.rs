@@ -36,18 +36,21 @@ pub fn nearest_cpu(
     }
     // Compiled for AVX2 + FMA where the CPU has them, as the corrector's descent is: the same
     // bits either way (crate::math::isa).
-    crate::math::isa::with_wide_simd(|| {
-        batch
-            .points_of(i)
-            .iter()
-            .map(|x| {
-                let mut pairs = 0;
-                let q = rt * (*x * inv_d - t);
-                let nn = index.nearest_one_with_max_dist(q, batch.max_dist[i], &mut pairs);
-                (nn, pairs)
-            })
-            .collect()
-    })
+    crate::math::isa::with_wide_simd(
+        #[inline(always)]
+        || {
+            batch
+                .points_of(i)
+                .iter()
+                .map(|x| {
+                    let mut pairs = 0;
+                    let q = rt * (*x * inv_d - t);
+                    let nn = index.nearest_one_with_max_dist(q, batch.max_dist[i], &mut pairs);
+                    (nn, pairs)
+                })
+                .collect()
+        },
+    )
 }
 
 /// Runs on all cores with rayon.

@@ -23,9 +23,10 @@ pub fn explained_points(
     pairs: &mut u64,
 ) -> u32 {
     let index = model.certificate_index_within(eps_3d);
-    crate::math::isa::with_wide_simd(|| {
-        explained_points_in(index, model.diameter, points, pose, eps_3d, pairs)
-    })
+    crate::math::isa::with_wide_simd(
+        #[inline(always)]
+        || explained_points_in(index, model.diameter, points, pose, eps_3d, pairs),
+    )
 }
 
 /// [`explained_points`] searched in `index` (the certificate samples of a model of diameter

@@ -115,7 +115,10 @@ fn pair(
 /// certificate samples (see the module docs), compiled for the widest instruction set this CPU
 /// runs (`math::isa`, the same pose on each).
 pub fn icp(model: &CadModel, points: &[Vec3], init: Pose, params: &IcpParams) -> Pose {
-    crate::math::isa::with_wide_simd(|| refine(model, points, init, params))
+    crate::math::isa::with_wide_simd(
+        #[inline(always)]
+        || refine(model, points, init, params),
+    )
 }
 
 /// The iterations of [`icp`], inlined into each instruction set's copy.

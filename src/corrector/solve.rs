@@ -112,9 +112,11 @@ pub fn correct_on(
     params: &CorrectorParams,
 ) -> Result<Correction> {
     check_problem(model, points, y_tilde)?;
-    Ok(isa::with_isa(isa, || {
-        descend(model, points, y_tilde, params)
-    }))
+    Ok(isa::with_isa(
+        isa,
+        #[inline(always)]
+        || descend(model, points, y_tilde, params),
+    ))
 }
 
 /// The descent of [`correct`] on a checked problem. Inlined into each instruction set's copy.

@@ -2,7 +2,9 @@
 //! baseline (SSE2 on x86-64); [`with_wide_simd`] runs a closure inside a function compiled for
 //! AVX2 + FMA when the CPU has both, so that the code inlined into it (the corrector's point
 //! loop and its nearest-neighbour scans, marked `#[inline(always)]`) uses 256-bit registers and
-//! the wider instruction set. Rust never contracts `a * b + c` into an FMA and never
+//! the wider instruction set. The closure itself must be `#[inline(always)]` too: a plain
+//! closure is compiled as a function of its own at the baseline, and the AVX2 copy only jumps
+//! to it (which the descent did until the closures were marked). Rust never contracts `a * b + c` into an FMA and never
 //! reassociates, so both paths compute the same operations in the same order and return the
 //! same bits (tested in `tests/corrector_accuracy.rs`).
 //!
