@@ -4,6 +4,7 @@
 pub mod icp;
 pub mod objective;
 pub mod params;
+pub mod point_block;
 pub mod refine;
 pub mod solve;
 

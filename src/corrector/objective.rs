@@ -18,6 +18,7 @@
 use glam::{Mat3, Vec3};
 
 use super::params::CorrectorParams;
+use super::point_block::{self, LaneSums};
 use crate::math::kabsch::outer;
 use crate::math::{kabsch, Kabsch};
 use crate::nn::SampleIndex;
@@ -43,12 +44,13 @@ pub fn tree_reduce<T: Copy>(lanes: &mut [T], mut add: impl FnMut(&mut T, T)) {
     }
 }
 
+/// One reduction lane's sums over its points.
 #[derive(Clone, Copy)]
-struct Partial {
-    point_sum: f32,
-    g_t: Vec3,
-    g_r: Mat3,
-    inliers: u32,
+pub struct Partial {
+    pub point_sum: f32,
+    pub g_t: Vec3,
+    pub g_r: Mat3,
+    pub inliers: u32,
 }
 
 impl Default for Partial {
@@ -86,10 +88,49 @@ pub fn evaluate(
     params: &CorrectorParams,
     pairs: &mut u64,
 ) -> Evaluation {
+    evaluate_with(PointLoop::chosen(), b, samples, points, y, params, pairs)
+}
+
+/// How [`evaluate_with`] walks the observed points; both give the same bits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PointLoop {
+    /// One query at a time: the reference.
+    Scalar,
+    /// [`point_block::W`] queries at a time where the search is the truncated packed grid
+    /// ([`point_block`]; the models' corrector grids are packed), else as `Scalar`.
+    Blocks,
+}
+
+impl PointLoop {
+    /// `Blocks`, unless `CERTIPOSE_POINT_LOOP=scalar` asks for the reference loop (to compare
+    /// the two on one machine, as `CERTIPOSE_SIMD=baseline` does for the instruction set).
+    pub fn chosen() -> PointLoop {
+        static CHOSEN: std::sync::OnceLock<PointLoop> = std::sync::OnceLock::new();
+        *CHOSEN.get_or_init(|| {
+            if std::env::var("CERTIPOSE_POINT_LOOP").is_ok_and(|v| v == "scalar") {
+                PointLoop::Scalar
+            } else {
+                PointLoop::Blocks
+            }
+        })
+    }
+}
+
+/// [`evaluate`] with the point loop `how`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub fn evaluate_with(
+    how: PointLoop,
+    b: &[Vec3],
+    samples: SampleIndex<'_>,
+    points: &[Vec3],
+    y: &[Vec3],
+    params: &CorrectorParams,
+    pairs: &mut u64,
+) -> Evaluation {
     let reg = kabsch(b, y);
     let (r, t) = (reg.rotation, reg.translation);
     let rt = r.transpose();
-    let c2 = params.c_bar * params.c_bar;
     let truncate = params.robust && params.nn == crate::nn::NnMethod::Auto;
     let max_dist = if truncate {
         params.c_bar
@@ -99,31 +140,17 @@ pub fn evaluate(
 
     // Per-lane partial sums over points `i ≡ lane (mod LANES)`, then a fixed-order tree
     // reduction: exactly the order of the GPU workgroup (one lane per invocation).
-    let mut lanes = [Partial::default(); REDUCTION_LANES];
-    for (i, x) in points.iter().enumerate() {
-        let p = &mut lanes[i % REDUCTION_LANES];
-        let q = rt * (*x - t);
-        let nn = samples.nearest_one_with_max_dist(q, max_dist, pairs);
-        let inlier = !params.robust || nn.distance_sq < c2;
-        if inlier {
-            // An inlier without a neighbour (the non-robust search finds none only for a
-            // non-finite iterate: the run diverged) is an infinite term, so the objective says
-            // so; the GPU kernel reads a clamped index there and gets a non-finite one too.
-            let Some(&c) = samples.samples.get(nn.item as usize) else {
-                p.point_sum += f32::INFINITY;
-                continue;
-            };
-            let res = r * (c - q);
-            p.point_sum += nn.distance_sq;
-            p.g_t += res;
-            p.g_r += outer(res, c);
-        } else {
-            p.point_sum += c2;
+    let mut lanes = match samples.grid {
+        Some(grid)
+            if how == PointLoop::Blocks
+                && truncate
+                && max_dist <= grid.radius
+                && grid.is_packed() =>
+        {
+            point_lanes_blocked(grid, samples, points, r, rt, t, params, pairs)
         }
-        if nn.distance_sq < c2 {
-            p.inliers += 1;
-        }
-    }
+        _ => point_lanes(samples, points, r, rt, t, params, max_dist, pairs),
+    };
     tree_reduce(&mut lanes, |p, o| {
         p.point_sum += o.point_sum;
         p.g_t += o.g_t;
@@ -162,5 +189,171 @@ pub fn evaluate(
         gradient,
         registration: reg,
         inliers,
+    }
+}
+
+/// The per-lane sums of the point term, one query at a time (the reference loop).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn point_lanes(
+    samples: SampleIndex<'_>,
+    points: &[Vec3],
+    r: Mat3,
+    rt: Mat3,
+    t: Vec3,
+    params: &CorrectorParams,
+    max_dist: f32,
+    pairs: &mut u64,
+) -> [Partial; REDUCTION_LANES] {
+    let mut lanes = [Partial::default(); REDUCTION_LANES];
+    for (i, x) in points.iter().enumerate() {
+        let p = &mut lanes[i % REDUCTION_LANES];
+        add_point(p, samples, *x, r, rt, t, params, max_dist, pairs);
+    }
+    lanes
+}
+
+/// Adds point `x`'s term to the lane sums `p` (the body of [`point_lanes`]).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn add_point(
+    p: &mut Partial,
+    samples: SampleIndex<'_>,
+    x: Vec3,
+    r: Mat3,
+    rt: Mat3,
+    t: Vec3,
+    params: &CorrectorParams,
+    max_dist: f32,
+    pairs: &mut u64,
+) {
+    let c2 = params.c_bar * params.c_bar;
+    let q = rt * (x - t);
+    let nn = samples.nearest_one_with_max_dist(q, max_dist, pairs);
+    let inlier = !params.robust || nn.distance_sq < c2;
+    if inlier {
+        // An inlier without a neighbour (the non-robust search finds none only for a
+        // non-finite iterate: the run diverged) is an infinite term, so the objective says
+        // so; the GPU kernel reads a clamped index there and gets a non-finite one too.
+        let Some(&c) = samples.samples.get(nn.item as usize) else {
+            p.point_sum += f32::INFINITY;
+            return;
+        };
+        let res = r * (c - q);
+        p.point_sum += nn.distance_sq;
+        p.g_t += res;
+        p.g_r += outer(res, c);
+    } else {
+        p.point_sum += c2;
+    }
+    if nn.distance_sq < c2 {
+        p.inliers += 1;
+    }
+}
+
+/// The per-lane sums of the point term for the truncated grid search: [`point_block::W`]
+/// queries at a time, the points after the last whole block one at a time. The same bits as
+/// [`point_lanes`].
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn point_lanes_blocked(
+    grid: &crate::nn::CandidateGrid,
+    index: SampleIndex<'_>,
+    points: &[Vec3],
+    r: Mat3,
+    rt: Mat3,
+    t: Vec3,
+    params: &CorrectorParams,
+    pairs: &mut u64,
+) -> [Partial; REDUCTION_LANES] {
+    let c2 = params.c_bar * params.c_bar;
+    let mut sums = LaneSums::zero();
+    let blocks = points.chunks_exact(point_block::W);
+    let tail = blocks.remainder();
+    // Two passes: every block located (its header loads issued), then searched and summed.
+    let located: Vec<point_block::Located> = blocks
+        .map(|x| point_block::locate(x.try_into().expect("chunks_exact"), grid, rt, t))
+        .collect();
+    for (b, at) in located.iter().enumerate() {
+        let base = (b * point_block::W) % REDUCTION_LANES;
+        *pairs += point_block::add_block(&mut sums, base, at, grid, index.samples, r, c2);
+    }
+    let first_tail = points.len() - tail.len();
+    for (k, x) in tail.iter().enumerate() {
+        let l = (first_tail + k) % REDUCTION_LANES;
+        let mut p = sums.get(l);
+        add_point(&mut p, index, *x, r, rt, t, params, params.c_bar, pairs);
+        sums.set(l, p);
+    }
+    sums.to_partials()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::Rng;
+
+    /// The blocked point loop returns the reference loop's objective, gradient, inlier count
+    /// and distance evaluations bit for bit: on every bundled model, for point counts around
+    /// the block and lane sizes, with outliers (some outside the grid), all outliers,
+    /// degenerate keypoints, far-off and non-finite iterates.
+    #[test]
+    fn the_blocked_point_loop_gives_the_reference_bits() {
+        let library = crate::model::load_models_dir(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models"),
+            &Default::default(),
+        )
+        .expect("bundled models");
+        let mut rng = Rng::new(23);
+        let params = CorrectorParams::default();
+        let mut compared = 0;
+        for m in &library.models {
+            let index = m.sample_index();
+            assert!(index
+                .grid
+                .is_some_and(|g| g.radius >= params.c_bar && g.is_packed()));
+            let b = &m.keypoints_normalized;
+            for n in [0, 1, 3, 4, 5, 127, 128, 129, 1001] {
+                let rot = rng.rotation();
+                let t = rng.in_cube(0.3);
+                let points: Vec<Vec3> = (0..n)
+                    .map(|i| {
+                        let s = m.samples_normalized[rng.below(m.samples_normalized.len())];
+                        match i % 5 {
+                            // Outliers: near, and far outside the grid.
+                            3 => rot * s + t + rng.in_cube(0.3),
+                            4 => rng.in_cube(5.0),
+                            _ => rot * (s + rng.in_cube(0.01)) + t,
+                        }
+                    })
+                    .collect();
+                let posed: Vec<Vec3> = b.iter().map(|k| rot * *k + t).collect();
+                let noisy: Vec<Vec3> = posed.iter().map(|k| *k + rng.in_cube(0.05)).collect();
+                let far: Vec<Vec3> = posed.iter().map(|k| *k + Vec3::splat(50.0)).collect();
+                let same = vec![posed[0]; b.len()];
+                let mut nan = noisy.clone();
+                nan[0].x = f32::NAN;
+                for y in [&posed, &noisy, &far, &same, &nan] {
+                    let (mut pa, mut pb) = (0u64, 0u64);
+                    let a =
+                        evaluate_with(PointLoop::Blocks, b, index, &points, y, &params, &mut pa);
+                    let s =
+                        evaluate_with(PointLoop::Scalar, b, index, &points, y, &params, &mut pb);
+                    let bits = |e: &Evaluation| {
+                        let mut v = vec![e.objective.to_bits(), e.inliers];
+                        v.extend(
+                            e.gradient
+                                .iter()
+                                .flat_map(|g| g.to_array().map(f32::to_bits)),
+                        );
+                        v
+                    };
+                    assert_eq!(bits(&a), bits(&s), "obj_id {}, n {n}", m.id);
+                    assert_eq!(pa, pb, "obj_id {}, n {n}: distance evaluations", m.id);
+                    compared += 1;
+                }
+            }
+        }
+        assert!(compared >= 4 * 9 * 5);
     }
 }

@@ -137,7 +137,9 @@ impl CadModel {
         let inv = 1.0 / diameter;
         let samples_normalized: Vec<Vec3> = dense_samples.iter().map(|p| *p * inv).collect();
         let keypoints_normalized = keypoints.iter().map(|p| *p * inv).collect();
-        let grid = CandidateGrid::build(&samples_normalized, options.grid_radius);
+        // Packed for the corrector's SIMD search (nn::grid); the certificate grids stay CSR.
+        let grid = CandidateGrid::build(&samples_normalized, options.grid_radius)
+            .map(|g| g.packed(&samples_normalized));
         let certificate_faces = mesh.sample_surface_faces(
             options.certificate_samples.max(1),
             !(options.sample_seed ^ id as u64),

@@ -10,8 +10,20 @@
 //! which is all a truncated loss needs.
 //!
 //! Lists are built in sample order, so ties resolve to the lowest index, as in brute force.
+//!
+//! A grid may also hold a second copy of its lists packed for SIMD ([`CandidateGrid::packed`],
+//! the corrector's grid): each cell's candidates in chunks of [`CHUNK`] with their coordinates
+//! side by side ([`Chunk`], one cache line), the last chunk padded with samples at infinity. A
+//! query then loads its cell's chunks (one or two for most cells) and takes the minimum over
+//! four distances at a time, where the one-candidate-at-a-time scan made a dependent load per
+//! candidate through the index list; [`CandidateGrid::nearest_four`] searches four queries side
+//! by side. Both give the same answer, bit for bit (`nearest_one_scalar` is the reference,
+//! compared in the tests); the CSR lists stay the layout the GPU kernels search
+//! (`shaders/shared/nn.wgsl`). The packed copy costs about four times the CSR lists' memory
+//! (16 bytes per candidate instead of 4), so only the corrector's grid has one; the
+//! certificate grids, over four times the samples, keep the CSR lists alone.
 
-use glam::{UVec3, Vec3};
+use glam::{Mat4, UVec3, Vec3, Vec4};
 
 use super::Nearest;
 
@@ -31,6 +43,36 @@ pub struct CandidateGrid {
     /// CSR offsets into `candidates`, one per cell plus one, cells in x-fastest order.
     pub cell_start: Vec<u32>,
     pub candidates: Vec<u32>,
+    /// Per cell: its first chunk in `chunks` and its list length; one more entry past the
+    /// last cell, [`Self::outside`], has an empty list. Empty without the packed copy.
+    pub cell_chunks: Vec<[u32; 2]>,
+    /// Every cell's list in packed chunks, then one chunk of padding only (see the module
+    /// docs). Empty without the packed copy.
+    pub chunks: Vec<Chunk>,
+}
+
+/// Candidates per [`Chunk`]: one SSE register of f32.
+pub const CHUNK: usize = 4;
+
+/// [`CHUNK`] candidates of one cell list: their coordinates by axis and their sample indices.
+/// Lanes past the end of the list hold a sample at +∞ (distance +∞ from every finite query,
+/// after every real candidate) with index `u32::MAX`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(64))]
+pub struct Chunk {
+    pub x: Vec4,
+    pub y: Vec4,
+    pub z: Vec4,
+    pub item: [u32; CHUNK],
+}
+
+impl Chunk {
+    const PADDING: Chunk = Chunk {
+        x: Vec4::INFINITY,
+        y: Vec4::INFINITY,
+        z: Vec4::INFINITY,
+        item: [u32::MAX; CHUNK],
+    };
 }
 
 /// The cells (first and last, inclusive) of the grid at `origin` with `cell_size` and `dims`
@@ -186,7 +228,42 @@ impl CandidateGrid {
             radius,
             cell_start,
             candidates,
+            cell_chunks: Vec::new(),
+            chunks: Vec::new(),
         })
+    }
+
+    /// The grid with the packed copy of its lists over `samples` (the samples it was built
+    /// over), which [`Self::nearest_one`] and [`Self::nearest_four`] then search.
+    pub fn packed(mut self, samples: &[Vec3]) -> Self {
+        let mut cells = Vec::with_capacity(self.cell_start.len());
+        let mut chunks = Vec::with_capacity(self.candidates.len().div_ceil(CHUNK) + 1);
+        for w in self.cell_start.windows(2) {
+            let list = &self.candidates[w[0] as usize..w[1] as usize];
+            cells.push([chunks.len() as u32, list.len() as u32]);
+            for part in list.chunks(CHUNK) {
+                let mut c = Chunk::PADDING;
+                for (lane, &j) in part.iter().enumerate() {
+                    let p = samples[j as usize];
+                    (c.x[lane], c.y[lane], c.z[lane]) = (p.x, p.y, p.z);
+                    c.item[lane] = j;
+                }
+                chunks.push(c);
+            }
+        }
+        // Padding only, for lanes past their list and queries outside the grid (the extra
+        // cell, with an empty list).
+        chunks.push(Chunk::PADDING);
+        cells.push([chunks.len() as u32 - 1, 0]);
+        self.cell_chunks = cells;
+        self.chunks = chunks;
+        self
+    }
+
+    /// Whether the grid holds the packed copy of its lists ([`Self::packed`]).
+    #[inline(always)]
+    pub fn is_packed(&self) -> bool {
+        !self.chunks.is_empty()
     }
 
     /// The cell holding `q`, or `None` outside the grid.
@@ -217,9 +294,149 @@ impl CandidateGrid {
         }
     }
 
-    /// The nearest sample to `q`, exact whenever it lies within `self.radius`.
+    /// The nearest sample to `q`, exact whenever it lies within `self.radius`. With the packed
+    /// copy, its chunks four distances at a time; `samples` (the samples the grid was built
+    /// over) are then unread. The same answer and count as [`Self::nearest_one_scalar`]:
+    /// within a chunk the minimum distance and, among equal ones, the first lane (the lowest
+    /// index, lists being in sample order); across chunks the scan's rule
+    /// `d < best || (d == best && j < best.item)`.
     #[inline(always)]
     pub fn nearest_one(&self, samples: &[Vec3], q: Vec3, pairs: &mut u64) -> Nearest {
+        if !self.is_packed() {
+            return self.nearest_one_scalar(samples, q, pairs);
+        }
+        match self.cell_of(q) {
+            Some(c) => self.nearest_in_cell(c, q, pairs),
+            None => Nearest::NONE,
+        }
+    }
+
+    /// [`Self::nearest_one`] in the packed chunks for a query `q` inside cell `c` (as
+    /// [`Self::cell_of`] finds it).
+    #[inline(always)]
+    fn nearest_in_cell(&self, c: usize, q: Vec3, pairs: &mut u64) -> Nearest {
+        let mut best = Nearest::NONE;
+        let [first, len] = self.cell_chunks[c];
+        *pairs += len as u64;
+        let (qx, qy, qz) = (Vec4::splat(q.x), Vec4::splat(q.y), Vec4::splat(q.z));
+        let n = (len as usize).div_ceil(CHUNK);
+        for chunk in &self.chunks[first as usize..first as usize + n] {
+            // (s − q)·(s − q) per lane in Vec3::distance_squared's order: (x² + y²) + z².
+            let (ex, ey, ez) = (chunk.x - qx, chunk.y - qy, chunk.z - qz);
+            let d = (ex * ex + ey * ey) + ez * ez;
+            let m = d.min_element();
+            // NaN everywhere (a NaN query) matches no lane and changes nothing, as in the scan.
+            let lane = d.cmpeq(Vec4::splat(m)).bitmask().trailing_zeros() as usize;
+            if lane < CHUNK {
+                let j = chunk.item[lane];
+                if m < best.distance_sq || (m == best.distance_sq && j < best.item) {
+                    best = Nearest {
+                        distance_sq: m,
+                        item: j,
+                    };
+                }
+            }
+        }
+        best
+    }
+
+    /// The cell index [`Self::nearest_four`] takes for a query outside the grid (an empty list;
+    /// packed grids only).
+    #[inline(always)]
+    pub fn outside(&self) -> u32 {
+        self.cell_chunks.len() as u32 - 1
+    }
+
+    /// [`Self::nearest_one`] for four queries at once, in a packed grid ([`Self::packed`]):
+    /// query `l` at `(qx[l], qy[l], qz[l])` in cell `cells[l]` ([`Self::outside`] for none).
+    /// Returns each query's squared distance and sample index, the same as four calls of
+    /// [`Self::nearest_one`] (and the same count), with the loads of the four queries side by side and no branch but the one per
+    /// step: step `k` reads chunk `k` of each cell (the padding chunk past a cell's last),
+    /// computes the 4 × 4 distances, and transposes them so that one vector minimum gives each
+    /// query's nearest of its four.
+    #[inline(always)]
+    pub fn nearest_four(
+        &self,
+        cells: [u32; 4],
+        qx: Vec4,
+        qy: Vec4,
+        qz: Vec4,
+        pairs: &mut u64,
+    ) -> ([f32; 4], [u32; 4]) {
+        let head: [[u32; 2]; 4] = std::array::from_fn(|l| self.cell_chunks[cells[l] as usize]);
+        self.nearest_four_in(head, qx, qy, qz, pairs)
+    }
+
+    /// [`Self::nearest_four`] given the cells' entries of `cell_chunks` (`head`), for callers
+    /// that read them ahead of the search.
+    #[inline(always)]
+    pub fn nearest_four_in(
+        &self,
+        head: [[u32; 2]; 4],
+        qx: Vec4,
+        qy: Vec4,
+        qz: Vec4,
+        pairs: &mut u64,
+    ) -> ([f32; 4], [u32; 4]) {
+        let pad = self.chunks.len() - 1;
+        let n: [usize; 4] = std::array::from_fn(|l| (head[l][1] as usize).div_ceil(CHUNK));
+        *pairs += head.iter().map(|h| h[1] as u64).sum::<u64>();
+        let steps = n.iter().copied().max().unwrap_or(0);
+        // The best so far per query: its distance and its position in the cell's list (+∞:
+        // none). Lists are in sample order, so the scan's tie rule `j < best.item` is
+        // `position < best position`; a padding step's lanes have no position (+∞) and a
+        // sentinel's distance is +∞, after every real candidate's.
+        let mut best_d = Vec4::INFINITY;
+        let mut best_pos = Vec4::INFINITY;
+        for k in 0..steps {
+            // d[l] lane p: query l to candidate p, in Vec3::distance_squared's order.
+            let d: [Vec4; 4] = std::array::from_fn(|l| {
+                let ch = &self.chunks[if k < n[l] {
+                    head[l][0] as usize + k
+                } else {
+                    pad
+                }];
+                let ex = ch.x - Vec4::splat(qx[l]);
+                let ey = ch.y - Vec4::splat(qy[l]);
+                let ez = ch.z - Vec4::splat(qz[l]);
+                (ex * ex + ey * ey) + ez * ez
+            });
+            // Column p lane l: query l to candidate p.
+            let t = Mat4::from_cols(d[0], d[1], d[2], d[3]).transpose();
+            let cols = [t.x_axis, t.y_axis, t.z_axis, t.w_axis];
+            let m = (cols[0].min(cols[1])).min(cols[2].min(cols[3]));
+            // The first candidate at the minimum (+∞: none, a NaN query or a padding step).
+            let mut pos = Vec4::INFINITY;
+            for p in (0..CHUNK).rev() {
+                pos = Vec4::select(cols[p].cmpeq(m), Vec4::splat((k * CHUNK + p) as f32), pos);
+            }
+            let real = Vec4::from_array(std::array::from_fn(|l| {
+                if k < n[l] {
+                    0.0
+                } else {
+                    f32::INFINITY
+                }
+            }));
+            let pos = pos + real;
+            let better = m.cmplt(best_d) | (m.cmpeq(best_d) & pos.cmplt(best_pos));
+            best_d = Vec4::select(better, m, best_d);
+            best_pos = Vec4::select(better, pos, best_pos);
+        }
+        let best_j = std::array::from_fn(|l| {
+            let p = best_pos[l];
+            if p.is_finite() {
+                let p = p as usize;
+                self.chunks[head[l][0] as usize + p / CHUNK].item[p % CHUNK]
+            } else {
+                u32::MAX
+            }
+        });
+        (best_d.to_array(), best_j)
+    }
+
+    /// [`Self::nearest_one`] one candidate at a time through the CSR lists: the reference.
+    #[inline(always)]
+    pub fn nearest_one_scalar(&self, samples: &[Vec3], q: Vec3, pairs: &mut u64) -> Nearest {
         let mut best = Nearest::NONE;
         let list = self.candidates_of(q);
         for &j in list {
@@ -235,9 +452,11 @@ impl CandidateGrid {
         best
     }
 
-    /// Bytes the grid occupies (offsets + candidates).
+    /// Bytes the grid occupies (offsets + candidates, and their packed copy if any).
     pub fn size_bytes(&self) -> usize {
         4 * (self.cell_start.len() + self.candidates.len())
+            + 8 * self.cell_chunks.len()
+            + std::mem::size_of::<Chunk>() * self.chunks.len()
     }
 
     /// Length of the longest candidate list.
@@ -407,6 +626,66 @@ mod tests {
         }
     }
 
+    /// Queries that stress the packed search: random ones in and around the samples' bounds,
+    /// queries exactly on samples (distance 0), on cell boundaries, far outside, NaN and
+    /// infinite.
+    fn hard_queries(rng: &mut Rng, samples: &[Vec3], g: &CandidateGrid) -> Vec<Vec3> {
+        let mut qs: Vec<Vec3> = (0..4000).map(|_| rng.in_cube(0.8)).collect();
+        qs.extend(samples.iter().step_by(7).copied());
+        qs.extend((0..200).map(|i| g.origin + Vec3::splat(g.cell_size * (i % 40) as f32)));
+        qs.extend([
+            Vec3::splat(f32::NAN),
+            Vec3::new(f32::NAN, 0.0, 0.0),
+            Vec3::new(0.0, 0.0, f32::NAN),
+            Vec3::splat(f32::INFINITY),
+            Vec3::splat(f32::NEG_INFINITY),
+            Vec3::new(1e30, 0.0, 0.0),
+            Vec3::splat(100.0),
+            g.origin,
+            g.origin - Vec3::splat(1e-7),
+        ]);
+        qs
+    }
+
+    #[test]
+    fn packed_chunks_answer_as_the_lists_do() {
+        let mut rng = Rng::new(17);
+        // A shell with repeated samples (ties at equal distance) and a dense clump (long lists).
+        let mut samples: Vec<Vec3> = (0..600).map(|_| rng.unit_vector() * 0.5).collect();
+        samples.extend_from_within(0..50);
+        samples.extend((0..300).map(|_| Vec3::new(0.5, 0.0, 0.0) + rng.in_cube(0.02)));
+        for r in [0.03, 0.1, 0.3] {
+            let g = CandidateGrid::build(&samples, r)
+                .expect("grid")
+                .packed(&samples);
+            assert!(g.max_list_len() > CHUNK, "some lists span several chunks");
+            let queries = hard_queries(&mut rng, &samples, &g);
+            let (mut pa, mut pb) = (0u64, 0u64);
+            let bits = |n: Nearest| (n.distance_sq.to_bits(), n.item);
+            for q in &queries {
+                let (a, b) = (
+                    g.nearest_one(&samples, *q, &mut pa),
+                    g.nearest_one_scalar(&samples, *q, &mut pb),
+                );
+                assert_eq!(bits(a), bits(b), "r {r}, q {q}");
+                assert_eq!(pa, pb, "r {r}, q {q}: distance evaluations");
+            }
+            // Four at a time, in every mix of inside and outside.
+            for four in queries.chunks_exact(4) {
+                let cells =
+                    std::array::from_fn(|l| g.cell_of(four[l]).map_or(g.outside(), |c| c as u32));
+                let lane = |k: usize| Vec4::from_array(std::array::from_fn(|l| four[l][k]));
+                let (mut p4, mut p1) = (0u64, 0u64);
+                let (d, j) = g.nearest_four(cells, lane(0), lane(1), lane(2), &mut p4);
+                for l in 0..4 {
+                    let one = g.nearest_one(&samples, four[l], &mut p1);
+                    assert_eq!((d[l].to_bits(), j[l]), bits(one), "r {r}, q {}", four[l]);
+                }
+                assert_eq!(p4, p1);
+            }
+        }
+    }
+
     #[test]
     fn no_grid_without_samples_or_without_a_positive_radius() {
         let samples = [Vec3::ZERO, Vec3::ONE];
@@ -460,9 +739,17 @@ mod tests {
             grid.mean_list_len(),
             grid.candidates.len() as f32 / non_empty as f32
         );
+        assert!(!grid.is_packed());
         assert_eq!(
             grid.size_bytes(),
             4 * (cells + 1) + 4 * grid.candidates.len()
+        );
+        let packed = grid.clone().packed(&samples);
+        let chunks: usize = lens.iter().map(|l| l.div_ceil(CHUNK)).sum::<usize>() + 1;
+        assert_eq!(packed.chunks.len(), chunks);
+        assert_eq!(
+            packed.size_bytes(),
+            4 * (cells + 1) + 4 * grid.candidates.len() + 8 * (cells + 1) + 64 * chunks
         );
     }
 }
