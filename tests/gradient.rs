@@ -6,7 +6,7 @@
 
 mod common;
 
-use certipose::corrector::objective::evaluate;
+use certipose::corrector::objective::{evaluate, PointLoop};
 use certipose::corrector::CorrectorParams;
 use certipose::math::{kabsch, Rng};
 use certipose::nn::nearest_one_brute;
@@ -99,7 +99,15 @@ fn analytic_gradient_matches_finite_differences() {
             grid: None,
         };
         let mut pairs_count = 0;
-        let e = evaluate(&b, index, &points, &y, &params, &mut pairs_count);
+        let e = evaluate(
+            PointLoop::chosen(),
+            &b,
+            index,
+            &points,
+            &y,
+            &params,
+            &mut pairs_count,
+        );
         let c2 = (params.c_bar * params.c_bar) as f64;
         let frozen: Vec<(V, V, bool)> = points
             .iter()

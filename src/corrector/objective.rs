@@ -76,22 +76,7 @@ pub struct Evaluation {
     pub inliers: u32,
 }
 
-/// Evaluates F and ∇F at `y = y_tilde + delta` (all normalized by D). `points` are the observed
-/// points / D; `samples` the model's normalized dense samples (with their grid); `b` its
-/// normalized keypoints.
-#[inline(always)]
-pub fn evaluate(
-    b: &[Vec3],
-    samples: SampleIndex<'_>,
-    points: &[Vec3],
-    y: &[Vec3],
-    params: &CorrectorParams,
-    pairs: &mut u64,
-) -> Evaluation {
-    evaluate_with(PointLoop::chosen(), b, samples, points, y, params, pairs)
-}
-
-/// How [`evaluate_with`] walks the observed points; both give the same bits.
+/// How [`evaluate`] walks the observed points; both give the same bits.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PointLoop {
     /// One query at a time: the reference.
@@ -116,10 +101,13 @@ impl PointLoop {
     }
 }
 
-/// [`evaluate`] with the point loop `how`.
+/// Evaluates F and ∇F at `y = y_tilde + delta` (all normalized by D), walking the points as
+/// `how` says ([`PointLoop::chosen`] in the corrector). `points` are the observed points / D;
+/// `samples` the model's normalized dense samples (with their grid); `b` its normalized
+/// keypoints.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-pub fn evaluate_with(
+pub fn evaluate(
     how: PointLoop,
     b: &[Vec3],
     samples: SampleIndex<'_>,
@@ -140,6 +128,14 @@ pub fn evaluate_with(
 
     // Per-lane partial sums over points `i ≡ lane (mod LANES)`, then a fixed-order tree
     // reduction: exactly the order of the GPU workgroup (one lane per invocation).
+    let term = Term {
+        r,
+        rt,
+        t,
+        robust: params.robust,
+        max_dist,
+        c2: params.c_bar * params.c_bar,
+    };
     let mut lanes = match samples.grid {
         Some(grid)
             if how == PointLoop::Blocks
@@ -147,9 +143,9 @@ pub fn evaluate_with(
                 && max_dist <= grid.radius
                 && grid.is_packed() =>
         {
-            point_lanes_blocked(grid, samples, points, r, rt, t, params, pairs)
+            point_lanes_blocked(grid, samples, points, &term, pairs)
         }
-        _ => point_lanes(samples, points, r, rt, t, params, max_dist, pairs),
+        _ => point_lanes(samples, points, &term, pairs),
     };
     tree_reduce(&mut lanes, |p, o| {
         p.point_sum += o.point_sum;
@@ -192,45 +188,47 @@ pub fn evaluate_with(
     }
 }
 
+/// What each point's term needs: the registration `(R, t)` and `Rᵀ`, the loss, the search's
+/// truncation and c̄².
+#[derive(Clone, Copy)]
+struct Term {
+    r: Mat3,
+    rt: Mat3,
+    t: Vec3,
+    robust: bool,
+    max_dist: f32,
+    c2: f32,
+}
+
 /// The per-lane sums of the point term, one query at a time (the reference loop).
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn point_lanes(
     samples: SampleIndex<'_>,
     points: &[Vec3],
-    r: Mat3,
-    rt: Mat3,
-    t: Vec3,
-    params: &CorrectorParams,
-    max_dist: f32,
+    term: &Term,
     pairs: &mut u64,
 ) -> [Partial; REDUCTION_LANES] {
     let mut lanes = [Partial::default(); REDUCTION_LANES];
     for (i, x) in points.iter().enumerate() {
-        let p = &mut lanes[i % REDUCTION_LANES];
-        add_point(p, samples, *x, r, rt, t, params, max_dist, pairs);
+        add_point(&mut lanes[i % REDUCTION_LANES], samples, *x, term, pairs);
     }
     lanes
 }
 
 /// Adds point `x`'s term to the lane sums `p` (the body of [`point_lanes`]).
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn add_point(
-    p: &mut Partial,
-    samples: SampleIndex<'_>,
-    x: Vec3,
-    r: Mat3,
-    rt: Mat3,
-    t: Vec3,
-    params: &CorrectorParams,
-    max_dist: f32,
-    pairs: &mut u64,
-) {
-    let c2 = params.c_bar * params.c_bar;
+fn add_point(p: &mut Partial, samples: SampleIndex<'_>, x: Vec3, term: &Term, pairs: &mut u64) {
+    let Term {
+        r,
+        rt,
+        t,
+        robust,
+        max_dist,
+        c2,
+    } = *term;
     let q = rt * (x - t);
     let nn = samples.nearest_one_with_max_dist(q, max_dist, pairs);
-    let inlier = !params.robust || nn.distance_sq < c2;
+    let inlier = !robust || nn.distance_sq < c2;
     if inlier {
         // An inlier without a neighbour (the non-robust search finds none only for a
         // non-finite iterate: the run diverged) is an infinite term, so the objective says
@@ -254,19 +252,15 @@ fn add_point(
 /// The per-lane sums of the point term for the truncated grid search: [`point_block::W`]
 /// queries at a time, the points after the last whole block one at a time. The same bits as
 /// [`point_lanes`].
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn point_lanes_blocked(
     grid: &crate::nn::CandidateGrid,
     index: SampleIndex<'_>,
     points: &[Vec3],
-    r: Mat3,
-    rt: Mat3,
-    t: Vec3,
-    params: &CorrectorParams,
+    term: &Term,
     pairs: &mut u64,
 ) -> [Partial; REDUCTION_LANES] {
-    let c2 = params.c_bar * params.c_bar;
+    let Term { r, rt, t, c2, .. } = *term;
     let mut sums = LaneSums::zero();
     let blocks = points.chunks_exact(point_block::W);
     let tail = blocks.remainder();
@@ -282,7 +276,7 @@ fn point_lanes_blocked(
     for (k, x) in tail.iter().enumerate() {
         let l = (first_tail + k) % REDUCTION_LANES;
         let mut p = sums.get(l);
-        add_point(&mut p, index, *x, r, rt, t, params, params.c_bar, pairs);
+        add_point(&mut p, index, *x, term, pairs);
         sums.set(l, p);
     }
     sums.to_partials()
@@ -335,10 +329,8 @@ mod tests {
                 nan[0].x = f32::NAN;
                 for y in [&posed, &noisy, &far, &same, &nan] {
                     let (mut pa, mut pb) = (0u64, 0u64);
-                    let a =
-                        evaluate_with(PointLoop::Blocks, b, index, &points, y, &params, &mut pa);
-                    let s =
-                        evaluate_with(PointLoop::Scalar, b, index, &points, y, &params, &mut pb);
+                    let a = evaluate(PointLoop::Blocks, b, index, &points, y, &params, &mut pa);
+                    let s = evaluate(PointLoop::Scalar, b, index, &points, y, &params, &mut pb);
                     let bits = |e: &Evaluation| {
                         let mut v = vec![e.objective.to_bits(), e.inliers];
                         v.extend(

@@ -14,7 +14,7 @@
 
 use glam::Vec3;
 
-use super::objective::evaluate;
+use super::objective::{evaluate, PointLoop};
 use super::params::CorrectorParams;
 use crate::error::{Error, Result};
 use crate::math::isa::{self, Isa};
@@ -142,7 +142,7 @@ fn descend(
     let mut iterations = 0u32;
     let mut initial = f32::NAN;
     let (eval, converged) = loop {
-        let eval = evaluate(b, samples, &x, &y, params, &mut pairs);
+        let eval = evaluate(PointLoop::chosen(), b, samples, &x, &y, params, &mut pairs);
         if iterations == 0 {
             initial = eval.objective;
         }
