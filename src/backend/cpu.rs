@@ -35,20 +35,21 @@ pub fn nearest_cpu(
         index.grid = None;
     }
     // Compiled for AVX2 + FMA where the CPU has them, as the corrector's descent is: the same
-    // bits either way (crate::math::isa).
+    // bits either way (crate::math::isa). A plain loop: an iterator's `collect` is a generic
+    // function of its own, compiled at the baseline outside this copy (the profile of
+    // multistart put a quarter of its time in that baseline copy of the scan).
     crate::math::isa::with_wide_simd(
         #[inline(always)]
         || {
-            batch
-                .points_of(i)
-                .iter()
-                .map(|x| {
-                    let mut pairs = 0;
-                    let q = rt * (*x * inv_d - t);
-                    let nn = index.nearest_one_with_max_dist(q, batch.max_dist[i], &mut pairs);
-                    (nn, pairs)
-                })
-                .collect()
+            let points = batch.points_of(i);
+            let mut out = Vec::with_capacity(points.len());
+            for x in points {
+                let mut pairs = 0;
+                let q = rt * (*x * inv_d - t);
+                let nn = index.nearest_one_with_max_dist(q, batch.max_dist[i], &mut pairs);
+                out.push((nn, pairs));
+            }
+            out
         },
     )
 }

@@ -46,16 +46,15 @@ pub fn explained_points_in(
     let rt = pose.rotation.transpose();
     let t = pose.translation * inv_d;
     let e2 = eps_3d * eps_3d;
-    points
-        .iter()
-        .filter(|x| {
-            let q = rt * (**x * inv_d - t);
-            index
-                .nearest_one_with_max_dist(q, eps_3d, pairs)
-                .distance_sq
-                <= e2
-        })
-        .count() as u32
+    // A plain loop, not `filter(..).count()`: the adapter's `count` is a generic function of
+    // its own, compiled at the baseline outside [`explained_points`]'s AVX2 copy.
+    let mut explained = 0u32;
+    for x in points {
+        let q = rt * (*x * inv_d - t);
+        let nn = index.nearest_one_with_max_dist(q, eps_3d, pairs);
+        explained += u32::from(nn.distance_sq <= e2);
+    }
+    explained
 }
 
 /// `(frac3d, oc3d)`.
