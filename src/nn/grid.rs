@@ -111,7 +111,7 @@ fn axis_terms(
 /// squared distance is never negative, so its bits order as the float does (a NaN's bits order
 /// above +inf's and a NaN never wins, as with `<`), and the index in the low half breaks ties
 /// toward the lower index. The minimum of these keys is one branch-free chain per candidate
-/// where the compare-and-branch mispredicted on about every other one (ICP end to end 1.55×).
+/// where the compare-and-branch mispredicted (ICP end to end 1.5× on the AMD EPYC).
 #[inline(always)]
 fn order_key(distance_sq: f32, item: u32) -> u64 {
     (u64::from(distance_sq.to_bits()) << 32) | u64::from(item)
