@@ -113,9 +113,12 @@ fn axis_terms(
 /// toward the lower index. The minimum of these keys is one branch-free chain per candidate
 /// where the compare-and-branch mispredicted (ICP end to end 1.5× on the AMD EPYC).
 #[inline(always)]
-fn order_key(distance_sq: f32, item: u32) -> u64 {
-    (u64::from(distance_sq.to_bits()) << 32) | u64::from(item)
+const fn order_key(distance_sq: f32, item: u32) -> u64 {
+    ((distance_sq.to_bits() as u64) << 32) | item as u64
 }
+
+/// The [`order_key`] of [`Nearest::NONE`], where every scan starts.
+const NONE_KEY: u64 = order_key(Nearest::NONE.distance_sq, Nearest::NONE.item);
 
 /// The [`Nearest`] of an [`order_key`].
 #[inline(always)]
@@ -334,7 +337,7 @@ impl CandidateGrid {
     /// [`Self::cell_of`] finds it).
     #[inline(always)]
     fn nearest_in_cell(&self, c: usize, q: Vec3, pairs: &mut u64) -> Nearest {
-        let mut best = order_key(Nearest::NONE.distance_sq, Nearest::NONE.item);
+        let mut best = NONE_KEY;
         let [first, len] = self.cell_chunks[c];
         *pairs += len as u64;
         let (qx, qy, qz) = (Vec4::splat(q.x), Vec4::splat(q.y), Vec4::splat(q.z));
@@ -451,10 +454,9 @@ impl CandidateGrid {
     #[inline(always)]
     pub fn nearest_one_scalar(&self, samples: &[Vec3], q: Vec3, pairs: &mut u64) -> Nearest {
         let list = self.candidates_of(q);
-        let best = list.iter().fold(
-            order_key(Nearest::NONE.distance_sq, Nearest::NONE.item),
-            |best, &j| best.min(order_key(samples[j as usize].distance_squared(q), j)),
-        );
+        let best = list.iter().fold(NONE_KEY, |best, &j| {
+            best.min(order_key(samples[j as usize].distance_squared(q), j))
+        });
         *pairs += list.len() as u64;
         from_order_key(best)
     }
@@ -524,10 +526,9 @@ mod tests {
                     };
                 }
             }
-            let key = list.iter().fold(
-                order_key(Nearest::NONE.distance_sq, Nearest::NONE.item),
-                |best, &(d, j)| best.min(order_key(d, j)),
-            );
+            let key = list
+                .iter()
+                .fold(NONE_KEY, |best, &(d, j)| best.min(order_key(d, j)));
             let got = from_order_key(key);
             assert_eq!(
                 (got.distance_sq.to_bits(), got.item),
