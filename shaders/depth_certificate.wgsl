@@ -4,8 +4,11 @@
 // invocations share the triangles and write perspective-correct depth with atomicMin on the
 // float bits (positive floats order like their bits; min is order-independent, so the buffer
 // is deterministic), (3) every rendered pixel is classified against the observed depth crop —
-// agree, occluded, free-space violation, missing — and the agreeing mask pixels counted, with
-// integer workgroup atomics. The host decides from the counts as the CPU twin does.
+// agree, occluded, free-space violation, missing — and the mask pixels counted that agree, that
+// the render puts behind something in front (occluded), and that lie off the render within the
+// boundary band of test (ii) (a square of side 2·band + 1 of the finished z-buffer holds a
+// drawn pixel), with integer workgroup atomics. The host grows the region by the band and
+// decides from the counts as the CPU twin does.
 
 #import structs
 #import pose
@@ -25,7 +28,8 @@ struct DepthInstance {
     pixel_offset: u32,
     tol_quad: f32,
     tol_lin: f32,
-    _pad0: u32,
+    // Test (ii)'s boundary band, pixels (0: none).
+    mask_band: u32,
     _pad1: u32,
     _pad2: u32,
 }
@@ -39,14 +43,16 @@ struct DepthInstance {
 // The detected mask over each region, one bit per pixel.
 @group(0) @binding(5) var<storage, read> mask_bits: array<u32>;
 @group(0) @binding(6) var<storage, read_write> zbuf: array<atomic<u32>>;
-// Per instance: rendered, agree, occluded, violation, missing, mask_agree, cut, and the sum of
-// the agreeing pixels' residuals z_o − z_r in 1/16 mm (i32 bits; RESIDUAL_SCALE in
-// src/certificate/depth.rs).
+// Per instance (COUNTS words): rendered, agree, occluded, violation, missing, mask_agree, cut,
+// the sum of the agreeing pixels' residuals z_o − z_r in 1/16 mm (i32 bits; RESIDUAL_SCALE in
+// src/certificate/depth.rs), mask_occluded, mask_band.
 @group(0) @binding(7) var<storage, read_write> counts: array<u32>;
 
 const RESIDUAL_SCALE: f32 = 16.0;
+const COUNTS: u32 = 10u;
 
-var<workgroup> wg_counts: array<atomic<u32>, 7>;
+// rendered, agree, occluded, violation, missing, mask_agree, cut, mask_occluded, mask_band.
+var<workgroup> wg_counts: array<atomic<u32>, 9>;
 var<workgroup> wg_residual: atomic<i32>;
 
 
@@ -59,7 +65,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     }
     let inst = instances[index];
     let model = models[inst.model];
-    if lid < 7u {
+    if lid < 9u {
         atomicStore(&wg_counts[lid], 0u);
     }
     if lid == 0u {
@@ -152,7 +158,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     storageBarrier();
     workgroupBarrier();
     // (3) Classify.
-    var c = array<u32, 6>(0u, 0u, 0u, 0u, 0u, 0u);
+    // rendered, agree, occluded, violation, missing, mask_agree, mask_occluded, mask_band.
+    var c = array<u32, 8>(0u, 0u, 0u, 0u, 0u, 0u, 0u, 0u);
     var residual = 0;
     p = lid;
     loop {
@@ -170,15 +177,22 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
             } else if abs(zo - zr) <= tol {
                 c[1] += 1u;
                 residual += i32(floor((zo - zr) * RESIDUAL_SCALE + 0.5));
-                let word = mask_bits[inst.view.word_offset + p / 32u];
-                if (word & (1u << (p % 32u))) != 0u {
+                if in_mask(inst.view.word_offset, p) {
                     c[5] += 1u;
                 }
             } else if zo < zr {
                 c[2] += 1u;
+                if in_mask(inst.view.word_offset, p) {
+                    c[6] += 1u;
+                }
             } else {
                 c[3] += 1u;
             }
+        } else if inst.mask_band > 0u && observed[inst.pixel_offset + p] > 0.0
+                  && in_mask(inst.view.word_offset, p)
+                  && near_render(inst.pixel_offset, inst.view.width, inst.view.height, p,
+                                 inst.mask_band) {
+            c[7] += 1u;
         }
         continuing {
             p += WG;
@@ -191,12 +205,41 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         atomicAdd(&wg_counts[k], c[k]);
     }
     atomicOr(&wg_counts[6], cut);
+    atomicAdd(&wg_counts[7], c[6]);
+    atomicAdd(&wg_counts[8], c[7]);
     atomicAdd(&wg_residual, residual);
     workgroupBarrier();
     if lid < 7u {
-        counts[8u * index + lid] = atomicLoad(&wg_counts[lid]);
+        counts[COUNTS * index + lid] = atomicLoad(&wg_counts[lid]);
     }
     if lid == 7u {
-        counts[8u * index + 7u] = bitcast<u32>(atomicLoad(&wg_residual));
+        counts[COUNTS * index + 7u] = bitcast<u32>(atomicLoad(&wg_residual));
     }
+    if lid == 8u || lid == 9u {
+        counts[COUNTS * index + lid] = atomicLoad(&wg_counts[lid - 1u]);
+    }
+}
+
+// Whether pixel `p` of the region whose mask words start at `word_offset` is in the mask.
+fn in_mask(word_offset: u32, p: u32) -> bool {
+    return (mask_bits[word_offset + p / 32u] & (1u << (p % 32u))) != 0u;
+}
+
+// Whether the finished z-buffer of the region at `offset` (width × height) holds a drawn
+// pixel within `band` pixels (Chebyshev) of pixel `p` (near_render in src/certificate/depth.rs).
+fn near_render(offset: u32, width: u32, height: u32, p: u32, band: u32) -> bool {
+    let x = p % width;
+    let y = p / width;
+    let ya = select(0u, y - band, y >= band);
+    let yb = min(y + band, height - 1u);
+    let xa = select(0u, x - band, x >= band);
+    let xb = min(x + band, width - 1u);
+    for (var yy = ya; yy <= yb; yy += 1u) {
+        for (var xx = xa; xx <= xb; xx += 1u) {
+            if atomicLoad(&zbuf[offset + yy * width + xx]) != EMPTY {
+                return true;
+            }
+        }
+    }
+    return false;
 }

@@ -2,8 +2,10 @@
 //! posed mesh; the true pose of a rendered view is certified however wrong the mask is (a
 //! third of it replaced by background) and under depth noise that grows with distance when the
 //! tolerance follows it; poses moved by 0.1·D along or across the view, or turned by 20°, are
-//! rejected; an empty mask, a fully occluded object and a missing depth image are not certified
-//! (or are an error); the GPU kernel gives the CPU twin's counts and decisions.
+//! rejected; a detector's mask that bleeds past the outline and onto an occluder in front
+//! still certifies the true pose (and not the moved ones), where the first version's mask test
+//! rejected it; an empty mask, a fully occluded object and a missing depth image are not
+//! certified (or are an error); the GPU kernel gives the CPU twin's counts and decisions.
 
 mod common;
 mod gpu_support;
@@ -102,6 +104,54 @@ fn view(
     )
 }
 
+/// `view` with an occluder in front of the left half of the object's columns (a plane 0.5·D
+/// nearer the camera), and a detector's mask of it: the visible part dilated by 2 px, and
+/// bled 14 px onto the occluder. Returns the depth, the visible mask and the detector's.
+fn occluded_view(
+    model: &certipose::model::CadModel,
+    pose: &Pose,
+    rng: &mut Rng,
+) -> (DepthMap, MaskRegion, MaskRegion) {
+    let (mut depth, silhouette) = view(model, pose, rng, |_| 1.0);
+    let (w, h) = (depth.width, depth.height);
+    let cols: Vec<u32> = silhouette.pixels().map(|(u, _)| u).collect();
+    let (lo, hi) = (*cols.iter().min().unwrap(), *cols.iter().max().unwrap());
+    let cut = lo + (hi - lo) / 2;
+    let near = pose.translation.z - 0.5 * model.diameter;
+    let (vs, ve) = silhouette
+        .pixels()
+        .fold((u32::MAX, 0), |(a, b), (_, v)| (a.min(v), b.max(v)));
+    let occluder = |u: u32, v: u32| u <= cut && (vs.saturating_sub(16)..=ve + 16).contains(&v);
+    let mut visible = MaskRegion::empty(0, 0, w, h);
+    for v in 0..h {
+        for u in 0..w {
+            if occluder(u, v) {
+                depth.mm[(v * w + u) as usize] = near + rng.normal();
+            } else if silhouette.get(u, v) {
+                visible.set(u, v);
+            }
+        }
+    }
+    let near_visible = |u: u32, v: u32, r: i64| {
+        (-r..=r).any(|dv| {
+            (-r..=r).any(|du| {
+                let (x, y) = (u as i64 + du, v as i64 + dv);
+                x >= 0 && y >= 0 && x < w as i64 && y < h as i64 && visible.get(x as u32, y as u32)
+            })
+        })
+    };
+    let mut detected = MaskRegion::empty(0, 0, w, h);
+    for v in 0..h {
+        for u in 0..w {
+            let r = if occluder(u, v) { 14 } else { 2 };
+            if near_visible(u, v, r) {
+                detected.set(u, v);
+            }
+        }
+    }
+    (depth, visible, detected)
+}
+
 fn params(a: f32) -> CertificateParams {
     CertificateParams {
         kind: CertificateKind::Depth,
@@ -181,6 +231,63 @@ fn true_poses_pass_with_bad_masks_and_moved_poses_fail() {
             }
         }
     }
+}
+
+fn a_mask_bled_onto_an_occluder_certifies_the_truth_and_not_moved_poses() {
+    let lib = common::bundled_models();
+    let camera = default_camera();
+    let mut rng = Rng::new(31);
+    let p = params(0.0);
+    // The first version's test (ii): every mask pixel with depth counted.
+    let every_pixel = CertificateParams {
+        mask_band_px: 0,
+        mask_skip_occluded: false,
+        mask_floor: 0.0,
+        ..p
+    };
+    let mut old_rejected = 0;
+    for model in &lib.models {
+        let d = model.diameter;
+        for _ in 0..2 {
+            // Far away, as the small masks a few pixels of bleeding swamp.
+            let mut truth = pose_for(&mut rng, d);
+            truth.translation *= 3.0;
+            let (depth, visible, detected) = occluded_view(model, &truth, &mut rng);
+            assert!(detected.count() > visible.count() * 2, "the mask bleeds");
+            let c = certificate_depth(model, &camera, &depth, &detected, 0, &truth, &p);
+            assert!(c.oc, "obj {}: truth rejected: {c:?}", model.id);
+            let old = certificate_depth(model, &camera, &depth, &detected, 0, &truth, &every_pixel);
+            old_rejected += !old.oc2d as u32;
+            for (name, wrong) in [
+                (
+                    "0.1·D across",
+                    Pose::new(truth.rotation, truth.translation + Vec3::X * 0.1 * d),
+                ),
+                (
+                    "0.1·D behind",
+                    Pose::new(truth.rotation, truth.translation + Vec3::Z * 0.1 * d),
+                ),
+                (
+                    "0.3·D behind",
+                    Pose::new(truth.rotation, truth.translation + Vec3::Z * 0.3 * d),
+                ),
+                (
+                    "20° turn",
+                    Pose::new(
+                        Mat3::from_rotation_y(20f32.to_radians()) * truth.rotation,
+                        truth.translation,
+                    ),
+                ),
+            ] {
+                let c = certificate_depth(model, &camera, &depth, &detected, 0, &wrong, &p);
+                assert!(!c.oc, "obj {}: {name} certified: {c:?}", model.id);
+            }
+        }
+    }
+    assert!(
+        old_rejected >= 2 * lib.models.len() as u32,
+        "the masks should be past the first version's test (ii): {old_rejected} rejected"
+    );
 }
 
 fn a_shift_within_the_tolerance_is_caught_by_the_mean_residual() {
@@ -319,6 +426,22 @@ fn gpu_kernel_matches_cpu_twin() {
                 batch.push(mi, *pose, camera, m, &[]);
                 batch.with_depth(depth.clone());
             }
+            // A mask bled past the outline and onto an occluder: the boundary band and the
+            // occluded mask pixels (test (ii)) counted by both, at the image border too.
+            let (depth, _, detected) = occluded_view(model, &truth, &mut rng);
+            let depth = Arc::new(depth);
+            let edge = Pose::new(
+                truth.rotation,
+                Vec3::new(
+                    truth.translation.z * (camera.width as f32 / 2.0 - 3.0) / camera.fx,
+                    0.0,
+                    truth.translation.z,
+                ),
+            );
+            for pose in [truth, poses[1], poses[2], poses[3], edge] {
+                batch.push(mi, pose, camera, detected.clone(), &[]);
+                batch.with_depth(depth.clone());
+            }
         }
     }
     let g = gpu.certify(&lib, &p, &batch).unwrap();
@@ -413,6 +536,7 @@ gpu_test_main!(
     cpu: [
         z_buffer_matches_ray_casting,
         true_poses_pass_with_bad_masks_and_moved_poses_fail,
+        a_mask_bled_onto_an_occluder_certifies_the_truth_and_not_moved_poses,
         a_shift_within_the_tolerance_is_caught_by_the_mean_residual,
         tolerance_follows_depth_noise_that_grows_with_distance,
         degenerate_cases_are_not_certified,

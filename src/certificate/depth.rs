@@ -15,11 +15,22 @@
 //!
 //! Certified when (i) agree / (agree + violation) ≥ p_depth, with at least one visible pixel,
 //! and the mean residual z_o − z_r over the agreeing pixels is within depth_bias·D (a pose
-//! shifted along the view by less than τ agrees pixel by pixel, but not on average), and (ii) the pose explains the detection: of the mask pixels with depth, a fraction
-//! ≥ τ_mask is *agree*. Mask pixels off the rendered surface are mask errors, not pose errors,
-//! up to 1 − τ_mask of the mask (0.5 by default, against the paper's 2D test that allows 0.1).
-//! A pose pushed behind the truth renders behind the observed surface (occluded, not agree), so
-//! it fails (ii); one that swings into free space fails (i).
+//! shifted along the view by less than τ agrees pixel by pixel, but not on average), and (ii)
+//! the pose explains the detection: of the mask pixels with depth, a fraction ≥ τ_mask of
+//! those that count is *agree*, and the agreeing ones are at least mask_floor of them all.
+//! Two kinds of mask pixel do not count, being no evidence against the pose:
+//!
+//! - *band*: off the rendered silhouette by at most `mask_band_px` pixels (Chebyshev): the
+//!   detector's boundary error, which on small or thin objects is much of the mask;
+//! - *occluded* (`mask_skip_occluded`): something lies in front of the posed model there —
+//!   typically a mask that bled onto the occluder — as test (i) treats such pixels.
+//!
+//! The rest off the rendered surface are mask errors, not pose errors, up to 1 − τ_mask (0.5
+//! by default, against the paper's 2D test that allows 0.1). A pose pushed behind the truth
+//! renders behind the observed surface: its mask pixels are occluded and set aside, but then
+//! almost none agree, and the floor fails it; one that swings into free space fails (i).
+//! `mask_band_px` = 0, `mask_skip_occluded` = false and `mask_floor` = 0 give the first
+//! version's test (ii), where every mask pixel with depth counted.
 //!
 //! In the [`super::Certificate`] record, `frac3d` holds the agreement fraction (i), `ratio2d`
 //! the mask fraction (ii).
@@ -43,6 +54,10 @@ pub struct DepthCounts {
     /// Mask pixels with observed depth, and those of them that agree.
     pub mask_with_depth: u32,
     pub mask_agree: u32,
+    /// Mask pixels with depth where the render is occluded (something in front), and those
+    /// off the render within the boundary band (see the module docs).
+    pub mask_occluded: u32,
+    pub mask_band: u32,
     /// Σ (z_o − z_r) over the agreeing pixels, in 1/16 mm (integers: the GPU sums them with
     /// atomics and stays deterministic).
     pub residual_q: i64,
@@ -148,6 +163,38 @@ pub fn render_region(model: &CadModel, pose: &Pose, camera: &Camera) -> (u32, u3
     )
 }
 
+/// The rectangle the certificate classifies: [`render_region`] grown by `band` pixels on
+/// every side (the boundary band of test (ii)), clipped to the image; empty when the render
+/// is.
+pub fn certificate_region(
+    model: &CadModel,
+    pose: &Pose,
+    camera: &Camera,
+    band: u32,
+) -> (u32, u32, u32, u32) {
+    let (u0, v0, w, h) = render_region(model, pose, camera);
+    if w == 0 || h == 0 || band == 0 {
+        return (u0, v0, w, h);
+    }
+    let (a, b) = (u0.saturating_sub(band), v0.saturating_sub(band));
+    let c = (u0 + w + band).min(camera.width);
+    let d = (v0 + h + band).min(camera.height);
+    (a, b, c - a, d - b)
+}
+
+/// Whether a rendered pixel lies within `band` pixels (Chebyshev) of pixel `(x, y)` of the
+/// row-major z-buffer `zr` of width `w` (the GPU kernel scans the same square).
+pub fn near_render(zr: &[f32], w: u32, x: u32, y: u32, band: u32) -> bool {
+    let h = zr.len() as u32 / w.max(1);
+    let (ya, yb) = (y.saturating_sub(band), (y + band).min(h.saturating_sub(1)));
+    let (xa, xb) = (x.saturating_sub(band), (x + band).min(w.saturating_sub(1)));
+    (ya..=yb).any(|yy| {
+        zr[(yy * w + xa) as usize..=(yy * w + xb) as usize]
+            .iter()
+            .any(|&z| z > 0.0)
+    })
+}
+
 /// The tolerance's terms `[ε·D + k·c, k·b, k·a]`: τ(z) = ε·D + k·σ_z(z) with
 /// σ_z(z) = c + b·z + a·z² ([`super::CertificateParams::noise`]), mm.
 pub fn tolerance(model: &CadModel, params: &super::CertificateParams) -> [f32; 3] {
@@ -182,7 +229,8 @@ pub fn depth_counts(
     mask: &MaskRegion,
     params: &super::CertificateParams,
 ) -> DepthCounts {
-    let region = render_region(model, pose, camera);
+    let band = params.mask_band_px;
+    let region = certificate_region(model, pose, camera, band);
     let zr = render_depth(model, pose, camera, region);
     let (u0, v0, w, _) = region;
     let terms = tolerance(model, params);
@@ -216,11 +264,19 @@ pub fn depth_counts(
         }
         c.mask_with_depth += 1;
         let inside = u >= u0 && v >= v0 && u < u0 + region.2 && v < v0 + region.3;
-        if inside {
-            let z = zr[((v - v0) * w + (u - u0)) as usize];
-            if z > 0.0 && (zo - z).abs() <= tol(z) {
+        if !inside {
+            continue;
+        }
+        let (x, y) = (u - u0, v - v0);
+        let z = zr[(y * w + x) as usize];
+        if z > 0.0 {
+            if (zo - z).abs() <= tol(z) {
                 c.mask_agree += 1;
+            } else if zo < z {
+                c.mask_occluded += 1;
             }
+        } else if band > 0 && near_render(&zr, w, x, y, band) {
+            c.mask_band += 1;
         }
     }
     c
@@ -254,11 +310,20 @@ pub fn decide(
     } else {
         c.agree as f32 / visible as f32
     };
-    let ratio = if c.mask_with_depth == 0 {
+    // Test (ii) over the mask pixels that count (module docs).
+    let skipped = c.mask_band
+        + if params.mask_skip_occluded {
+            c.mask_occluded
+        } else {
+            0
+        };
+    let counted = c.mask_with_depth.saturating_sub(skipped);
+    let ratio = if counted == 0 {
         0.0
     } else {
-        c.mask_agree as f32 / c.mask_with_depth as f32
+        c.mask_agree as f32 / counted as f32
     };
+    let floor = c.mask_agree as f32 >= params.mask_floor * c.mask_with_depth as f32;
     // A pose pushed along the view ray by less than the tolerance still agrees pixel by pixel;
     // the mean residual over the agreeing pixels shows it (noise averages out over them).
     let bias = if c.agree == 0 {
@@ -268,7 +333,7 @@ pub fn decide(
     };
     let oc_depth =
         visible > 0 && frac >= params.p_depth && bias.abs() <= params.depth_bias * diameter;
-    let oc_mask = c.mask_with_depth > 0 && ratio >= params.tau_mask;
+    let oc_mask = counted > 0 && ratio >= params.tau_mask && floor;
     super::Certificate {
         frac3d: frac,
         oc3d: oc_depth,
@@ -277,5 +342,51 @@ pub fn decide(
         oc: oc_depth && oc_mask,
         points,
         mask_pixels,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::certificate::{CertificateKind, CertificateParams};
+
+    fn counts(mask_agree: u32, mask_occluded: u32, mask_band: u32) -> DepthCounts {
+        DepthCounts {
+            rendered: 100,
+            agree: 100,
+            mask_with_depth: 100,
+            mask_agree,
+            mask_occluded,
+            mask_band,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn mask_test_sets_aside_band_and_occluded_pixels_above_a_floor() {
+        let p = CertificateParams {
+            kind: CertificateKind::Depth,
+            ..Default::default()
+        };
+        let oc = |c: &DepthCounts, p: &CertificateParams| decide(c, 100.0, 0, 100, p).oc2d;
+        // 30 agree of 100: fails as it stands; with 50 set aside, 30 of 50 counted pass.
+        assert!(!oc(&counts(30, 0, 0), &p));
+        assert!(oc(&counts(30, 30, 20), &p));
+        assert_eq!(decide(&counts(30, 30, 20), 100.0, 0, 100, &p).ratio2d, 0.6);
+        // Without skipping occluded pixels, the 30 occluded count again: 30 of 80.
+        let keep = CertificateParams {
+            mask_skip_occluded: false,
+            ..p
+        };
+        assert!(!oc(&counts(30, 30, 20), &keep));
+        // The floor: 15 agree of 20 counted, but 15 < 0.2 · 100 of all.
+        assert!(!oc(&counts(15, 80, 0), &p));
+        let no_floor = CertificateParams {
+            mask_floor: 0.0,
+            ..p
+        };
+        assert!(oc(&counts(15, 80, 0), &no_floor));
+        // Everything set aside: nothing counted, not certified.
+        assert!(!oc(&counts(0, 60, 40), &no_floor));
     }
 }

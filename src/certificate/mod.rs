@@ -108,8 +108,20 @@ pub struct CertificateParams {
     pub depth_bias: f32,
     /// Depth certificate: agree / (agree + free-space violations) must be ≥ this.
     pub p_depth: f32,
-    /// Depth certificate: the fraction of mask pixels with depth that agree must be ≥ this.
+    /// Depth certificate: the fraction of the mask pixels with depth that agree must be ≥ this
+    /// (the pixels the two rules below set aside are not counted).
     pub tau_mask: f32,
+    /// Depth certificate: mask pixels off the rendered silhouette by at most this many pixels
+    /// (Chebyshev distance) are the detector's boundary error, not evidence against the pose;
+    /// 0 counts every one.
+    pub mask_band_px: u32,
+    /// Depth certificate: mask pixels where something lies in front of the posed model (its
+    /// rendered depth behind the observed one by more than the tolerance) are not evidence
+    /// either way, as in test (i).
+    pub mask_skip_occluded: bool,
+    /// Depth certificate: the agreeing mask pixels must also be at least this fraction of all
+    /// the mask pixels with depth, whatever was set aside.
+    pub mask_floor: f32,
 }
 
 impl Default for CertificateParams {
@@ -128,6 +140,9 @@ impl Default for CertificateParams {
             depth_bias: 0.01,
             p_depth: 0.9,
             tau_mask: 0.5,
+            mask_band_px: 2,
+            mask_skip_occluded: true,
+            mask_floor: 0.2,
         }
     }
 }
@@ -179,7 +194,7 @@ impl CertificateParams {
     /// The keys only the paper's certificate reads.
     pub const PAPER_KEYS: [&'static str; 3] = ["eps_3d", "p_3d", "tau_2d"];
     /// The keys only the depth certificate reads.
-    pub const DEPTH_KEYS: [&'static str; 8] = [
+    pub const DEPTH_KEYS: [&'static str; 11] = [
         "depth_eps",
         "depth_noise_a",
         "depth_noise_b",
@@ -188,6 +203,9 @@ impl CertificateParams {
         "depth_bias",
         "p_depth",
         "tau_mask",
+        "mask_band_px",
+        "mask_skip_occluded",
+        "mask_floor",
     ];
 }
 
@@ -206,9 +224,25 @@ impl crate::error::Ranged for CertificateParams {
             ("depth_bias", self.depth_bias, self.depth_bias > 0.0, "> 0"),
             ("p_depth", self.p_depth, unit(self.p_depth), "in [0, 1]"),
             ("tau_mask", self.tau_mask, unit(self.tau_mask), "in [0, 1]"),
+            (
+                "mask_band_px",
+                self.mask_band_px as f32,
+                self.mask_band_px <= MAX_MASK_BAND_PX,
+                "an integer in [0, 8]",
+            ),
+            (
+                "mask_floor",
+                self.mask_floor,
+                unit(self.mask_floor),
+                "in [0, 1]",
+            ),
         ]
     }
 }
+
+/// The widest boundary band `mask_band_px` may ask for (the GPU kernel scans a square of
+/// side 2·band + 1 around each mask pixel off the silhouette).
+pub const MAX_MASK_BAND_PX: u32 = 8;
 
 fn no_noise() -> NoiseModel {
     NoiseModel::ZERO

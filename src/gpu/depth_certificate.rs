@@ -1,7 +1,7 @@
 //! Host side of `shaders/depth_certificate.wgsl`: the depth certificate of many poses per
-//! dispatch. The host computes each pose's render region (the CPU twin's
-//! [`render_region`]), crops the observed depth and the mask to it, and decides from the
-//! kernel's counts with the twin's [`decide`].
+//! dispatch. The host computes each pose's region (the CPU twin's [`certificate_region`]: the
+//! render region grown by test (ii)'s boundary band), crops the observed depth and the mask
+//! to it, and decides from the kernel's counts with the twin's [`decide`].
 
 use super::models::GpuModels;
 use super::readback::{output, upload, Staging};
@@ -9,7 +9,9 @@ use super::scheduler::{plan_chunks, run_chunks, InFlight};
 use super::types::{mat3_cols, DepthInstance, ImageRegion};
 use super::GpuContext;
 use crate::batch::{CertificateBatch, DepthRender};
-use crate::certificate::depth::{decide, mask_with_depth, render_region, tolerance, DepthCounts};
+use crate::certificate::depth::{
+    certificate_region, decide, mask_with_depth, tolerance, DepthCounts,
+};
 use crate::certificate::{Certificate, CertificateParams};
 use crate::error::{Error, Result};
 use crate::model::ModelLibrary;
@@ -34,7 +36,13 @@ pub fn certify_depth(
                 "the depth certificate needs the observed depth image",
             ));
         }
-        regions.push(render_region(m, &batch.poses[i], &batch.cameras[i]));
+        let band = params[batch.model[i] as usize].mask_band_px;
+        regions.push(certificate_region(
+            m,
+            &batch.poses[i],
+            &batch.cameras[i],
+            band,
+        ));
     }
     let chunks = plan_chunks(items.len(), 5, &ctx.chunk_limits, |j, b| {
         let px = regions[j].2 as u64 * regions[j].3 as u64;
@@ -42,7 +50,7 @@ pub fn certify_depth(
         b[1] = 4 * px;
         b[2] = 4 * px.div_ceil(32);
         b[3] = 4 * px;
-        b[4] = 32;
+        b[4] = 4 * COUNTS as u64;
     })?;
     let submit = |range: std::ops::Range<usize>| -> Result<InFlight<()>> {
         let mut instances = Vec::with_capacity(range.len());
@@ -61,6 +69,7 @@ pub fn certify_depth(
                 regions[j],
                 (bits.len(), observed.len()),
                 tolerance(&library.models[m], &params[m]),
+                params[m].mask_band_px,
             ));
             // The mask cropped to the region (`set` ignores pixels outside it).
             let mut crop = MaskRegion::empty(u0, v0, w, h);
@@ -90,7 +99,7 @@ pub fn certify_depth(
         })
     };
     let finish = |range: std::ops::Range<usize>, _: (), bytes: Vec<Vec<u8>>| {
-        let counts: &[[u32; 8]] = bytemuck::cast_slice(&bytes[0]);
+        let counts: &[[u32; COUNTS]] = bytemuck::cast_slice(&bytes[0]);
         range
             .enumerate()
             .map(|(k, j)| {
@@ -113,6 +122,8 @@ pub fn certify_depth(
                     missing: c[4],
                     mask_with_depth: mask_with_depth(mask, depth),
                     mask_agree: c[5],
+                    mask_occluded: c[8],
+                    mask_band: c[9],
                     residual_q: c[7] as i32 as i64,
                 };
                 let p = &params[batch.model[i] as usize];
@@ -129,9 +140,13 @@ pub fn certify_depth(
     run_chunks(&ctx.device, &chunks, submit, finish)
 }
 
+/// Counts per instance in the kernel's output: rendered, agree, occluded, violation, missing,
+/// mask_agree, cut, the residual sum, mask_occluded, mask_band.
+const COUNTS: usize = 10;
+
 /// One kernel instance: model `model` at `pose` seen by `cam` over `region`, its mask words and
 /// pixels at `(word_offset, pixel_offset)` in the chunk's buffers, tolerance terms
-/// `[base, linear, quadratic]` ([`tolerance`]).
+/// `[base, linear, quadratic]` ([`tolerance`]), test (ii)'s boundary band `mask_band`.
 fn depth_instance(
     model: usize,
     pose: &crate::math::Pose,
@@ -139,6 +154,7 @@ fn depth_instance(
     (u0, v0, width, height): (u32, u32, u32, u32),
     (word_offset, pixel_offset): (usize, usize),
     [tol_base, tol_lin, tol_quad]: [f32; 3],
+    mask_band: u32,
 ) -> DepthInstance {
     DepthInstance {
         rotation: mat3_cols(pose.rotation),
@@ -159,12 +175,13 @@ fn depth_instance(
         pixel_offset: pixel_offset as u32,
         tol_quad,
         tol_lin,
-        _pad: [0; 3],
+        mask_band,
+        _pad: [0; 2],
     }
 }
 
 /// Uploads one chunk, dispatches the kernel on it and records the readback of the counts
-/// (`[u32; 8]` per instance) and, with `read_zbuf`, of the z-buffer (float bits, `u32::MAX`
+/// (`[u32; COUNTS]` per instance) and, with `read_zbuf`, of the z-buffer (float bits, `u32::MAX`
 /// where nothing was drawn).
 fn dispatch(
     ctx: &GpuContext,
@@ -182,7 +199,8 @@ fn dispatch(
     let obs = upload(device, "certipose.depth_certificate.observed", observed);
     let mask = upload(device, "certipose.depth_certificate.mask_bits", bits);
     let zbuf = output(device, "certipose.depth_certificate.zbuf", zbytes);
-    let counts = output(device, "certipose.depth_certificate.counts", 32 * n);
+    let cbytes = 4 * COUNTS as u64 * n;
+    let counts = output(device, "certipose.depth_certificate.counts", cbytes);
     let group = kernel.bind_group(
         device,
         &[
@@ -200,7 +218,7 @@ fn dispatch(
         label: Some("certipose.depth_certificate"),
     });
     kernel.dispatch(ctx, &mut encoder, &group, n as u32);
-    let mut reads = vec![(&counts, 32 * n)];
+    let mut reads = vec![(&counts, cbytes)];
     if read_zbuf {
         reads.push((&zbuf, zbytes));
     }
@@ -228,7 +246,7 @@ pub fn render_depths(
         b[1] = 4 * px;
         b[2] = 4;
         b[3] = 4 * px;
-        b[4] = 32;
+        b[4] = 4 * COUNTS as u64;
     })?;
     let submit = |range: std::ops::Range<usize>| -> Result<InFlight<Vec<usize>>> {
         let mut instances = Vec::with_capacity(range.len());
@@ -243,6 +261,7 @@ pub fn render_depths(
                 r.region,
                 (0, total),
                 [0.0; 3],
+                0,
             ));
             total += r.region.2 as usize * r.region.3 as usize;
         }
@@ -258,7 +277,7 @@ pub fn render_depths(
         })
     };
     let finish = |range: std::ops::Range<usize>, offsets: Vec<usize>, bytes: Vec<Vec<u8>>| {
-        let counts: &[[u32; 8]] = bytemuck::cast_slice(&bytes[0]);
+        let counts: &[[u32; COUNTS]] = bytemuck::cast_slice(&bytes[0]);
         let zbits: &[u32] = bytemuck::cast_slice(&bytes[1]);
         range
             .enumerate()

@@ -143,7 +143,9 @@ pub struct DepthInstance {
     pub pixel_offset: u32,
     pub tol_quad: f32,
     pub tol_lin: f32,
-    pub _pad: [u32; 3],
+    /// Test (ii)'s boundary band, pixels (`mask_band_px`; 0 in plain renders).
+    pub mask_band: u32,
+    pub _pad: [u32; 2],
 }
 const _: () = assert!(std::mem::size_of::<DepthInstance>() == 128);
 
