@@ -10,10 +10,14 @@ same ADD-S and a lower certified fraction there. A second table turns the ground
 about the model's z axis (the mug's axis of revolution: its handle moves, its body does not)
 and prints the certified fraction and the median ADD-S / D.
 
-    python benches/certificate_vs_adds.py OUT/data/real
+    python benches/certificate_vs_adds.py OUT/data/real [--certificate JSON]
+
+`--certificate` sets depth-certificate parameters over the defaults, e.g. the first version's
+mask test: '{"mask_band_px": 0, "mask_skip_occluded": false, "mask_floor": 0}'.
 """
 
 import argparse
+import json
 
 import numpy as np
 
@@ -36,10 +40,11 @@ def main() -> None:
     p.add_argument("--masks", default="mask_detected")
     p.add_argument("--draws", type=int, default=6, help="perturbations per observation")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--certificate", default="{}", help="JSON: depth-certificate parameters over the defaults")
     args = p.parse_args()
     engine = cp.Engine(f"{args.dataset}/models", backend="cpu")
     test = cp.bop.load_observations(args.dataset, args.split, masks=args.masks, max_points=2000, with_gt=True)
-    cert = with_estimated_noise({"kind": "depth"}, test)
+    cert = with_estimated_noise({"kind": "depth", **json.loads(args.certificate)}, test)
     rng = np.random.default_rng(args.seed)
     print("| object | D (mm) | " + " | ".join(f"ADD-S/D in [{lo}, {hi})" for lo, hi in zip(BINS[:-2], BINS[1:-1])) +
           " | mean perturbation at ADD-S/D in [0.02, 0.03) |")

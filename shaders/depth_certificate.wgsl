@@ -5,7 +5,7 @@
 // float bits (positive floats order like their bits; min is order-independent, so the buffer
 // is deterministic), (3) every rendered pixel is classified against the observed depth crop —
 // agree, occluded, free-space violation, missing — and the mask pixels counted that agree, that
-// the render puts behind something in front (occluded), and that lie off the render within the
+// the render puts behind something well in front (occluded beyond the occluder gap), and that lie off the render within the
 // boundary band of test (ii) (a square of side 2·band + 1 of the finished z-buffer holds a
 // drawn pixel), with integer workgroup atomics. The host grows the region by the band and
 // decides from the counts as the CPU twin does.
@@ -30,7 +30,8 @@ struct DepthInstance {
     tol_lin: f32,
     // Test (ii)'s boundary band, pixels (0: none).
     mask_band: u32,
-    _pad1: u32,
+    // Test (ii)'s occluder gap, mm: a mask pixel counts as occluded when z_o < z_r − τ − gap.
+    occluder_gap: f32,
     _pad2: u32,
 }
 
@@ -182,7 +183,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
                 }
             } else if zo < zr {
                 c[2] += 1u;
-                if in_mask(inst.view.word_offset, p) {
+                if zo < zr - tol - inst.occluder_gap && in_mask(inst.view.word_offset, p) {
                     c[6] += 1u;
                 }
             } else {

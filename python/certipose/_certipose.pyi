@@ -128,7 +128,9 @@ class Engine:
                 the paper: rendered vs observed depth, robust to mask errors) with depth_eps,
                 depth_noise_a, depth_noise_b, depth_noise_c (the sensor's σ_z(z) = c + b·z + a·z² mm;
                 none set: ``auto``, estimated from ``depth`` as :func:`estimate_depth_noise` does),
-                depth_k (tolerance ε·D + k·σ_z), depth_bias, p_depth, tau_mask.
+                depth_k (tolerance ε·D + k·σ_z), depth_bias, p_depth, tau_mask, mask_band_px,
+                mask_skip_occluded, mask_occluder_gap, mask_floor (the mask test's boundary
+                band, occluded pixels set aside, and its floor; docs/ARCHITECTURE.md §18).
             depth: with the depth certificate, B (H, W) arrays of observed depth, mm (0 = missing),
                 e.g. ``Observations.depth``; observations of one image may share one array.
 

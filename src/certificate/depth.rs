@@ -22,8 +22,10 @@
 //!
 //! - *band*: off the rendered silhouette by at most `mask_band_px` pixels (Chebyshev): the
 //!   detector's boundary error, which on small or thin objects is much of the mask;
-//! - *occluded* (`mask_skip_occluded`): something lies in front of the posed model there —
-//!   typically a mask that bled onto the occluder — as test (i) treats such pixels.
+//! - *occluded* (`mask_skip_occluded`): something lies in front of the posed model there, by
+//!   more than τ + `mask_occluder_gap`·D — typically a mask that bled onto the occluder — as
+//!   test (i) treats such pixels. The gap keeps a wrong pose's own error out: turned or pushed
+//!   back, it has the true surface just in front of it.
 //!
 //! The rest off the rendered surface are mask errors, not pose errors, up to 1 − τ_mask (0.5
 //! by default, against the paper's 2D test that allows 0.1). A pose pushed behind the truth
@@ -54,8 +56,9 @@ pub struct DepthCounts {
     /// Mask pixels with observed depth, and those of them that agree.
     pub mask_with_depth: u32,
     pub mask_agree: u32,
-    /// Mask pixels with depth where the render is occluded (something in front), and those
-    /// off the render within the boundary band (see the module docs).
+    /// Mask pixels with depth where the render is occluded by more than the occluder gap
+    /// (something in front), and those off the render within the boundary band (see the
+    /// module docs).
     pub mask_occluded: u32,
     pub mask_band: u32,
     /// Σ (z_o − z_r) over the agreeing pixels, in 1/16 mm (integers: the GPU sums them with
@@ -207,6 +210,12 @@ pub fn tolerance(model: &CadModel, params: &super::CertificateParams) -> [f32; 3
     ]
 }
 
+/// How far beyond τ an occluder of test (ii) lies in front of the render, mm
+/// (`mask_occluder_gap`·D).
+pub fn occluder_gap(model: &CadModel, params: &super::CertificateParams) -> f32 {
+    params.mask_occluder_gap * model.diameter
+}
+
 /// τ(z) from the terms of [`tolerance`] (the GPU kernel evaluates it in this order).
 #[inline]
 pub fn tolerance_at(terms: &[f32; 3], z: f32) -> f32 {
@@ -235,6 +244,7 @@ pub fn depth_counts(
     let (u0, v0, w, _) = region;
     let terms = tolerance(model, params);
     let tol = |z: f32| tolerance_at(&terms, z);
+    let gap = occluder_gap(model, params);
     let mut c = DepthCounts::default();
     for (j, &z) in zr.iter().enumerate() {
         if z == 0.0 {
@@ -272,7 +282,7 @@ pub fn depth_counts(
         if z > 0.0 {
             if (zo - z).abs() <= tol(z) {
                 c.mask_agree += 1;
-            } else if zo < z {
+            } else if zo < z - tol(z) - gap {
                 c.mask_occluded += 1;
             }
         } else if band > 0 && near_render(&zr, w, x, y, band) {

@@ -116,9 +116,13 @@ pub struct CertificateParams {
     /// 0 counts every one.
     pub mask_band_px: u32,
     /// Depth certificate: mask pixels where something lies in front of the posed model (its
-    /// rendered depth behind the observed one by more than the tolerance) are not evidence
-    /// either way, as in test (i).
+    /// rendered depth behind the observed one by more than the tolerance plus
+    /// `mask_occluder_gap`·D) are not evidence either way, as in test (i).
     pub mask_skip_occluded: bool,
+    /// Depth certificate: how far in front of the posed model, beyond the tolerance, an
+    /// occluder of `mask_skip_occluded` must be, fraction of D: another object, not the pose's
+    /// own error (a pose turned or pushed back puts the true surface just in front of it).
+    pub mask_occluder_gap: f32,
     /// Depth certificate: the agreeing mask pixels must also be at least this fraction of all
     /// the mask pixels with depth, whatever was set aside.
     pub mask_floor: f32,
@@ -142,6 +146,7 @@ impl Default for CertificateParams {
             tau_mask: 0.5,
             mask_band_px: 2,
             mask_skip_occluded: true,
+            mask_occluder_gap: 0.1,
             mask_floor: 0.2,
         }
     }
@@ -194,7 +199,7 @@ impl CertificateParams {
     /// The keys only the paper's certificate reads.
     pub const PAPER_KEYS: [&'static str; 3] = ["eps_3d", "p_3d", "tau_2d"];
     /// The keys only the depth certificate reads.
-    pub const DEPTH_KEYS: [&'static str; 11] = [
+    pub const DEPTH_KEYS: [&'static str; 12] = [
         "depth_eps",
         "depth_noise_a",
         "depth_noise_b",
@@ -205,6 +210,7 @@ impl CertificateParams {
         "tau_mask",
         "mask_band_px",
         "mask_skip_occluded",
+        "mask_occluder_gap",
         "mask_floor",
     ];
 }

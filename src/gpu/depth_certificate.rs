@@ -10,7 +10,7 @@ use super::types::{mat3_cols, DepthInstance, ImageRegion};
 use super::GpuContext;
 use crate::batch::{CertificateBatch, DepthRender};
 use crate::certificate::depth::{
-    certificate_region, decide, mask_with_depth, tolerance, DepthCounts,
+    certificate_region, decide, mask_with_depth, occluder_gap, tolerance, DepthCounts,
 };
 use crate::certificate::{Certificate, CertificateParams};
 use crate::error::{Error, Result};
@@ -69,7 +69,10 @@ pub fn certify_depth(
                 regions[j],
                 (bits.len(), observed.len()),
                 tolerance(&library.models[m], &params[m]),
-                params[m].mask_band_px,
+                (
+                    params[m].mask_band_px,
+                    occluder_gap(&library.models[m], &params[m]),
+                ),
             ));
             // The mask cropped to the region (`set` ignores pixels outside it).
             let mut crop = MaskRegion::empty(u0, v0, w, h);
@@ -146,7 +149,7 @@ const COUNTS: usize = 10;
 
 /// One kernel instance: model `model` at `pose` seen by `cam` over `region`, its mask words and
 /// pixels at `(word_offset, pixel_offset)` in the chunk's buffers, tolerance terms
-/// `[base, linear, quadratic]` ([`tolerance`]), test (ii)'s boundary band `mask_band`.
+/// `[base, linear, quadratic]` ([`tolerance`]), test (ii)'s boundary band and occluder gap.
 fn depth_instance(
     model: usize,
     pose: &crate::math::Pose,
@@ -154,7 +157,7 @@ fn depth_instance(
     (u0, v0, width, height): (u32, u32, u32, u32),
     (word_offset, pixel_offset): (usize, usize),
     [tol_base, tol_lin, tol_quad]: [f32; 3],
-    mask_band: u32,
+    (mask_band, occluder_gap): (u32, f32),
 ) -> DepthInstance {
     DepthInstance {
         rotation: mat3_cols(pose.rotation),
@@ -176,7 +179,8 @@ fn depth_instance(
         tol_quad,
         tol_lin,
         mask_band,
-        _pad: [0; 2],
+        occluder_gap,
+        _pad: [0; 1],
     }
 }
 
@@ -261,7 +265,7 @@ pub fn render_depths(
                 r.region,
                 (0, total),
                 [0.0; 3],
-                0,
+                (0, 0.0),
             ));
             total += r.region.2 as usize * r.region.3 as usize;
         }

@@ -145,7 +145,9 @@ pub struct DepthInstance {
     pub tol_lin: f32,
     /// Test (ii)'s boundary band, pixels (`mask_band_px`; 0 in plain renders).
     pub mask_band: u32,
-    pub _pad: [u32; 2],
+    /// Test (ii)'s occluder gap, mm ([`crate::certificate::depth::occluder_gap`]).
+    pub occluder_gap: f32,
+    pub _pad: [u32; 1],
 }
 const _: () = assert!(std::mem::size_of::<DepthInstance>() == 128);
 
