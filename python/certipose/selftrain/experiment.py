@@ -141,6 +141,7 @@ def run(args, command: str = "") -> Dict:
     engine = Engine(data_dir / "sim" / "models", backend=args.backend)
     # The pair: how estimates are corrected and certified, in the loss and in evaluation.
     cert = {"kind": "depth"} if args.certificate == "depth" else {"p_3d": args.p_3d, "tau_2d": args.tau_2d}
+    cert |= json.loads(args.certificate_params)
     pair = SelfTrainConfig(method=args.method, certificate=cert)
     objects = args.objects
     load = lambda d, split, masks, gt: bop.load_observations(d, split, masks=masks, max_points=args.max_points, seed=args.seed, obj_ids=objects, with_gt=gt)
@@ -229,7 +230,10 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
         "(σ_z = a·z², edge dropouts, flying pixels) + the leaky detector's masks (they bleed into "
         "neighbours and miss chunks: mean wrong-pixel fraction about 0.37; self-training without "
         "labels / evaluation). "
-        + (f"Certificate: the depth certificate at its defaults, its noise estimated from the depth images: it "
+        + (f"Certificate: the depth certificate at its defaults"
+           + (f" but `{results['settings']['certificate_params']}`"
+              if results["settings"].get("certificate_params", "{}") != "{}" else "")
+           + ", its noise estimated from the depth images: it "
            f"certifies {cc['gt_default']:.0f}% of the *ground-truth* poses of real-test, and the same poses "
            f"rotated by 20° pass {cc['rotated20_default']:.1f}% of the time. Without the corrector "
            "(the dashed curves and the no-corrector row) the outputs are the Kabsch fit of the "
@@ -410,6 +414,9 @@ def main(argv=None) -> int:
                    help="the corrector in the loss and in evaluation")
     p.add_argument("--certificate", choices=["paper", "depth"], default="depth",
                    help="the certificate in the loss and in evaluation (depth: --p-3d/--tau-2d unused)")
+    p.add_argument("--certificate-params", default="{}", metavar="JSON",
+                   help="certificate parameters over the defaults (the keys of --config's certificate section), "
+                        "e.g. '{\"mask_band_px\": 0}'")
     p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")
     p.add_argument("--seed", type=int, default=0, help="seeds the data (synth seeds SEED+1..SEED+3), the weights and the batches")
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (fixed: results depend on the thread count)")
@@ -421,6 +428,11 @@ def main(argv=None) -> int:
     p.add_argument("--seed-summary", type=Path, nargs="+", default=None, metavar="RESULTS_JSON",
                    help="print the mean ± spread table over these runs' results.json (one per seed) and exit")
     args = p.parse_args(argv)
+    try:
+        if not isinstance(json.loads(args.certificate_params), dict):
+            raise ValueError("not a JSON object")
+    except ValueError as e:
+        p.error(f"--certificate-params: {e}")
     if args.seed_summary:
         print("\n".join(seed_summary([json.loads(Path(r).read_text()) for r in args.seed_summary])))
         return 0
