@@ -234,8 +234,8 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
            + (f" but `{results['settings']['certificate_params']}`"
               if results["settings"].get("certificate_params", "{}") != "{}" else "")
            + ", its noise estimated from the depth images: it "
-           f"certifies {cc['gt_default']:.0f}% of the *ground-truth* poses of real-test, and the same poses "
-           f"rotated by 20° pass {cc['rotated20_default']:.1f}% of the time. Without the corrector "
+           f"certifies {cc['gt_chosen']:.0f}% of the *ground-truth* poses of real-test, and the same poses "
+           f"rotated by 20° pass {cc['rotated20_chosen']:.1f}% of the time. Without the corrector "
            "(the dashed curves and the no-corrector row) the outputs are the Kabsch fit of the "
            "estimators' keypoints (Naive). "
            if results["settings"].get("certificate") == "depth" else
