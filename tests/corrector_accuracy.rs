@@ -193,9 +193,10 @@ fn candidate_grid_gives_the_brute_force_correction() {
     );
 }
 
-/// The corrector compiled for AVX2 + FMA (`math::isa`) returns the baseline build's bits:
+/// The corrector compiled for each instruction set (`math::isa`) returns the baseline's bits:
 /// keypoints, pose, objective, iterations and pair counts, with the grid and with brute force,
-/// robust and not. On a CPU without AVX2 both runs take the baseline and the test says so.
+/// robust and not, at the baseline, AVX2 + FMA and AVX-512. A path this CPU lacks falls back to
+/// the baseline; on a CPU without AVX2 every run takes the baseline and the test says so.
 #[test]
 fn every_instruction_set_gives_the_same_correction_bits() {
     use certipose::corrector::correct_on;
@@ -205,10 +206,8 @@ fn every_instruction_set_gives_the_same_correction_bits() {
         outlier_rate: 0.3,
         ..SimulationParams::default()
     };
-    if detected() != Isa::Avx2Fma {
-        println!(
-            "this CPU (or CERTIPOSE_SIMD) runs the baseline only: both runs are the same code"
-        );
+    if detected() == Isa::Baseline {
+        println!("this CPU (or CERTIPOSE_SIMD) runs the baseline only: every run is the same code");
     }
     let bits = |c: &certipose::corrector::Correction| {
         let mut v: Vec<u32> = c
@@ -240,9 +239,17 @@ fn every_instruction_set_gives_the_same_correction_bits() {
                 let inst = simulate_instance(model, mi, &sim, 300 + s);
                 let (x, y) = (&inst.observation.points, &inst.keypoints);
                 let a = correct_on(Isa::Baseline, model, x, y, &params).unwrap();
-                let b = correct_on(Isa::Avx2Fma, model, x, y, &params).unwrap();
                 assert!(a.iterations > 0);
-                assert_eq!(bits(&a), bits(&b), "model {} seed {s} {params:?}", model.id);
+                // Each falls back to the baseline where this CPU lacks it.
+                for isa in [Isa::Avx2Fma, Isa::Avx512] {
+                    let b = correct_on(isa, model, x, y, &params).unwrap();
+                    assert_eq!(
+                        bits(&a),
+                        bits(&b),
+                        "{isa:?}: model {} seed {s} {params:?}",
+                        model.id
+                    );
+                }
             }
         }
     }
