@@ -180,7 +180,9 @@ def test_self_training_raises_the_accuracy_and_the_certified_fraction(claims_dat
     On a 2-core Intel Xeon with AVX-512 (2026-12-22), this test at each level: default 58.3 -> 67.8
     AUC and 51.0 -> 60.4 certified on test; avx2 and avx512 both 61.1 -> 68.2 and 53.1 -> 58.3.
     On a 2-core AMD EPYC with AVX2 and no AVX-512 (2026-12-22): default 56.5 -> 67.9 and
-    52.1 -> 57.3; avx2 54.6 -> 67.7 and 51.0 -> 58.3.
+    52.1 -> 57.3; avx2 54.6 -> 67.7 and 51.0 -> 58.3. On a 2-core AMD EPYC with AVX-512
+    (2026-12-23): default 57.3 -> 66.7 and 51.0 -> 57.3; avx2 and avx512 both 51.5 -> 67.8 and
+    51.0 -> 57.3.
     """
     engine, sim, real, test = claims_data
     reproducible(0)
