@@ -152,6 +152,29 @@ fn occluded_view(
     (depth, visible, detected)
 }
 
+/// Wrong poses near `truth`: 0.1·D across the view, moved along it by each of `along` (× D;
+/// positive: away from the camera), and turned by 20°.
+fn moved_poses(truth: &Pose, d: f32, along: &[f32]) -> Vec<(String, Pose)> {
+    let mut out = vec![(
+        "0.1·D across".to_string(),
+        Pose::new(truth.rotation, truth.translation + Vec3::X * 0.1 * d),
+    )];
+    for &k in along {
+        out.push((
+            format!("{k}·D along the view"),
+            Pose::new(truth.rotation, truth.translation + Vec3::Z * k * d),
+        ));
+    }
+    out.push((
+        "20° turn".to_string(),
+        Pose::new(
+            Mat3::from_rotation_y(20f32.to_radians()) * truth.rotation,
+            truth.translation,
+        ),
+    ));
+    out
+}
+
 fn params(a: f32) -> CertificateParams {
     CertificateParams {
         kind: CertificateKind::Depth,
@@ -205,27 +228,7 @@ fn true_poses_pass_with_bad_masks_and_moved_poses_fail() {
                 &CertificateParams::default(),
             );
             assert!(!paper.oc2d, "the paper's 2D test rejects such a mask");
-            for (name, wrong) in [
-                (
-                    "0.1·D across",
-                    Pose::new(truth.rotation, truth.translation + Vec3::X * 0.1 * d),
-                ),
-                (
-                    "0.1·D closer",
-                    Pose::new(truth.rotation, truth.translation - Vec3::Z * 0.1 * d),
-                ),
-                (
-                    "0.1·D behind",
-                    Pose::new(truth.rotation, truth.translation + Vec3::Z * 0.1 * d),
-                ),
-                (
-                    "20° turn",
-                    Pose::new(
-                        Mat3::from_rotation_y(20f32.to_radians()) * truth.rotation,
-                        truth.translation,
-                    ),
-                ),
-            ] {
+            for (name, wrong) in moved_poses(&truth, d, &[-0.1, 0.1]) {
                 let c = certificate_depth(model, &camera, &depth, &mask, 0, &wrong, &p);
                 assert!(!c.oc, "obj {}: {name} certified: {c:?}", model.id);
             }
@@ -258,27 +261,7 @@ fn a_mask_bled_onto_an_occluder_certifies_the_truth_and_not_moved_poses() {
             assert!(c.oc, "obj {}: truth rejected: {c:?}", model.id);
             let old = certificate_depth(model, &camera, &depth, &detected, 0, &truth, &every_pixel);
             old_rejected += !old.oc2d as u32;
-            for (name, wrong) in [
-                (
-                    "0.1·D across",
-                    Pose::new(truth.rotation, truth.translation + Vec3::X * 0.1 * d),
-                ),
-                (
-                    "0.1·D behind",
-                    Pose::new(truth.rotation, truth.translation + Vec3::Z * 0.1 * d),
-                ),
-                (
-                    "0.3·D behind",
-                    Pose::new(truth.rotation, truth.translation + Vec3::Z * 0.3 * d),
-                ),
-                (
-                    "20° turn",
-                    Pose::new(
-                        Mat3::from_rotation_y(20f32.to_radians()) * truth.rotation,
-                        truth.translation,
-                    ),
-                ),
-            ] {
+            for (name, wrong) in moved_poses(&truth, d, &[0.1, 0.3]) {
                 let c = certificate_depth(model, &camera, &depth, &detected, 0, &wrong, &p);
                 assert!(!c.oc, "obj {}: {name} certified: {c:?}", model.id);
             }
