@@ -244,17 +244,40 @@ fn finish(
     let converge_params: Vec<CorrectorParams> = base.iter().map(|p| params.converge(p)).collect();
     let mut out = backend.correct(library, &converge_params, &converge)?;
     tame(library, &converge, &mut out);
+    let instances: Vec<usize> = starts.iter().map(|&(i, _)| i).collect();
+    refine(
+        backend,
+        library,
+        params,
+        batch,
+        &instances,
+        &tls_points,
+        &mut out,
+    )?;
+    Ok(out)
+}
 
-    // TLS refinement against the certificate samples, the starts still moving per step.
-    let mut active: Vec<usize> = (0..starts.len()).collect();
-    let mut inliers: Vec<Option<f32>> = vec![None; starts.len()];
+/// The TLS refinement of `out[j]`, a result for instance `instances[j]` of `batch`, on its
+/// points `tls_points[j]`, against the certificate samples, the results still moving per
+/// step; then each result's keypoints T̂·b and inlier fraction.
+fn refine(
+    backend: &dyn Backend,
+    library: &ModelLibrary,
+    params: &MultistartParams,
+    batch: &CorrectionBatch,
+    instances: &[usize],
+    tls_points: &[Cow<[Vec3]>],
+    out: &mut [Correction],
+) -> Result<()> {
+    let mut active: Vec<usize> = (0..instances.len()).collect();
+    let mut inliers: Vec<Option<f32>> = vec![None; instances.len()];
     for _ in 0..params.tls_iterations {
         if active.is_empty() {
             break;
         }
         let mut nn = NnBatch::new();
         for &j in &active {
-            let i = starts[j].0;
+            let i = instances[j];
             let m = batch.model[i] as usize;
             nn.push(m, out[j].pose, params.tls_c, NnMethod::Auto, &tls_points[j]);
         }
@@ -262,7 +285,7 @@ fn finish(
         let mut offset = 0;
         let mut still = Vec::new();
         for (a, &j) in active.iter().enumerate() {
-            let i = starts[j].0;
+            let i = instances[j];
             let points = nn.points_of(a);
             let found = &nearest[offset..offset + points.len()];
             offset += points.len();
@@ -287,7 +310,7 @@ fn finish(
         active = still;
     }
     for (j, c) in out.iter_mut().enumerate() {
-        let model = &library.models[batch.model[starts[j].0] as usize];
+        let model = &library.models[batch.model[instances[j]] as usize];
         c.keypoints = model
             .keypoints
             .iter()
@@ -297,7 +320,7 @@ fn finish(
             c.inlier_fraction = f;
         }
     }
-    Ok(out)
+    Ok(())
 }
 
 /// Unpairs the points seen through the model's far side: those whose nearest certificate
@@ -362,7 +385,10 @@ fn cascade(
     let mut out = correct_multistart_checked(backend, library, base, &alone, batch, None)?;
     let poses: Vec<(usize, Pose)> = out.iter().enumerate().map(|(i, c)| (i, c.pose)).collect();
     let passed = check.check(&poses)?;
-    let failed: Vec<usize> = (0..n).filter(|&i| !passed[i]).collect();
+    let mut failed: Vec<usize> = (0..n).filter(|&i| !passed[i]).collect();
+    if !failed.is_empty() && params.tls_from_start {
+        failed = tls_from_start(backend, library, params, batch, check, &failed, &mut out)?;
+    }
     if failed.is_empty() {
         return Ok(out);
     }
@@ -393,6 +419,74 @@ fn cascade(
         };
     }
     Ok(out)
+}
+
+/// [`MultistartParams::tls_from_start`]: the instances `failed` start the TLS refinement at
+/// ỹ's own pose; where the result passes `check` it replaces `out[i]` (keeping the objective
+/// of ỹ's converge stage, the work added up). Returns the instances that still fail.
+fn tls_from_start(
+    backend: &dyn Backend,
+    library: &ModelLibrary,
+    params: &MultistartParams,
+    batch: &CorrectionBatch,
+    check: &dyn PoseCheck,
+    failed: &[usize],
+    out: &mut [Correction],
+) -> Result<Vec<usize>> {
+    let mut tried: Vec<Correction> = failed
+        .iter()
+        .map(|&i| {
+            let model = &library.models[batch.model[i] as usize];
+            let keypoints = batch.keypoints_of(i).to_vec();
+            Correction {
+                pose: naive_pose(model, &keypoints),
+                keypoints,
+                iterations: 0,
+                pairs: 0,
+                inlier_fraction: 0.0,
+                diverged: false,
+                ..out[i].clone()
+            }
+        })
+        .collect();
+    let tls_points: Vec<Cow<[Vec3]>> = failed
+        .iter()
+        .map(|&i| match params.tls_points {
+            0 => Cow::Borrowed(batch.points_of(i)),
+            n => Cow::Owned(strided_subsample(batch.points_of(i), n)),
+        })
+        .collect();
+    refine(
+        backend,
+        library,
+        params,
+        batch,
+        failed,
+        &tls_points,
+        &mut tried,
+    )?;
+    let poses: Vec<(usize, Pose)> = failed
+        .iter()
+        .zip(&tried)
+        .map(|(&i, c)| (i, c.pose))
+        .collect();
+    let passed = check.check(&poses)?;
+    let mut still = Vec::new();
+    for ((&i, c), ok) in failed.iter().zip(tried).zip(passed) {
+        let (iterations, pairs) = (out[i].iterations + c.iterations, out[i].pairs + c.pairs);
+        if ok {
+            out[i] = Correction {
+                iterations,
+                pairs,
+                ..c
+            };
+        } else {
+            out[i].iterations = iterations;
+            out[i].pairs = pairs;
+            still.push(i);
+        }
+    }
+    Ok(still)
 }
 
 /// A check over a sub-batch: instance `j` of it is instance `index[j]` of the whole.

@@ -40,6 +40,11 @@ pub struct MultistartParams {
     /// With a pose check: check ỹ's own result (probed, converged, refined) first and search
     /// the other starts only for the instances where it fails.
     pub cascade: bool,
+    /// In the cascade, where ỹ's result fails the check: ỹ's own pose (the Kabsch fit of ỹ)
+    /// refined by the TLS stage alone, without the robust descent, is checked next, before
+    /// the full search. On small masks that bled onto neighbours the descent from ỹ follows
+    /// their points away from a ỹ that was right.
+    pub tls_from_start: bool,
     /// Tolerance of the pose check's score of unrefined hypotheses, fraction of D.
     pub score_eps: f32,
     /// Probe results closer than this (fraction of D: translation plus rotation angle · D/2)
@@ -78,6 +83,7 @@ impl Default for MultistartParams {
             refine_points: 2000,
             alternates: 2,
             cascade: true,
+            tls_from_start: true,
             score_eps: 0.05,
             distinct: 0.05,
             tls_c: 0.03,
