@@ -512,7 +512,7 @@ fn multistart_check_replaces_only_failing_winners() {
     }
     // The cascade: ỹ's own result where it passes; the full search where it fails.
     let cascade = MultistartParams::default();
-    assert!(cascade.cascade);
+    assert!(cascade.cascade && !cascade.tls_from_start);
     let alone = MultistartParams {
         angles_deg: Vec::new(),
         ..params.clone()
@@ -527,6 +527,30 @@ fn multistart_check_replaces_only_failing_winners() {
             assert_eq!(a.pose, b.pose, "cascade, always {always}");
         }
         assert_eq!(check.calls.get(), calls);
+    }
+    // With `tls_from_start`, ỹ's own result rejected: the TLS refinement from ỹ's own pose
+    // passes and is kept, with only its TLS steps added (no full search); without it the
+    // search runs.
+    let with_tls = MultistartParams {
+        tls_from_start: true,
+        ..cascade.clone()
+    };
+    let check = oracle(None, Some(only_y.iter().map(|c| c.pose).collect()));
+    let got = correct_multistart_checked(&CpuBackend, &lib, &base, &with_tls, &batch, Some(&check))
+        .unwrap();
+    assert_eq!(check.calls.get(), 2);
+    for (a, b) in only_y.iter().zip(&got) {
+        assert_ne!(a.pose, b.pose);
+        assert!(b.iterations > a.iterations);
+        assert!(b.iterations <= a.iterations + cascade.tls_iterations);
+    }
+    let check = oracle(None, Some(only_y.iter().map(|c| c.pose).collect()));
+    let searched =
+        correct_multistart_checked(&CpuBackend, &lib, &base, &cascade, &batch, Some(&check))
+            .unwrap();
+    assert!(check.calls.get() >= 2);
+    for (a, b) in only_y.iter().zip(&searched) {
+        assert!(b.iterations > a.iterations + cascade.tls_iterations);
     }
     // Every winner rejected: each instance takes an alternate (another basin) when it has one.
     let winners: Vec<Pose> = plain.iter().map(|c| c.pose).collect();

@@ -43,7 +43,9 @@ pub struct MultistartParams {
     /// In the cascade, where ỹ's result fails the check: ỹ's own pose (the Kabsch fit of ỹ)
     /// refined by the TLS stage alone, without the robust descent, is checked next, before
     /// the full search. On small masks that bled onto neighbours the descent from ỹ follows
-    /// their points away from a ỹ that was right.
+    /// their points away from a ỹ that was right. Off by default: it certifies more of the
+    /// batch job's estimates at the same precision, but self-training the L bracket with it
+    /// ended 1.0–1.3 AUC points lower on average (5 of 6 runs; docs/SELF_TRAINING.md).
     pub tls_from_start: bool,
     /// Tolerance of the pose check's score of unrefined hypotheses, fraction of D.
     pub score_eps: f32,
@@ -83,7 +85,7 @@ impl Default for MultistartParams {
             refine_points: 2000,
             alternates: 2,
             cascade: true,
-            tls_from_start: true,
+            tls_from_start: false,
             score_eps: 0.05,
             distinct: 0.05,
             tls_c: 0.03,
