@@ -5,9 +5,9 @@
 // float bits (positive floats order like their bits; min is order-independent, so the buffer
 // is deterministic), (3) every rendered pixel is classified against the observed depth crop —
 // agree, occluded, free-space violation, missing — and the mask pixels counted that agree, that
-// the render puts behind something well in front (occluded beyond the occluder gap), and that lie off the render within the
-// boundary band of test (ii) (a square of side 2·band + 1 of the finished z-buffer holds a
-// drawn pixel), with integer workgroup atomics. The host grows the region by the band and
+// the render puts behind something well in front (occluded beyond the occluder gap), and that
+// lie off the render within the boundary band of test (ii) (a square of side 2·band + 1 of the
+// finished z-buffer holds a drawn pixel), with integer workgroup atomics. The host grows the region by the band and
 // decides from the counts as the CPU twin does.
 
 #import structs

@@ -280,9 +280,10 @@ pub fn depth_counts(
         let (x, y) = (u - u0, v - v0);
         let z = zr[(y * w + x) as usize];
         if z > 0.0 {
-            if (zo - z).abs() <= tol(z) {
+            let t = tol(z);
+            if (zo - z).abs() <= t {
                 c.mask_agree += 1;
-            } else if zo < z - tol(z) - gap {
+            } else if zo < z - t - gap {
                 c.mask_occluded += 1;
             }
         } else if band > 0 && near_render(&zr, w, x, y, band) {

@@ -228,37 +228,29 @@ fn finish(
     batch: &CorrectionBatch,
     starts: &[(usize, &[Vec3])],
 ) -> Result<Vec<Correction>> {
-    let subsample = |i: usize, n: usize| match n {
-        0 => Cow::Borrowed(batch.points_of(i)),
-        n => Cow::Owned(strided_subsample(batch.points_of(i), n)),
-    };
     let mut converge = CorrectionBatch::new();
     for &(i, keypoints) in starts {
-        let points = subsample(i, params.refine_points);
+        let points = points_at_most(batch, i, params.refine_points);
         converge.push(library, batch.model[i] as usize, &points, keypoints)?;
     }
-    let tls_points: Vec<Cow<[Vec3]>> = starts
-        .iter()
-        .map(|&(i, _)| subsample(i, params.tls_points))
-        .collect();
     let converge_params: Vec<CorrectorParams> = base.iter().map(|p| params.converge(p)).collect();
     let mut out = backend.correct(library, &converge_params, &converge)?;
     tame(library, &converge, &mut out);
     let instances: Vec<usize> = starts.iter().map(|&(i, _)| i).collect();
-    refine(
-        backend,
-        library,
-        params,
-        batch,
-        &instances,
-        &tls_points,
-        &mut out,
-    )?;
+    refine(backend, library, params, batch, &instances, &mut out)?;
     Ok(out)
 }
 
-/// The TLS refinement of `out[j]`, a result for instance `instances[j]` of `batch`, on its
-/// points `tls_points[j]`, against the certificate samples, the results still moving per
+/// Instance `i`'s points, evenly strided down to at most `n` (0: all of them).
+fn points_at_most(batch: &CorrectionBatch, i: usize, n: usize) -> Cow<'_, [Vec3]> {
+    match n {
+        0 => Cow::Borrowed(batch.points_of(i)),
+        n => Cow::Owned(strided_subsample(batch.points_of(i), n)),
+    }
+}
+
+/// The TLS refinement of `out[j]`, a result for instance `instances[j]` of `batch`, on at most
+/// `tls_points` of its points, against the certificate samples, the results still moving per
 /// step; then each result's keypoints T̂·b and inlier fraction.
 fn refine(
     backend: &dyn Backend,
@@ -266,9 +258,12 @@ fn refine(
     params: &MultistartParams,
     batch: &CorrectionBatch,
     instances: &[usize],
-    tls_points: &[Cow<[Vec3]>],
     out: &mut [Correction],
 ) -> Result<()> {
+    let tls_points: Vec<Cow<[Vec3]>> = instances
+        .iter()
+        .map(|&i| points_at_most(batch, i, params.tls_points))
+        .collect();
     let mut active: Vec<usize> = (0..instances.len()).collect();
     let mut inliers: Vec<Option<f32>> = vec![None; instances.len()];
     for _ in 0..params.tls_iterations {
@@ -449,22 +444,7 @@ fn tls_from_start(
             }
         })
         .collect();
-    let tls_points: Vec<Cow<[Vec3]>> = failed
-        .iter()
-        .map(|&i| match params.tls_points {
-            0 => Cow::Borrowed(batch.points_of(i)),
-            n => Cow::Owned(strided_subsample(batch.points_of(i), n)),
-        })
-        .collect();
-    refine(
-        backend,
-        library,
-        params,
-        batch,
-        failed,
-        &tls_points,
-        &mut tried,
-    )?;
+    refine(backend, library, params, batch, failed, &mut tried)?;
     let poses: Vec<(usize, Pose)> = failed
         .iter()
         .zip(&tried)
