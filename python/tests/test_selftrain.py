@@ -66,6 +66,15 @@ def test_command_line_help_and_errors(tmp_path):
     assert bad.returncode == 1
     lines = bad.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and "nope" in lines[0], bad.stderr
+    # --augment is checked before anything runs, naming the field (here and in the experiment).
+    for cli, extra, message in [
+        ("certipose.selftrain", ["--models", "m", "--sim", "s", "--real", "r", "--out", "o", "--augment", '{"q": 1}'], "unknown field 'q'"),
+        ("certipose.selftrain", ["--models", "m", "--sim", "s", "--real", "r", "--out", "o", "--augment", '{"p": 2}'], "augment.p: 2"),
+        ("certipose.selftrain.experiment", ["--augment", "[1]"], "--augment: augment: expected a dict"),
+        ("certipose.selftrain.experiment", ["--supervised-augment", "--augment", "none"], "--supervised-augment: needs the augmented-input term"),
+    ]:
+        out = subprocess.run([sys.executable, "-m", cli, *extra], capture_output=True, text=True, cwd=tmp_path)
+        assert out.returncode == 2 and message in out.stderr, (extra, out.stderr)
 
 
 def test_checkpoint_resume_is_exact_and_labels_are_never_read(selftrain_data, tmp_path):
@@ -167,8 +176,9 @@ def claims_data(tmp_path_factory):
 def test_self_training_raises_the_accuracy_and_the_certified_fraction(claims_data):
     """The claims of the experiment that reproduce (docs/SELF_TRAINING.md), on a reduced run of
     the can (the L bracket, object 4, does not gain under the paper's pair even in the full
-    experiment): from the sim-only start, self-training through the engine raises the ensemble's
-    AUC and its certified fraction on held-out real views.
+    experiment): from the sim-only start, self-training through the engine with the paper's loss
+    alone (``augment=None``, as when the margins below were measured) raises the ensemble's AUC
+    and its certified fraction on held-out real views.
 
     Margins from 9 runs of this body on the can (seeds 0, 1, 2 × ATEN_CPU_CAPABILITY default /
     avx2 / avx512, 2 threads, on the development machine; avx2 and avx512 gave the same numbers;
@@ -189,8 +199,8 @@ def test_self_training_raises_the_accuracy_and_the_certified_fraction(claims_dat
     est = default_estimators(sim)
     pretrain(est, sim, epochs=20, progress=False)
     before = evaluate(engine, est, test, certificate=CERT).summary()
-    log = self_train(engine, est, real, SelfTrainConfig(iterations=150, lr=3e-4, certificate=CERT, checkpoint_every=0, method="robust"),
-                     progress=False)
+    log = self_train(engine, est, real, SelfTrainConfig(iterations=150, lr=3e-4, certificate=CERT, checkpoint_every=0, method="robust",
+                                                        augment=None), progress=False)
     after = evaluate(engine, est, test, certificate=CERT).summary()
     first = np.mean([r["certified_ensemble"] for r in log[:30]])
     last = np.mean([r["certified_ensemble"] for r in log[-30:]])
@@ -363,3 +373,95 @@ def test_the_estimators_device_is_where_their_inputs_go(selftrain_data):
     bad = subprocess.run([sys.executable, "-m", "certipose.selftrain", "--models", "m", "--sim", "s", "--real", "r",
                           "--out", "o", "--device", "nonsense", "--quiet"], capture_output=True, text=True)
     assert bad.returncode == 1 and bad.stderr.startswith("error: --device: device 'nonsense' is not usable here"), bad.stderr
+
+
+def test_augmented_inputs_change_only_what_the_estimators_see(selftrain_data, tmp_path):
+    from certipose.selftrain.augment import Augment, augment_batch
+
+    _, engine, sim, real, _ = selftrain_data
+    real.obs.gt_R = real.obs.gt_t = Poison()  # augmenting never reads a pose
+    index = np.arange(min(12, len(real)))
+    clouds, crops, points = real.clouds.clone(), real.crops.clone(), [p.copy() for p in real.obs.points]
+    # p = 0: the rows as they are.
+    same = augment_batch(real, index, (0, 0, 1), Augment(p=0.0))
+    assert torch.equal(same.clouds, real.clouds[index]) and torch.equal(same.crops, real.crops[index])
+    # Cut only: every row with enough points (a cut keeps >= 30) loses half of them on one side,
+    # so its robust centroid moves.
+    cut = augment_batch(real, index, (0, 0, 1), Augment(p=1.0, p_bleed=0.0, keep_min=0.5, keep_max=0.5))
+    big = np.array([len(real.obs.points[i]) >= 62 for i in index])
+    moved = (cut.centroids - real.centroids[index]).norm(dim=1).numpy() > 0
+    assert big.sum() >= 4 and (moved == big).all(), (moved, [len(real.obs.points[i]) for i in index])
+    # Bleed only: another observation's points beside it move the centroid by up to ~0.8·D.
+    bled = augment_batch(real, index, (0, 0, 1), Augment(p=1.0, p_cut=0.0, bleed_min=0.4, bleed_max=0.4))
+    shift = (bled.centroids - real.centroids[index]).norm(dim=1) / real.diameter
+    assert shift.max() > 0.05 and shift.max() < 1.0
+    # Deterministic per observation, whatever else is in the batch; the set itself untouched.
+    again = augment_batch(real, index[3:7], (0, 0, 1), Augment(p=1.0))
+    full = augment_batch(real, index, (0, 0, 1), Augment(p=1.0))
+    assert torch.equal(again.clouds, full.clouds[3:7]) and torch.equal(again.crops, full.crops[3:7])
+    assert torch.equal(real.clouds, clouds) and torch.equal(real.crops, crops)
+    assert all(np.array_equal(a, b) for a, b in zip(points, real.obs.points))
+    assert augment_batch(real, index, (0, 1, 1), Augment(p=1.0)).clouds.ne(full.clouds).any()
+    with pytest.raises(ValueError, match="augment.p: 1.5"):
+        Augment(p=1.5)
+    with pytest.raises(ValueError, match="p_cut and p_bleed are both 0"):
+        Augment(p_cut=0.0, p_bleed=0.0)
+
+    # In the loop: another run than without it, resumed exactly, and the setting is checked.
+    torch.manual_seed(0)
+    base = default_estimators(sim)
+    pretrain(base, sim, epochs=2, progress=False)
+    config = SelfTrainConfig(iterations=4, batch_size=8, lr=1e-3, checkpoint_every=2, certificate=CERT, method="robust", augment={"p": 1.0})
+    log = self_train(engine, copy.deepcopy(base), real, config, out=tmp_path / "a", progress=False)
+    plain = self_train(engine, copy.deepcopy(base), real, SelfTrainConfig(**{**config.__dict__, "augment": None}), progress=False)
+    assert [r["loss"] for r in log] != [r["loss"] for r in plain]
+    self_train(engine, copy.deepcopy(base), real, SelfTrainConfig(**{**config.__dict__, "iterations": 2}), out=tmp_path / "b", progress=False)
+    resumed = self_train(engine, copy.deepcopy(base), real, config, out=tmp_path / "b", resume=True, progress=False)
+    assert [r["loss"] for r in resumed] == [r["loss"] for r in log]
+    with pytest.raises(ValueError, match="augment"):
+        self_train(engine, copy.deepcopy(base), real, SelfTrainConfig(**{**config.__dict__, "augment": None}), out=tmp_path / "b",
+                   resume=True, progress=False)
+    # Supervision with the same term: other weights than without it, the same ones run twice.
+    from certipose.selftrain import supervise
+
+    _, _, _, _, test = selftrain_data
+    runs = []
+    for augment in [None, {"p": 1.0}, {"p": 1.0}]:
+        est = copy.deepcopy(base)
+        supervise(est, test, steps=2, batch_size=8, progress=False, augment=augment)
+        runs.append(torch.cat([p.detach().flatten() for e in est for p in e.parameters()]))
+    assert not torch.equal(runs[0], runs[1]) and torch.equal(runs[1], runs[2])
+
+
+def test_the_augmented_term_pulls_each_estimator_toward_the_ensembles_certified_estimate(selftrain_data):
+    from certipose.selftrain.loop import _distill
+
+    _, _, _, real, _ = selftrain_data
+    n = len(real.model_keypoints)
+
+    class Fixed(torch.nn.Module):
+        """Keypoints that ignore the input: `value` everywhere."""
+
+        kind = "keypoints"
+
+        def __init__(self, value):
+            super().__init__()
+            self.value = torch.nn.Parameter(torch.tensor(float(value)))
+
+        def forward(self, data, index):
+            return self.value * torch.ones(len(index), n, 3)
+
+    index = np.arange(4)
+    d = real.diameter
+    kp = lambda v: np.full((4, n, 3), v, np.float32)
+    # Observation 0: estimator 0 certified (its keypoints 0 are the label); 1: only estimator 1
+    # (label 1·D); 2: both (the first in preference order wins: 0); 3: neither (adds nothing).
+    steps = [{"oc": np.array([True, False, True, False]), "keypoints": kp(0.0)},
+             {"oc": np.array([False, True, True, False]), "keypoints": kp(d)}]
+    config = SelfTrainConfig(augment={"weight": 2.0})
+    for value, expected in [(0.0, 1.0), (d, 2.0)]:
+        got = _distill([Fixed(value)], real, index, steps, torch.device("cpu"), config, 0)
+        # Rows with the other label are off by D in each of x, y, z: ‖·‖²/D² = 3.
+        assert got.item() == pytest.approx(2.0 * 3.0 * expected), (value, got)
+    none = [{"oc": np.zeros(4, bool), "keypoints": kp(0.0)}]
+    assert _distill([Fixed(5.0)], real, index, none, torch.device("cpu"), config, 0).item() == 0.0

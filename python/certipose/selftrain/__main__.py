@@ -29,6 +29,7 @@ import torch
 from .. import Engine, bop
 from . import SelfTrainConfig, default_estimators, evaluate, place, pretrain, prepare, reproducible, self_train
 from . import distributed
+from .augment import Augment
 
 
 def parser() -> argparse.ArgumentParser:
@@ -66,6 +67,10 @@ def parser() -> argparse.ArgumentParser:
                    help="paper: the 3D and 2D certificates; depth: rendered vs observed depth (noise estimated from the depth images)")
     p.add_argument("--p-3d", type=float, default=None, help="3D certificate threshold p (default: the engine's 0.9)")
     p.add_argument("--tau-2d", type=float, default=None, help="2D certificate threshold τ2D (default: the engine's 0.9)")
+    p.add_argument("--augment", type=_augment, default={}, metavar="JSON|none",
+                   help="the augmented-input term (SelfTrainConfig.augment; default on): the estimators also learn the "
+                        "ensemble's certified estimates from copies of the observations cut away and bled onto others' points; "
+                        "a JSON object of certipose.selftrain.augment.Augment's fields over its defaults, or none (the paper's loss alone)")
     p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu",
@@ -76,6 +81,18 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--dist-timeout", type=float, default=7200.0,
                    help="under torchrun: seconds any collective may wait (the other ranks wait while rank 0 pre-trains or evaluates)")
     return p
+
+
+def _augment(text: str):
+    """``--augment``: none, or a JSON object of :class:`Augment` fields (checked here)."""
+    if text == "none":
+        return None
+    try:
+        value = json.loads(text)
+        Augment.from_dict(value)
+    except (ValueError, TypeError) as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return value
 
 
 def run(args: argparse.Namespace) -> None:
@@ -119,6 +136,7 @@ def _run(args: argparse.Namespace, dist: distributed.Distributed) -> None:
         checkpoint_every=args.checkpoint_every,
         eval_every=args.eval_every if test is not None else 0,
         seed=args.seed,
+        augment=args.augment,
     )
     for obj in objects:
         out = args.out / f"obj_{obj:06d}"

@@ -37,9 +37,10 @@ import torch
 
 from .. import Engine, bop
 from . import SelfTrainConfig, default_estimators, evaluate, pretrain, prepare, reproducible, self_train, supervise
+from .augment import Augment
 from .svg import line_plot
 
-CONDITIONS = ["sim-only", "self-trained", "self-trained, no corrector", "supervised on real"]
+CONDITIONS = ["sim-only", "self-trained", "self-trained, no corrector", "supervised on real", "supervised on real, augmented"]
 ABLATION = "self-trained, no corrector"
 
 
@@ -168,7 +169,8 @@ def run(args, command: str = "") -> Dict:
         for name, method in todo:
             est = copy.deepcopy(base)
             config = SelfTrainConfig(iterations=args.iterations, batch_size=args.batch_size, lr=args.lr, method=method,
-                                     certificate=cert, checkpoint_every=0, eval_every=args.eval_every, seed=args.seed)
+                                     certificate=cert, checkpoint_every=0, eval_every=args.eval_every, seed=args.seed,
+                                     augment=args.augment)
             ev = lambda: evaluate(engine, est, td, config=pair, device=args.device).summary()
             t0 = time.monotonic()
             log = self_train(engine, est, rd, config, out=out / "runs" / f"obj_{obj:06d}" / name.replace(", ", "_").replace(" ", "_"),
@@ -182,6 +184,13 @@ def run(args, command: str = "") -> Dict:
                   progress=not args.quiet, label="supervised", device=args.device)
         runs["supervised on real"] = {"seconds": time.monotonic() - t0}
         evals["supervised on real"] = evaluate(engine, est, td, config=pair, device=args.device)
+        if args.supervised_augment:
+            est = copy.deepcopy(base)
+            t0 = time.monotonic()
+            supervise(est, rl, steps=args.iterations, batch_size=args.batch_size, lr=args.supervised_lr, seed=args.seed,
+                      progress=not args.quiet, label="supervised, augmented", device=args.device, augment=args.augment)
+            runs["supervised on real, augmented"] = {"seconds": time.monotonic() - t0}
+            evals["supervised on real, augmented"] = evaluate(engine, est, td, config=pair, device=args.device)
         have = [c for c in CONDITIONS if c in evals]
         results["objects"][obj] = {
             "labels": [type(e).__name__ for e in base],
@@ -244,6 +253,10 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
            f"({p3:g}/{t2:g}: {cc['gt_chosen']:.0f}%), and the same poses rotated by 20° pass "
            f"{cc['rotated20_default']:.1f}% / {cc['rotated20_chosen']:.1f}% of the time. The paper likewise "
            "sets its thresholds per object (its Table 5). ")
+        + (f"Self-training adds the augmented-input term (`--augment '{json.dumps(results['settings']['augment'])}'`): the "
+           "estimators' outputs on copies of each batch cut away and bled onto another observation's points, pulled toward "
+           "the ensemble's certified corrected estimates of the observations as they are. "
+           if results["settings"].get("augment") is not None else "")
         + "Estimators: KeypointNet (point cloud → 3D keypoints, GNC-TLS robust "
         "centroid, trainable robust pooling; the RKN role) and PoseCNN (depth/mask crop → pose; the "
         "CosyPose role), pre-trained on sim, then per condition. Ensemble output: the first certified "
@@ -355,10 +368,12 @@ def seed_summary(runs: List[Dict]) -> List[str]:
     # The models' names where models_info.json has them (the bundled models do).
     info = Path(runs[0]["settings"]["out"]) / "data" / "sim" / "models" / "models_info.json"
     names = {k: v.get("name", "").replace("_", " ") for k, v in json.loads(info.read_text()).items()} if info.exists() else {}
-    lines = [f"| object | certified first → last (%) | ensemble AUC sim-only → self-trained | supervised on real | self-trained − supervised (seeds above 0) |",
-             "|---|---|---|---|---|"]
     objs = sorted(runs[0]["objects"], key=int)
-    rows = {k: [] for k in ("first", "last", "sim", "self", "sup")}
+    aug = all("supervised on real, augmented" in o["summary"] for r in runs for o in r["objects"].values())
+    lines = [f"| object | certified first → last (%) | ensemble AUC sim-only → self-trained | supervised on real | self-trained − supervised (seeds above 0) |"
+             + (" supervised on real, augmented |" if aug else ""),
+             "|---|---|---|---|---|" + ("---|" if aug else "")]
+    rows = {k: [] for k in ("first", "last", "sim", "self", "sup") + (("sup_aug",) if aug else ())}
     for obj in objs + ["mean"]:
         vals = {k: [] for k in rows}
         for r in runs:
@@ -372,12 +387,15 @@ def seed_summary(runs: List[Dict]) -> List[str]:
                 per["sim"].append(o["summary"]["sim-only"]["auc_ensemble"])
                 per["self"].append(o["summary"]["self-trained"]["auc_ensemble"])
                 per["sup"].append(o["summary"]["supervised on real"]["auc_ensemble"])
+                if aug:
+                    per["sup_aug"].append(o["summary"]["supervised on real, augmented"]["auc_ensemble"])
             for k in rows:
                 vals[k].append(float(np.mean(per[k])))
         gap = np.asarray(vals["self"]) - np.asarray(vals["sup"])
         label = "mean" if obj == "mean" else f"{obj} {names.get(obj, '')}".strip()
         lines.append(f"| {label} | {ms(vals['first'])} → {ms(vals['last'])} | {ms(vals['sim'])} → {ms(vals['self'])} | "
-                     f"{ms(vals['sup'])} | {ms(gap)} ({int((gap > 0).sum())} of {len(gap)}) |")
+                     f"{ms(vals['sup'])} | {ms(gap)} ({int((gap > 0).sum())} of {len(gap)}) |"
+                     + (f" {ms(vals['sup_aug'])} |" if aug else ""))
     lines.append("")
     lines.append(f"Seeds {', '.join(str(x) for x in seeds)}; each seed also draws its own datasets (synth seeds SEED+1..SEED+3).")
     return lines
@@ -417,6 +435,11 @@ def main(argv=None) -> int:
     p.add_argument("--certificate-params", default="{}", metavar="JSON",
                    help="certificate parameters over the defaults (the keys of --config's certificate section), "
                         "e.g. '{\"mask_band_px\": 0}'")
+    p.add_argument("--augment", default="{}", metavar="JSON|none",
+                   help="self-training's augmented-input term (SelfTrainConfig.augment): the fields of "
+                        "certipose.selftrain.augment.Augment over its defaults ('{}': the defaults), or none (the paper's loss alone)")
+    p.add_argument("--supervised-augment", action="store_true",
+                   help="also run supervised-on-real with the same augmented-input term (condition 'supervised on real, augmented')")
     p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")
     p.add_argument("--seed", type=int, default=0, help="seeds the data (synth seeds SEED+1..SEED+3), the weights and the batches")
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (fixed: results depend on the thread count)")
@@ -433,6 +456,14 @@ def main(argv=None) -> int:
             raise ValueError("not a JSON object")
     except ValueError as e:
         p.error(f"--certificate-params: {e}")
+    try:
+        args.augment = None if args.augment == "none" else json.loads(args.augment)
+        if args.augment is not None:
+            Augment.from_dict(args.augment)
+    except (ValueError, TypeError) as e:
+        p.error(f"--augment: {e}")
+    if args.supervised_augment and args.augment is None:
+        p.error("--supervised-augment: needs the augmented-input term (not --augment none)")
     if args.seed_summary:
         print("\n".join(seed_summary([json.loads(Path(r).read_text()) for r in args.seed_summary])))
         return 0

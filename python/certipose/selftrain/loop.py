@@ -25,6 +25,7 @@ import torch
 from .. import Engine, auc, estimate_depth_noise
 from ..bop import Observations
 from ..torch import SelfTrainingLoss
+from .augment import Augment, augment_batch
 from .data import Prepared, gt_keypoints
 from .distributed import Distributed
 from .estimators import keypoints_of
@@ -164,10 +165,14 @@ def supervise(
     progress: bool = True,
     label: str = "supervised",
     device=None,
+    augment: Optional[dict] = None,
 ) -> List[float]:
     """Trains every estimator on ``data``'s labels for ``steps`` SGD steps (Adam): the mean
     squared keypoint error over D² (a pose estimator's keypoints are R b + t). Returns the mean
-    loss per pass over the data. ``device``: see :func:`place`."""
+    loss per pass over the data. ``device``: see :func:`place`. ``augment``: as
+    :class:`SelfTrainConfig`'s, with the labels in place of the pseudo-labels (the same term
+    added on changed copies of the batch, seeded by (seed, step)), to compare self-training with
+    supervision on equal inputs."""
     check_estimators(estimators, label)
     gt = gt_keypoints(data)
     if gt is None:
@@ -185,8 +190,15 @@ def supervise(
         for index in _batches(len(data), batch_size, rng):
             index = index.to(dev)
             total = 0.0
+            batch = None
+            if augment is not None:
+                a = Augment.from_dict(augment)
+                batch = augment_batch(data, index.cpu().numpy(), (seed, step, 1), a)
+                batch_gt = gt[index]
             for e, opt in zip(estimators, opts):
                 loss = _supervised_loss(e, data, index, gt)
+                if batch is not None:
+                    loss = loss + a.weight * _supervised_loss(e, batch, torch.arange(len(index), device=dev), batch_gt)
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
@@ -222,6 +234,15 @@ class SelfTrainConfig:
     certificate={"p_3d": 0.8, "tau_2d": 0.8}`` is the paper's pair. ``method="naive"`` (or,
     with the robust corrector, ``corrector={"max_iterations": 0}``) leaves the estimates
     uncorrected (Δ = 0): the paper's bootstrapping ablation.
+
+    ``augment`` (default ``{}``: on, with the defaults of
+    :class:`certipose.selftrain.augment.Augment`; ``None``: off, the paper's loss alone): a
+    second term, the estimators' outputs on changed copies of the batch (cut away, bled onto
+    another observation's points) pulled toward the batch's pseudo-labels, the ensemble's
+    certified corrected estimates of the observations as they are (``_distill``). On in the
+    experiment it raised the self-trained AUC on 9 of 10 runs (docs/SELF_TRAINING.md,
+    "Augmented inputs"). :func:`self_train` only: :func:`self_train_batches` does not use it
+    (the batches are the user's; augment them in the data pipeline).
     """
 
     iterations: int = 300
@@ -235,6 +256,7 @@ class SelfTrainConfig:
     checkpoint_every: int = 50
     eval_every: int = 0
     seed: int = 0
+    augment: Optional[dict] = field(default_factory=dict)
 
 
 def _save(path: Path, state: dict) -> None:
@@ -320,6 +342,8 @@ def self_train(
                 outputs,
                 depth=[obs.depth[i] for i in index] if obs.depth else None,
             )
+            if config.augment is not None:
+                loss = loss + _distill(estimators, data, index, loss_fn.last, dev, config, it) / len(index)
             row = _step(loss, opts, loss_fn, it)
             if evaluator is not None and config.eval_every and (it + 1) % config.eval_every == 0:
                 row["eval"] = evaluator()
@@ -365,12 +389,38 @@ def _step(loss: torch.Tensor, opts: List[torch.optim.Optimizer], loss_fn: SelfTr
     }
 
 
+def _distill(estimators, data: Prepared, index: np.ndarray, steps: List[dict], dev, config: SelfTrainConfig, it: int) -> torch.Tensor:
+    """The augmented-input term of ``config.augment``, summed over the observations ``index``:
+    each estimator's output on changed copies of them (seeded by (seed, iteration, observation),
+    so a resumed or distributed run draws the same) against the batch's pseudo-label, the first
+    certified corrected estimate in preference order (the ensemble's output, from the loss's
+    ``steps``), as ‖y − ŷ‖²/(N·D²) averaged over the keypoints; observations without a certified
+    estimate add nothing."""
+    a = Augment.from_dict(config.augment)
+    oc = np.stack([np.asarray(st["oc"], bool) for st in steps])
+    first = np.where(oc.any(axis=0), oc.argmax(axis=0), -1)
+    rows = np.flatnonzero(first >= 0)
+    if len(rows) == 0:
+        return torch.zeros((), device=dev)
+    pseudo = np.stack([np.asarray(steps[first[r]]["keypoints"])[r] for r in rows]).astype(np.float32)
+    target = torch.from_numpy(pseudo).to(dev)
+    batch = augment_batch(data, np.asarray(index)[rows], (config.seed, it, 1), a)
+    b = torch.from_numpy(data.model_keypoints).to(dev)
+    idx = torch.arange(len(rows), device=dev)
+    total = torch.zeros((), device=dev)
+    for e in estimators:
+        kp = keypoints_of(e, e(batch, idx), b)
+        total = total + ((kp - target) ** 2).sum(-1).mean(-1).sum() / data.diameter**2
+    return a.weight * total
+
 
 def _self_train_setup(engine, estimators, data, config, device, reduction: Optional[str] = None):
     """The estimators checked and placed, the data without its labels on their device, and the
     loss (``reduction="sum"``: each rank sums its share). Self-training must not see labels:
     only the observations go on (the poses are not read)."""
     check_estimators(estimators, "self_train")
+    if config.augment is not None:
+        Augment.from_dict(config.augment)  # refused before any work
     dev = place(estimators, device, "self_train")
     o = data.obs
     unlabeled = Observations(points=o.points, masks=o.masks, K=o.K, obj_ids=o.obj_ids, keys=o.keys, skipped=o.skipped, depth=o.depth)
@@ -456,9 +506,13 @@ def _self_train_distributed(engine, estimators, data, config, out, resume, evalu
                     outputs,
                     depth=[obs.depth[i] for i in local] if obs.depth else None,
                 )
+                extra = torch.zeros(())
+                if config.augment is not None:
+                    extra = _distill(estimators, data, local, loss_fn.last, dev, config, it)
+                    loss = loss + extra
                 (loss * (1.0 / len(index))).backward()
                 oc = np.stack([np.asarray(s["oc"], bool) for s in loss_fn.last])
-                stats[0] = sum(float(np.sum(s["loss"], dtype=np.float64)) for s in loss_fn.last)
+                stats[0] = sum(float(np.sum(s["loss"], dtype=np.float64)) for s in loss_fn.last) + float(extra.detach())
                 stats[1] = oc.any(axis=0).sum()
                 stats[2:] = oc.sum(axis=1)
             dist.all_reduce_gradients(estimators)
@@ -527,6 +581,8 @@ def self_train_batches(
     estimators from ``callback`` if needed. With the depth certificate and ``auto`` noise the
     noise is fixed from the first batch's depth images. ``device``: see :func:`place`; the
     batch's tensors (and lists of tensors) are moved there before the estimators see them.
+    ``config.augment`` is not used: it changes :class:`Prepared` observations, and these
+    batches are the user's (augment them in the data pipeline).
     """
     check_estimators(estimators, "self_train_batches")
     dev = place(estimators, device, "self_train_batches")
