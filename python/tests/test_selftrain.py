@@ -406,6 +406,11 @@ def test_augmented_inputs_change_only_what_the_estimators_see(selftrain_data, tm
         Augment(p=1.5)
     with pytest.raises(ValueError, match="p_cut and p_bleed are both 0"):
         Augment(p_cut=0.0, p_bleed=0.0)
+    for bad, message in [({"p": "x"}, "augment.p: 'x' is not a number"), ({"min_points": 2}, "augment.min_points: 2"),
+                         ({"offset_min": -1.0}, "augment.offset_min: -1.0"), ({"keep_min": 0.9, "keep_max": 0.5}, "_min must be <="),
+                         ({"weight": float("nan")}, "augment.weight: nan"), ({"pp": 1}, "unknown field 'pp'")]:
+        with pytest.raises(ValueError, match=message):
+            Augment.from_dict(bad)
 
     # In the loop: another run than without it, resumed exactly, and the setting is checked.
     torch.manual_seed(0)

@@ -69,10 +69,19 @@ class Augment:
         return cls(**d)
 
     def __post_init__(self) -> None:
+        for f in fields(self):
+            if isinstance(getattr(self, f.name), bool) or not isinstance(getattr(self, f.name), (int, float)):
+                raise ValueError(f"augment.{f.name}: {getattr(self, f.name)!r} is not a number")
         for name in ("p", "p_cut", "p_bleed", "keep_min", "keep_max", "bleed_min", "bleed_max"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"augment.{name}: {v} is out of range (allowed: [0, 1])")
+        for name in ("offset_min", "offset_max", "depth_offset"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0.0):
+                raise ValueError(f"augment.{name}: {v} is out of range (allowed: finite, >= 0, fraction of D)")
+        if int(self.min_points) != self.min_points or self.min_points < 3:
+            raise ValueError(f"augment.min_points: {self.min_points} is out of range (allowed: an integer >= 3)")
         if self.keep_min > self.keep_max or self.bleed_min > self.bleed_max or self.offset_min > self.offset_max:
             raise ValueError("augment: each *_min must be <= its *_max")
         if not (np.isfinite(self.weight) and self.weight >= 0.0):
