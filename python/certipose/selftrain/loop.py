@@ -282,7 +282,8 @@ def self_train(
 
     Per iteration: a batch of ``config.batch_size`` observations (seeded by (seed, iteration),
     so a resumed run draws the same batches), every estimator's output, the engine's training
-    step through :class:`certipose.torch.SelfTrainingLoss`, one Adam step per estimator. The log
+    step through :class:`certipose.torch.SelfTrainingLoss` (plus, with ``config.augment``, the
+    augmented-input term toward the certified estimates), one Adam step per estimator. The log
     (returned, and appended to ``out/log.jsonl``) has per iteration the loss, the certified
     fraction of each estimator and of the ensemble (any certified), and, every
     ``config.eval_every`` iterations, ``evaluator()``'s metrics. Every
