@@ -239,8 +239,9 @@ class SelfTrainConfig:
     :class:`certipose.selftrain.augment.Augment`; ``None``: off, the paper's loss alone): a
     second term, the estimators' outputs on changed copies of the batch (cut away, bled onto
     another observation's points) pulled toward the batch's pseudo-labels, the ensemble's
-    certified corrected estimates of the observations as they are (``_distill``). On in the
-    experiment it raised the self-trained AUC on 9 of 10 runs (docs/SELF_TRAINING.md,
+    certified corrected estimates of the observations as they are (``_distill``). In the
+    experiment it raises the L bracket's self-trained AUC by 0.4 and 3.5 points (two settings,
+    three seeds each) and leaves the other objects within a run's noise (docs/SELF_TRAINING.md,
     "Augmented inputs"). :func:`self_train` only: :func:`self_train_batches` does not use it
     (the batches are the user's; augment them in the data pipeline).
     """
