@@ -12,6 +12,7 @@ certipose.selftrain …``: :mod:`certipose.selftrain.distributed`); ``python -m
 certipose.selftrain.experiment`` regenerates ``docs/SELF_TRAINING.md``. Requires PyTorch.
 """
 
+from .augment import Augment, augment_batch
 from .data import Prepared, gt_keypoints, prepare
 from .estimators import KeypointNet, PoseCNN, default_estimators, keypoints_of
 from .loop import Evaluation, SelfTrainConfig, evaluate, place, pretrain, reproducible, self_train, self_train_batches, supervise
@@ -19,6 +20,8 @@ from .loop import Evaluation, SelfTrainConfig, evaluate, place, pretrain, reprod
 __all__ = [
     "Prepared",
     "prepare",
+    "Augment",
+    "augment_batch",
     "gt_keypoints",
     "KeypointNet",
     "PoseCNN",
