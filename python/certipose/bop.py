@@ -54,8 +54,9 @@ class Observations:
     def __len__(self) -> int:
         return len(self.points)
 
-    def subset(self, index: Sequence[int]) -> "Observations":
-        """The observations at ``index`` (e.g. those of one object: ``np.flatnonzero(obs.obj_ids == 3)``)."""
+    def subset(self, index: Sequence[int], labels: bool = True) -> "Observations":
+        """The observations at ``index`` (e.g. those of one object: ``np.flatnonzero(obs.obj_ids == 3)``);
+        ``labels=False`` leaves their poses out (and never reads them)."""
         idx = [int(i) for i in index]
         return Observations(
             points=[self.points[i] for i in idx],
@@ -64,8 +65,8 @@ class Observations:
             obj_ids=self.obj_ids[idx],
             keys=[self.keys[i] for i in idx],
             skipped=list(self.skipped),
-            gt_R=None if self.gt_R is None else self.gt_R[idx],
-            gt_t=None if self.gt_t is None else self.gt_t[idx],
+            gt_R=None if not labels or self.gt_R is None else self.gt_R[idx],
+            gt_t=None if not labels or self.gt_t is None else self.gt_t[idx],
             depth=[self.depth[i] for i in idx] if self.depth else [],
         )
 

@@ -29,7 +29,7 @@ import torch
 from .. import Engine, bop
 from . import SelfTrainConfig, default_estimators, evaluate, place, pretrain, prepare, reproducible, self_train
 from . import distributed
-from .augment import Augment
+from . import augment
 
 
 def parser() -> argparse.ArgumentParser:
@@ -67,7 +67,7 @@ def parser() -> argparse.ArgumentParser:
                    help="paper: the 3D and 2D certificates; depth: rendered vs observed depth (noise estimated from the depth images)")
     p.add_argument("--p-3d", type=float, default=None, help="3D certificate threshold p (default: the engine's 0.9)")
     p.add_argument("--tau-2d", type=float, default=None, help="2D certificate threshold τ2D (default: the engine's 0.9)")
-    p.add_argument("--augment", type=_augment, default={}, metavar="JSON|none",
+    p.add_argument("--augment", type=augment.parse_arg, default={}, metavar="JSON|none",
                    help="the augmented-input term (SelfTrainConfig.augment; default on): the estimators also learn the "
                         "ensemble's certified estimates from copies of the observations cut away and bled onto others' points; "
                         "a JSON object of certipose.selftrain.augment.Augment's fields over its defaults, or none (the paper's loss alone)")
@@ -81,18 +81,6 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--dist-timeout", type=float, default=7200.0,
                    help="under torchrun: seconds any collective may wait (the other ranks wait while rank 0 pre-trains or evaluates)")
     return p
-
-
-def _augment(text: str):
-    """``--augment``: none, or a JSON object of :class:`Augment` fields (checked here)."""
-    if text == "none":
-        return None
-    try:
-        value = json.loads(text)
-        Augment.from_dict(value)
-    except (ValueError, TypeError) as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-    return value
 
 
 def run(args: argparse.Namespace) -> None:

@@ -17,13 +17,15 @@ true observation that the estimator must reach from the harder input.
 
 from __future__ import annotations
 
+import argparse
+import json
 from dataclasses import dataclass, fields, replace
+from typing import Optional
 
 import numpy as np
 import torch
 
 from .. import robust_centroid
-from ..bop import Observations
 from .data import Prepared, _crop
 
 __all__ = ["Augment", "augment_batch"]
@@ -90,6 +92,20 @@ class Augment:
             raise ValueError("augment: p_cut and p_bleed are both 0")
 
 
+def parse_arg(text: str) -> Optional[dict]:
+    """A command line's ``--augment``: ``none`` (off), or a JSON object of :class:`Augment`
+    fields over its defaults, checked here (an ``argparse`` type: a bad value is a usage error
+    naming the field)."""
+    if text == "none":
+        return None
+    try:
+        value = json.loads(text)
+        Augment.from_dict(value)
+    except (ValueError, TypeError) as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return value
+
+
 def _project(points: np.ndarray, K: np.ndarray) -> np.ndarray:
     z = points[:, 2]
     return np.stack([K[0, 0] * points[:, 0] / z + K[0, 2], K[1, 1] * points[:, 1] / z + K[1, 2]], axis=1)
@@ -149,9 +165,8 @@ def augment_batch(data: Prepared, index: np.ndarray, seed: tuple, a: Augment) ->
     n_points = data.clouds.shape[1]
     size = data.crops.shape[-1]
     dev = data.clouds.device
-    centroids = data.centroids[torch.as_tensor(index, device=dev)].clone()
-    clouds = data.clouds[torch.as_tensor(index, device=dev)].clone()
-    crops = data.crops[torch.as_tensor(index, device=dev)].clone()
+    rows = torch.as_tensor(index, device=dev)
+    centroids, clouds, crops = data.centroids[rows].clone(), data.clouds[rows].clone(), data.crops[rows].clone()
     for row, i in enumerate(index):
         rng = np.random.default_rng([*seed, int(i)])
         if rng.random() >= a.p:
@@ -176,7 +191,4 @@ def augment_batch(data: Prepared, index: np.ndarray, seed: tuple, a: Augment) ->
         centroids[row] = torch.from_numpy(c).to(dev)
         clouds[row] = torch.from_numpy((p[pick] - c) / d).to(dev)
         crops[row] = torch.from_numpy(_crop(p, m, K, c, d, size)).to(dev)
-    idx = [int(i) for i in index]
-    sub = Observations(points=[obs.points[i] for i in idx], masks=[obs.masks[i] for i in idx], K=obs.K[idx], obj_ids=obs.obj_ids[idx],
-                       keys=[obs.keys[i] for i in idx], skipped=list(obs.skipped), depth=[obs.depth[i] for i in idx] if obs.depth else [])
-    return replace(data, obs=sub, centroids=centroids, clouds=clouds, crops=crops)
+    return replace(data, obs=obs.subset(index, labels=False), centroids=centroids, clouds=clouds, crops=crops)

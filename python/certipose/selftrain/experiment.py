@@ -37,7 +37,7 @@ import torch
 
 from .. import Engine, bop
 from . import SelfTrainConfig, default_estimators, evaluate, pretrain, prepare, reproducible, self_train, supervise
-from .augment import Augment
+from . import augment
 from .svg import line_plot
 
 CONDITIONS = ["sim-only", "self-trained", "self-trained, no corrector", "supervised on real", "supervised on real, augmented"]
@@ -178,19 +178,14 @@ def run(args, command: str = "") -> Dict:
             runs[name] = {"seconds": time.monotonic() - t0}
             curves[name] = log
             evals[name] = evaluate(engine, est, td, config=pair, device=args.device)
-        est = copy.deepcopy(base)
-        t0 = time.monotonic()
-        supervise(est, rl, steps=args.iterations, batch_size=args.batch_size, lr=args.supervised_lr, seed=args.seed,
-                  progress=not args.quiet, label="supervised", device=args.device)
-        runs["supervised on real"] = {"seconds": time.monotonic() - t0}
-        evals["supervised on real"] = evaluate(engine, est, td, config=pair, device=args.device)
-        if args.supervised_augment:
+        supervised = [("supervised on real", None)] + ([("supervised on real, augmented", args.augment)] if args.supervised_augment else [])
+        for name, terms in supervised:
             est = copy.deepcopy(base)
             t0 = time.monotonic()
             supervise(est, rl, steps=args.iterations, batch_size=args.batch_size, lr=args.supervised_lr, seed=args.seed,
-                      progress=not args.quiet, label="supervised, augmented", device=args.device, augment=args.augment)
-            runs["supervised on real, augmented"] = {"seconds": time.monotonic() - t0}
-            evals["supervised on real, augmented"] = evaluate(engine, est, td, config=pair, device=args.device)
+                      progress=not args.quiet, label=name.replace(" on real", ""), device=args.device, augment=terms)
+            runs[name] = {"seconds": time.monotonic() - t0}
+            evals[name] = evaluate(engine, est, td, config=pair, device=args.device)
         have = [c for c in CONDITIONS if c in evals]
         results["objects"][obj] = {
             "labels": [type(e).__name__ for e in base],
@@ -435,7 +430,7 @@ def main(argv=None) -> int:
     p.add_argument("--certificate-params", default="{}", metavar="JSON",
                    help="certificate parameters over the defaults (the keys of --config's certificate section), "
                         "e.g. '{\"mask_band_px\": 0}'")
-    p.add_argument("--augment", default="{}", metavar="JSON|none",
+    p.add_argument("--augment", type=augment.parse_arg, default="{}", metavar="JSON|none",
                    help="self-training's augmented-input term (SelfTrainConfig.augment): the fields of "
                         "certipose.selftrain.augment.Augment over its defaults ('{}': the defaults), or none (the paper's loss alone)")
     p.add_argument("--supervised-augment", action="store_true",
@@ -456,12 +451,6 @@ def main(argv=None) -> int:
             raise ValueError("not a JSON object")
     except ValueError as e:
         p.error(f"--certificate-params: {e}")
-    try:
-        args.augment = None if args.augment == "none" else json.loads(args.augment)
-        if args.augment is not None:
-            Augment.from_dict(args.augment)
-    except (ValueError, TypeError) as e:
-        p.error(f"--augment: {e}")
     if args.supervised_augment and args.augment is None:
         p.error("--supervised-augment: needs the augmented-input term (not --augment none)")
     if args.seed_summary:

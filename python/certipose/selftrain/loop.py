@@ -177,6 +177,7 @@ def supervise(
     gt = gt_keypoints(data)
     if gt is None:
         raise ValueError("supervised training needs ground-truth poses (load with with_gt=True)")
+    a = None if augment is None else Augment.from_dict(augment)  # refused before any work
     dev = place(estimators, device, "supervise")
     data, gt = data.to(dev), gt.to(dev)
     opts = [torch.optim.Adam(e.parameters(), lr=lr) for e in estimators]
@@ -191,8 +192,7 @@ def supervise(
             index = index.to(dev)
             total = 0.0
             batch = None
-            if augment is not None:
-                a = Augment.from_dict(augment)
+            if a is not None:
                 batch = augment_batch(data, index.cpu().numpy(), (seed, step, 1), a)
                 batch_gt = gt[index]
             for e, opt in zip(estimators, opts):
