@@ -153,6 +153,8 @@ struct Tally {
     uncertified: usize,
     supervised: usize,
     reflected: usize,
+    /// Estimates with a pseudo-label term (ν > 0 and a certified estimate of the observation).
+    pseudo: usize,
     worst: f64,
 }
 
@@ -162,9 +164,10 @@ fn check(
     batch: &TrainingBatch,
     step: &TrainingStep,
     corrector: &[CorrectorParams],
-    weight: f32,
+    params: &TrainingParams,
     tally: &mut Tally,
 ) {
+    let (weight, nu) = (params.weight, params.pseudo_label);
     let big_k = batch.estimators();
     for o in 0..batch.len() {
         let m = batch.model[o] as usize;
@@ -175,6 +178,13 @@ fn check(
             let p = step.estimates[k][o].correction.pose;
             (m64(p.rotation), v64(p.translation) / r.d)
         };
+        // The pseudo-label: the first certified estimate's corrected keypoints (mm), frozen.
+        let pseudo: Option<Vec<V>> = (0..big_k)
+            .find(|&k| step.estimates[k][o].certificate.oc)
+            .map(|k| {
+                let c = &step.estimates[k][o].correction.keypoints;
+                c.iter().map(|p| v64(*p)).collect()
+            });
         for k in 0..big_k {
             let e = &step.estimates[k][o];
             let oc = e.certificate.oc;
@@ -228,14 +238,30 @@ fn check(
                 .zip(&frozen.delta)
                 .map(|(a, d)| a + d)
                 .collect();
-            let correction = |yt: &[V]| {
-                weight as f64
-                    * yt.iter()
-                        .zip(&y_star)
-                        .map(|(a, s)| (s - a).norm_squared())
-                        .sum::<f64>()
+            let pull = |yt: &[V], to: &[V]| {
+                yt.iter()
+                    .zip(to)
+                    .map(|(a, s)| (s - a).norm_squared())
+                    .sum::<f64>()
                     / nd2
             };
+            // ... and the pseudo-label term ν‖ŷ* − ỹ‖²/(N·D²) with ŷ* frozen (none without a
+            // certified estimate).
+            let correction = |yt: &[V]| {
+                weight as f64 * pull(yt, &y_star)
+                    + pseudo.as_ref().map_or(0.0, |t| nu as f64 * pull(yt, t))
+            };
+            let pseudo_ref = pseudo
+                .as_ref()
+                .map_or(0.0, |t| nu as f64 * pull(&y_tilde, t));
+            assert!(
+                (e.loss_pseudo as f64 - pseudo_ref).abs() <= 1e-4 * pseudo_ref.max(1e-6),
+                "obs {o} estimator {k}: pseudo-label term {} vs {pseudo_ref}",
+                e.loss_pseudo
+            );
+            if nu > 0.0 && pseudo.is_some() {
+                tally.pseudo += 1;
+            }
             let h = 1e-6 * r.d;
             let fd_total = |perturb: &dyn Fn(&mut Vec<V>, f64)| {
                 central(
@@ -342,7 +368,17 @@ fn straight_through_gradients_match_finite_differences() {
     for (seed, estimators) in ensembles.iter().enumerate() {
         let (batch, _) = simulated_batch(&lib, 8, estimators, &sim(), 100 + seed as u64).unwrap();
         let step = training_step(&CpuBackend, &lib, &corrector, &cert, &batch, &params).unwrap();
-        check(&lib, &batch, &step, &corrector, params.weight, &mut tally);
+        check(&lib, &batch, &step, &corrector, &params, &mut tally);
+        // With the pseudo-label term, alone (λ = 0) and beside the correction term.
+        for (weight, pseudo_label) in [(0.0, 1.0), (0.5, 0.7)] {
+            let with = TrainingParams {
+                weight,
+                pseudo_label,
+                ..params
+            };
+            let step = training_step(&CpuBackend, &lib, &corrector, &cert, &batch, &with).unwrap();
+            check(&lib, &batch, &step, &corrector, &with, &mut tally);
+        }
     }
     // Reflected fits: with the corrector frozen (Δ = 0), mirrored keypoints stay mirrored and
     // their Kabsch fit has d = −1; the certified first estimator supervises them.
@@ -362,7 +398,7 @@ fn straight_through_gradients_match_finite_differences() {
         }
     }
     let step = training_step(&CpuBackend, &lib, &frozen, &cert, &batch, &params).unwrap();
-    check(&lib, &batch, &step, &frozen, params.weight, &mut tally);
+    check(&lib, &batch, &step, &frozen, &params, &mut tally);
 
     eprintln!(
         "straight-through: {} keypoint and {} pose estimates, {} certified, {} uncertified, \
@@ -378,6 +414,11 @@ fn straight_through_gradients_match_finite_differences() {
     assert!(tally.keypoint >= 20 && tally.pose >= 20);
     assert!(tally.certified >= 10 && tally.uncertified >= 10);
     assert!(tally.supervised >= 10);
+    assert!(
+        tally.pseudo >= 20,
+        "only {} pseudo-label terms",
+        tally.pseudo
+    );
     assert!(
         tally.reflected >= 6,
         "only {} reflected fits",
@@ -412,7 +453,7 @@ fn methods_without_a_derivative_take_the_gradient_at_their_pose() {
             ..Default::default()
         };
         let step = training_step(&CpuBackend, &lib, &corrector, &cert, &batch, &params).unwrap();
-        check(&lib, &batch, &step, &corrector, params.weight, &mut tally);
+        check(&lib, &batch, &step, &corrector, &params, &mut tally);
         let moved = (0..batch.len())
             .filter(|&o| {
                 step.estimates[0][o].correction.pose != robust.estimates[0][o].correction.pose
@@ -437,7 +478,7 @@ fn implicit_rule_is_the_closed_form_and_ignores_the_terms() {
     let cert = vec![CertificateParams::default(); lib.models.len()];
     let corrector = vec![CorrectorParams::default(); lib.models.len()];
     let (batch, _) = simulated_batch(&lib, 12, &[kp(0.05), pose(0.3), kp(0.6)], &sim(), 3).unwrap();
-    let weight = 0.7;
+    let (weight, nu) = (0.7, 0.4);
     let implicit = training_step(
         &CpuBackend,
         &lib,
@@ -447,6 +488,7 @@ fn implicit_rule_is_the_closed_form_and_ignores_the_terms() {
         &TrainingParams {
             rule: GradientRule::Implicit,
             weight,
+            pseudo_label: nu,
             ..Default::default()
         },
     )
@@ -460,18 +502,31 @@ fn implicit_rule_is_the_closed_form_and_ignores_the_terms() {
         &TrainingParams {
             rule: GradientRule::StraightThrough,
             weight,
+            pseudo_label: nu,
             ..Default::default()
         },
     )
     .unwrap();
     let mut nonzero = 0;
+    let mut pulled = 0;
     for (k, row) in implicit.estimates.iter().enumerate() {
         for (o, e) in row.iter().enumerate() {
             let model = &lib.models[batch.model[o] as usize];
             let nd2 = model.keypoints.len() as f32 * model.diameter * model.diameter;
-            for (g, d) in e.grad_keypoints.iter().zip(&e.delta) {
-                let want = -2.0 * weight * *d / nd2;
-                assert!((*g - want).length() <= 1e-6 * want.length().max(1e-9));
+            // −2λΔ/(N·D²), plus 2ν(ỹ − ŷ*)/(N·D²) toward the first certified estimate's
+            // corrected keypoints where there is one.
+            let owner =
+                (0..implicit.estimates.len()).find(|&k2| implicit.estimates[k2][o].certificate.oc);
+            let y_tilde = batch.estimates[k][o].keypoints(model);
+            for (j, (g, d)) in e.grad_keypoints.iter().zip(&e.delta).enumerate() {
+                let mut want = -2.0 * weight * *d / nd2;
+                if let Some(k2) = owner {
+                    want +=
+                        2.0 * nu * (y_tilde[j] - implicit.estimates[k2][o].correction.keypoints[j])
+                            / nd2;
+                    pulled += 1;
+                }
+                assert!((*g - want).length() <= 1e-5 * want.length().max(1e-9));
             }
             if let (EstimateInput::Pose(_), Some((gr, gt))) = (&batch.estimates[k][o], e.grad_pose)
             {
@@ -504,6 +559,10 @@ fn implicit_rule_is_the_closed_form_and_ignores_the_terms() {
         }
     }
     assert!(nonzero >= 10, "only {nonzero} estimates with terms");
+    assert!(
+        pulled >= 20 * 3,
+        "only {pulled} keypoints pulled toward a pseudo-label"
+    );
 }
 
 #[test]
@@ -625,5 +684,20 @@ fn bad_training_input_is_a_clear_error() {
     )
     .unwrap_err();
     assert!(e.to_string().contains("weight"), "{e}");
+    for bad in [-0.5, f32::NAN, f32::INFINITY] {
+        let e = training_step(
+            &CpuBackend,
+            &lib,
+            &corrector,
+            &cert,
+            &batch,
+            &TrainingParams {
+                pseudo_label: bad,
+                ..Default::default()
+            },
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("pseudo_label"), "{bad}: {e}");
+    }
     assert!(GradientRule::parse("backprop").is_err());
 }

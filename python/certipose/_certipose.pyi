@@ -155,6 +155,7 @@ class Engine:
         certificate: Params = None,
         method: str = "robust",
         depth: Optional[Sequence[ArrayLike]] = None,
+        pseudo_label: float = 0.0,
     ) -> List[Dict[str, Any]]:
         """One training step of ensemble self-training (docs/ARCHITECTURE.md §12): correct, certify, loss,
         gradients, for K estimators over B observations.
@@ -166,6 +167,9 @@ class Engine:
                 orthonormal).
             rule: ``"straight_through"`` (Δ held constant) or ``"implicit"`` (Prop. 1).
             weight: λ ≥ 0, weight of the correction term λ‖Δ‖²/(N·D²).
+            pseudo_label: ν ≥ 0, weight of the pseudo-label term ν‖ỹ − ŷ*‖²/(N·D²): every
+                estimate of an observation pulled toward ŷ*, the corrected keypoints of its first
+                certified estimate (in estimator order); none where nothing certifies. 0: off.
             corrector, certificate: parameter dicts, as for :meth:`correct` / :meth:`certify`.
             method: how each estimate is corrected, as for :meth:`correct` (``"multistart"``
                 runs its depth check where ``depth`` is given). Naive, ICP and multistart take
@@ -175,7 +179,7 @@ class Engine:
 
         Returns:
             Per estimator a dict: ``loss`` (B,) its share of L = ``loss_self`` + ``loss_sup`` +
-            ``loss_correction`` (D-normalised, unitless); ``oc``, ``oc3d``, ``oc2d``, ``frac3d``,
+            ``loss_correction`` + ``loss_pseudo`` (D-normalised, unitless); ``oc``, ``oc3d``, ``oc2d``, ``frac3d``,
             ``ratio2d``; corrected ``R`` (B, 3, 3), ``t`` (B, 3), ``keypoints`` (B, N, 3),
             ``delta`` (B, N, 3), ``objective``, ``iterations``; and the gradient of the share
             with respect to the estimator's own output: ``grad_keypoints`` (B, N, 3) (1/mm)

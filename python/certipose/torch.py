@@ -74,6 +74,7 @@ class _TrainingStep(torch.autograd.Function):
             certificate=loss.certificate,
             method=loss.method,
             depth=depth,
+            pseudo_label=loss.pseudo_label,
         )
         loss.last = steps
         b = len(points)
@@ -116,6 +117,10 @@ class SelfTrainingLoss(torch.nn.Module):
         rule: ``"straight_through"`` or ``"implicit"`` (docs/ARCHITECTURE.md §12).
         weight: λ, the weight of the correction term ``λ Σ_k ‖Δ_k‖²/(N·D²)`` (0: the paper's
             equation alone).
+        pseudo_label: ν, the weight of the pseudo-label term ``ν Σ_k ‖ỹ_k − ŷ*‖²/(N·D²)``, each
+            estimate pulled toward ŷ*, the corrected keypoints of the observation's first certified
+            estimate (estimators in preference order); observations where nothing certifies add
+            nothing (0, the default: off; :class:`certipose.selftrain.SelfTrainConfig` turns it on).
         corrector, certificate: parameter dicts for the corrector and the certificates (see
             :meth:`Engine.training_step`); ``certificate={"kind": "depth"}`` certifies against
             the depth images passed to :meth:`forward`.
@@ -139,6 +144,7 @@ class SelfTrainingLoss(torch.nn.Module):
         certificate: Optional[dict] = None,
         reduction: str = "mean",
         method: str = "robust",
+        pseudo_label: float = 0.0,
     ) -> None:
         super().__init__()
         if rule not in ("straight_through", "implicit"):
@@ -148,11 +154,15 @@ class SelfTrainingLoss(torch.nn.Module):
         weight = float(weight)
         if not (np.isfinite(weight) and weight >= 0):
             raise ValueError(f"weight: {weight} is out of range (allowed: finite, >= 0)")
+        pseudo_label = float(pseudo_label)
+        if not (np.isfinite(pseudo_label) and pseudo_label >= 0):
+            raise ValueError(f"pseudo_label: {pseudo_label} is out of range (allowed: finite, >= 0)")
         # Every parameter is checked now, not at the first forward.
         engine.check_params(corrector=corrector, certificate=certificate, method=method)
         self.engine = engine
         self.rule = rule
         self.weight = weight
+        self.pseudo_label = pseudo_label
         self.corrector = corrector
         self.certificate = certificate
         self.reduction = reduction
@@ -161,7 +171,7 @@ class SelfTrainingLoss(torch.nn.Module):
 
     def extra_repr(self) -> str:
         return (f"method={self.method!r}, certificate={self.certificate!r}, corrector={self.corrector!r}, "
-                f"rule={self.rule!r}, weight={self.weight}, reduction={self.reduction!r}, backend={self.engine.backend!r}")
+                f"rule={self.rule!r}, weight={self.weight}, pseudo_label={self.pseudo_label}, reduction={self.reduction!r}, backend={self.engine.backend!r}")
 
     def forward(
         self,

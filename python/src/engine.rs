@@ -443,7 +443,16 @@ impl Engine {
         weight: f64,
     ) -> PyResult<f64> {
         let (batch, _, corrector, certificate, tp) = self.training_inputs(
-            points, masks, K, obj_ids, estimates, rule, weight, None, None, "robust", None,
+            points,
+            masks,
+            K,
+            obj_ids,
+            estimates,
+            (rule, weight, 0.0),
+            None,
+            None,
+            "robust",
+            None,
         )?;
         let lib = &self.library;
         let repeats = repeats.max(1);
@@ -555,7 +564,7 @@ impl Engine {
     /// (`certificate={"kind": "depth"}`) and multistart's depth check.
     #[pyo3(signature = (points, masks, K, obj_ids, estimates, rule = "straight_through",
                         weight = 1.0, corrector = None, certificate = None,
-                        method = "robust", depth = None))]
+                        method = "robust", depth = None, pseudo_label = 0.0))]
     #[allow(non_snake_case)]
     fn training_step<'py>(
         &self,
@@ -571,6 +580,7 @@ impl Engine {
         certificate: Option<&Bound<'py, PyAny>>,
         method: &str,
         depth: Option<&Bound<'py, PyAny>>,
+        pseudo_label: f64,
     ) -> PyResult<Bound<'py, PyList>> {
         let (batch, inputs, corrector, certificate, tp) = self.training_inputs(
             points,
@@ -578,8 +588,7 @@ impl Engine {
             K,
             obj_ids,
             estimates,
-            rule,
-            weight,
+            (rule, weight, pseudo_label),
             corrector,
             certificate,
             method,
@@ -603,6 +612,7 @@ impl Engine {
                 "loss_correction",
                 array(py, f(|e| e.loss_correction), &[b])?,
             )?;
+            d.set_item("loss_pseudo", array(py, f(|e| e.loss_pseudo), &[b])?)?;
             let certs: Vec<Certificate> = row.iter().map(|e| e.certificate).collect();
             put_certificates(&d, &certs)?;
             let poses: Vec<Pose> = row.iter().map(|e| e.correction.pose).collect();
@@ -651,8 +661,7 @@ impl Engine {
         K: &Bound<'_, PyAny>,
         obj_ids: &Bound<'_, PyAny>,
         estimates: &Bound<'_, PyAny>,
-        rule: &str,
-        weight: f64,
+        (rule, weight, pseudo_label): (&str, f64, f64),
         corrector: Option<&Bound<'_, PyAny>>,
         certificate: Option<&Bound<'_, PyAny>>,
         method: &str,
@@ -671,6 +680,11 @@ impl Engine {
         if !(weight.is_finite() && weight >= 0.0) {
             return Err(value_error(format!(
                 "weight: {weight} is out of range (λ ≥ 0)"
+            )));
+        }
+        if !(pseudo_label.is_finite() && pseudo_label >= 0.0) {
+            return Err(value_error(format!(
+                "pseudo_label: {pseudo_label} is out of range (ν ≥ 0)"
             )));
         }
         let points = convert::point_sets(points, "points")?;
@@ -721,6 +735,7 @@ impl Engine {
             rule,
             method,
             weight: weight as f32,
+            pseudo_label: pseudo_label as f32,
         };
         Ok((batch, inputs, corrector, certificate, tp))
     }

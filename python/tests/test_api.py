@@ -227,6 +227,48 @@ def test_training_step(engine, obs, gt, by_object):
     np.testing.assert_allclose(imp["grad_keypoints"], -2.0 * 2.0 * imp["delta"] / (n * d * d), rtol=1e-4, atol=1e-9)
 
 
+def test_the_pseudo_label_term_pulls_every_estimate_toward_the_first_certified_one(engine, obs, gt, by_object):
+    """ν‖ỹ_k − ŷ*‖²/(N·D²) with ŷ* the corrected keypoints of the observation's first certified
+    estimate; nothing where none certifies; gradient 2ν(ỹ_k − ŷ*)/(N·D²) (with λ = 0 and the
+    implicit rule, the whole gradient); ν is in the loss and checked."""
+    obj, idx = by_object
+    sub = obs.subset(idx)
+    R, t = gt[0][idx], gt[1][idx]
+    b_model = engine.keypoints(obj).astype(np.float64)
+    # A near-true pose estimate first (it certifies), a far-off keypoint estimate second.
+    far = np.stack(noisy_keypoints(engine, sub, (R, t), 0.6, seed=5))
+    ests = [{"R": R, "t": t}, {"keypoints": far}]
+    nu = 0.8
+    steps = engine.training_step(sub.points, sub.masks, sub.K, sub.obj_ids, ests, rule="implicit", weight=0.0,
+                                 pseudo_label=nu)
+    off = engine.training_step(sub.points, sub.masks, sub.K, sub.obj_ids, ests, rule="implicit", weight=0.0)
+    n, d = b_model.shape[0], engine.diameter(obj)
+    oc = np.stack([s["oc"] for s in steps])
+    assert oc[0].mean() >= 0.5 and not oc.all(), oc
+    first = np.where(oc.any(axis=0), oc.argmax(axis=0), -1)
+    inputs = [np.einsum("bij,nj->bni", R, b_model) + t[:, None, :], far]
+    pulled = 0
+    for k, s in enumerate(steps):
+        for o in range(len(idx)):
+            if first[o] < 0:
+                assert s["loss_pseudo"][o] == 0.0
+                continue
+            target = steps[first[o]]["keypoints"][o].astype(np.float64)
+            r = inputs[k][o] - target
+            np.testing.assert_allclose(s["loss_pseudo"][o], nu * (r**2).sum() / (n * d * d), rtol=1e-4, atol=1e-9)
+            pulled += int(k != first[o])
+            if "grad_keypoints" in s:
+                np.testing.assert_allclose(s["grad_keypoints"][o], 2 * nu * r / (n * d * d), rtol=1e-3, atol=1e-9)
+        np.testing.assert_allclose(s["loss"], s["loss_self"] + s["loss_sup"] + s["loss_correction"] + s["loss_pseudo"],
+                                   rtol=1e-5, atol=1e-7)
+        # Off by default: the same step without the term.
+        assert (off[k]["loss_pseudo"] == 0).all()
+        np.testing.assert_allclose(off[k]["loss"], s["loss"] - s["loss_pseudo"], rtol=1e-5, atol=1e-7)
+    assert pulled >= 3, pulled
+    with pytest.raises(ValueError, match="pseudo_label"):
+        engine.training_step(sub.points, sub.masks, sub.K, sub.obj_ids, ests, pseudo_label=-1.0)
+
+
 def test_pose_gradient_is_the_keypoint_chain_rule(engine, obs, gt, by_object):
     obj, idx = by_object
     sub = obs.subset(idx[:3])

@@ -54,6 +54,12 @@ pub struct TrainingParams {
     /// λ, the weight of the correction term `λ Σ_k ‖Δ_k‖²/(N·D²)` (authors' code: 1; 0 gives
     /// the paper's equation alone).
     pub weight: f32,
+    /// ν, the weight of the pseudo-label term `ν Σ_k ‖ỹ_k − ŷ*‖²/(N·D²)`, where ŷ* is the
+    /// ensemble's output when it is certified: the corrected keypoints of the first certified
+    /// estimate in estimator order (0, the default: the paper's loss and the authors' term only;
+    /// see [`step`]).
+    #[serde(default)]
+    pub pseudo_label: f32,
 }
 
 impl Default for TrainingParams {
@@ -62,6 +68,7 @@ impl Default for TrainingParams {
             rule: GradientRule::StraightThrough,
             method: crate::corrector::Method::Robust,
             weight: 1.0,
+            pseudo_label: 0.0,
         }
     }
 }

@@ -14,9 +14,18 @@
 //!    the chain rule to a pose for pose-only estimators.
 //!
 //! The share of estimator k in observation o is
-//! `oc_k L_self(X, T̂_k) + Σ_{k'≠k} oc_k' L_sup(T̂_k, T̂_k') + λ ‖Δ_k‖²/(N·D²)`, and the shares
-//! sum to the paper's `L` (eq. loss-train, K-estimator form, plus the authors' correction
-//! term).
+//! `oc_k L_self(X, T̂_k) + Σ_{k'≠k} oc_k' L_sup(T̂_k, T̂_k') + λ ‖Δ_k‖²/(N·D²) + ν ‖ỹ_k − ŷ*‖²/(N·D²)`,
+//! and the shares sum to the paper's `L` (eq. loss-train, K-estimator form), plus the authors'
+//! correction term, plus a pseudo-label term (beyond the paper; ν = 0 by default).
+//!
+//! **The pseudo-label term.** ŷ* is the ensemble's output where it is certified: the corrected
+//! keypoints of the first certified estimate in estimator order (the ensemble's preference
+//! order). Every estimator of that observation is pulled toward it, as if ŷ* were its label; an
+//! observation with no certified estimate adds nothing. The correction term, by contrast, pulls
+//! each estimate toward its *own* correction whether or not that is certified, and an
+//! uncertified correction is often in the wrong basin. ŷ* is a constant (a label): the gradient
+//! is `2ν (ỹ_k − ŷ*)/(N·D²)` under either rule. For the estimator that owns ŷ* the term is
+//! `ν ‖Δ_k‖²/(N·D²)`: the correction term, gated by its certificate.
 //!
 //! **Gradients** (with respect to ỹ_k in 1/mm; certificates are constants):
 //! - `implicit`: `−2λ Δ_k/(N·D²)` alone (Prop. 1 makes every term on T̂_k constant in ỹ_k).
@@ -64,6 +73,8 @@ pub struct EstimateStep {
     pub loss_sup: f32,
     /// `λ ‖Δ_k‖²/(N·D²)`.
     pub loss_correction: f32,
+    /// `ν ‖ỹ_k − ŷ*‖²/(N·D²)` (0 without a certified estimate of the observation).
+    pub loss_pseudo: f32,
     pub certificate: Certificate,
     /// Corrected keypoints, pose T̂_k, objective, iterations.
     pub correction: Correction,
@@ -112,6 +123,13 @@ pub fn training_step(
             "training step",
             "weight",
             format!("{} is out of range (λ ≥ 0)", params.weight),
+        ));
+    }
+    if !(params.pseudo_label.is_finite() && params.pseudo_label >= 0.0) {
+        return Err(Error::invalid(
+            "training step",
+            "pseudo_label",
+            format!("{} is out of range (ν ≥ 0)", params.pseudo_label),
         ));
     }
     let (big_k, big_b) = (batch.estimators(), batch.len());
@@ -238,7 +256,9 @@ pub fn training_step(
         pairs += v.pairs;
     }
 
-    // 4. Shares and gradients, per estimate.
+    // 4. Shares and gradients, per estimate. The pseudo-label of each observation: the first
+    // certified estimate's corrected keypoints.
+    let pseudo: Vec<Option<usize>> = (0..big_b).map(|o| (0..big_k).find(|&k| oc(k, o))).collect();
     let mut estimates = Vec::with_capacity(big_k);
     for k in 0..big_k {
         let mut row = Vec::with_capacity(big_b);
@@ -262,6 +282,16 @@ pub fn training_step(
                 .iter()
                 .map(|dk| -2.0 * params.weight * inv_nd2 * *dk)
                 .collect();
+            let mut loss_pseudo = 0.0;
+            if let Some(owner) = pseudo[o].filter(|_| params.pseudo_label > 0.0) {
+                let target = &corrections[idx(owner, o)].keypoints;
+                for ((g, y), t) in grad.iter_mut().zip(&inputs[i]).zip(target) {
+                    let r = *y - *t;
+                    loss_pseudo += r.length_squared();
+                    *g += 2.0 * params.pseudo_label * inv_nd2 * r;
+                }
+                loss_pseudo *= params.pseudo_label * inv_nd2;
+            }
             if params.rule == GradientRule::StraightThrough {
                 let y: Vec<Vec3> = correction.keypoints.iter().map(|p| *p / d).collect();
                 let reg = kabsch(&model.keypoints_normalized, &y);
@@ -283,10 +313,11 @@ pub fn training_step(
                 EstimateInput::Keypoints(_) => None,
             };
             row.push(EstimateStep {
-                loss: loss_self + loss_sup + loss_correction,
+                loss: loss_self + loss_sup + loss_correction + loss_pseudo,
                 loss_self,
                 loss_sup,
                 loss_correction,
+                loss_pseudo,
                 certificate: certificates[i],
                 correction,
                 delta,
