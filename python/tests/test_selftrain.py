@@ -71,6 +71,9 @@ def test_command_line_help_and_errors(tmp_path):
         ("certipose.selftrain", ["--models", "m", "--sim", "s", "--real", "r", "--out", "o", "--augment", '{"q": 1}'], "unknown field 'q'"),
         ("certipose.selftrain", ["--models", "m", "--sim", "s", "--real", "r", "--out", "o", "--augment", '{"p": 2}'], "augment.p: 2"),
         ("certipose.selftrain.experiment", ["--augment", "[1]"], "--augment: augment: expected a dict"),
+        ("certipose.selftrain.experiment", ["--pseudo-label", "-1"], "--pseudo-label: -1 is out of range"),
+        ("certipose.selftrain", ["--models", "m", "--sim", "s", "--real", "r", "--out", "o", "--weight", "nan"],
+         "--weight: nan is out of range"),
         ("certipose.selftrain.experiment", ["--supervised-augment", "--augment", "none"], "--supervised-augment: needs the augmented-input term"),
     ]:
         out = subprocess.run([sys.executable, "-m", cli, *extra], capture_output=True, text=True, cwd=tmp_path)
@@ -177,8 +180,9 @@ def test_self_training_raises_the_accuracy_and_the_certified_fraction(claims_dat
     """The claims of the experiment that reproduce (docs/SELF_TRAINING.md), on a reduced run of
     the can (the L bracket, object 4, does not gain under the paper's pair even in the full
     experiment): from the sim-only start, self-training through the engine with the paper's loss
-    alone (``augment=None``, as when the margins below were measured) raises the ensemble's AUC
-    and its certified fraction on held-out real views.
+    and the authors' correction term (``weight=1, pseudo_label=0, augment=None``, the loss the
+    margins below were measured with) raises the ensemble's AUC and its certified fraction on
+    held-out real views.
 
     Margins from 9 runs of this body on the can (seeds 0, 1, 2 × ATEN_CPU_CAPABILITY default /
     avx2 / avx512, 2 threads, on the development machine; avx2 and avx512 gave the same numbers;
@@ -200,7 +204,7 @@ def test_self_training_raises_the_accuracy_and_the_certified_fraction(claims_dat
     pretrain(est, sim, epochs=20, progress=False)
     before = evaluate(engine, est, test, certificate=CERT).summary()
     log = self_train(engine, est, real, SelfTrainConfig(iterations=150, lr=3e-4, certificate=CERT, checkpoint_every=0, method="robust",
-                                                        augment=None), progress=False)
+                                                        augment=None, weight=1.0, pseudo_label=0.0), progress=False)
     after = evaluate(engine, est, test, certificate=CERT).summary()
     first = np.mean([r["certified_ensemble"] for r in log[:30]])
     last = np.mean([r["certified_ensemble"] for r in log[-30:]])
@@ -416,7 +420,10 @@ def test_augmented_inputs_change_only_what_the_estimators_see(selftrain_data, tm
     torch.manual_seed(0)
     base = default_estimators(sim)
     pretrain(base, sim, epochs=2, progress=False)
-    config = SelfTrainConfig(iterations=4, batch_size=8, lr=1e-3, checkpoint_every=2, certificate=CERT, method="robust", augment={"p": 1.0})
+    # With the authors' correction term (λ = 1, ν = 0): its loss is non-zero where nothing certifies, so the
+    # two runs' logs can differ (the default loss here would log 0.0 with and without the term).
+    config = SelfTrainConfig(iterations=4, batch_size=8, lr=1e-3, checkpoint_every=2, certificate=CERT, method="robust", augment={"p": 1.0},
+                             weight=1.0, pseudo_label=0.0)
     log = self_train(engine, copy.deepcopy(base), real, config, out=tmp_path / "a", progress=False)
     plain = self_train(engine, copy.deepcopy(base), real, SelfTrainConfig(**{**config.__dict__, "augment": None}), progress=False)
     assert [r["loss"] for r in log] != [r["loss"] for r in plain]

@@ -30,6 +30,7 @@ from .. import Engine, bop
 from . import SelfTrainConfig, default_estimators, evaluate, place, pretrain, prepare, reproducible, self_train
 from . import distributed
 from . import augment
+from .loop import weight_arg
 
 
 def parser() -> argparse.ArgumentParser:
@@ -56,7 +57,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--batch-size", type=int, default=20, help="observations per self-training iteration")
     p.add_argument("--lr", type=float, default=1e-4, help="self-training learning rate (Adam)")
     p.add_argument("--rule", choices=["straight_through", "implicit"], default="straight_through")
-    p.add_argument("--weight", type=float, default=1.0, help="λ of the correction term")
+    p.add_argument("--weight", type=weight_arg, default=0.0,
+                   help="λ of the authors' correction term, each estimate pulled toward its own correction (default 0: off)")
+    p.add_argument("--pseudo-label", type=weight_arg, default=1.0,
+                   help="ν of the pseudo-label term, every estimate pulled toward the ensemble's certified output (default 1; 0: off)")
     p.add_argument("--no-corrector", action="store_true", help="self-train on uncorrected estimates (Δ = 0: the robust corrector frozen, whatever --method)")
     p.add_argument("--checkpoint-every", type=int, default=50)
     p.add_argument("--eval-every", type=int, default=0, help="evaluate on --eval every N iterations (0: only at the end)")
@@ -67,10 +71,10 @@ def parser() -> argparse.ArgumentParser:
                    help="paper: the 3D and 2D certificates; depth: rendered vs observed depth (noise estimated from the depth images)")
     p.add_argument("--p-3d", type=float, default=None, help="3D certificate threshold p (default: the engine's 0.9)")
     p.add_argument("--tau-2d", type=float, default=None, help="2D certificate threshold τ2D (default: the engine's 0.9)")
-    p.add_argument("--augment", type=augment.parse_arg, default={}, metavar="JSON|none",
-                   help="the augmented-input term (SelfTrainConfig.augment; default on): the estimators also learn the "
+    p.add_argument("--augment", type=augment.parse_arg, default=None, metavar="JSON|none",
+                   help="the augmented-input term (SelfTrainConfig.augment; default off): the estimators also learn the "
                         "ensemble's certified estimates from copies of the observations cut away and bled onto others' points; "
-                        "a JSON object of certipose.selftrain.augment.Augment's fields over its defaults, or none (the paper's loss alone)")
+                        "a JSON object of certipose.selftrain.augment.Augment's fields over its defaults ('{}': the defaults), or none")
     p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu",
@@ -116,6 +120,7 @@ def _run(args: argparse.Namespace, dist: distributed.Distributed) -> None:
         lr=args.lr,
         rule=args.rule,
         weight=args.weight,
+        pseudo_label=args.pseudo_label,
         corrector={"max_iterations": 0} if args.no_corrector else None,
         certificate={
             k: v for k, v in [("kind", "depth" if args.certificate == "depth" else None), ("p_3d", args.p_3d), ("tau_2d", args.tau_2d)] if v is not None

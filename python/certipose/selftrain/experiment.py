@@ -38,6 +38,7 @@ import torch
 from .. import Engine, bop
 from . import SelfTrainConfig, default_estimators, evaluate, pretrain, prepare, reproducible, self_train, supervise
 from . import augment
+from .loop import weight_arg
 from .svg import line_plot
 
 CONDITIONS = ["sim-only", "self-trained", "self-trained, no corrector", "supervised on real", "supervised on real, augmented"]
@@ -170,7 +171,7 @@ def run(args, command: str = "") -> Dict:
             est = copy.deepcopy(base)
             config = SelfTrainConfig(iterations=args.iterations, batch_size=args.batch_size, lr=args.lr, method=method,
                                      certificate=cert, checkpoint_every=0, eval_every=args.eval_every, seed=args.seed,
-                                     augment=args.augment)
+                                     augment=args.augment, weight=args.weight, pseudo_label=args.pseudo_label)
             ev = lambda: evaluate(engine, est, td, config=pair, device=args.device).summary()
             t0 = time.monotonic()
             log = self_train(engine, est, rd, config, out=out / "runs" / f"obj_{obj:06d}" / name.replace(", ", "_").replace(" ", "_"),
@@ -248,6 +249,7 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
            f"({p3:g}/{t2:g}: {cc['gt_chosen']:.0f}%), and the same poses rotated by 20° pass "
            f"{cc['rotated20_default']:.1f}% / {cc['rotated20_chosen']:.1f}% of the time. The paper likewise "
            "sets its thresholds per object (its Table 5). ")
+        + _loss_sentence(results["settings"])
         + (f"Self-training adds the augmented-input term (`--augment '{json.dumps(results['settings']['augment'])}'`): the "
            "estimators' outputs on copies of each batch cut away and bled onto another observation's points, pulled toward "
            "the ensemble's certified corrected estimates of the observations as they are. "
@@ -350,6 +352,16 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
     report.write_text("\n".join(lines))
 
 
+
+def _loss_sentence(settings: dict) -> str:
+    """What the self-training loss adds to the paper's L_self and L_sup, from a run's settings
+    (runs from before ``--weight``/``--pseudo-label`` existed used λ = 1, ν = 0)."""
+    w, nu = settings.get("weight", 1.0), settings.get("pseudo_label", 0.0)
+    terms = ([f"the pseudo-label term (ν = {nu:g}: every estimator pulled toward the ensemble's certified corrected "
+              "estimate of each observation)"] if nu else []) + \
+            ([f"the authors' correction term (λ = {w:g}: each estimate pulled toward its own correction, certified or not)"] if w else [])
+    return ("Self-training loss: the paper's L_self and L_sup" + ("" if not terms else " plus " + " and ".join(terms)) + ". ")
+
 def seed_summary(runs: List[Dict]) -> List[str]:
     """A markdown table over several seeds' ``results.json`` (same pair, same settings but the
     seed): per object, mean ± spread (half the range, max − min over 2) of the certified
@@ -430,9 +442,14 @@ def main(argv=None) -> int:
     p.add_argument("--certificate-params", default="{}", metavar="JSON",
                    help="certificate parameters over the defaults (the keys of --config's certificate section), "
                         "e.g. '{\"mask_band_px\": 0}'")
-    p.add_argument("--augment", type=augment.parse_arg, default="{}", metavar="JSON|none",
+    p.add_argument("--augment", type=augment.parse_arg, default="none", metavar="JSON|none",
                    help="self-training's augmented-input term (SelfTrainConfig.augment): the fields of "
-                        "certipose.selftrain.augment.Augment over its defaults ('{}': the defaults), or none (the paper's loss alone)")
+                        "certipose.selftrain.augment.Augment over its defaults ('{}': the defaults), or none (default: off)")
+    p.add_argument("--weight", type=weight_arg, default=0.0,
+                   help="λ of the authors' correction term in self-training (SelfTrainConfig.weight; default 0)")
+    p.add_argument("--pseudo-label", type=weight_arg, default=1.0,
+                   help="ν of the pseudo-label term in self-training (SelfTrainConfig.pseudo_label; default 1; "
+                        "--weight 1 --pseudo-label 0 is the authors' loss)")
     p.add_argument("--supervised-augment", action="store_true",
                    help="also run supervised-on-real with the same augmented-input term (condition 'supervised on real, augmented')")
     p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")

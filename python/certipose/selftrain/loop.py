@@ -11,6 +11,7 @@ its poses are read by :func:`evaluate` alone.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import sys
@@ -235,14 +236,23 @@ class SelfTrainConfig:
     with the robust corrector, ``corrector={"max_iterations": 0}``) leaves the estimates
     uncorrected (Δ = 0): the paper's bootstrapping ablation.
 
-    ``augment`` (default ``{}``: on, with the defaults of
-    :class:`certipose.selftrain.augment.Augment`; ``None``: off, the paper's loss alone): a
-    second term, the estimators' outputs on changed copies of the batch (cut away, bled onto
-    another observation's points) pulled toward the batch's pseudo-labels, the ensemble's
-    certified corrected estimates of the observations as they are (``_distill``). In the
-    experiment it raises the L bracket's self-trained AUC by 0.4 and 3.5 points (two settings,
-    three seeds each) and leaves the other objects within a run's noise (docs/SELF_TRAINING.md,
-    "Augmented inputs"). :func:`self_train` only: :func:`self_train_batches` does not use it
+    ``pseudo_label`` (ν, default 1) and ``weight`` (λ, default 0) weigh two terms of the loss
+    besides the paper's L_self and L_sup (:class:`certipose.torch.SelfTrainingLoss`). ν: every
+    estimator pulled toward the ensemble's certified output of each observation (the corrected
+    keypoints of its first certified estimate), ν‖ỹ_k − ŷ*‖²/(N·D²); nothing where no estimate
+    certifies. λ: the authors' correction term, each estimate pulled toward its *own*
+    correction, certified or not, λ‖Δ_k‖²/(N·D²). On the L bracket the pseudo-label term without
+    the correction term closes most of the gap to supervision, and supervision on the certified
+    pseudo-labels reaches supervision on the true labels of the same observations
+    (docs/SELF_TRAINING.md, "The pseudo-label term"); ``pseudo_label=0, weight=1`` is the
+    authors' loss.
+
+    ``augment`` (default ``None``: off; ``{}``: on, with the defaults of
+    :class:`certipose.selftrain.augment.Augment`): a further term, the estimators' outputs on
+    changed copies of the batch (cut away, bled onto another observation's points) pulled
+    toward the same pseudo-labels (``_distill``). With the correction term it raised the L
+    bracket's AUC (docs/SELF_TRAINING.md, "Augmented inputs"); beside the pseudo-label term it
+    adds 0.3 points on seed 0's L bracket, within a run's noise, at 1.5× the time. :func:`self_train` only: :func:`self_train_batches` does not use it
     (the batches are the user's; augment them in the data pipeline).
     """
 
@@ -250,14 +260,27 @@ class SelfTrainConfig:
     batch_size: int = 20
     lr: float = 1e-4
     rule: str = "straight_through"
-    weight: float = 1.0
+    weight: float = 0.0
     corrector: Optional[dict] = None
     certificate: Optional[dict] = field(default_factory=lambda: {"kind": "depth"})
     method: str = "multistart"
     checkpoint_every: int = 50
     eval_every: int = 0
     seed: int = 0
-    augment: Optional[dict] = field(default_factory=dict)
+    augment: Optional[dict] = None
+    pseudo_label: float = 1.0
+
+
+def weight_arg(text: str) -> float:
+    """A command line's ``--weight`` or ``--pseudo-label``: a finite number ≥ 0 (an ``argparse``
+    type, so a bad value is a usage error before any work)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (np.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"{text} is out of range (allowed: finite, >= 0)")
+    return value
 
 
 def _save(path: Path, state: dict) -> None:
@@ -432,6 +455,7 @@ def _self_train_setup(engine, estimators, data, config, device, reduction: Optio
         engine,
         rule=config.rule,
         weight=config.weight,
+        pseudo_label=config.pseudo_label,
         corrector=config.corrector,
         certificate=with_estimated_noise(config.certificate, unlabeled),
         method=config.method,
@@ -577,8 +601,8 @@ def self_train_batches(
     ``depth`` (B (H, W), mm; needed by the depth certificate and multistart's check), plus
     whatever the estimators read: each is called as ``estimator(batch)`` (the batch form of
     the contract) and returns (B, N, 3) keypoints, a list of B (N_i, 3) keypoint tensors for a
-    batch mixing objects, or ``(R, t)``. Corrector, certificate, rule, weight and lr come from
-    ``config``; the log rows (and ``callback``) are those of :func:`self_train`. There is no
+    batch mixing objects, or ``(R, t)``. Corrector, certificate, rule, the loss's weights
+    (``weight``, ``pseudo_label``) and lr come from ``config``; the log rows (and ``callback``) are those of :func:`self_train`. There is no
     checkpoint or resume here: an arbitrary iterable cannot be replayed; checkpoint the
     estimators from ``callback`` if needed. With the depth certificate and ``auto`` noise the
     noise is fixed from the first batch's depth images. ``device``: see :func:`place`; the
@@ -607,7 +631,8 @@ def self_train_batches(
                 if obs.K.ndim == 2:
                     obs.K = np.repeat(obs.K[None], len(obs.points), axis=0)
                 certificate = with_estimated_noise(certificate, obs)
-            loss_fn = SelfTrainingLoss(engine, rule=config.rule, weight=config.weight, corrector=config.corrector,
+            loss_fn = SelfTrainingLoss(engine, rule=config.rule, weight=config.weight, pseudo_label=config.pseudo_label,
+                                       corrector=config.corrector,
                                        certificate=certificate, method=config.method)
         for e in estimators:
             e.train()
