@@ -670,34 +670,25 @@ fn bad_training_input_is_a_clear_error() {
     assert!(e.to_string().contains("NaN"), "{e}");
     let cert = vec![CertificateParams::default(); lib.models.len()];
     let corrector = vec![CorrectorParams::default(); lib.models.len()];
-    let e = training_step(
-        &CpuBackend,
-        &lib,
-        &corrector,
-        &cert,
-        &batch,
-        &TrainingParams {
+    // λ and ν: negative or non-finite values are refused, naming the field.
+    let bad_weights = [f32::NAN, -0.5, f32::INFINITY].map(|w| {
+        let p = TrainingParams {
             rule: GradientRule::Implicit,
-            weight: f32::NAN,
+            weight: w,
             ..Default::default()
-        },
-    )
-    .unwrap_err();
-    assert!(e.to_string().contains("weight"), "{e}");
-    for bad in [-0.5, f32::NAN, f32::INFINITY] {
-        let e = training_step(
-            &CpuBackend,
-            &lib,
-            &corrector,
-            &cert,
-            &batch,
-            &TrainingParams {
-                pseudo_label: bad,
-                ..Default::default()
-            },
-        )
-        .unwrap_err();
-        assert!(e.to_string().contains("pseudo_label"), "{bad}: {e}");
+        };
+        (p, "weight")
+    });
+    let bad_pseudo = [-0.5, f32::NAN, f32::INFINITY].map(|v| {
+        let p = TrainingParams {
+            pseudo_label: v,
+            ..Default::default()
+        };
+        (p, "pseudo_label")
+    });
+    for (params, field) in bad_weights.into_iter().chain(bad_pseudo) {
+        let e = training_step(&CpuBackend, &lib, &corrector, &cert, &batch, &params).unwrap_err();
+        assert!(e.to_string().contains(field), "{params:?}: {e}");
     }
     assert!(GradientRule::parse("backprop").is_err());
 }

@@ -118,19 +118,17 @@ pub fn training_step(
     batch: &TrainingBatch,
     params: &TrainingParams,
 ) -> Result<TrainingStep> {
-    if !(params.weight.is_finite() && params.weight >= 0.0) {
-        return Err(Error::invalid(
-            "training step",
-            "weight",
-            format!("{} is out of range (λ ≥ 0)", params.weight),
-        ));
-    }
-    if !(params.pseudo_label.is_finite() && params.pseudo_label >= 0.0) {
-        return Err(Error::invalid(
-            "training step",
-            "pseudo_label",
-            format!("{} is out of range (ν ≥ 0)", params.pseudo_label),
-        ));
+    for (field, value, symbol) in [
+        ("weight", params.weight, "λ"),
+        ("pseudo_label", params.pseudo_label, "ν"),
+    ] {
+        if !(value.is_finite() && value >= 0.0) {
+            return Err(Error::invalid(
+                "training step",
+                field,
+                format!("{value} is out of range ({symbol} ≥ 0)"),
+            ));
+        }
     }
     let (big_k, big_b) = (batch.estimators(), batch.len());
     let idx = |k: usize, o: usize| k * big_b + o;
