@@ -110,6 +110,15 @@ def test_checkpoint_resume_is_exact_and_labels_are_never_read(selftrain_data, tm
     other = SelfTrainConfig(**{**config.__dict__, "lr": 3e-4, "method": "naive"})
     with pytest.raises(ValueError, match=r"other settings \(lr 0.001 -> 0.0003, method 'robust' -> 'naive'\)"):
         self_train(engine, copy.deepcopy(base), real, other, out=tmp_path / "b", resume=True, progress=False)
+    # A checkpoint from before the pseudo-label term ran without it: it resumes with ν = 0 only.
+    ckpt = tmp_path / "b" / "checkpoint.pt"
+    state = torch.load(ckpt, weights_only=False)
+    del state["config"]["pseudo_label"]
+    torch.save(state, ckpt)
+    with pytest.raises(ValueError, match=r"other settings \(pseudo_label 0.0 -> 1.0\)"):
+        self_train(engine, copy.deepcopy(base), real, config, out=tmp_path / "b", resume=True, progress=False)
+    old = SelfTrainConfig(**{**config.__dict__, "pseudo_label": 0.0, "iterations": 7})
+    assert len(self_train(engine, copy.deepcopy(base), real, old, out=tmp_path / "b", resume=True, progress=False)) == 7
     # A run without resume removes the earlier checkpoint, and the callback sees every row.
     rows = []
     self_train(engine, copy.deepcopy(base), real, SelfTrainConfig(**{**config.__dict__, "iterations": 2, "checkpoint_every": 0}),

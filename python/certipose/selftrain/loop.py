@@ -660,13 +660,19 @@ def _to_device(x, dev: torch.device):
 _RESUMABLE = ("iterations", "checkpoint_every", "eval_every")
 
 
+# Settings added after checkpoints were written, and what a checkpoint without one ran with.
+_ADDED = {"pseudo_label": 0.0}
+
+
 def _changed_settings(saved: Optional[dict], now: dict) -> str:
     """The settings that differ between a checkpoint's config and this run's, as
-    ``"lr 0.001 -> 0.0003, method 'robust' -> 'multistart'"`` ("" when none)."""
+    ``"lr 0.001 -> 0.0003, method 'robust' -> 'multistart'"`` ("" when none). A setting the
+    checkpoint predates counts as what it ran with (``_ADDED``)."""
     if saved is None:
         return ""
     keys = sorted((set(saved) | set(now)) - set(_RESUMABLE))
-    return ", ".join(f"{k} {saved.get(k)!r} -> {now.get(k)!r}" for k in keys if saved.get(k) != now.get(k))
+    was = lambda k: saved.get(k, _ADDED.get(k))
+    return ", ".join(f"{k} {was(k)!r} -> {now.get(k)!r}" for k in keys if was(k) != now.get(k))
 
 
 def certified_pick(oc: np.ndarray, score: Optional[np.ndarray] = None) -> np.ndarray:
