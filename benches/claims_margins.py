@@ -1,5 +1,6 @@
 """The margins of python/tests/test_selftrain.py's claims test: its body (pre-train 20 epochs,
-self-train 150 iterations with the robust corrector and the paper's certificate at 0.8/0.8)
+self-train 150 iterations with the robust corrector and the paper's certificate at 0.8/0.8, and
+the loss the test pins: the authors', λ = 1, ν = 0; `--loss default` for the default's)
 over seeds and torch CPU-kernel levels, printing the ensemble AUC and certified fractions
 before and after, one JSON line per run.
 
@@ -24,6 +25,7 @@ import numpy as np
 import certipose as cp
 from certipose.selftrain import SelfTrainConfig, default_estimators, evaluate, prepare, pretrain, reproducible, self_train
 root, obj, seed, threads = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+loss = json.loads(sys.argv[5])
 cert = {"p_3d": 0.8, "tau_2d": 0.8}
 reproducible(seed, threads)
 engine = cp.Engine(root / "sim" / "models", backend="cpu")
@@ -32,7 +34,7 @@ sim, real, test = load("sim", "train", "mask_visib", True), load("real", "train"
 est = default_estimators(sim)
 pretrain(est, sim, epochs=20, progress=False, seed=seed)
 before = evaluate(engine, est, test, certificate=cert).summary()
-log = self_train(engine, est, real, SelfTrainConfig(iterations=150, lr=3e-4, certificate=cert, checkpoint_every=0, method="robust", seed=seed), progress=False)
+log = self_train(engine, est, real, SelfTrainConfig(iterations=150, lr=3e-4, certificate=cert, checkpoint_every=0, method="robust", seed=seed, **loss), progress=False)
 after = evaluate(engine, est, test, certificate=cert).summary()
 first = float(np.mean([r["certified_ensemble"] for r in log[:30]]))
 last = float(np.mean([r["certified_ensemble"] for r in log[-30:]]))
@@ -40,6 +42,13 @@ print(json.dumps(dict(obj=obj, seed=seed, threads=threads, train_certified=[roun
                       auc=[round(before["auc_ensemble"], 2), round(after["auc_ensemble"], 2)],
                       test_certified=[round(before["certified_ensemble"], 1), round(after["certified_ensemble"], 1)])))
 """
+
+
+# The losses `--loss` chooses between (SelfTrainConfig fields).
+LOSSES = {
+    "authors": {"weight": 1.0, "pseudo_label": 0.0, "augment": None},
+    "default": {"weight": 0.0, "pseudo_label": 1.0, "augment": None},
+}
 
 
 def main() -> int:
@@ -50,6 +59,8 @@ def main() -> int:
     p.add_argument("--capabilities", default="default,avx2,avx512")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--data", type=Path, default=None, help="reuse this data folder (default: a new temporary one)")
+    p.add_argument("--loss", choices=sorted(LOSSES), default="authors",
+                   help="the self-training loss: the authors' (λ = 1, ν = 0; what the test pins) or the default (λ = 0, ν = 1)")
     args = p.parse_args()
     root = args.data or Path(tempfile.mkdtemp(prefix="claims-"))
     if not (root / "sim").exists():
@@ -65,7 +76,7 @@ def main() -> int:
         for cap in args.capabilities.split(","):
             for seed in args.seeds.split(","):
                 env = {**os.environ, "ATEN_CPU_CAPABILITY": cap}
-                out = subprocess.run([sys.executable, "-c", RUN, str(root), obj, seed, str(args.threads)],
+                out = subprocess.run([sys.executable, "-c", RUN, str(root), obj, seed, str(args.threads), json.dumps(LOSSES[args.loss])],
                                      env=env, capture_output=True, text=True)
                 if out.returncode != 0:
                     print(out.stderr, file=sys.stderr)

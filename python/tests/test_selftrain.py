@@ -185,13 +185,21 @@ def claims_data(tmp_path_factory):
         load("real", "test", "mask_detected", True)
 
 
-def test_self_training_raises_the_accuracy_and_the_certified_fraction(claims_data):
+@pytest.mark.parametrize("loss", [dict(weight=1.0, pseudo_label=0.0), dict(weight=0.0, pseudo_label=1.0)],
+                         ids=["authors_loss", "default_loss"])
+def test_self_training_raises_the_accuracy_and_the_certified_fraction(claims_data, loss):
     """The claims of the experiment that reproduce (docs/SELF_TRAINING.md), on a reduced run of
     the can (the L bracket, object 4, does not gain under the paper's pair even in the full
-    experiment): from the sim-only start, self-training through the engine with the paper's loss
-    and the authors' correction term (``weight=1, pseudo_label=0, augment=None``, the loss the
-    margins below were measured with) raises the ensemble's AUC and its certified fraction on
-    held-out real views.
+    experiment): from the sim-only start, self-training through the engine raises the
+    ensemble's AUC and its certified fraction on held-out real views, with the paper's loss and
+    the authors' correction term (``weight=1, pseudo_label=0``) and with the default, the
+    pseudo-label term in its place (``weight=0, pseudo_label=1``); no augmented copies either way.
+
+    The default loss, 9 runs of this body (seeds 0, 1, 2 × ATEN_CPU_CAPABILITY default / avx2 /
+    avx512, 2 threads) on a 2-core AMD EPYC with AVX-512 (2026-12-24; `python
+    benches/claims_margins.py --objects 1 --loss default`; avx2 and avx512 gave the same numbers):
+    AUC +8.3 to +21.8 points, certified on test +7.3 to +10.4; after self-training the AUC
+    differs by at most 0.5 points between levels at one seed. The authors' loss:
 
     Margins from 9 runs of this body on the can (seeds 0, 1, 2 × ATEN_CPU_CAPABILITY default /
     avx2 / avx512, 2 threads, on the development machine; avx2 and avx512 gave the same numbers;
@@ -213,7 +221,7 @@ def test_self_training_raises_the_accuracy_and_the_certified_fraction(claims_dat
     pretrain(est, sim, epochs=20, progress=False)
     before = evaluate(engine, est, test, certificate=CERT).summary()
     log = self_train(engine, est, real, SelfTrainConfig(iterations=150, lr=3e-4, certificate=CERT, checkpoint_every=0, method="robust",
-                                                        augment=None, weight=1.0, pseudo_label=0.0), progress=False)
+                                                        augment=None, **loss), progress=False)
     after = evaluate(engine, est, test, certificate=CERT).summary()
     first = np.mean([r["certified_ensemble"] for r in log[:30]])
     last = np.mean([r["certified_ensemble"] for r in log[-30:]])
