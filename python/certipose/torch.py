@@ -151,12 +151,10 @@ class SelfTrainingLoss(torch.nn.Module):
             raise ValueError(f'rule: unknown rule {rule!r} (expected "straight_through" or "implicit")')
         if reduction not in ("mean", "sum"):
             raise ValueError(f'reduction: unknown reduction {reduction!r} (expected "mean" or "sum")')
-        weight = float(weight)
-        if not (np.isfinite(weight) and weight >= 0):
-            raise ValueError(f"weight: {weight} is out of range (allowed: finite, >= 0)")
-        pseudo_label = float(pseudo_label)
-        if not (np.isfinite(pseudo_label) and pseudo_label >= 0):
-            raise ValueError(f"pseudo_label: {pseudo_label} is out of range (allowed: finite, >= 0)")
+        weight, pseudo_label = float(weight), float(pseudo_label)
+        for name, value in (("weight", weight), ("pseudo_label", pseudo_label)):
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}: {value} is out of range (allowed: finite, >= 0)")
         # Every parameter is checked now, not at the first forward.
         engine.check_params(corrector=corrector, certificate=certificate, method=method)
         self.engine = engine

@@ -677,15 +677,13 @@ impl Engine {
         let method: Method = method
             .parse()
             .map_err(|e: String| value_error(format!("method: {e}")))?;
-        if !(weight.is_finite() && weight >= 0.0) {
-            return Err(value_error(format!(
-                "weight: {weight} is out of range (λ ≥ 0)"
-            )));
-        }
-        if !(pseudo_label.is_finite() && pseudo_label >= 0.0) {
-            return Err(value_error(format!(
-                "pseudo_label: {pseudo_label} is out of range (ν ≥ 0)"
-            )));
+        for (name, value, symbol) in [("weight", weight, "λ"), ("pseudo_label", pseudo_label, "ν")]
+        {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(value_error(format!(
+                    "{name}: {value} is out of range ({symbol} ≥ 0)"
+                )));
+            }
         }
         let points = convert::point_sets(points, "points")?;
         let b = points.len();

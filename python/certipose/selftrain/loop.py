@@ -423,8 +423,7 @@ def _distill(estimators, data: Prepared, index: np.ndarray, steps: List[dict], d
     estimate add nothing."""
     a = Augment.from_dict(config.augment)
     oc = np.stack([np.asarray(st["oc"], bool) for st in steps])
-    first = np.where(oc.any(axis=0), oc.argmax(axis=0), -1)
-    rows = np.flatnonzero(first >= 0)
+    rows, first = np.flatnonzero(oc.any(axis=0)), certified_pick(oc)
     if len(rows) == 0:
         return torch.zeros((), device=dev)
     pseudo = np.stack([np.asarray(steps[first[r]]["keypoints"])[r] for r in rows]).astype(np.float32)
