@@ -17,7 +17,8 @@ use certipose::model::ModelLibrary;
 use certipose::synth::instance::SimulationParams;
 use certipose::synth::training_batch::{simulated_batch, SimulatedEstimator};
 use certipose::training::{
-    training_step, EstimateInput, GradientRule, TrainingBatch, TrainingParams, TrainingStep,
+    training_step, EstimateInput, GradientRule, PseudoLabelPick, TrainingBatch, TrainingParams,
+    TrainingStep,
 };
 use glam::{Mat3, Vec3};
 use nalgebra::{Matrix3, Vector3};
@@ -562,6 +563,75 @@ fn implicit_rule_is_the_closed_form_and_ignores_the_terms() {
     assert!(
         pulled >= 20 * 3,
         "only {pulled} keypoints pulled toward a pseudo-label"
+    );
+}
+
+/// With `PseudoLabelPick::Scored` ŷ* is the certified estimate with the largest
+/// `frac3d · ratio2d` (ties to estimator order), computed here from the step's own
+/// certificates: the implicit gradient `2ν(ỹ − ŷ*)/(N·D²)` points at it, and on this batch it is
+/// another estimate than the first certified one for some observations.
+#[test]
+fn the_scored_pick_labels_with_the_best_agreeing_certified_estimate() {
+    let lib = common::bundled_models();
+    let cert = vec![CertificateParams::default(); lib.models.len()];
+    let corrector = vec![CorrectorParams::default(); lib.models.len()];
+    let (batch, _) = simulated_batch(&lib, 16, &[kp(0.3), pose(0.05), kp(0.1)], &sim(), 5).unwrap();
+    let nu = 0.6;
+    let step = training_step(
+        &CpuBackend,
+        &lib,
+        &corrector,
+        &cert,
+        &batch,
+        &TrainingParams {
+            rule: GradientRule::Implicit,
+            weight: 0.0,
+            pseudo_label: nu,
+            pseudo_label_pick: PseudoLabelPick::Scored,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let big_k = step.estimates.len();
+    let (mut other, mut labelled) = (0, 0);
+    for o in 0..batch.len() {
+        let c = |k: usize| step.estimates[k][o].certificate;
+        let certified: Vec<usize> = (0..big_k).filter(|&k| c(k).oc).collect();
+        let score = |k: usize| c(k).frac3d as f64 * c(k).ratio2d as f64;
+        let mut owner = None;
+        for &k in &certified {
+            if owner.is_none_or(|b| score(k) > score(b)) {
+                owner = Some(k);
+            }
+        }
+        if owner.is_some() {
+            labelled += 1;
+        }
+        if owner != certified.first().copied() {
+            other += 1;
+        }
+        let model = &lib.models[batch.model[o] as usize];
+        let nd2 = model.keypoints.len() as f32 * model.diameter * model.diameter;
+        for k in 0..big_k {
+            let y_tilde = batch.estimates[k][o].keypoints(model);
+            for (j, g) in step.estimates[k][o].grad_keypoints.iter().enumerate() {
+                let want = owner.map_or(Vec3::ZERO, |k2| {
+                    2.0 * nu * (y_tilde[j] - step.estimates[k2][o].correction.keypoints[j]) / nd2
+                });
+                assert!(
+                    (*g - want).length() <= 1e-5 * want.length().max(1e-9),
+                    "o {o} k {k}"
+                );
+            }
+        }
+    }
+    assert!(
+        labelled >= 8,
+        "only {labelled} observations with a certified estimate"
+    );
+    assert!(
+        other >= 1,
+        "the scored pick never differed from the first certified"
     );
 }
 

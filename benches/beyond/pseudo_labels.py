@@ -32,6 +32,7 @@ LOSSES = [
     ("the paper's loss + augmented inputs (λ = 0, ν = 0)", dict(weight=0.0, pseudo_label=0.0, augment={})),
     ("both terms (λ = 1, ν = 1)", dict(weight=1.0, pseudo_label=1.0, augment=None)),
     ("pseudo-label term + augmented inputs (λ = 0, ν = 1)", dict(weight=0.0, pseudo_label=1.0, augment={})),
+    ("pseudo-label term, teacher refreshed every 100 iterations", dict(weight=0.0, pseudo_label=1.0, augment=None, refresh_every=100)),
     ("pseudo-label term (λ = 0, ν = 1; the default)", dict(weight=0.0, pseudo_label=1.0, augment=None)),
 ]
 
@@ -92,6 +93,10 @@ def main() -> None:
     pick, cols = certified_pick(oc), np.arange(len(labelled))
     R, t, ok = np.stack(Rs)[pick, cols], np.stack(ts)[pick, cols], oc[pick, cols]
     wrong = engine.adds(R, t, obs.gt_R, obs.gt_t, obs.obj_ids) > 0.05 * labelled.diameter
+    cos = (np.einsum("mij,mij->m", R, obs.gt_R) - 1) / 2
+    turned = np.degrees(np.arccos(np.clip(cos, -1, 1))) > 15
+    print(f"\n{int(ok.sum())} certified pseudo-labels: {int((ok & wrong).sum())} wrong by ADD-S (> 0.05·D), "
+          f"{int((ok & turned).sum())} more than 15° off in rotation\n")
 
     def supervised(name: str, index: np.ndarray, rot: np.ndarray, trans: np.ndarray) -> None:
         sub = real_obs.subset(index)

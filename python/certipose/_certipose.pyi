@@ -156,6 +156,7 @@ class Engine:
         method: str = "robust",
         depth: Optional[Sequence[ArrayLike]] = None,
         pseudo_label: float = 0.0,
+        pseudo_label_pick: str = "first",
     ) -> List[Dict[str, Any]]:
         """One training step of ensemble self-training (docs/ARCHITECTURE.md §12): correct, certify, loss,
         gradients, for K estimators over B observations.
@@ -170,6 +171,9 @@ class Engine:
             pseudo_label: ν ≥ 0, weight of the pseudo-label term ν‖ỹ − ŷ*‖²/(N·D²): every
                 estimate of an observation pulled toward ŷ*, the corrected keypoints of its first
                 certified estimate (in estimator order); none where nothing certifies. 0: off.
+            pseudo_label_pick: which certified estimate is ŷ*: ``"first"`` (in estimator order,
+                the paper's ensemble) or ``"scored"`` (the largest ``frac3d · ratio2d``, ties to
+                estimator order; the rule of ``auc_ensemble_scored``).
             corrector, certificate: parameter dicts, as for :meth:`correct` / :meth:`certify`.
             method: how each estimate is corrected, as for :meth:`correct` (``"multistart"``
                 runs its depth check where ``depth`` is given). Naive, ICP and multistart take

@@ -75,6 +75,7 @@ class _TrainingStep(torch.autograd.Function):
             method=loss.method,
             depth=depth,
             pseudo_label=loss.pseudo_label,
+            pseudo_label_pick=loss.pseudo_label_pick,
         )
         loss.last = steps
         b = len(points)
@@ -121,6 +122,9 @@ class SelfTrainingLoss(torch.nn.Module):
             estimate pulled toward ŷ*, the corrected keypoints of the observation's first certified
             estimate (estimators in preference order); observations where nothing certifies add
             nothing (0, the default: off; :class:`certipose.selftrain.SelfTrainConfig` turns it on).
+        pseudo_label_pick: which certified estimate is ŷ*: ``"first"`` (preference order, the
+            paper's ensemble) or ``"scored"`` (the one whose certificate agrees best, the largest
+            ``frac3d · ratio2d``).
         corrector, certificate: parameter dicts for the corrector and the certificates (see
             :meth:`Engine.training_step`); ``certificate={"kind": "depth"}`` certifies against
             the depth images passed to :meth:`forward`.
@@ -145,12 +149,15 @@ class SelfTrainingLoss(torch.nn.Module):
         reduction: str = "mean",
         method: str = "robust",
         pseudo_label: float = 0.0,
+        pseudo_label_pick: str = "first",
     ) -> None:
         super().__init__()
         if rule not in ("straight_through", "implicit"):
             raise ValueError(f'rule: unknown rule {rule!r} (expected "straight_through" or "implicit")')
         if reduction not in ("mean", "sum"):
             raise ValueError(f'reduction: unknown reduction {reduction!r} (expected "mean" or "sum")')
+        if pseudo_label_pick not in ("first", "scored"):
+            raise ValueError(f'pseudo_label_pick: unknown pick {pseudo_label_pick!r} (expected "first" or "scored")')
         weight, pseudo_label = float(weight), float(pseudo_label)
         for name, value in (("weight", weight), ("pseudo_label", pseudo_label)):
             if not (np.isfinite(value) and value >= 0):
@@ -161,6 +168,7 @@ class SelfTrainingLoss(torch.nn.Module):
         self.rule = rule
         self.weight = weight
         self.pseudo_label = pseudo_label
+        self.pseudo_label_pick = pseudo_label_pick
         self.corrector = corrector
         self.certificate = certificate
         self.reduction = reduction
@@ -169,7 +177,7 @@ class SelfTrainingLoss(torch.nn.Module):
 
     def extra_repr(self) -> str:
         return (f"method={self.method!r}, certificate={self.certificate!r}, corrector={self.corrector!r}, "
-                f"rule={self.rule!r}, weight={self.weight}, pseudo_label={self.pseudo_label}, reduction={self.reduction!r}, backend={self.engine.backend!r}")
+                f"rule={self.rule!r}, weight={self.weight}, pseudo_label={self.pseudo_label}, pseudo_label_pick={self.pseudo_label_pick!r}, reduction={self.reduction!r}, backend={self.engine.backend!r}")
 
     def forward(
         self,

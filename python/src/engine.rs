@@ -13,7 +13,7 @@ use certipose::model::{load_models_dir, CadModelOptions, ModelLibrary};
 use certipose::multistart::MultistartParams;
 use certipose::pipeline::noise::{resolve_auto_noise, NoiseReport};
 use certipose::training::{
-    training_step, EstimateInput, GradientRule, TrainingBatch, TrainingParams,
+    training_step, EstimateInput, GradientRule, PseudoLabelPick, TrainingBatch, TrainingParams,
 };
 use glam::Vec3;
 use pyo3::prelude::*;
@@ -448,7 +448,7 @@ impl Engine {
             K,
             obj_ids,
             estimates,
-            (rule, weight, 0.0),
+            (rule, weight, 0.0, "first"),
             None,
             None,
             "robust",
@@ -564,7 +564,8 @@ impl Engine {
     /// (`certificate={"kind": "depth"}`) and multistart's depth check.
     #[pyo3(signature = (points, masks, K, obj_ids, estimates, rule = "straight_through",
                         weight = 1.0, corrector = None, certificate = None,
-                        method = "robust", depth = None, pseudo_label = 0.0))]
+                        method = "robust", depth = None, pseudo_label = 0.0,
+                        pseudo_label_pick = "first"))]
     #[allow(non_snake_case)]
     fn training_step<'py>(
         &self,
@@ -581,6 +582,7 @@ impl Engine {
         method: &str,
         depth: Option<&Bound<'py, PyAny>>,
         pseudo_label: f64,
+        pseudo_label_pick: &str,
     ) -> PyResult<Bound<'py, PyList>> {
         let (batch, inputs, corrector, certificate, tp) = self.training_inputs(
             points,
@@ -588,7 +590,7 @@ impl Engine {
             K,
             obj_ids,
             estimates,
-            (rule, weight, pseudo_label),
+            (rule, weight, pseudo_label, pseudo_label_pick),
             corrector,
             certificate,
             method,
@@ -661,7 +663,7 @@ impl Engine {
         K: &Bound<'_, PyAny>,
         obj_ids: &Bound<'_, PyAny>,
         estimates: &Bound<'_, PyAny>,
-        (rule, weight, pseudo_label): (&str, f64, f64),
+        (rule, weight, pseudo_label, pick): (&str, f64, f64, &str),
         corrector: Option<&Bound<'_, PyAny>>,
         certificate: Option<&Bound<'_, PyAny>>,
         method: &str,
@@ -674,6 +676,7 @@ impl Engine {
         TrainingParams,
     )> {
         let rule = GradientRule::parse(rule).map_err(to_py)?;
+        let pseudo_label_pick = PseudoLabelPick::parse(pick).map_err(to_py)?;
         let method: Method = method
             .parse()
             .map_err(|e: String| value_error(format!("method: {e}")))?;
@@ -734,6 +737,7 @@ impl Engine {
             method,
             weight: weight as f32,
             pseudo_label: pseudo_label as f32,
+            pseudo_label_pick,
         };
         Ok((batch, inputs, corrector, certificate, tp))
     }

@@ -267,6 +267,17 @@ def test_the_pseudo_label_term_pulls_every_estimate_toward_the_first_certified_o
     assert pulled >= 3, pulled
     with pytest.raises(ValueError, match="pseudo_label"):
         engine.training_step(sub.points, sub.masks, sub.K, sub.obj_ids, ests, pseudo_label=-1.0)
+    # The scored pick: ŷ* is the certified estimate whose frac3d·ratio2d is largest (ties to order).
+    scored = engine.training_step(sub.points, sub.masks, sub.K, sub.obj_ids, ests, rule="implicit", weight=0.0,
+                                  pseudo_label=nu, pseudo_label_pick="scored")
+    agree = np.stack([s["frac3d"].astype(np.float64) * s["ratio2d"].astype(np.float64) for s in scored])
+    best = np.where(oc, agree, -np.inf).argmax(axis=0)
+    for k, s in enumerate(scored):
+        for o in np.flatnonzero(oc.any(axis=0)):
+            r = inputs[k][o] - scored[best[o]]["keypoints"][o].astype(np.float64)
+            np.testing.assert_allclose(s["loss_pseudo"][o], nu * (r**2).sum() / (n * d * d), rtol=1e-4, atol=1e-9)
+    with pytest.raises(ValueError, match='pseudo_label_pick: unknown pick .best.'):
+        engine.training_step(sub.points, sub.masks, sub.K, sub.obj_ids, ests, pseudo_label_pick="best")
 
 
 def test_pose_gradient_is_the_keypoint_chain_rule(engine, obs, gt, by_object):

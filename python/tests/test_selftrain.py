@@ -3,6 +3,7 @@ command line's help and errors, checkpoints and an exact resume, labels never re
 self-training, and the evaluation's ensemble rule."""
 
 import copy
+import json
 import subprocess
 import sys
 
@@ -72,6 +73,9 @@ def test_command_line_help_and_errors(tmp_path):
         ("certipose.selftrain", ["--models", "m", "--sim", "s", "--real", "r", "--out", "o", "--augment", '{"p": 2}'], "augment.p: 2"),
         ("certipose.selftrain.experiment", ["--augment", "[1]"], "--augment: augment: expected a dict"),
         ("certipose.selftrain.experiment", ["--pseudo-label", "-1"], "--pseudo-label: -1 is out of range"),
+        ("certipose.selftrain.experiment", ["--refresh-every", "-1"], "--refresh-every: -1 is out of range"),
+        ("certipose.selftrain", ["--models", "m", "--sim", "s", "--real", "r", "--out", "o", "--refresh-every", "x"],
+         "--refresh-every: 'x' is not an integer"),
         ("certipose.selftrain", ["--models", "m", "--sim", "s", "--real", "r", "--out", "o", "--weight", "nan"],
          "--weight: nan is out of range"),
         ("certipose.selftrain.experiment", ["--supervised-augment", "--augment", "none"], "--supervised-augment: needs the augmented-input term"),
@@ -494,3 +498,87 @@ def test_the_augmented_term_pulls_each_estimator_toward_the_ensembles_certified_
         assert got.item() == pytest.approx(2.0 * 3.0 * expected), (value, got)
     none = [{"oc": np.zeros(4, bool), "keypoints": kp(0.0)}]
     assert _distill([Fixed(5.0)], real, index, none, torch.device("cpu"), config, 0).item() == 0.0
+
+
+def test_a_teacher_refreshed_every_r_iterations_labels_the_certified_observations(selftrain_data, tmp_path):
+    """`refresh_every = R`: at iterations 1, R + 1, … the estimators as they are label every
+    observation with a certified estimate (the first certified corrected estimate, computed here
+    by hand with the engine), the batches come from those observations only, the loss is
+    ν Σ_k mean ‖ỹ_k − ŷ*‖²/D², labels are never read, and a run resumed mid-round trains on the
+    labels it had (the checkpoint holds them), giving the uninterrupted run's log and weights."""
+    from certipose.selftrain.estimators import keypoints_of
+    from certipose.selftrain.loop import self_train_batches, with_estimated_noise
+
+    _, engine, sim, real, _ = selftrain_data
+    torch.manual_seed(0)
+    base = default_estimators(sim)
+    pretrain(base, sim, epochs=2, progress=False)
+    real.obs.gt_R = real.obs.gt_t = Poison()
+    config = SelfTrainConfig(iterations=6, batch_size=8, lr=1e-3, refresh_every=4, checkpoint_every=2, pseudo_label=0.5)
+
+    # The teacher's labels by hand: every estimator on every observation, corrected, certified.
+    obs, m = real.obs, len(real)
+    b = torch.from_numpy(real.model_keypoints)
+    cert = with_estimated_noise({"kind": "depth"}, obs)
+    outs, ocs = [], []
+    for e in copy.deepcopy(base):
+        e.eval()
+        with torch.no_grad():
+            kp = keypoints_of(e, e(real, torch.arange(m)), b).numpy()
+        c = engine.correct(obs.points, kp, obs.obj_ids, method="multistart", masks=obs.masks, K=obs.K, depth=obs.depth,
+                           certificate=cert)
+        ocs.append(np.asarray(engine.certify(c["R"], c["t"], obs.points, obs.masks, obs.K, obs.obj_ids, params=cert,
+                                             depth=obs.depth)["oc"], bool))
+        outs.append(np.asarray(c["keypoints"], np.float32))
+    oc = np.stack(ocs)
+    pool = np.flatnonzero(oc.any(axis=0))
+    assert 8 < len(pool) < m, "the test needs some observations certified and some not"
+    labels = np.where(oc[0][:, None, None], outs[0], outs[1])
+    # The first iteration's batch and loss, by hand, with the estimators before any step.
+    index = pool[np.random.default_rng([config.seed, 0]).choice(len(pool), 8, replace=False)]
+    first = copy.deepcopy(base)
+    expected = 0.0
+    for e in first:
+        e.train()
+        with torch.no_grad():
+            kp = keypoints_of(e, e(real, torch.from_numpy(index)), b)
+        expected += float(((kp - torch.from_numpy(labels[index])) ** 2).sum(-1).mean()) / real.diameter**2
+    expected *= 0.5
+
+    straight = copy.deepcopy(base)
+    log = self_train(engine, straight, real, config, out=tmp_path / "a", progress=False)
+    assert [r["refreshed"] for r in log] == [True, False, False, False, True, False]
+    assert log[0]["loss"] == pytest.approx(expected, rel=1e-5)
+    assert log[0]["pseudo_labels"] == len(pool) and log[0]["certified"] == pytest.approx(oc.mean(axis=1).tolist())
+    assert all(r["pseudo_labels"] == log[0]["pseudo_labels"] for r in log[:4])
+    # The last row also has the trained estimators' own fractions, in the log file too.
+    assert [("certified_after" in r) for r in log] == [False] * 5 + [True]
+    assert 0 <= log[-1]["certified_ensemble_after"] <= 1 and len(log[-1]["certified_after"]) == 2
+    assert json.loads((tmp_path / "a" / "log.jsonl").read_text().splitlines()[-1]) == log[-1]
+
+    # Interrupted at 2 (mid-round), resumed to 6: the labels of iteration 1, not of the weights at 2.
+    interrupted = copy.deepcopy(base)
+    self_train(engine, interrupted, real, SelfTrainConfig(**{**config.__dict__, "iterations": 2}), out=tmp_path / "b", progress=False)
+    resumed = copy.deepcopy(base)
+    log2 = self_train(engine, resumed, real, config, out=tmp_path / "b", resume=True, progress=False)
+    assert [r["loss"] for r in log2] == [r["loss"] for r in log]
+    for a, c in zip(straight, resumed):
+        for (name, p), q in zip(a.state_dict().items(), c.state_dict().values()):
+            assert torch.equal(p, q), name
+    # A checkpoint of the online loop does not resume as a teacher run.
+    online = SelfTrainConfig(**{**config.__dict__, "refresh_every": 0, "iterations": 2})
+    self_train(engine, copy.deepcopy(base), real, online, out=tmp_path / "c", progress=False)
+    with pytest.raises(ValueError, match=r"other settings \(refresh_every 0 -> 4\)"):
+        self_train(engine, copy.deepcopy(base), real, config, out=tmp_path / "c", resume=True, progress=False)
+
+    # Settings the teacher excludes are refused before any work, naming the setting.
+    for bad, message in [({"refresh_every": -1}, "refresh_every: -1 is out of range"),
+                         ({"refresh_every": 2.5}, "refresh_every: 2.5 is out of range"),
+                         ({"pseudo_label": 0.0}, "pseudo_label must be > 0"),
+                         ({"weight": 1.0}, "weight must be 0 and augment None"),
+                         ({"augment": {}}, "weight must be 0 and augment None"),
+                         ({"pseudo_label_pick": "best"}, "pseudo_label_pick: unknown pick 'best'")]:
+        with pytest.raises(ValueError, match=message):
+            self_train(engine, copy.deepcopy(base), real, SelfTrainConfig(**{**config.__dict__, **bad}), progress=False)
+    with pytest.raises(ValueError, match="self_train_batches: refresh_every > 0 needs the whole unlabeled set"):
+        self_train_batches(engine, copy.deepcopy(base), iter([]), config, progress=False)

@@ -44,6 +44,52 @@ impl GradientRule {
     }
 }
 
+/// Which certified estimate of an observation is its pseudo-label ŷ* (the pseudo-label term of
+/// [`step`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PseudoLabelPick {
+    /// The first certified estimate in estimator order (the paper's ensemble output).
+    #[default]
+    First,
+    /// The certified estimate whose certificate agrees best, the largest `frac3d · ratio2d`
+    /// (in f64; ties to estimator order): the rule of `auc_ensemble_scored` in evaluation.
+    Scored,
+}
+
+impl PseudoLabelPick {
+    /// Parses `first` / `scored` (the Python API's strings).
+    pub fn parse(s: &str) -> crate::Result<Self> {
+        match s {
+            "first" => Ok(PseudoLabelPick::First),
+            "scored" => Ok(PseudoLabelPick::Scored),
+            other => Err(crate::Error::invalid(
+                "training step",
+                "pseudo_label_pick",
+                format!("unknown pick {other:?} (expected \"first\" or \"scored\")"),
+            )),
+        }
+    }
+
+    /// Among the estimates `0..k` of one observation, the certified one this rule takes
+    /// (`certified(k)`, `score(k)` its certificate and agreement), or `None` where none is.
+    pub fn pick(
+        self,
+        k: usize,
+        certified: impl Fn(usize) -> bool,
+        score: impl Fn(usize) -> f64,
+    ) -> Option<usize> {
+        let mut certified = (0..k).filter(|&j| certified(j));
+        match self {
+            PseudoLabelPick::First => certified.next(),
+            PseudoLabelPick::Scored => certified.fold(None, |best, j| match best {
+                Some(b) if score(b) >= score(j) => Some(b),
+                _ => Some(j),
+            }),
+        }
+    }
+}
+
 /// Settings of a training step.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainingParams {
@@ -60,6 +106,9 @@ pub struct TrainingParams {
     /// see [`step`]).
     #[serde(default)]
     pub pseudo_label: f32,
+    /// Which certified estimate is ŷ* (default: the first, the paper's ensemble).
+    #[serde(default)]
+    pub pseudo_label_pick: PseudoLabelPick,
 }
 
 impl Default for TrainingParams {
@@ -69,6 +118,37 @@ impl Default for TrainingParams {
             method: crate::corrector::Method::Robust,
             weight: 1.0,
             pseudo_label: 0.0,
+            pseudo_label_pick: PseudoLabelPick::First,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The first certified estimate, or the best-scored one with ties to the lower index;
+    /// `None` where nothing is certified.
+    #[test]
+    fn picks_follow_their_rules() {
+        let oc = [false, true, true, true];
+        let score = [9.0, 0.5, 0.7, 0.7];
+        let first = PseudoLabelPick::First.pick(4, |k| oc[k], |k| score[k]);
+        let scored = PseudoLabelPick::Scored.pick(4, |k| oc[k], |k| score[k]);
+        assert_eq!((first, scored), (Some(1), Some(2)));
+        assert_eq!(
+            PseudoLabelPick::Scored.pick(4, |_| false, |k| score[k]),
+            None
+        );
+        assert_eq!(PseudoLabelPick::First.pick(0, |_| true, |_| 0.0), None);
+        assert_eq!(
+            PseudoLabelPick::parse("scored").unwrap(),
+            PseudoLabelPick::Scored
+        );
+        let e = PseudoLabelPick::parse("best").unwrap_err().to_string();
+        assert!(
+            e.contains("pseudo_label_pick") && e.contains("\"best\""),
+            "{e}"
+        );
     }
 }

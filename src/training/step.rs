@@ -20,8 +20,10 @@
 //!
 //! **The pseudo-label term.** ŷ* is the ensemble's output where it is certified: the corrected
 //! keypoints of the first certified estimate in estimator order (the ensemble's preference
-//! order). Every estimator of that observation is pulled toward it, as if ŷ* were its label; an
-//! observation with no certified estimate adds nothing. The correction term, by contrast, pulls
+//! order), or with [`super::PseudoLabelPick::Scored`] of the certified estimate whose
+//! certificate agrees best (largest `frac3d · ratio2d`). Every estimator of that observation is
+//! pulled toward it, as if ŷ* were its label; an observation with no certified estimate adds
+//! nothing. The correction term, by contrast, pulls
 //! each estimate toward its *own* correction whether or not that is certified, and an
 //! uncertified correction is often in the wrong basin. ŷ* is a constant (a label): the gradient
 //! is `2ν (ỹ_k − ŷ*)/(N·D²)` under either rule. For the estimator that owns ŷ* the term is
@@ -254,9 +256,19 @@ pub fn training_step(
         pairs += v.pairs;
     }
 
-    // 4. Shares and gradients, per estimate. The pseudo-label of each observation: the first
-    // certified estimate's corrected keypoints.
-    let pseudo: Vec<Option<usize>> = (0..big_b).map(|o| (0..big_k).find(|&k| oc(k, o))).collect();
+    // 4. Shares and gradients, per estimate. The pseudo-label of each observation: the
+    // corrected keypoints of the certified estimate the pick rule takes.
+    let score = |k: usize, o: usize| {
+        let c = &certificates[idx(k, o)];
+        c.frac3d as f64 * c.ratio2d as f64
+    };
+    let pseudo: Vec<Option<usize>> = (0..big_b)
+        .map(|o| {
+            params
+                .pseudo_label_pick
+                .pick(big_k, |k| oc(k, o), |k| score(k, o))
+        })
+        .collect();
     let mut estimates = Vec::with_capacity(big_k);
     for k in 0..big_k {
         let mut row = Vec::with_capacity(big_b);

@@ -38,7 +38,7 @@ import torch
 from .. import Engine, bop
 from . import SelfTrainConfig, default_estimators, evaluate, pretrain, prepare, reproducible, self_train, supervise
 from . import augment
-from .loop import weight_arg
+from .loop import count_arg, weight_arg
 from .svg import line_plot
 
 CONDITIONS = ["sim-only", "self-trained", "self-trained, no corrector", "supervised on real", "supervised on real, augmented"]
@@ -171,7 +171,8 @@ def run(args, command: str = "") -> Dict:
             est = copy.deepcopy(base)
             config = SelfTrainConfig(iterations=args.iterations, batch_size=args.batch_size, lr=args.lr, method=method,
                                      certificate=cert, checkpoint_every=0, eval_every=args.eval_every, seed=args.seed,
-                                     augment=args.augment, weight=args.weight, pseudo_label=args.pseudo_label)
+                                     augment=args.augment, weight=args.weight, pseudo_label=args.pseudo_label,
+                                     refresh_every=args.refresh_every, pseudo_label_pick=args.pseudo_label_pick)
             ev = lambda: evaluate(engine, est, td, config=pair, device=args.device).summary()
             t0 = time.monotonic()
             log = self_train(engine, est, rd, config, out=out / "runs" / f"obj_{obj:06d}" / name.replace(", ", "_").replace(" ", "_"),
@@ -210,8 +211,12 @@ def _fmt(x: float) -> str:
 
 
 def _windows(log: List[dict], w: int):
+    """The ensemble's certified fraction (%) over the first and the last ``w`` rows; a teacher
+    run's (``refresh_every``) last is that of its trained estimators (``certified_ensemble_after``)."""
     first = np.mean([r["certified_ensemble"] for r in log[:w]]) * 100
     last = np.mean([r["certified_ensemble"] for r in log[-w:]]) * 100
+    if log and "certified_ensemble_after" in log[-1]:
+        last = log[-1]["certified_ensemble_after"] * 100
     return first, last
 
 
@@ -357,6 +362,11 @@ def _loss_sentence(settings: dict) -> str:
     """What the self-training loss adds to the paper's L_self and L_sup, from a run's settings
     (runs from before ``--weight``/``--pseudo-label`` existed used λ = 1, ν = 0)."""
     w, nu = settings.get("weight", 1.0), settings.get("pseudo_label", 0.0)
+    r = settings.get("refresh_every", 0)
+    if r:
+        return (f"Self-training loss: the pseudo-label term alone (ν = {nu:g}), toward a teacher's labels refreshed every {r} "
+                "iterations: the whole unlabeled set corrected and certified by the estimators as they were, each "
+                "observation with a certified estimate labelled with the ensemble's certified corrected estimate. ")
     terms = ([f"the pseudo-label term (ν = {nu:g}: every estimator pulled toward the ensemble's certified corrected "
               "estimate of each observation)"] if nu else []) + \
             ([f"the authors' correction term (λ = {w:g}: each estimate pulled toward its own correction, certified or not)"] if w else [])
@@ -450,6 +460,12 @@ def main(argv=None) -> int:
     p.add_argument("--pseudo-label", type=weight_arg, default=1.0,
                    help="ν of the pseudo-label term in self-training (SelfTrainConfig.pseudo_label; default 1; "
                         "--weight 1 --pseudo-label 0 is the authors' loss)")
+    p.add_argument("--refresh-every", type=count_arg, default=0, metavar="R",
+                   help="self-training's teacher refreshed every R iterations (SelfTrainConfig.refresh_every; default 0: "
+                        "the online loop)")
+    p.add_argument("--pseudo-label-pick", choices=["first", "scored"], default="first",
+                   help="which certified estimate labels an observation: the first in preference order (the paper's "
+                        "ensemble) or the one whose certificate agrees best (frac3d·ratio2d)")
     p.add_argument("--supervised-augment", action="store_true",
                    help="also run supervised-on-real with the same augmented-input term (condition 'supervised on real, augmented')")
     p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")

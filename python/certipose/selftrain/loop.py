@@ -254,6 +254,19 @@ class SelfTrainConfig:
     bracket's AUC (docs/SELF_TRAINING.md, "Augmented inputs"); beside the pseudo-label term it
     adds 0.3 points on seed 0's L bracket, within a run's noise, at 1.5× the time. :func:`self_train` only: :func:`self_train_batches` does not use it
     (the batches are the user's; augment them in the data pipeline).
+
+    ``refresh_every`` (default 0: the paper's online loop, each batch corrected and certified as
+    the estimators are at that step): with R > 0, the pseudo-labels come from a *teacher*, the
+    estimators as they were at the last refresh. Every R iterations (from the first) every
+    estimator runs on the whole unlabeled set, is corrected and certified as the loss would,
+    and each observation with a certified estimate gets the ensemble's output (its first
+    certified estimate's corrected keypoints) as its label; the next R iterations draw their
+    batches from those observations and train every estimator on the labels alone,
+    ν‖ỹ_k − ŷ*‖²/(N·D²) (ν = ``pseudo_label``, which must be > 0; ``weight`` and ``augment``
+    must be off). The online loop trains each estimator toward labels that move with it; where
+    the certificate cannot see an error (the mug turned about its axis) the estimators drift
+    with their own labels, which a fixed teacher prevents (docs/SELF_TRAINING.md, "A teacher
+    refreshed every R iterations"). :func:`self_train` only, in one process.
     """
 
     iterations: int = 300
@@ -269,6 +282,8 @@ class SelfTrainConfig:
     seed: int = 0
     augment: Optional[dict] = None
     pseudo_label: float = 1.0
+    refresh_every: int = 0
+    pseudo_label_pick: str = "first"
 
 
 def weight_arg(text: str) -> float:
@@ -280,6 +295,17 @@ def weight_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
     if not (np.isfinite(value) and value >= 0):
         raise argparse.ArgumentTypeError(f"{text} is out of range (allowed: finite, >= 0)")
+    return value
+
+
+def count_arg(text: str) -> int:
+    """A command line's ``--refresh-every``: an integer ≥ 0 (an ``argparse`` type)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text} is out of range (allowed: an integer >= 0)")
     return value
 
 
@@ -329,6 +355,11 @@ def self_train(
     log and calls ``callback``. Every rank starts from rank 0's weights.
     """
     dist = distributed if distributed is not None and distributed.enabled else None
+    _check_teacher(config, "self_train")
+    if config.refresh_every:
+        if dist is not None:
+            raise ValueError("self_train: refresh_every > 0 runs in one process (its teacher pass is not sharded)")
+        return _self_train_teacher(engine, estimators, data, config, out, resume, evaluator, progress, callback, device)
     if dist is not None:
         return _self_train_distributed(engine, estimators, data, config, out, resume, evaluator, progress, callback, device, dist)
     dev, data, loss_fn = _self_train_setup(engine, estimators, data, config, device)
@@ -397,6 +428,130 @@ def self_train(
     return log
 
 
+def _check_teacher(config: SelfTrainConfig, where: str) -> None:
+    """``refresh_every``'s range and the settings it excludes, refused before any work."""
+    r = config.refresh_every
+    if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
+        raise ValueError(f"{where}: refresh_every: {r!r} is out of range (allowed: an integer >= 0)")
+    if r and not config.pseudo_label > 0:
+        raise ValueError(f"{where}: refresh_every > 0 trains on the teacher's pseudo-labels alone: pseudo_label must be > 0")
+    if r and (config.weight or config.augment is not None):
+        raise ValueError(f"{where}: refresh_every > 0 trains on the teacher's pseudo-labels alone: weight must be 0 and augment None")
+
+
+def _teacher_pass(engine, estimators, data: Prepared, loss_fn: SelfTrainingLoss, dev, pick: str = "first") -> tuple:
+    """The teacher's labels: every estimator as it is now on every observation of ``data``,
+    corrected and certified with ``loss_fn``'s method, corrector and certificate. Returns the
+    ensemble's output per observation (the first certified estimate's corrected keypoints, (M,
+    N, 3) float32) and the certificates (K, M) bool."""
+    runs = _correct_and_certify(engine, estimators, data, loss_fn.method, loss_fn.corrector, loss_fn.certificate, dev)
+    oc = np.stack([np.asarray(cert["oc"], bool) for _, _, _, cert in runs])
+    corrected = np.stack([np.asarray(corr["keypoints"], np.float32) for _, _, corr, _ in runs])
+    score = _scores([c for _, _, _, c in runs], pick)
+    return corrected[certified_pick(oc, score), np.arange(len(data))], oc
+
+
+def _scores(certificates: Sequence[dict], pick: str) -> Optional[np.ndarray]:
+    """The scores ``certified_pick`` ranks by under ``pick``: none for ``"first"``, the
+    certificates' agreement ``frac3d · ratio2d`` (float64, as the engine's step) for ``"scored"``."""
+    if pick != "scored":
+        return None
+    return np.stack([np.asarray(c["frac3d"], np.float64) * np.asarray(c["ratio2d"], np.float64) for c in certificates])
+
+
+def _self_train_teacher(engine, estimators, data, config, out, resume, evaluator, progress, callback, device) -> List[dict]:
+    """:func:`self_train` with ``config.refresh_every`` > 0 (see :class:`SelfTrainConfig`). The
+    checkpoint also holds the teacher's labels, so a resumed run trains on the labels it had.
+    A run that trained adds to its last row ``certified_after`` and ``certified_ensemble_after``:
+    the fractions of the set the trained estimators certify (one more teacher pass); the rows'
+    ``certified`` are those of the pass that labelled their batch."""
+    dev, data, loss_fn = _self_train_setup(engine, estimators, data, config, device)
+    opts = [torch.optim.Adam(e.parameters(), lr=config.lr) for e in estimators]
+    log: List[dict] = []
+    start, labels, oc = 0, None, None
+    ckpt = None if out is None else Path(out) / "checkpoint.pt"
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+    if resume:
+        if ckpt is None or not ckpt.exists():
+            raise ValueError(f"resume: no checkpoint at {ckpt}")
+        state = torch.load(ckpt, weights_only=False, map_location=dev)
+        start, log = _restore(state, ckpt, config, estimators, opts)
+        labels, oc = state["teacher"]["labels"], state["teacher"]["oc"]
+    elif ckpt is not None and ckpt.exists():
+        ckpt.unlink()  # an earlier run's: a later resume must not continue it
+    b = torch.from_numpy(data.model_keypoints).to(dev)
+    bar = Progress(config.iterations, "self-train", progress)
+    logf = None if out is None else open(Path(out) / "log.jsonl", "w")
+    try:
+        for row in log:
+            if logf:
+                logf.write(json.dumps(row) + "\n")
+        for it in range(start, config.iterations):
+            refreshed = it % config.refresh_every == 0
+            if refreshed:
+                labels, oc = _teacher_pass(engine, estimators, data, loss_fn, dev, config.pseudo_label_pick)
+            pool = np.flatnonzero(oc.any(axis=0))
+            rng = np.random.default_rng([config.seed, it])
+            index = pool[rng.choice(len(pool), min(config.batch_size, len(pool)), replace=False)]
+            loss = torch.zeros((), device=dev)
+            if len(index):
+                idx = torch.from_numpy(index).to(dev)
+                target = torch.from_numpy(labels[index]).to(dev)
+                for e in estimators:
+                    e.train()
+                    kp = keypoints_of(e, e(data, idx), b)
+                    loss = loss + ((kp - target) ** 2).sum(-1).mean() / data.diameter**2
+                loss = config.pseudo_label * loss
+                for o in opts:
+                    o.zero_grad()
+                loss.backward()
+                for o in opts:
+                    o.step()
+            row = {
+                "iteration": it + 1,
+                "loss": float(loss.detach()),
+                "certified": [float(c) for c in oc.mean(axis=1)],
+                "certified_ensemble": float(oc.any(axis=0).mean()),
+                "pseudo_labels": int(len(pool)),
+                "refreshed": bool(refreshed),
+            }
+            if evaluator is not None and config.eval_every and (it + 1) % config.eval_every == 0:
+                row["eval"] = evaluator()
+            log.append(row)
+            if callback is not None:
+                callback(row)
+            if logf:
+                logf.write(json.dumps(row) + "\n")
+                logf.flush()
+            if ckpt is not None and config.checkpoint_every and (it + 1) % config.checkpoint_every == 0:
+                _save(
+                    ckpt,
+                    {
+                        "iteration": it + 1,
+                        "estimators": [e.state_dict() for e in estimators],
+                        "optimizers": [o.state_dict() for o in opts],
+                        "log": log,
+                        "config": asdict(config),
+                        "teacher": {"labels": labels, "oc": oc},
+                    },
+                )
+            bar.update(it + 1, f"loss {row['loss']:.4f} labels {len(pool)}")
+        if log and start < config.iterations:
+            # The trained estimators' own certified fractions on the set, for the last row.
+            _, after = _teacher_pass(engine, estimators, data, loss_fn, dev)
+            log[-1]["certified_after"] = [float(c) for c in after.mean(axis=1)]
+            log[-1]["certified_ensemble_after"] = float(after.any(axis=0).mean())
+            if logf:
+                logf.seek(0)
+                logf.truncate()
+                logf.writelines(json.dumps(r) + "\n" for r in log)
+    finally:
+        if logf:
+            logf.close()
+    return log
+
+
 def _step(loss: torch.Tensor, opts: List[torch.optim.Optimizer], loss_fn: SelfTrainingLoss, it: int) -> dict:
     """One optimiser step on ``loss`` and the iteration's log row: the loss, the certified
     fraction of each estimator and of the ensemble (any certified)."""
@@ -423,7 +578,7 @@ def _distill(estimators, data: Prepared, index: np.ndarray, steps: List[dict], d
     estimate add nothing."""
     a = Augment.from_dict(config.augment)
     oc = np.stack([np.asarray(st["oc"], bool) for st in steps])
-    rows, first = np.flatnonzero(oc.any(axis=0)), certified_pick(oc)
+    rows, first = np.flatnonzero(oc.any(axis=0)), certified_pick(oc, _scores(steps, config.pseudo_label_pick))
     if len(rows) == 0:
         return torch.zeros((), device=dev)
     pseudo = np.stack([np.asarray(steps[first[r]]["keypoints"])[r] for r in rows]).astype(np.float32)
@@ -455,6 +610,7 @@ def _self_train_setup(engine, estimators, data, config, device, reduction: Optio
         rule=config.rule,
         weight=config.weight,
         pseudo_label=config.pseudo_label,
+        pseudo_label_pick=config.pseudo_label_pick,
         corrector=config.corrector,
         certificate=with_estimated_noise(config.certificate, unlabeled),
         method=config.method,
@@ -610,6 +766,10 @@ def self_train_batches(
     batches are the user's (augment them in the data pipeline).
     """
     check_estimators(estimators, "self_train_batches")
+    _check_teacher(config, "self_train_batches")
+    if config.refresh_every:
+        raise ValueError("self_train_batches: refresh_every > 0 needs the whole unlabeled set for its teacher pass (self_train); "
+                         "an iterable of batches is the online loop")
     dev = place(estimators, device, "self_train_batches")
     opts = [torch.optim.Adam(e.parameters(), lr=config.lr) for e in estimators]
     loss_fn: Optional[SelfTrainingLoss] = None
@@ -631,7 +791,7 @@ def self_train_batches(
                     obs.K = np.repeat(obs.K[None], len(obs.points), axis=0)
                 certificate = with_estimated_noise(certificate, obs)
             loss_fn = SelfTrainingLoss(engine, rule=config.rule, weight=config.weight, pseudo_label=config.pseudo_label,
-                                       corrector=config.corrector,
+                                       pseudo_label_pick=config.pseudo_label_pick, corrector=config.corrector,
                                        certificate=certificate, method=config.method)
         for e in estimators:
             e.train()
@@ -660,7 +820,7 @@ _RESUMABLE = ("iterations", "checkpoint_every", "eval_every")
 
 
 # Settings added after checkpoints were written, and what a checkpoint without one ran with.
-_ADDED = {"pseudo_label": 0.0}
+_ADDED = {"pseudo_label": 0.0, "refresh_every": 0}
 
 
 def _changed_settings(saved: Optional[dict], now: dict) -> str:
@@ -755,9 +915,34 @@ def evaluate(
     if obs.gt_R is None:
         raise ValueError("evaluation needs ground-truth poses (load with with_gt=True)")
     certificate = with_estimated_noise(certificate, obs)
+    adds_raw, adds, ocs, scores = [], [], [], []
+    for kp, raw, corr, cert in _correct_and_certify(engine, estimators, data, method, corrector, certificate, dev, chunk):
+        if raw is None:
+            naive = engine.correct(obs.points, kp, obs.obj_ids, method="naive")
+            raw = naive["R"], naive["t"]
+        adds_raw.append(engine.adds(raw[0], raw[1], obs.gt_R, obs.gt_t, obs.obj_ids))
+        adds.append(engine.adds(corr["R"], corr["t"], obs.gt_R, obs.gt_t, obs.obj_ids))
+        ocs.append(np.asarray(cert["oc"], bool))
+        scores.append(np.asarray(cert["frac3d"], np.float64) * np.asarray(cert["ratio2d"], np.float64))
+    m = len(data)
+    adds_raw, adds, oc = np.stack(adds_raw), np.stack(adds), np.stack(ocs)
+    pick = certified_pick(oc)
+    cols = np.arange(m)
+    return Evaluation(adds_raw, adds, oc, adds[pick, cols], oc[pick, cols], data.diameter, np.stack(scores))
+
+
+def _correct_and_certify(engine, estimators, data: Prepared, method: str, corrector, certificate, dev, chunk: int = 256) -> list:
+    """Every estimator (eval mode, no gradient) on every observation of ``data`` (on ``dev``),
+    corrected with ``method`` (multistart with its depth check where the observations have
+    depth) and certified with ``certificate`` (already with its noise). Per estimator: its
+    keypoints (M, N, 3), its raw pose ``(R, t)`` for a pose estimator (else None), and the
+    engine's ``correct`` and ``certify`` results."""
+    obs = data.obs
     m = len(data)
     b = torch.from_numpy(data.model_keypoints).to(dev)
-    adds_raw, adds, ocs, scores = [], [], [], []
+    depth = obs.depth if obs.depth else None
+    uses_depth = bool(certificate) and certificate.get("kind") == "depth"
+    runs = []
     for e in estimators:
         e.eval()
         kps, rs, ts = [], [], []
@@ -770,27 +955,15 @@ def evaluate(
                     rs.append(out[0].cpu().numpy())
                     ts.append(out[1].cpu().numpy())
         kp = np.concatenate(kps)
-        if e.kind == "pose":
-            r_raw, t_raw = np.concatenate(rs), np.concatenate(ts)
-        else:
-            naive = engine.correct(obs.points, kp, obs.obj_ids, method="naive")
-            r_raw, t_raw = naive["R"], naive["t"]
-        depth = obs.depth if obs.depth else None
+        raw = (np.concatenate(rs), np.concatenate(ts)) if e.kind == "pose" else None
         if method == "multistart" and depth is not None:
             corr = engine.correct(obs.points, kp, obs.obj_ids, method=method, params=corrector, masks=obs.masks, K=obs.K, depth=depth, certificate=certificate)
         elif method in ("naive", "icp"):
             corr = engine.correct(obs.points, kp, obs.obj_ids, method=method)
         else:
             corr = engine.correct(obs.points, kp, obs.obj_ids, method=method, params=corrector)
-        uses_depth = bool(certificate) and certificate.get("kind") == "depth"
         cert = engine.certify(
             corr["R"], corr["t"], obs.points, obs.masks, obs.K, obs.obj_ids, params=certificate, depth=depth if uses_depth else None
         )
-        adds_raw.append(engine.adds(r_raw, t_raw, obs.gt_R, obs.gt_t, obs.obj_ids))
-        adds.append(engine.adds(corr["R"], corr["t"], obs.gt_R, obs.gt_t, obs.obj_ids))
-        ocs.append(np.asarray(cert["oc"], bool))
-        scores.append(np.asarray(cert["frac3d"], np.float64) * np.asarray(cert["ratio2d"], np.float64))
-    adds_raw, adds, oc = np.stack(adds_raw), np.stack(adds), np.stack(ocs)
-    pick = certified_pick(oc)
-    cols = np.arange(m)
-    return Evaluation(adds_raw, adds, oc, adds[pick, cols], oc[pick, cols], data.diameter, np.stack(scores))
+        runs.append((kp, raw, corr, cert))
+    return runs
