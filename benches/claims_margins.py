@@ -47,7 +47,8 @@ print(json.dumps(dict(obj=obj, seed=seed, threads=threads, train_certified=[roun
 # The losses `--loss` chooses between (SelfTrainConfig fields).
 LOSSES = {
     "authors": {"weight": 1.0, "pseudo_label": 0.0, "augment": None},
-    "default": {"weight": 0.0, "pseudo_label": 1.0, "augment": None},
+    "default": {"weight": 0.0, "pseudo_label": 1.0, "augment": None, "pseudo_label_pick": "scored"},
+    "first": {"weight": 0.0, "pseudo_label": 1.0, "augment": None, "pseudo_label_pick": "first"},
 }
 
 
@@ -60,7 +61,8 @@ def main() -> int:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--data", type=Path, default=None, help="reuse this data folder (default: a new temporary one)")
     p.add_argument("--loss", choices=sorted(LOSSES), default="authors",
-                   help="the self-training loss: the authors' (λ = 1, ν = 0; what the test pins) or the default (λ = 0, ν = 1)")
+                   help="the self-training loss: the authors' (λ = 1, ν = 0), the default (λ = 0, ν = 1, best-agreeing certified "
+                        "estimate as the label) or first (the default with the first certified estimate, before 2026-12-24)")
     args = p.parse_args()
     root = args.data or Path(tempfile.mkdtemp(prefix="claims-"))
     if not (root / "sim").exists():

@@ -577,21 +577,14 @@ fn the_scored_pick_labels_with_the_best_agreeing_certified_estimate() {
     let corrector = vec![CorrectorParams::default(); lib.models.len()];
     let (batch, _) = simulated_batch(&lib, 16, &[kp(0.3), pose(0.05), kp(0.1)], &sim(), 5).unwrap();
     let nu = 0.6;
-    let step = training_step(
-        &CpuBackend,
-        &lib,
-        &corrector,
-        &cert,
-        &batch,
-        &TrainingParams {
-            rule: GradientRule::Implicit,
-            weight: 0.0,
-            pseudo_label: nu,
-            pseudo_label_pick: PseudoLabelPick::Scored,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let params = TrainingParams {
+        rule: GradientRule::Implicit,
+        weight: 0.0,
+        pseudo_label: nu,
+        pseudo_label_pick: PseudoLabelPick::Scored,
+        ..Default::default()
+    };
+    let step = training_step(&CpuBackend, &lib, &corrector, &cert, &batch, &params).unwrap();
     let big_k = step.estimates.len();
     let (mut other, mut labelled) = (0, 0);
     for o in 0..batch.len() {

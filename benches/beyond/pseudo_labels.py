@@ -30,10 +30,12 @@ LOSSES = [
     ("authors' loss (λ = 1, ν = 0)", dict(weight=1.0, pseudo_label=0.0, augment=None)),
     ("authors' loss + augmented inputs", dict(weight=1.0, pseudo_label=0.0, augment={})),
     ("the paper's loss + augmented inputs (λ = 0, ν = 0)", dict(weight=0.0, pseudo_label=0.0, augment={})),
-    ("both terms (λ = 1, ν = 1)", dict(weight=1.0, pseudo_label=1.0, augment=None)),
-    ("pseudo-label term + augmented inputs (λ = 0, ν = 1)", dict(weight=0.0, pseudo_label=1.0, augment={})),
-    ("pseudo-label term, teacher refreshed every 100 iterations", dict(weight=0.0, pseudo_label=1.0, augment=None, refresh_every=100)),
-    ("pseudo-label term (λ = 0, ν = 1; the default)", dict(weight=0.0, pseudo_label=1.0, augment=None)),
+    ("both terms (λ = 1, ν = 1)", dict(weight=1.0, pseudo_label=1.0, augment=None, pseudo_label_pick="first")),
+    ("pseudo-label term + augmented inputs (λ = 0, ν = 1)", dict(weight=0.0, pseudo_label=1.0, augment={}, pseudo_label_pick="first")),
+    ("pseudo-label term, teacher refreshed every 100 iterations", dict(weight=0.0, pseudo_label=1.0, augment=None, refresh_every=100,
+                                                                       pseudo_label_pick="first")),
+    ("pseudo-label term, first certified estimate as the label", dict(weight=0.0, pseudo_label=1.0, augment=None, pseudo_label_pick="first")),
+    ("pseudo-label term (λ = 0, ν = 1, best-agreeing certified estimate; the default)", dict(weight=0.0, pseudo_label=1.0, augment=None)),
 ]
 
 
@@ -44,6 +46,8 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--iterations", type=int, default=400)
     p.add_argument("--default-only", action="store_true", help="self-train with the default loss alone (the last row of (a))")
+    p.add_argument("--pick", choices=["first", "scored"], default="scored",
+                   help="with --default-only: the pseudo-label's pick (first: the previous default)")
     args = p.parse_args()
     reproducible(args.seed, 1)
     obj, seed = args.object, args.seed
@@ -68,13 +72,15 @@ def main() -> None:
     print("| condition | ensemble AUC on real-test | certified on real-test (%) |\n|---|---|---|")
     row("sim-only", base)
     trained = None
-    for name, loss in LOSSES[-1:] if args.default_only else LOSSES:
+    losses = [(f"pseudo-label term (λ = 0, ν = 1, pick {args.pick})", {**LOSSES[-1][1], "pseudo_label_pick": args.pick})] \
+        if args.default_only else LOSSES
+    for name, loss in losses:
         est = copy.deepcopy(base)
         config = SelfTrainConfig(iterations=args.iterations, batch_size=20, lr=3e-4, checkpoint_every=0, seed=seed,
                                  method="multistart", certificate={"kind": "depth"}, **loss)
         self_train(engine, est, unlabelled, config, progress=False)
         row(f"self-trained, {name}", est)
-        trained = est  # the last loss is the default
+        trained = est  # the last loss is the default (or --pick's)
 
     # The default self-trained ensemble's certified outputs on real-train: its pseudo-labels.
     obs = labelled.obs

@@ -58,6 +58,18 @@ class Poison:
         raise AssertionError("self-training read a ground-truth pose")
 
 
+def assert_resumes_exactly(engine, base, real, config, stop, out, straight, log):
+    """A run of `config` from `base` stopped after `stop` iterations (checkpoint in `out`) and
+    resumed to the end gives the uninterrupted run's losses (`log`) and weights (`straight`)."""
+    self_train(engine, copy.deepcopy(base), real, SelfTrainConfig(**{**config.__dict__, "iterations": stop}), out=out, progress=False)
+    resumed = copy.deepcopy(base)
+    log2 = self_train(engine, resumed, real, config, out=out, resume=True, progress=False)
+    assert [r["loss"] for r in log2] == [r["loss"] for r in log]
+    for a, b in zip(straight, resumed):
+        for (name, p), q in zip(a.state_dict().items(), b.state_dict().values()):
+            assert torch.equal(p, q), name
+
+
 def test_command_line_help_and_errors(tmp_path):
     out = subprocess.run([sys.executable, "-m", "certipose.selftrain", "--help"], capture_output=True, text=True)
     assert out.returncode == 0 and "--sim" in out.stdout and "--resume" in out.stdout
@@ -100,14 +112,7 @@ def test_checkpoint_resume_is_exact_and_labels_are_never_read(selftrain_data, tm
     assert len((tmp_path / "a" / "log.jsonl").read_text().splitlines()) == 6
 
     # Stop after 3 iterations, then resume to 6: the same log and the same weights.
-    interrupted = copy.deepcopy(base)
-    self_train(engine, interrupted, real, SelfTrainConfig(**{**config.__dict__, "iterations": 3}), out=tmp_path / "b", progress=False)
-    resumed = copy.deepcopy(base)
-    log2 = self_train(engine, resumed, real, config, out=tmp_path / "b", resume=True, progress=False)
-    assert [r["loss"] for r in log2] == [r["loss"] for r in log]
-    for a, b in zip(straight, resumed):
-        for (name, p), q in zip(a.state_dict().items(), b.state_dict().values()):
-            assert torch.equal(p, q), name
+    assert_resumes_exactly(engine, base, real, config, 3, tmp_path / "b", straight, log)
     with pytest.raises(ValueError, match="no checkpoint"):
         self_train(engine, copy.deepcopy(base), real, config, out=tmp_path / "c", resume=True, progress=False)
     # Other settings than the checkpoint's are refused, naming them; more iterations are not.
@@ -197,13 +202,15 @@ def test_self_training_raises_the_accuracy_and_the_certified_fraction(claims_dat
     experiment): from the sim-only start, self-training through the engine raises the
     ensemble's AUC and its certified fraction on held-out real views, with the paper's loss and
     the authors' correction term (``weight=1, pseudo_label=0``) and with the default, the
-    pseudo-label term in its place (``weight=0, pseudo_label=1``); no augmented copies either way.
+    pseudo-label term in its place (``weight=0, pseudo_label=1``, the best-agreeing certified
+    estimate as the label); no augmented copies either way.
 
     The default loss, 9 runs of this body (seeds 0, 1, 2 × ATEN_CPU_CAPABILITY default / avx2 /
     avx512, 2 threads) on a 2-core AMD EPYC with AVX-512 (2026-12-24; `python
     benches/claims_margins.py --objects 1 --loss default`; avx2 and avx512 gave the same numbers):
-    AUC +8.3 to +21.8 points, certified on test +7.3 to +10.4; after self-training the AUC
-    differs by at most 0.5 points between levels at one seed. The authors' loss:
+    AUC +7.0 to +21.4 points, certified on test +5.2 to +10.4; after self-training the AUC
+    differs by at most 0.2 points between levels at one seed (with the first certified estimate
+    as the label, `--loss first`: +8.3 to +21.8 and +7.3 to +10.4). The authors' loss:
 
     Margins from 9 runs of this body on the can (seeds 0, 1, 2 × ATEN_CPU_CAPABILITY default /
     avx2 / avx512, 2 threads, on the development machine; avx2 and avx512 gave the same numbers;
@@ -488,22 +495,29 @@ def test_the_augmented_term_pulls_each_estimator_toward_the_ensembles_certified_
     d = real.diameter
     kp = lambda v: np.full((4, n, 3), v, np.float32)
     # Observation 0: estimator 0 certified (its keypoints 0 are the label); 1: only estimator 1
-    # (label 1·D); 2: both (the first in preference order wins: 0); 3: neither (adds nothing).
-    steps = [{"oc": np.array([True, False, True, False]), "keypoints": kp(0.0)},
-             {"oc": np.array([False, True, True, False]), "keypoints": kp(d)}]
-    config = SelfTrainConfig(augment={"weight": 2.0})
-    for value, expected in [(0.0, 1.0), (d, 2.0)]:
-        got = _distill([Fixed(value)], real, index, steps, torch.device("cpu"), config, 0)
-        # Rows with the other label are off by D in each of x, y, z: ‖·‖²/D² = 3.
-        assert got.item() == pytest.approx(2.0 * 3.0 * expected), (value, got)
-    none = [{"oc": np.zeros(4, bool), "keypoints": kp(0.0)}]
+    # (label 1·D); 2: both (with the first pick the first in preference order wins: 0); 3:
+    # neither (adds nothing).
+    # With the scored pick (the default) observation 2's label is estimator 1's, whose
+    # certificate agrees better there (frac3d · ratio2d 0.9 against 0.5).
+    ones = np.ones(4, np.float32)
+    steps = [{"oc": np.array([True, False, True, False]), "keypoints": kp(0.0), "frac3d": ones,
+              "ratio2d": np.array([1.0, 1.0, 0.5, 1.0], np.float32)},
+             {"oc": np.array([False, True, True, False]), "keypoints": kp(d), "frac3d": ones,
+              "ratio2d": np.array([1.0, 1.0, 0.9, 1.0], np.float32)}]
+    for pick, cases in [("first", [(0.0, 1.0), (d, 2.0)]), ("scored", [(0.0, 2.0), (d, 1.0)])]:
+        config = SelfTrainConfig(augment={"weight": 2.0}, pseudo_label_pick=pick)
+        for value, expected in cases:
+            got = _distill([Fixed(value)], real, index, steps, torch.device("cpu"), config, 0)
+            # Rows with the other label are off by D in each of x, y, z: ‖·‖²/D² = 3.
+            assert got.item() == pytest.approx(2.0 * 3.0 * expected), (pick, value, got)
+    none = [{"oc": np.zeros(4, bool), "keypoints": kp(0.0), "frac3d": ones, "ratio2d": ones}]
     assert _distill([Fixed(5.0)], real, index, none, torch.device("cpu"), config, 0).item() == 0.0
 
 
 def test_a_teacher_refreshed_every_r_iterations_labels_the_certified_observations(selftrain_data, tmp_path):
     """`refresh_every = R`: at iterations 1, R + 1, … the estimators as they are label every
-    observation with a certified estimate (the first certified corrected estimate, computed here
-    by hand with the engine), the batches come from those observations only, the loss is
+    observation with a certified estimate (the best-agreeing certified corrected estimate, the
+    default pick, computed here by hand with the engine), the batches come from those observations only, the loss is
     ν Σ_k mean ‖ỹ_k − ŷ*‖²/D², labels are never read, and a run resumed mid-round trains on the
     labels it had (the checkpoint holds them), giving the uninterrupted run's log and weights."""
     from certipose.selftrain.estimators import keypoints_of
@@ -520,20 +534,22 @@ def test_a_teacher_refreshed_every_r_iterations_labels_the_certified_observation
     obs, m = real.obs, len(real)
     b = torch.from_numpy(real.model_keypoints)
     cert = with_estimated_noise({"kind": "depth"}, obs)
-    outs, ocs = [], []
+    outs, ocs, agree = [], [], []
     for e in copy.deepcopy(base):
         e.eval()
         with torch.no_grad():
             kp = keypoints_of(e, e(real, torch.arange(m)), b).numpy()
         c = engine.correct(obs.points, kp, obs.obj_ids, method="multistart", masks=obs.masks, K=obs.K, depth=obs.depth,
                            certificate=cert)
-        ocs.append(np.asarray(engine.certify(c["R"], c["t"], obs.points, obs.masks, obs.K, obs.obj_ids, params=cert,
-                                             depth=obs.depth)["oc"], bool))
+        certified = engine.certify(c["R"], c["t"], obs.points, obs.masks, obs.K, obs.obj_ids, params=cert, depth=obs.depth)
+        ocs.append(np.asarray(certified["oc"], bool))
+        agree.append(certified["frac3d"].astype(np.float64) * certified["ratio2d"].astype(np.float64))
         outs.append(np.asarray(c["keypoints"], np.float32))
     oc = np.stack(ocs)
     pool = np.flatnonzero(oc.any(axis=0))
     assert 8 < len(pool) < m, "the test needs some observations certified and some not"
-    labels = np.where(oc[0][:, None, None], outs[0], outs[1])
+    # The default pick: the certified estimate whose certificate agrees best (ties: the first).
+    labels = np.stack(outs)[np.where(oc, np.stack(agree), -np.inf).argmax(axis=0), np.arange(m)]
     # The first iteration's batch and loss, by hand, with the estimators before any step.
     index = pool[np.random.default_rng([config.seed, 0]).choice(len(pool), 8, replace=False)]
     first = copy.deepcopy(base)
@@ -557,14 +573,7 @@ def test_a_teacher_refreshed_every_r_iterations_labels_the_certified_observation
     assert json.loads((tmp_path / "a" / "log.jsonl").read_text().splitlines()[-1]) == log[-1]
 
     # Interrupted at 2 (mid-round), resumed to 6: the labels of iteration 1, not of the weights at 2.
-    interrupted = copy.deepcopy(base)
-    self_train(engine, interrupted, real, SelfTrainConfig(**{**config.__dict__, "iterations": 2}), out=tmp_path / "b", progress=False)
-    resumed = copy.deepcopy(base)
-    log2 = self_train(engine, resumed, real, config, out=tmp_path / "b", resume=True, progress=False)
-    assert [r["loss"] for r in log2] == [r["loss"] for r in log]
-    for a, c in zip(straight, resumed):
-        for (name, p), q in zip(a.state_dict().items(), c.state_dict().values()):
-            assert torch.equal(p, q), name
+    assert_resumes_exactly(engine, base, real, config, 2, tmp_path / "b", straight, log)
     # A checkpoint of the online loop does not resume as a teacher run.
     online = SelfTrainConfig(**{**config.__dict__, "refresh_every": 0, "iterations": 2})
     self_train(engine, copy.deepcopy(base), real, online, out=tmp_path / "c", progress=False)

@@ -30,7 +30,7 @@ from .. import Engine, bop
 from . import SelfTrainConfig, default_estimators, evaluate, place, pretrain, prepare, reproducible, self_train
 from . import distributed
 from . import augment
-from .loop import count_arg, weight_arg
+from .loop import add_label_args, weight_arg
 
 
 def parser() -> argparse.ArgumentParser:
@@ -61,12 +61,7 @@ def parser() -> argparse.ArgumentParser:
                    help="λ of the authors' correction term, each estimate pulled toward its own correction (default 0: off)")
     p.add_argument("--pseudo-label", type=weight_arg, default=1.0,
                    help="ν of the pseudo-label term, every estimate pulled toward the ensemble's certified output (default 1; 0: off)")
-    p.add_argument("--refresh-every", type=count_arg, default=0, metavar="R",
-                   help="pseudo-labels from a teacher refreshed every R iterations: the whole unlabeled set corrected and certified "
-                        "by the estimators as they are, the certified outputs trained toward (default 0: the online loop)")
-    p.add_argument("--pseudo-label-pick", choices=["first", "scored"], default="first",
-                   help="which certified estimate labels an observation: the first in preference order (the paper's ensemble, "
-                        "default) or the one whose certificate agrees best (frac3d·ratio2d)")
+    add_label_args(p)
     p.add_argument("--no-corrector", action="store_true", help="self-train on uncorrected estimates (Δ = 0: the robust corrector frozen, whatever --method)")
     p.add_argument("--checkpoint-every", type=int, default=50)
     p.add_argument("--eval-every", type=int, default=0, help="evaluate on --eval every N iterations (0: only at the end)")

@@ -38,7 +38,7 @@ import torch
 from .. import Engine, bop
 from . import SelfTrainConfig, default_estimators, evaluate, pretrain, prepare, reproducible, self_train, supervise
 from . import augment
-from .loop import count_arg, weight_arg
+from .loop import add_label_args, weight_arg
 from .svg import line_plot
 
 CONDITIONS = ["sim-only", "self-trained", "self-trained, no corrector", "supervised on real", "supervised on real, augmented"]
@@ -362,13 +362,15 @@ def _loss_sentence(settings: dict) -> str:
     """What the self-training loss adds to the paper's L_self and L_sup, from a run's settings
     (runs from before ``--weight``/``--pseudo-label`` existed used λ = 1, ν = 0)."""
     w, nu = settings.get("weight", 1.0), settings.get("pseudo_label", 0.0)
+    pick = {"first": "the first certified estimate", "scored": "the certified estimate whose certificate agrees best"}[
+        settings.get("pseudo_label_pick", "first")]
     r = settings.get("refresh_every", 0)
     if r:
         return (f"Self-training loss: the pseudo-label term alone (ν = {nu:g}), toward a teacher's labels refreshed every {r} "
                 "iterations: the whole unlabeled set corrected and certified by the estimators as they were, each "
-                "observation with a certified estimate labelled with the ensemble's certified corrected estimate. ")
-    terms = ([f"the pseudo-label term (ν = {nu:g}: every estimator pulled toward the ensemble's certified corrected "
-              "estimate of each observation)"] if nu else []) + \
+                f"observation with a certified estimate labelled with {pick}'s corrected keypoints. ")
+    terms = ([f"the pseudo-label term (ν = {nu:g}: every estimator pulled toward {pick}'s corrected keypoints, "
+              "per observation)"] if nu else []) + \
             ([f"the authors' correction term (λ = {w:g}: each estimate pulled toward its own correction, certified or not)"] if w else [])
     return ("Self-training loss: the paper's L_self and L_sup" + ("" if not terms else " plus " + " and ".join(terms)) + ". ")
 
@@ -460,12 +462,7 @@ def main(argv=None) -> int:
     p.add_argument("--pseudo-label", type=weight_arg, default=1.0,
                    help="ν of the pseudo-label term in self-training (SelfTrainConfig.pseudo_label; default 1; "
                         "--weight 1 --pseudo-label 0 is the authors' loss)")
-    p.add_argument("--refresh-every", type=count_arg, default=0, metavar="R",
-                   help="self-training's teacher refreshed every R iterations (SelfTrainConfig.refresh_every; default 0: "
-                        "the online loop)")
-    p.add_argument("--pseudo-label-pick", choices=["first", "scored"], default="first",
-                   help="which certified estimate labels an observation: the first in preference order (the paper's "
-                        "ensemble) or the one whose certificate agrees best (frac3d·ratio2d)")
+    add_label_args(p)
     p.add_argument("--supervised-augment", action="store_true",
                    help="also run supervised-on-real with the same augmented-input term (condition 'supervised on real, augmented')")
     p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")

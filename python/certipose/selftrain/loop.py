@@ -255,6 +255,14 @@ class SelfTrainConfig:
     adds 0.3 points on seed 0's L bracket, within a run's noise, at 1.5× the time. :func:`self_train` only: :func:`self_train_batches` does not use it
     (the batches are the user's; augment them in the data pipeline).
 
+    ``pseudo_label_pick`` (default ``"scored"``): which certified estimate of an observation is
+    its pseudo-label: the one whose certificate agrees best (``frac3d · ratio2d``, the rule of
+    ``auc_ensemble_scored``), or ``"first"``, the first in preference order (the paper's
+    ensemble). On the box the first is often PoseCNN's wrong pose, which the certificate passes;
+    over the four objects the scored pick raised the self-trained AUC by 0.4 and 0.7 points
+    (docs/SELF_TRAINING.md, "A teacher refreshed every R iterations, and the scored
+    pseudo-label").
+
     ``refresh_every`` (default 0: the paper's online loop, each batch corrected and certified as
     the estimators are at that step): with R > 0, the pseudo-labels come from a *teacher*, the
     estimators as they were at the last refresh. Every R iterations (from the first) every
@@ -283,7 +291,7 @@ class SelfTrainConfig:
     augment: Optional[dict] = None
     pseudo_label: float = 1.0
     refresh_every: int = 0
-    pseudo_label_pick: str = "first"
+    pseudo_label_pick: str = "scored"
 
 
 def weight_arg(text: str) -> float:
@@ -307,6 +315,18 @@ def count_arg(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"{text} is out of range (allowed: an integer >= 0)")
     return value
+
+
+def add_label_args(p: argparse.ArgumentParser) -> None:
+    """The command lines' ``--refresh-every`` and ``--pseudo-label-pick`` (:class:`SelfTrainConfig`'s
+    ``refresh_every`` and ``pseudo_label_pick``; one definition for both CLIs)."""
+    p.add_argument("--refresh-every", type=count_arg, default=0, metavar="R",
+                   help="pseudo-labels from a teacher refreshed every R iterations: the whole unlabeled set corrected and certified "
+                        "by the estimators as they are, the certified outputs trained toward (SelfTrainConfig.refresh_every; "
+                        "default 0: the online loop)")
+    p.add_argument("--pseudo-label-pick", choices=["first", "scored"], default="scored",
+                   help="which certified estimate labels an observation: the one whose certificate agrees best (frac3d·ratio2d; "
+                        "default) or the first in preference order (the paper's ensemble)")
 
 
 def _save(path: Path, state: dict) -> None:
@@ -363,26 +383,10 @@ def self_train(
     if dist is not None:
         return _self_train_distributed(engine, estimators, data, config, out, resume, evaluator, progress, callback, device, dist)
     dev, data, loss_fn = _self_train_setup(engine, estimators, data, config, device)
-    opts = [torch.optim.Adam(e.parameters(), lr=config.lr) for e in estimators]
-    log: List[dict] = []
-    start = 0
-    ckpt = None if out is None else Path(out) / "checkpoint.pt"
-    if out is not None:
-        Path(out).mkdir(parents=True, exist_ok=True)
-    if resume:
-        if ckpt is None or not ckpt.exists():
-            raise ValueError(f"resume: no checkpoint at {ckpt}")
-        state = torch.load(ckpt, weights_only=False, map_location=dev)
-        start, log = _restore(state, ckpt, config, estimators, opts)
-    elif ckpt is not None and ckpt.exists():
-        ckpt.unlink()  # an earlier run's: a later resume must not continue it
+    opts, ckpt, start, log, _, logf = _open_run(out, resume, config, estimators, dev)
     obs = data.obs
     bar = Progress(config.iterations, "self-train", progress)
-    logf = None if out is None else open(Path(out) / "log.jsonl", "w")
     try:
-        for row in log:
-            if logf:
-                logf.write(json.dumps(row) + "\n")
         for it in range(start, config.iterations):
             rng = np.random.default_rng([config.seed, it])
             index = rng.choice(len(data), min(config.batch_size, len(data)), replace=False)
@@ -401,31 +405,62 @@ def self_train(
             if config.augment is not None:
                 loss = loss + _distill(estimators, data, index, loss_fn.last, dev, config, it) / len(index)
             row = _step(loss, opts, loss_fn, it)
-            if evaluator is not None and config.eval_every and (it + 1) % config.eval_every == 0:
-                row["eval"] = evaluator()
-            log.append(row)
-            if callback is not None:
-                callback(row)
-            if logf:
-                logf.write(json.dumps(row) + "\n")
-                logf.flush()
-            if ckpt is not None and config.checkpoint_every and (it + 1) % config.checkpoint_every == 0:
-                _save(
-                    ckpt,
-                    {
-                        "iteration": it + 1,
-                        "estimators": [e.state_dict() for e in estimators],
-                        "optimizers": [o.state_dict() for o in opts],
-                        "log": log,
-                        "config": asdict(config),
-                    },
-                )
+            _record(row, it, config, evaluator, log, callback, logf, ckpt, estimators, opts)
             cert = "/".join(f"{c:.0%}" for c in row["certified"])
             bar.update(it + 1, f"loss {row['loss']:.4f} certified {cert}")
     finally:
         if logf:
             logf.close()
     return log
+
+
+def _open_run(out: Optional[Path], resume: bool, config: SelfTrainConfig, estimators, dev) -> tuple:
+    """A one-process run's optimisers, output folder and checkpoint: with ``resume`` the
+    checkpoint's weights and optimiser states loaded (refused when missing or written with other
+    settings), else an earlier run's checkpoint removed. Returns the Adam optimisers, the
+    checkpoint path (None without ``out``), the iteration to start from, the log so far, the
+    loaded state (None without ``resume``) and ``out/log.jsonl`` open with the log so far in it
+    (None without ``out``)."""
+    opts = [torch.optim.Adam(e.parameters(), lr=config.lr) for e in estimators]
+    ckpt = None if out is None else Path(out) / "checkpoint.pt"
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+    start, log, state = 0, [], None
+    if resume:
+        if ckpt is None or not ckpt.exists():
+            raise ValueError(f"resume: no checkpoint at {ckpt}")
+        state = torch.load(ckpt, weights_only=False, map_location=dev)
+        start, log = _restore(state, ckpt, config, estimators, opts)
+    elif ckpt is not None and ckpt.exists():
+        ckpt.unlink()  # an earlier run's: a later resume must not continue it
+    logf = None if out is None else open(Path(out) / "log.jsonl", "w")
+    if logf:
+        logf.writelines(json.dumps(row) + "\n" for row in log)
+    return opts, ckpt, start, log, state, logf
+
+
+def _record(row: dict, it: int, config: SelfTrainConfig, evaluator, log: List[dict], callback, logf, ckpt: Optional[Path],
+            estimators, opts, extra: Optional[dict] = None) -> None:
+    """Iteration ``it``'s bookkeeping in one process: the evaluation every ``eval_every``, the
+    row appended to ``log``, given to ``callback`` and written to ``logf``, and the checkpoint
+    every ``checkpoint_every`` (with ``extra``'s entries)."""
+    if evaluator is not None and config.eval_every and (it + 1) % config.eval_every == 0:
+        row["eval"] = evaluator()
+    log.append(row)
+    if callback is not None:
+        callback(row)
+    if logf:
+        logf.write(json.dumps(row) + "\n")
+        logf.flush()
+    if ckpt is not None and config.checkpoint_every and (it + 1) % config.checkpoint_every == 0:
+        state = {
+            "iteration": it + 1,
+            "estimators": [e.state_dict() for e in estimators],
+            "optimizers": [o.state_dict() for o in opts],
+            "log": log,
+            "config": asdict(config),
+        }
+        _save(ckpt, {**state, **(extra or {})})
 
 
 def _check_teacher(config: SelfTrainConfig, where: str) -> None:
@@ -466,27 +501,11 @@ def _self_train_teacher(engine, estimators, data, config, out, resume, evaluator
     the fractions of the set the trained estimators certify (one more teacher pass); the rows'
     ``certified`` are those of the pass that labelled their batch."""
     dev, data, loss_fn = _self_train_setup(engine, estimators, data, config, device)
-    opts = [torch.optim.Adam(e.parameters(), lr=config.lr) for e in estimators]
-    log: List[dict] = []
-    start, labels, oc = 0, None, None
-    ckpt = None if out is None else Path(out) / "checkpoint.pt"
-    if out is not None:
-        Path(out).mkdir(parents=True, exist_ok=True)
-    if resume:
-        if ckpt is None or not ckpt.exists():
-            raise ValueError(f"resume: no checkpoint at {ckpt}")
-        state = torch.load(ckpt, weights_only=False, map_location=dev)
-        start, log = _restore(state, ckpt, config, estimators, opts)
-        labels, oc = state["teacher"]["labels"], state["teacher"]["oc"]
-    elif ckpt is not None and ckpt.exists():
-        ckpt.unlink()  # an earlier run's: a later resume must not continue it
+    opts, ckpt, start, log, state, logf = _open_run(out, resume, config, estimators, dev)
+    labels, oc = (None, None) if state is None else (state["teacher"]["labels"], state["teacher"]["oc"])
     b = torch.from_numpy(data.model_keypoints).to(dev)
     bar = Progress(config.iterations, "self-train", progress)
-    logf = None if out is None else open(Path(out) / "log.jsonl", "w")
     try:
-        for row in log:
-            if logf:
-                logf.write(json.dumps(row) + "\n")
         for it in range(start, config.iterations):
             refreshed = it % config.refresh_every == 0
             if refreshed:
@@ -516,26 +535,7 @@ def _self_train_teacher(engine, estimators, data, config, out, resume, evaluator
                 "pseudo_labels": int(len(pool)),
                 "refreshed": bool(refreshed),
             }
-            if evaluator is not None and config.eval_every and (it + 1) % config.eval_every == 0:
-                row["eval"] = evaluator()
-            log.append(row)
-            if callback is not None:
-                callback(row)
-            if logf:
-                logf.write(json.dumps(row) + "\n")
-                logf.flush()
-            if ckpt is not None and config.checkpoint_every and (it + 1) % config.checkpoint_every == 0:
-                _save(
-                    ckpt,
-                    {
-                        "iteration": it + 1,
-                        "estimators": [e.state_dict() for e in estimators],
-                        "optimizers": [o.state_dict() for o in opts],
-                        "log": log,
-                        "config": asdict(config),
-                        "teacher": {"labels": labels, "oc": oc},
-                    },
-                )
+            _record(row, it, config, evaluator, log, callback, logf, ckpt, estimators, opts, {"teacher": {"labels": labels, "oc": oc}})
             bar.update(it + 1, f"loss {row['loss']:.4f} labels {len(pool)}")
         if log and start < config.iterations:
             # The trained estimators' own certified fractions on the set, for the last row.
@@ -707,26 +707,9 @@ def _self_train_distributed(engine, estimators, data, config, out, resume, evalu
                 "certified": [float(c / b) for c in total[2:]],
                 "certified_ensemble": float(total[1] / b),
             }
-            if main and evaluator is not None and config.eval_every and (it + 1) % config.eval_every == 0:
-                row["eval"] = evaluator()
-            log.append(row)
-            if callback is not None:
-                callback(row)
-            if logf:
-                logf.write(json.dumps(row) + "\n")
-                logf.flush()
+            # Rank 0 alone evaluates, writes the log and saves; every rank logs and calls back.
+            _record(row, it, config, evaluator if main else None, log, callback, logf, ckpt if main else None, estimators, opts)
             if ckpt is not None and config.checkpoint_every and (it + 1) % config.checkpoint_every == 0:
-                if main:
-                    _save(
-                        ckpt,
-                        {
-                            "iteration": it + 1,
-                            "estimators": [e.state_dict() for e in estimators],
-                            "optimizers": [opt.state_dict() for opt in opts],
-                            "log": log,
-                            "config": asdict(config),
-                        },
-                    )
                 dist.barrier()
             cert = "/".join(f"{c:.0%}" for c in row["certified"])
             bar.update(it + 1, f"loss {row['loss']:.4f} certified {cert}")
@@ -820,7 +803,7 @@ _RESUMABLE = ("iterations", "checkpoint_every", "eval_every")
 
 
 # Settings added after checkpoints were written, and what a checkpoint without one ran with.
-_ADDED = {"pseudo_label": 0.0, "refresh_every": 0}
+_ADDED = {"pseudo_label": 0.0, "refresh_every": 0, "pseudo_label_pick": "first"}
 
 
 def _changed_settings(saved: Optional[dict], now: dict) -> str:
