@@ -259,7 +259,7 @@ class SelfTrainConfig:
     its pseudo-label: the one whose certificate agrees best (``frac3d · ratio2d``, the rule of
     ``auc_ensemble_scored``), or ``"first"``, the first in preference order (the paper's
     ensemble). On the box the first is often PoseCNN's wrong pose, which the certificate passes;
-    over the four objects the scored pick raised the self-trained AUC by 0.4 and 0.7 points
+    over the four objects the scored pick raised the self-trained AUC by 0.4 and 0.5 points
     (docs/SELF_TRAINING.md, "A teacher refreshed every R iterations, and the scored
     pseudo-label").
 
