@@ -119,8 +119,8 @@ class SelfTrainingLoss(torch.nn.Module):
         weight: λ, the weight of the correction term ``λ Σ_k ‖Δ_k‖²/(N·D²)`` (0: the paper's
             equation alone).
         pseudo_label: ν, the weight of the pseudo-label term ``ν Σ_k ‖ỹ_k − ŷ*‖²/(N·D²)``, each
-            estimate pulled toward ŷ*, the corrected keypoints of the observation's first certified
-            estimate (estimators in preference order); observations where nothing certifies add
+            estimate pulled toward ŷ*, the corrected keypoints of the observation's certified
+            estimate that ``pseudo_label_pick`` takes; observations where nothing certifies add
             nothing (0, the default: off; :class:`certipose.selftrain.SelfTrainConfig` turns it on).
         pseudo_label_pick: which certified estimate is ŷ*: ``"first"`` (preference order, the
             paper's ensemble) or ``"scored"`` (the one whose certificate agrees best, the largest

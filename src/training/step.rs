@@ -23,11 +23,11 @@
 //! order), or with [`super::PseudoLabelPick::Scored`] of the certified estimate whose
 //! certificate agrees best (largest `frac3d · ratio2d`). Every estimator of that observation is
 //! pulled toward it, as if ŷ* were its label; an observation with no certified estimate adds
-//! nothing. The correction term, by contrast, pulls
-//! each estimate toward its *own* correction whether or not that is certified, and an
-//! uncertified correction is often in the wrong basin. ŷ* is a constant (a label): the gradient
-//! is `2ν (ỹ_k − ŷ*)/(N·D²)` under either rule. For the estimator that owns ŷ* the term is
-//! `ν ‖Δ_k‖²/(N·D²)`: the correction term, gated by its certificate.
+//! nothing. The correction term, by contrast, pulls each estimate toward its *own* correction
+//! whether or not that is certified, and an uncertified correction is often in the wrong basin.
+//! ŷ* is a constant (a label): the gradient is `2ν (ỹ_k − ŷ*)/(N·D²)` under either rule. For
+//! the estimator that owns ŷ* the term is `ν ‖Δ_k‖²/(N·D²)`: the correction term, gated by its
+//! certificate.
 //!
 //! **Gradients** (with respect to ỹ_k in 1/mm; certificates are constants):
 //! - `implicit`: `−2λ Δ_k/(N·D²)` alone (Prop. 1 makes every term on T̂_k constant in ỹ_k).

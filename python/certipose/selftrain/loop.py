@@ -267,8 +267,8 @@ class SelfTrainConfig:
     the estimators are at that step): with R > 0, the pseudo-labels come from a *teacher*, the
     estimators as they were at the last refresh. Every R iterations (from the first) every
     estimator runs on the whole unlabeled set, is corrected and certified as the loss would,
-    and each observation with a certified estimate gets the ensemble's output (its first
-    certified estimate's corrected keypoints) as its label; the next R iterations draw their
+    and each observation with a certified estimate gets the corrected keypoints of the one
+    ``pseudo_label_pick`` takes as its label; the next R iterations draw their
     batches from those observations and train every estimator on the labels alone,
     ν‖ỹ_k − ŷ*‖²/(N·D²) (ν = ``pseudo_label``, which must be > 0; ``weight`` and ``augment``
     must be off). The online loop trains each estimator toward labels that move with it; where
@@ -474,11 +474,11 @@ def _check_teacher(config: SelfTrainConfig, where: str) -> None:
         raise ValueError(f"{where}: refresh_every > 0 trains on the teacher's pseudo-labels alone: weight must be 0 and augment None")
 
 
-def _teacher_pass(engine, estimators, data: Prepared, loss_fn: SelfTrainingLoss, dev, pick: str = "first") -> tuple:
+def _teacher_pass(engine, estimators, data: Prepared, loss_fn: SelfTrainingLoss, dev, pick: str) -> tuple:
     """The teacher's labels: every estimator as it is now on every observation of ``data``,
-    corrected and certified with ``loss_fn``'s method, corrector and certificate. Returns the
-    ensemble's output per observation (the first certified estimate's corrected keypoints, (M,
-    N, 3) float32) and the certificates (K, M) bool."""
+    corrected and certified with ``loss_fn``'s method, corrector and certificate. Returns per
+    observation the corrected keypoints of the certified estimate ``pick`` takes (the first
+    estimator's where none is certified; (M, N, 3) float32) and the certificates (K, M) bool."""
     runs = _correct_and_certify(engine, estimators, data, loss_fn.method, loss_fn.corrector, loss_fn.certificate, dev)
     oc = np.stack([np.asarray(cert["oc"], bool) for _, _, _, cert in runs])
     corrected = np.stack([np.asarray(corr["keypoints"], np.float32) for _, _, corr, _ in runs])
@@ -539,7 +539,7 @@ def _self_train_teacher(engine, estimators, data, config, out, resume, evaluator
             bar.update(it + 1, f"loss {row['loss']:.4f} labels {len(pool)}")
         if log and start < config.iterations:
             # The trained estimators' own certified fractions on the set, for the last row.
-            _, after = _teacher_pass(engine, estimators, data, loss_fn, dev)
+            _, after = _teacher_pass(engine, estimators, data, loss_fn, dev, config.pseudo_label_pick)
             log[-1]["certified_after"] = [float(c) for c in after.mean(axis=1)]
             log[-1]["certified_ensemble_after"] = float(after.any(axis=0).mean())
             if logf:
@@ -898,20 +898,18 @@ def evaluate(
     if obs.gt_R is None:
         raise ValueError("evaluation needs ground-truth poses (load with with_gt=True)")
     certificate = with_estimated_noise(certificate, obs)
-    adds_raw, adds, ocs, scores = [], [], [], []
+    adds_raw, adds, certs = [], [], []
     for kp, raw, corr, cert in _correct_and_certify(engine, estimators, data, method, corrector, certificate, dev, chunk):
         if raw is None:
             naive = engine.correct(obs.points, kp, obs.obj_ids, method="naive")
             raw = naive["R"], naive["t"]
         adds_raw.append(engine.adds(raw[0], raw[1], obs.gt_R, obs.gt_t, obs.obj_ids))
         adds.append(engine.adds(corr["R"], corr["t"], obs.gt_R, obs.gt_t, obs.obj_ids))
-        ocs.append(np.asarray(cert["oc"], bool))
-        scores.append(np.asarray(cert["frac3d"], np.float64) * np.asarray(cert["ratio2d"], np.float64))
-    m = len(data)
-    adds_raw, adds, oc = np.stack(adds_raw), np.stack(adds), np.stack(ocs)
-    pick = certified_pick(oc)
-    cols = np.arange(m)
-    return Evaluation(adds_raw, adds, oc, adds[pick, cols], oc[pick, cols], data.diameter, np.stack(scores))
+        certs.append(cert)
+    adds_raw, adds = np.stack(adds_raw), np.stack(adds)
+    oc = np.stack([np.asarray(c["oc"], bool) for c in certs])
+    pick, cols = certified_pick(oc), np.arange(len(data))
+    return Evaluation(adds_raw, adds, oc, adds[pick, cols], oc[pick, cols], data.diameter, _scores(certs, "scored"))
 
 
 def _correct_and_certify(engine, estimators, data: Prepared, method: str, corrector, certificate, dev, chunk: int = 256) -> list:
