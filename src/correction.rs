@@ -212,4 +212,14 @@ impl PoseCheck for DepthCheck<'_> {
         let certs = self.certify(candidates, &params)?;
         Ok(certs.iter().map(|c| c.frac3d * c.ratio2d).collect())
     }
+
+    /// The depth certificate at the run's own parameters: the agreement fraction times the
+    /// share of the mask explained, where it passes.
+    fn agreement(&self, candidates: &[(usize, Pose)]) -> Result<Vec<Option<f32>>> {
+        let certs = self.certify(candidates, &self.params)?;
+        Ok(certs
+            .iter()
+            .map(|c| c.oc.then_some(c.frac3d * c.ratio2d))
+            .collect())
+    }
 }

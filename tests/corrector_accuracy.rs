@@ -460,6 +460,17 @@ impl certipose::multistart::PoseCheck for Oracle<'_> {
             })
             .collect())
     }
+
+    /// Where the check passes, the score (`always`: all alike).
+    fn agreement(&self, candidates: &[(usize, Pose)]) -> certipose::Result<Vec<Option<f32>>> {
+        let passed = self.check(candidates)?;
+        let scores = self.score(candidates, 0.0)?;
+        Ok(passed
+            .into_iter()
+            .zip(scores)
+            .map(|(ok, s)| ok.then_some(s))
+            .collect())
+    }
 }
 
 /// The multi-start corrector's pose check: a winner that passes is kept as it is; one that
@@ -480,8 +491,10 @@ fn multistart_check_replaces_only_failing_winners() {
     };
     let (batch, truth, model) = simulated_batch(&lib, &sim, 9100, 8);
     let base = vec![CorrectorParams::default(); lib.models.len()];
+    // The near-symmetric turns are the last stage: off here, tested below.
     let params = MultistartParams {
         cascade: false,
+        turns: 0.0,
         ..Default::default()
     };
     let plain = correct_multistart(&CpuBackend, &lib, &base, &params, &batch).unwrap();
@@ -511,7 +524,10 @@ fn multistart_check_replaces_only_failing_winners() {
         assert_eq!(check.calls.get(), if always { 1 } else { 2 });
     }
     // The cascade: ỹ's own result where it passes; the full search where it fails.
-    let cascade = MultistartParams::default();
+    let cascade = MultistartParams {
+        turns: 0.0,
+        ..Default::default()
+    };
     assert!(cascade.cascade && !cascade.tls_from_start);
     let alone = MultistartParams {
         angles_deg: Vec::new(),
@@ -1048,5 +1064,96 @@ fn subsampled_converge_and_refinement_keep_the_accuracy_of_all_points() {
             sub_pairs * 10 < all_pairs * 6,
             "model {id}: {sub_pairs} vs {all_pairs}"
         );
+    }
+}
+
+/// The multi-start corrector's near-symmetric turns: started from the truth turned by 90°
+/// about the model's z axis, the bundled mug's results stay turned without them (the
+/// objective and a check at 0.05·D ADD-S barely tell) and come back to the truth with them,
+/// the check choosing by its agreement; the models without near-symmetries keep their poses
+/// bit for bit; a check that rates every candidate alike keeps every result, its turns'
+/// work added.
+#[test]
+fn multistart_turns_let_the_check_choose_among_near_symmetric_poses() {
+    use certipose::backend::CpuBackend;
+    use certipose::corrector::keypoints_from_pose;
+    use certipose::model::turns::near_symmetries;
+    use certipose::multistart::{correct_multistart_checked, MultistartParams};
+    let lib = common::bundled_models();
+    let sim = SimulationParams {
+        sigma: 0.0,
+        outlier_rate: 0.0,
+        max_points: 400,
+        ..Default::default()
+    };
+    let (mut batch, truth, model) = simulated_batch(&lib, &sim, 9300, 4);
+    let quarter = glam::Mat3::from_rotation_z(std::f32::consts::FRAC_PI_2);
+    let mut turned = certipose::batch::CorrectionBatch::new();
+    for (i, (t, &m)) in truth.iter().zip(&model).enumerate() {
+        let start = Pose::new(t.rotation * quarter, t.translation);
+        turned
+            .push(
+                &lib,
+                m,
+                batch.points_of(i),
+                &keypoints_from_pose(&lib.models[m], &start),
+            )
+            .unwrap();
+    }
+    std::mem::swap(&mut batch, &mut turned);
+    let base = vec![CorrectorParams::default(); lib.models.len()];
+    // The oracle's agreement 1/(1 + ADD-S/D) separates the truth from its turns by about
+    // 0.02, under the default margin: no margin first, the default margin last.
+    let off = MultistartParams::default();
+    assert_eq!(off.turns, 0.0, "off by default");
+    let on = MultistartParams {
+        turns: 0.03,
+        turn_margin: 0.0,
+        ..off.clone()
+    };
+    let oracle = |always| Oracle {
+        lib: &lib,
+        model: model.clone(),
+        truth: truth.clone(),
+        always,
+        reject: None,
+        calls: Default::default(),
+    };
+    let run = |p: &MultistartParams, always| {
+        correct_multistart_checked(&CpuBackend, &lib, &base, p, &batch, Some(&oracle(always)))
+            .unwrap()
+    };
+    let (without, with) = (run(&off, None), run(&on, None));
+    let mug = lib.models.iter().position(|m| m.id == 3).unwrap();
+    let mut back = 0;
+    for i in 0..batch.len() {
+        let m = &lib.models[model[i]];
+        let turns = near_symmetries(m, on.turns);
+        if model[i] == mug {
+            assert!(
+                without[i].pose.rotation_angle_to(&truth[i]).to_degrees() > 45.0,
+                "instance {i} came back without turns"
+            );
+            back += (with[i].pose.rotation_angle_to(&truth[i]).to_degrees() < 10.0) as usize;
+            assert!(with[i].iterations > without[i].iterations);
+        } else if turns.is_empty() {
+            assert_eq!(with[i].pose, without[i].pose, "model {}", m.id);
+            assert_eq!(with[i].iterations, without[i].iterations);
+        }
+    }
+    assert_eq!(back, 4, "every mug instance back at the truth");
+    // A check that rates all candidates alike, or a margin above what separates them: the
+    // results stay, the turns cost their work.
+    let margin = MultistartParams {
+        turn_margin: 0.03,
+        ..on.clone()
+    };
+    for (p, always) in [(&on, Some(true)), (&margin, None)] {
+        let (a_off, a_on) = (run(&off, always), run(p, always));
+        for (i, (a, b)) in a_off.iter().zip(&a_on).enumerate() {
+            assert_eq!(a.pose, b.pose, "instance {i}");
+            let turns = !near_symmetries(&lib.models[model[i]], on.turns).is_empty();
+            assert_eq!(b.iterations > a.iterations, turns);
+        }
     }
 }

@@ -2,6 +2,8 @@
 //! samples, diameter, and the model-frame acceleration structures (candidate grid, BVH) built
 //! once per model.
 
+use std::sync::OnceLock;
+
 use glam::Vec3;
 
 use super::bvh::MeshBvh;
@@ -85,6 +87,9 @@ pub struct CadModel {
     pub bvh: MeshBvh,
     /// k-d tree over the mesh vertices (model frame), for ADD-S.
     pub vertex_tree: KdTree,
+    /// The candidate turns of [`super::turns`] with how far each moves the model, computed on
+    /// first use ([`CadModel::turns`]).
+    turns: OnceLock<Vec<super::turns::Turn>>,
 }
 
 impl std::fmt::Debug for CadModel {
@@ -174,7 +179,15 @@ impl CadModel {
             certificate_tree,
             bvh,
             vertex_tree,
+            turns: OnceLock::new(),
         })
+    }
+
+    /// The candidate turns about the model's axes and how far each moves it
+    /// ([`super::turns::turn_displacements`]), computed once per model.
+    pub fn turns(&self) -> &[super::turns::Turn] {
+        self.turns
+            .get_or_init(|| super::turns::turn_displacements(self))
     }
 
     /// ADD-S of `estimate` against `truth` over the mesh vertices (mm).

@@ -9,6 +9,7 @@ pub mod mesh;
 pub mod obj;
 pub mod ply;
 pub mod symmetry;
+pub mod turns;
 
 pub use bvh::MeshBvh;
 pub use cad::{CadModel, CadModelOptions};

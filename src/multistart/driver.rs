@@ -6,7 +6,7 @@
 
 use std::borrow::Cow;
 
-use glam::Vec3;
+use glam::{Mat3, Vec3};
 
 use super::params::MultistartParams;
 use super::starts::{
@@ -15,9 +15,10 @@ use super::starts::{
 use crate::backend::Backend;
 use crate::batch::{CorrectionBatch, NnBatch, Samples};
 use crate::corrector::refine::{tls_step, tls_step_plane};
-use crate::corrector::{naive_pose, Correction, CorrectorParams};
+use crate::corrector::{keypoints_from_pose, naive_pose, Correction, CorrectorParams};
 use crate::error::Result;
 use crate::math::Pose;
+use crate::model::turns::near_symmetries;
 use crate::model::{CadModel, ModelLibrary};
 use crate::nn::NnMethod;
 
@@ -30,6 +31,10 @@ pub trait PoseCheck {
     /// How consistent each `(instance, pose)` is, in [0, 1] (higher is better), with
     /// tolerance `eps`·D: coarse, to rank hypotheses that have not been refined yet.
     fn score(&self, candidates: &[(usize, Pose)], eps: f32) -> Result<Vec<f32>>;
+
+    /// Where each `(instance, pose)` passes [`PoseCheck::check`], how well it agrees with the
+    /// observation, in [0, 1] (higher is better); `None` where it fails.
+    fn agreement(&self, candidates: &[(usize, Pose)]) -> Result<Vec<Option<f32>>>;
 }
 
 /// Corrects every instance of `batch` with the multi-start corrector; `base[m]` are model
@@ -48,7 +53,8 @@ pub fn correct_multistart(
 
 /// [`correct_multistart`], and where `check` is given, each winner that fails it is re-run
 /// from its next [`MultistartParams::alternates`] distinct starts (by probe objective) and
-/// replaced by the first of them that passes (the winner stays when none does).
+/// replaced by the first of them that passes (the winner stays when none does); then the
+/// result's near-symmetric turns ([`MultistartParams::turns`]).
 pub fn correct_multistart_checked(
     backend: &dyn Backend,
     library: &ModelLibrary,
@@ -58,6 +64,22 @@ pub fn correct_multistart_checked(
     check: Option<&dyn PoseCheck>,
 ) -> Result<Vec<Correction>> {
     params.validate("multistart corrector")?;
+    let mut out = search(backend, library, base, params, batch, check)?;
+    if let Some(check) = check.filter(|_| params.turns > 0.0) {
+        turn(backend, library, base, params, batch, check, &mut out)?;
+    }
+    Ok(out)
+}
+
+/// The search of [`correct_multistart_checked`] before its turns.
+fn search(
+    backend: &dyn Backend,
+    library: &ModelLibrary,
+    base: &[CorrectorParams],
+    params: &MultistartParams,
+    batch: &CorrectionBatch,
+    check: Option<&dyn PoseCheck>,
+) -> Result<Vec<Correction>> {
     let n = batch.len();
     if n == 0 {
         return Ok(Vec::new());
@@ -377,7 +399,7 @@ fn cascade(
         cascade: false,
         ..params.clone()
     };
-    let mut out = correct_multistart_checked(backend, library, base, &alone, batch, None)?;
+    let mut out = search(backend, library, base, &alone, batch, None)?;
     let poses: Vec<(usize, Pose)> = out.iter().enumerate().map(|(i, c)| (i, c.pose)).collect();
     let passed = check.check(&poses)?;
     let mut failed: Vec<usize> = (0..n).filter(|&i| !passed[i]).collect();
@@ -404,7 +426,7 @@ fn cascade(
         inner: check,
         index: &failed,
     };
-    let searched = correct_multistart_checked(backend, library, base, &full, &rest, Some(&sub))?;
+    let searched = search(backend, library, base, &full, &rest, Some(&sub))?;
     for (&i, c) in failed.iter().zip(searched) {
         let (iterations, pairs) = (out[i].iterations, out[i].pairs);
         out[i] = Correction {
@@ -469,6 +491,82 @@ fn tls_from_start(
     Ok(still)
 }
 
+/// [`MultistartParams::turns`]: each result of a model with near-symmetries is turned by each
+/// of them, every turned pose probed, converged and refined as ỹ is (the cascade's first
+/// stage), and the turn the check passes with the highest agreement replaces the result where
+/// it agrees better by more than [`MultistartParams::turn_margin`] (the result stays on ties
+/// and where no turn passes); the work of every turn is added. (Refining only the best-scored turns, or refining them by the TLS stage alone, was
+/// cheaper and lost most of the gain: docs/SELF_TRAINING.md.)
+fn turn(
+    backend: &dyn Backend,
+    library: &ModelLibrary,
+    base: &[CorrectorParams],
+    params: &MultistartParams,
+    batch: &CorrectionBatch,
+    check: &dyn PoseCheck,
+    out: &mut [Correction],
+) -> Result<()> {
+    let mut turns: Vec<Option<Vec<Mat3>>> = vec![None; library.models.len()];
+    let mut starts = CorrectionBatch::new();
+    // Per instance with turns: (instance, its first start in `starts`, how many).
+    let mut owners: Vec<(usize, usize, usize)> = Vec::new();
+    for (i, result) in out.iter().enumerate() {
+        let m = batch.model[i] as usize;
+        let model = &library.models[m];
+        let gs = turns[m].get_or_insert_with(|| near_symmetries(model, params.turns));
+        if gs.is_empty() || !result.pose.is_finite() {
+            continue;
+        }
+        owners.push((i, starts.len(), gs.len()));
+        for g in gs.iter() {
+            let pose = Pose::new(result.pose.rotation * *g, result.pose.translation);
+            starts.push(
+                library,
+                m,
+                batch.points_of(i),
+                &keypoints_from_pose(model, &pose),
+            )?;
+        }
+    }
+    if owners.is_empty() {
+        return Ok(());
+    }
+    let alone = MultistartParams {
+        angles_deg: Vec::new(),
+        alternates: 0,
+        cascade: false,
+        ..params.clone()
+    };
+    let tried = search(backend, library, base, &alone, &starts, None)?;
+    // The results first, then every turn, scored in one batch.
+    let mut candidates: Vec<(usize, Pose)> =
+        owners.iter().map(|&(i, ..)| (i, out[i].pose)).collect();
+    for &(i, first, count) in &owners {
+        candidates.extend(tried[first..first + count].iter().map(|c| (i, c.pose)));
+    }
+    let agreement = check.agreement(&candidates)?;
+    let (kept, turned) = agreement.split_at(owners.len());
+    for (o, &(i, first, count)) in owners.iter().enumerate() {
+        // A turn must agree better than the result by `turn_margin`; among turns, the best.
+        let mut best = (kept[o].map(|a| a + params.turn_margin), None);
+        for k in first..first + count {
+            if turned[k].is_some_and(|a| best.0.is_none_or(|b| a > b)) {
+                best = (turned[k], Some(k));
+            }
+        }
+        let work = tried[first..first + count]
+            .iter()
+            .fold((0u32, 0u64), |(it, p), c| (it + c.iterations, p + c.pairs));
+        let (iterations, pairs) = (out[i].iterations + work.0, out[i].pairs + work.1);
+        if let Some(k) = best.1 {
+            out[i] = tried[k].clone();
+        }
+        out[i].iterations = iterations;
+        out[i].pairs = pairs;
+    }
+    Ok(())
+}
+
 /// A check over a sub-batch: instance `j` of it is instance `index[j]` of the whole.
 struct Remapped<'a> {
     inner: &'a dyn PoseCheck,
@@ -491,5 +589,9 @@ impl PoseCheck for Remapped<'_> {
 
     fn score(&self, candidates: &[(usize, Pose)], eps: f32) -> Result<Vec<f32>> {
         self.inner.score(&self.map(candidates), eps)
+    }
+
+    fn agreement(&self, candidates: &[(usize, Pose)]) -> Result<Vec<Option<f32>>> {
+        self.inner.agreement(&self.map(candidates))
     }
 }

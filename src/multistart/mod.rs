@@ -49,6 +49,16 @@
 //!    ranked 1st–9th), at three times the cost. With a check and
 //!    [`MultistartParams::cascade`] (the default), ỹ's own start goes through steps 3–4 first
 //!    and only the instances whose result fails the check run the full search.
+//! 6. **Near-symmetric turns** (with a pose check and [`MultistartParams::turns`] > 0; off by
+//!    default, on in `certipose.selftrain`): a model that a turn about one of its own axes
+//!    moves by little ([`crate::model::turns`]: the mug about its axis, the handle alone
+//!    moving) leaves the corrector where its start was turned, and the check passes the turned
+//!    pose too; so the result is turned by each such turn, each turned pose runs steps 2–4 as
+//!    ỹ does, and the turn the check passes with the best agreement (`frac3d · ratio2d`)
+//!    replaces the result where it agrees better by more than
+//!    [`MultistartParams::turn_margin`]. Started from the sim-trained estimators' keypoints
+//!    on the self-training experiment's mugs, this raised the AUC of ADD-S from 78.3 to 82.0
+//!    and its share within 0.01·D from 11.5% to 28.0% (docs/SELF_TRAINING.md).
 //!
 //! Every stage is a batch on the backend (corrector and nearest-neighbour kernels on the GPU,
 //! their twins on the CPU), so both backends run the same algorithm. The files: [`params`]

@@ -68,6 +68,24 @@ pub struct MultistartParams {
     pub tls_back_facing: f32,
     /// See `tls_back_facing` (0: every point whose sample faces away is left unpaired).
     pub tls_back_facing_along: f32,
+    /// With a pose check: the model's near-symmetries tried last. The result is turned about
+    /// the model's own axes by each turn of [`crate::model::turns::near_symmetries`] whose
+    /// ADD-S is at most this (units of D; 0: none), each turned pose probed, converged and
+    /// refined as ỹ is, and of the result and its turns the one the check passes with the
+    /// highest agreement (`frac3d · ratio2d`) kept. The corrector's objective and the
+    /// certificate barely tell such turns apart (the mug about its axis), so the search starts
+    /// from each and lets the evidence choose (see [`super`]). Off (0) by default: on the
+    /// 192-image set of docs/PERFORMANCE.md, whose estimates are the truth plus noise, it
+    /// tripled the time for nothing; 0.03 (turns that leave a pose accurate to ADD-S at 0.05·D,
+    /// of the bundled models the mug's 11 turns about its axis and its half turns about x and y)
+    /// is what `certipose.selftrain` runs with, whose estimators confuse such turns.
+    pub turns: f32,
+    /// How much better (in agreement, `frac3d · ratio2d`) a turn must agree with the
+    /// observation than the result to replace it. 0.03: where the view barely resolves what
+    /// tells the turns apart (the demo's 320×240 mugs) their agreements differ by a few
+    /// hundredths of noise, and the result, started from the estimate, is kept (measured in
+    /// docs/SELF_TRAINING.md, "Near-symmetric turns").
+    pub turn_margin: f32,
 }
 
 impl Default for MultistartParams {
@@ -94,6 +112,8 @@ impl Default for MultistartParams {
             tls_plane: true,
             tls_back_facing: 0.0,
             tls_back_facing_along: 0.5,
+            turns: 0.0,
+            turn_margin: 0.03,
         }
     }
 }
@@ -205,6 +225,18 @@ impl crate::error::Ranged for MultistartParams {
             ),
             ("distinct", self.distinct, self.distinct >= 0.0, ">= 0"),
             ("score_eps", self.score_eps, self.score_eps > 0.0, "> 0"),
+            (
+                "turns",
+                self.turns,
+                (0.0..1.0).contains(&self.turns),
+                "in [0, 1) (fraction of D; 0: off)",
+            ),
+            (
+                "turn_margin",
+                self.turn_margin,
+                self.turn_margin >= 0.0,
+                ">= 0",
+            ),
         ]
     }
 }
