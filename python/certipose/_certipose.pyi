@@ -157,6 +157,7 @@ class Engine:
         depth: Optional[Sequence[ArrayLike]] = None,
         pseudo_label: float = 0.0,
         pseudo_label_pick: str = "first",
+        turns: float = 0.0,
     ) -> List[Dict[str, Any]]:
         """One training step of ensemble self-training (docs/ARCHITECTURE.md §12): correct, certify, loss,
         gradients, for K estimators over B observations.
@@ -180,6 +181,8 @@ class Engine:
                 the gradient at the pose they return, Δ held there.
             depth: B (H, W) depth arrays, mm: needed by ``certificate={"kind": "depth"}`` (its
                 noise ``auto`` from these images unless set) and multistart's depth check.
+            turns: multistart's near-symmetric turns (the ``multistart`` key ``turns`` of
+                :meth:`correct`; 0, the default: off).
 
         Returns:
             Per estimator a dict: ``loss`` (B,) its share of L = ``loss_self`` + ``loss_sup`` +

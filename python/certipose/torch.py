@@ -76,6 +76,7 @@ class _TrainingStep(torch.autograd.Function):
             depth=depth,
             pseudo_label=loss.pseudo_label,
             pseudo_label_pick=loss.pseudo_label_pick,
+            turns=loss.turns,
         )
         loss.last = steps
         b = len(points)
@@ -125,6 +126,9 @@ class SelfTrainingLoss(torch.nn.Module):
         pseudo_label_pick: which certified estimate is ŷ*: ``"first"`` (preference order, the
             paper's ensemble) or ``"scored"`` (the one whose certificate agrees best, the largest
             ``frac3d · ratio2d``).
+        turns: with ``method="multistart"``, its near-symmetric turns (``MultistartParams``'s
+            ``turns``, a fraction of D; 0, the default: off; :class:`certipose.selftrain.SelfTrainConfig`
+            turns them on).
         corrector, certificate: parameter dicts for the corrector and the certificates (see
             :meth:`Engine.training_step`); ``certificate={"kind": "depth"}`` certifies against
             the depth images passed to :meth:`forward`.
@@ -150,6 +154,7 @@ class SelfTrainingLoss(torch.nn.Module):
         method: str = "robust",
         pseudo_label: float = 0.0,
         pseudo_label_pick: str = "first",
+        turns: float = 0.0,
     ) -> None:
         super().__init__()
         if rule not in ("straight_through", "implicit"):
@@ -162,6 +167,9 @@ class SelfTrainingLoss(torch.nn.Module):
         for name, value in (("weight", weight), ("pseudo_label", pseudo_label)):
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}: {value} is out of range (allowed: finite, >= 0)")
+        turns = float(turns)
+        if not (np.isfinite(turns) and 0 <= turns < 1):
+            raise ValueError(f"turns: {turns} is out of range (allowed: in [0, 1), a fraction of D; 0: off)")
         # Every parameter is checked now, not at the first forward.
         engine.check_params(corrector=corrector, certificate=certificate, method=method)
         self.engine = engine
@@ -169,6 +177,7 @@ class SelfTrainingLoss(torch.nn.Module):
         self.weight = weight
         self.pseudo_label = pseudo_label
         self.pseudo_label_pick = pseudo_label_pick
+        self.turns = turns
         self.corrector = corrector
         self.certificate = certificate
         self.reduction = reduction
@@ -177,7 +186,7 @@ class SelfTrainingLoss(torch.nn.Module):
 
     def extra_repr(self) -> str:
         return (f"method={self.method!r}, certificate={self.certificate!r}, corrector={self.corrector!r}, "
-                f"rule={self.rule!r}, weight={self.weight}, pseudo_label={self.pseudo_label}, pseudo_label_pick={self.pseudo_label_pick!r}, reduction={self.reduction!r}, backend={self.engine.backend!r}")
+                f"rule={self.rule!r}, weight={self.weight}, pseudo_label={self.pseudo_label}, pseudo_label_pick={self.pseudo_label_pick!r}, turns={self.turns}, reduction={self.reduction!r}, backend={self.engine.backend!r}")
 
     def forward(
         self,

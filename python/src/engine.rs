@@ -448,7 +448,7 @@ impl Engine {
             K,
             obj_ids,
             estimates,
-            (rule, weight, 0.0, "first"),
+            (rule, weight, 0.0, "first", 0.0),
             None,
             None,
             "robust",
@@ -565,7 +565,7 @@ impl Engine {
     #[pyo3(signature = (points, masks, K, obj_ids, estimates, rule = "straight_through",
                         weight = 1.0, corrector = None, certificate = None,
                         method = "robust", depth = None, pseudo_label = 0.0,
-                        pseudo_label_pick = "first"))]
+                        pseudo_label_pick = "first", turns = 0.0))]
     #[allow(non_snake_case)]
     fn training_step<'py>(
         &self,
@@ -583,6 +583,7 @@ impl Engine {
         depth: Option<&Bound<'py, PyAny>>,
         pseudo_label: f64,
         pseudo_label_pick: &str,
+        turns: f64,
     ) -> PyResult<Bound<'py, PyList>> {
         let (batch, inputs, corrector, certificate, tp) = self.training_inputs(
             points,
@@ -590,7 +591,7 @@ impl Engine {
             K,
             obj_ids,
             estimates,
-            (rule, weight, pseudo_label, pseudo_label_pick),
+            (rule, weight, pseudo_label, pseudo_label_pick, turns),
             corrector,
             certificate,
             method,
@@ -663,7 +664,7 @@ impl Engine {
         K: &Bound<'_, PyAny>,
         obj_ids: &Bound<'_, PyAny>,
         estimates: &Bound<'_, PyAny>,
-        (rule, weight, pseudo_label, pick): (&str, f64, f64, &str),
+        (rule, weight, pseudo_label, pick, turns): (&str, f64, f64, &str, f64),
         corrector: Option<&Bound<'_, PyAny>>,
         certificate: Option<&Bound<'_, PyAny>>,
         method: &str,
@@ -738,6 +739,7 @@ impl Engine {
             weight: weight as f32,
             pseudo_label: pseudo_label as f32,
             pseudo_label_pick,
+            turns: turns as f32,
         };
         Ok((batch, inputs, corrector, certificate, tp))
     }

@@ -86,6 +86,7 @@ def test_command_line_help_and_errors(tmp_path):
         ("certipose.selftrain.experiment", ["--augment", "[1]"], "--augment: augment: expected a dict"),
         ("certipose.selftrain.experiment", ["--pseudo-label", "-1"], "--pseudo-label: -1 is out of range"),
         ("certipose.selftrain.experiment", ["--refresh-every", "-1"], "--refresh-every: -1 is out of range"),
+        ("certipose.selftrain.experiment", ["--turns", "2"], "--turns: 2 is out of range"),
         ("certipose.selftrain", ["--models", "m", "--sim", "s", "--real", "r", "--out", "o", "--refresh-every", "x"],
          "--refresh-every: 'x' is not an integer"),
         ("certipose.selftrain", ["--models", "m", "--sim", "s", "--real", "r", "--out", "o", "--weight", "nan"],

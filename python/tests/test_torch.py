@@ -162,3 +162,34 @@ def test_a_mixed_object_batch_takes_one_keypoint_tensor_per_observation(engine, 
         np.testing.assert_allclose(ys[j].grad.numpy() * len(picks), alone[0].grad.numpy()[0], rtol=1e-5, atol=1e-9)
     with pytest.raises(ValueError, match=r"outputs\[0\]: expected .* a list of B = 3"):
         loss_fn([obs.points[i] for i in picks], [obs.masks[i] for i in picks], obs.K[sel], obs.obj_ids[sel], [ys[:2]])
+
+
+def test_the_loss_and_the_engine_take_multistarts_near_symmetric_turns(engine, obs, gt):
+    """`turns` reaches multistart in the loss's step as in `Engine.correct(multistart=...)`: started
+    from the bundled mug's true poses turned by 90° about its axis, the turns bring results back
+    toward the truth where the depth image shows the handle; without them they stay turned. Out of
+    range is refused up front."""
+    idx = np.flatnonzero(obs.obj_ids == 3)[:6]
+    assert len(idx) >= 3, "the test set needs mugs"
+    quarter = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    R, t = gt[0][idx] @ quarter, gt[1][idx]
+    kp = (np.einsum("bij,nj->bni", R, engine.keypoints(3).astype(np.float64)) + t[:, None, :]).astype(np.float32)
+    args = ([obs.points[i] for i in idx], [obs.masks[i] for i in idx], obs.K[idx], obs.obj_ids[idx])
+    depth = [obs.depth[i] for i in idx]
+
+    def off(r):
+        return np.degrees(np.arccos(np.clip((np.einsum("bij,bij->b", r, gt[0][idx]) - 1) / 2, -1, 1)))
+
+    got = {}
+    for turns in (0.0, 0.03):
+        loss_fn = cpt.SelfTrainingLoss(engine, method="multistart", certificate={"kind": "depth"}, turns=turns)
+        loss_fn(*args, [torch.tensor(kp, requires_grad=True)], depth=depth).backward()
+        direct = engine.correct(*args[:1], kp, args[3], method="multistart", masks=args[1], K=args[2], depth=depth,
+                                certificate={"kind": "depth"}, multistart={"turns": turns})
+        np.testing.assert_allclose(loss_fn.last[0]["R"], direct["R"], atol=1e-6)
+        got[turns] = off(direct["R"])
+    # (4 mugs here: 34°, 87°, 95° and 80° off without the turns; 56°, 67°, 0.2° and 6.4° with.)
+    assert (got[0.0] > 30).all(), got
+    assert (got[0.03] < 15).sum() >= 2, got
+    with pytest.raises(ValueError, match="turns: 1.5 is out of range"):
+        cpt.SelfTrainingLoss(engine, method="multistart", turns=1.5)

@@ -109,6 +109,10 @@ pub struct TrainingParams {
     /// Which certified estimate is ŷ* (default: the first, the paper's ensemble).
     #[serde(default)]
     pub pseudo_label_pick: PseudoLabelPick,
+    /// Multistart's near-symmetric turns ([`crate::multistart::MultistartParams::turns`];
+    /// default 0: off, as the engine's multistart).
+    #[serde(default)]
+    pub turns: f32,
 }
 
 impl Default for TrainingParams {
@@ -119,6 +123,7 @@ impl Default for TrainingParams {
             weight: 1.0,
             pseudo_label: 0.0,
             pseudo_label_pick: PseudoLabelPick::First,
+            turns: 0.0,
         }
     }
 }

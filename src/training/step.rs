@@ -164,7 +164,10 @@ pub fn training_step(
         })
         .collect();
     let icp = IcpParams::default();
-    let multistart = MultistartParams::default();
+    let multistart = MultistartParams {
+        turns: params.turns,
+        ..Default::default()
+    };
     let settings = Settings {
         method: params.method,
         corrector,

@@ -124,6 +124,7 @@ def _run(args: argparse.Namespace, dist: distributed.Distributed) -> None:
         pseudo_label=args.pseudo_label,
         refresh_every=args.refresh_every,
         pseudo_label_pick=args.pseudo_label_pick,
+        turns=args.turns,
         corrector={"max_iterations": 0} if args.no_corrector else None,
         certificate={
             k: v for k, v in [("kind", "depth" if args.certificate == "depth" else None), ("p_3d", args.p_3d), ("tau_2d", args.tau_2d)] if v is not None

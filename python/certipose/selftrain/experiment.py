@@ -144,7 +144,7 @@ def run(args, command: str = "") -> Dict:
     # The pair: how estimates are corrected and certified, in the loss and in evaluation.
     cert = {"kind": "depth"} if args.certificate == "depth" else {"p_3d": args.p_3d, "tau_2d": args.tau_2d}
     cert |= json.loads(args.certificate_params)
-    pair = SelfTrainConfig(method=args.method, certificate=cert)
+    pair = SelfTrainConfig(method=args.method, certificate=cert, turns=args.turns)
     objects = args.objects
     load = lambda d, split, masks, gt: bop.load_observations(d, split, masks=masks, max_points=args.max_points, seed=args.seed, obj_ids=objects, with_gt=gt)
     sim = load(data_dir / "sim", "train", "mask_visib", True)
@@ -172,7 +172,8 @@ def run(args, command: str = "") -> Dict:
             config = SelfTrainConfig(iterations=args.iterations, batch_size=args.batch_size, lr=args.lr, method=method,
                                      certificate=cert, checkpoint_every=0, eval_every=args.eval_every, seed=args.seed,
                                      augment=args.augment, weight=args.weight, pseudo_label=args.pseudo_label,
-                                     refresh_every=args.refresh_every, pseudo_label_pick=args.pseudo_label_pick)
+                                     refresh_every=args.refresh_every, pseudo_label_pick=args.pseudo_label_pick,
+                                     turns=args.turns)
             ev = lambda: evaluate(engine, est, td, config=pair, device=args.device).summary()
             t0 = time.monotonic()
             log = self_train(engine, est, rd, config, out=out / "runs" / f"obj_{obj:06d}" / name.replace(", ", "_").replace(" ", "_"),

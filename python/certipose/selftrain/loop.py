@@ -275,6 +275,15 @@ class SelfTrainConfig:
     the certificate cannot see an error (the mug turned about its axis) the estimators drift
     with their own labels, which a fixed teacher prevents (docs/SELF_TRAINING.md, "A teacher
     refreshed every R iterations"). :func:`self_train` only, in one process.
+
+    ``turns`` (default 0.03; 0: off): with ``method="multistart"``, its near-symmetric turns
+    (``MultistartParams.turns``, a fraction of D), in the loss's corrections, the teacher's and
+    :func:`evaluate`'s: a result whose model a turn about its own axes moves by at most this
+    much (ADD-S; the mug about its axis) is corrected again from each such turn and the one the
+    depth certificate agrees with best is kept. Sim-trained estimators confuse such turns and
+    the online loop trains them on their own; with the turns the mug's self-trained AUC rose
+    from 78.3 to 83.8 on seed 0 (docs/SELF_TRAINING.md, "Near-symmetric turns"). The engine's
+    own multistart leaves them off (they cost several corrections per result).
     """
 
     iterations: int = 300
@@ -292,6 +301,7 @@ class SelfTrainConfig:
     pseudo_label: float = 1.0
     refresh_every: int = 0
     pseudo_label_pick: str = "scored"
+    turns: float = 0.03
 
 
 def weight_arg(text: str) -> float:
@@ -303,6 +313,17 @@ def weight_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
     if not (np.isfinite(value) and value >= 0):
         raise argparse.ArgumentTypeError(f"{text} is out of range (allowed: finite, >= 0)")
+    return value
+
+
+def fraction_arg(text: str) -> float:
+    """A command line's ``--turns``: a number in [0, 1) (an ``argparse`` type)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (np.isfinite(value) and 0 <= value < 1):
+        raise argparse.ArgumentTypeError(f"{text} is out of range (allowed: in [0, 1), a fraction of D; 0: off)")
     return value
 
 
@@ -327,6 +348,9 @@ def add_label_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pseudo-label-pick", choices=["first", "scored"], default="scored",
                    help="which certified estimate labels an observation: the one whose certificate agrees best (frac3d·ratio2d; "
                         "default) or the first in preference order (the paper's ensemble)")
+    p.add_argument("--turns", type=fraction_arg, default=0.03, metavar="F",
+                   help="multistart's near-symmetric turns: results corrected again from each turn about the model's axes whose "
+                        "ADD-S is at most F·D, the best-agreeing kept (SelfTrainConfig.turns; default 0.03; 0: off)")
 
 
 def _save(path: Path, state: dict) -> None:
@@ -479,7 +503,8 @@ def _teacher_pass(engine, estimators, data: Prepared, loss_fn: SelfTrainingLoss,
     corrected and certified with ``loss_fn``'s method, corrector and certificate. Returns per
     observation the corrected keypoints of the certified estimate ``pick`` takes (the first
     estimator's where none is certified; (M, N, 3) float32) and the certificates (K, M) bool."""
-    runs = _correct_and_certify(engine, estimators, data, loss_fn.method, loss_fn.corrector, loss_fn.certificate, dev)
+    runs = _correct_and_certify(engine, estimators, data, loss_fn.method, loss_fn.corrector, loss_fn.certificate, dev,
+                                turns=loss_fn.turns)
     oc = np.stack([np.asarray(cert["oc"], bool) for _, _, _, cert in runs])
     corrected = np.stack([np.asarray(corr["keypoints"], np.float32) for _, _, corr, _ in runs])
     score = _scores([c for _, _, _, c in runs], pick)
@@ -611,6 +636,7 @@ def _self_train_setup(engine, estimators, data, config, device, reduction: Optio
         weight=config.weight,
         pseudo_label=config.pseudo_label,
         pseudo_label_pick=config.pseudo_label_pick,
+        turns=config.turns,
         corrector=config.corrector,
         certificate=with_estimated_noise(config.certificate, unlabeled),
         method=config.method,
@@ -803,7 +829,7 @@ _RESUMABLE = ("iterations", "checkpoint_every", "eval_every")
 
 
 # Settings added after checkpoints were written, and what a checkpoint without one ran with.
-_ADDED = {"pseudo_label": 0.0, "refresh_every": 0, "pseudo_label_pick": "first"}
+_ADDED = {"pseudo_label": 0.0, "refresh_every": 0, "pseudo_label_pick": "first", "turns": 0.0}
 
 
 def _changed_settings(saved: Optional[dict], now: dict) -> str:
@@ -891,15 +917,15 @@ def evaluate(
     check_estimators(estimators, "evaluate")
     dev = place(estimators, device, "evaluate")
     data = data.to(dev)
-    method = "robust"
+    method, turns = "robust", 0.0
     if config is not None:
-        corrector, certificate, method = config.corrector, config.certificate, config.method
+        corrector, certificate, method, turns = config.corrector, config.certificate, config.method, config.turns
     obs = data.obs
     if obs.gt_R is None:
         raise ValueError("evaluation needs ground-truth poses (load with with_gt=True)")
     certificate = with_estimated_noise(certificate, obs)
     adds_raw, adds, certs = [], [], []
-    for kp, raw, corr, cert in _correct_and_certify(engine, estimators, data, method, corrector, certificate, dev, chunk):
+    for kp, raw, corr, cert in _correct_and_certify(engine, estimators, data, method, corrector, certificate, dev, chunk, turns):
         if raw is None:
             naive = engine.correct(obs.points, kp, obs.obj_ids, method="naive")
             raw = naive["R"], naive["t"]
@@ -912,10 +938,11 @@ def evaluate(
     return Evaluation(adds_raw, adds, oc, adds[pick, cols], oc[pick, cols], data.diameter, _scores(certs, "scored"))
 
 
-def _correct_and_certify(engine, estimators, data: Prepared, method: str, corrector, certificate, dev, chunk: int = 256) -> list:
+def _correct_and_certify(engine, estimators, data: Prepared, method: str, corrector, certificate, dev, chunk: int = 256,
+                         turns: float = 0.0) -> list:
     """Every estimator (eval mode, no gradient) on every observation of ``data`` (on ``dev``),
     corrected with ``method`` (multistart with its depth check where the observations have
-    depth) and certified with ``certificate`` (already with its noise). Per estimator: its
+    depth, and its near-symmetric ``turns``) and certified with ``certificate`` (already with its noise). Per estimator: its
     keypoints (M, N, 3), its raw pose ``(R, t)`` for a pose estimator (else None), and the
     engine's ``correct`` and ``certify`` results."""
     obs = data.obs
@@ -938,7 +965,8 @@ def _correct_and_certify(engine, estimators, data: Prepared, method: str, correc
         kp = np.concatenate(kps)
         raw = (np.concatenate(rs), np.concatenate(ts)) if e.kind == "pose" else None
         if method == "multistart" and depth is not None:
-            corr = engine.correct(obs.points, kp, obs.obj_ids, method=method, params=corrector, masks=obs.masks, K=obs.K, depth=depth, certificate=certificate)
+            corr = engine.correct(obs.points, kp, obs.obj_ids, method=method, params=corrector, masks=obs.masks, K=obs.K, depth=depth,
+                                  certificate=certificate, multistart={"turns": turns})
         elif method in ("naive", "icp"):
             corr = engine.correct(obs.points, kp, obs.obj_ids, method=method)
         else:
