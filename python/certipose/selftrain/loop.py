@@ -282,7 +282,8 @@ class SelfTrainConfig:
     much (ADD-S; the mug about its axis) is corrected again from each such turn and the one the
     depth certificate agrees with best is kept. Sim-trained estimators confuse such turns and
     the online loop trains them on their own; with the turns the mug's self-trained AUC rose
-    from 78.3 to 83.8 on seed 0 (docs/SELF_TRAINING.md, "Near-symmetric turns"). The engine's
+    from 78.3 to 83.7 on seed 0 (its gap to supervision −5.1 → −1.4; docs/SELF_TRAINING.md,
+    "Near-symmetric turns"). The engine's
     own multistart leaves them off (they cost several corrections per result).
     """
 
