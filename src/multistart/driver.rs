@@ -494,8 +494,9 @@ fn tls_from_start(
 /// [`MultistartParams::turns`]: each result of a model with near-symmetries is turned by each
 /// of them, every turned pose probed, converged and refined as ỹ is (the cascade's first
 /// stage), and the turn the check passes with the highest agreement replaces the result where
-/// it agrees better by more than [`MultistartParams::turn_margin`] (the result stays on ties
-/// and where no turn passes); the work of every turn is added. (Refining only the best-scored turns, or refining them by the TLS stage alone, was
+/// it agrees better by more than [`MultistartParams::turn_margin`], or where the result fails
+/// the check (the result stays on ties and where no turn passes); the work of every turn is
+/// added. (Refining only the best-scored turns, or refining them by the TLS stage alone, was
 /// cheaper and lost most of the gain: docs/SELF_TRAINING.md.)
 fn turn(
     backend: &dyn Backend,

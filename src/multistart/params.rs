@@ -71,12 +71,13 @@ pub struct MultistartParams {
     /// With a pose check: the model's near-symmetries tried last. The result is turned about
     /// the model's own axes by each turn of [`crate::model::turns::near_symmetries`] whose
     /// ADD-S is at most this (units of D; 0: none), each turned pose probed, converged and
-    /// refined as ỹ is, and of the result and its turns the one the check passes with the
-    /// highest agreement (`frac3d · ratio2d`) kept. The corrector's objective and the
+    /// refined as ỹ is, and the turn the check passes with the highest agreement
+    /// (`frac3d · ratio2d`) replaces the result where it agrees better by more than
+    /// [`MultistartParams::turn_margin`] or the result fails the check. The corrector's objective and the
     /// certificate barely tell such turns apart (the mug about its axis), so the search starts
     /// from each and lets the evidence choose (see [`super`]). Off (0) by default: on the
     /// 192-image set of docs/PERFORMANCE.md, whose estimates are the truth plus noise, it
-    /// tripled the time for nothing; 0.03 (turns that leave a pose accurate to ADD-S at 0.05·D,
+    /// tripled the time and lowered the AUC by 0.2 points; 0.03 (turns that leave a pose accurate to ADD-S at 0.05·D,
     /// of the bundled models the mug's 11 turns about its axis and its half turns about x and y)
     /// is what `certipose.selftrain` runs with, whose estimators confuse such turns.
     pub turns: f32,

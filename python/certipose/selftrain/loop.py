@@ -305,27 +305,26 @@ class SelfTrainConfig:
     turns: float = 0.03
 
 
-def weight_arg(text: str) -> float:
-    """A command line's ``--weight`` or ``--pseudo-label``: a finite number ≥ 0 (an ``argparse``
-    type, so a bad value is a usage error before any work)."""
+def _number_arg(text: str, ok: Callable[[float], bool], allowed: str) -> float:
+    """``text`` as a float that ``ok`` accepts, else an ``argparse`` usage error naming ``allowed``."""
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (np.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"{text} is out of range (allowed: finite, >= 0)")
+    if not (np.isfinite(value) and ok(value)):
+        raise argparse.ArgumentTypeError(f"{text} is out of range (allowed: {allowed})")
     return value
+
+
+def weight_arg(text: str) -> float:
+    """A command line's ``--weight`` or ``--pseudo-label``: a finite number ≥ 0 (an ``argparse``
+    type, so a bad value is a usage error before any work)."""
+    return _number_arg(text, lambda v: v >= 0, "finite, >= 0")
 
 
 def fraction_arg(text: str) -> float:
     """A command line's ``--turns``: a number in [0, 1) (an ``argparse`` type)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (np.isfinite(value) and 0 <= value < 1):
-        raise argparse.ArgumentTypeError(f"{text} is out of range (allowed: in [0, 1), a fraction of D; 0: off)")
-    return value
+    return _number_arg(text, lambda v: 0 <= v < 1, "in [0, 1), a fraction of D; 0: off")
 
 
 def count_arg(text: str) -> int:
@@ -340,8 +339,9 @@ def count_arg(text: str) -> int:
 
 
 def add_label_args(p: argparse.ArgumentParser) -> None:
-    """The command lines' ``--refresh-every`` and ``--pseudo-label-pick`` (:class:`SelfTrainConfig`'s
-    ``refresh_every`` and ``pseudo_label_pick``; one definition for both CLIs)."""
+    """The command lines' ``--refresh-every``, ``--pseudo-label-pick`` and ``--turns``
+    (:class:`SelfTrainConfig`'s ``refresh_every``, ``pseudo_label_pick`` and ``turns``; one
+    definition for both CLIs)."""
     p.add_argument("--refresh-every", type=count_arg, default=0, metavar="R",
                    help="pseudo-labels from a teacher refreshed every R iterations: the whole unlabeled set corrected and certified "
                         "by the estimators as they are, the certified outputs trained toward (SelfTrainConfig.refresh_every; "
