@@ -5,6 +5,7 @@ pub mod icp;
 pub mod objective;
 pub mod params;
 pub mod point_block;
+pub mod point_block16;
 pub mod refine;
 pub mod solve;
 

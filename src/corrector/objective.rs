@@ -19,6 +19,8 @@ use glam::{Mat3, Vec3};
 
 use super::params::CorrectorParams;
 use super::point_block::{self, LaneSums};
+use super::point_block16;
+use crate::math::isa::Isa;
 use crate::math::kabsch::outer;
 use crate::math::{kabsch, Kabsch};
 use crate::nn::SampleIndex;
@@ -76,7 +78,7 @@ pub struct Evaluation {
     pub inliers: u32,
 }
 
-/// How [`evaluate`] walks the observed points; both give the same bits.
+/// How [`evaluate`] walks the observed points; all give the same bits.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PointLoop {
     /// One query at a time: the reference.
@@ -84,20 +86,34 @@ pub enum PointLoop {
     /// [`point_block::W`] queries at a time where the search is the truncated packed grid
     /// ([`point_block`]; the models' corrector grids are packed), else as `Scalar`.
     Blocks,
+    /// [`point_block16::W16`] queries at a time with AVX-512 ([`point_block16`]) where `Blocks`
+    /// would block and the CPU has AVX-512, then as `Blocks`.
+    Blocks16,
 }
 
 impl PointLoop {
-    /// `Blocks`, unless `CERTIPOSE_POINT_LOOP=scalar` asks for the reference loop (to compare
-    /// the two on one machine, as `CERTIPOSE_SIMD=baseline` does for the instruction set).
+    /// The loop for code compiled for `isa`: `Blocks16` with AVX-512, else `Blocks`, unless
+    /// `CERTIPOSE_POINT_LOOP` asks for `scalar` (the reference loop) or `blocks4` (the
+    /// four-query blocks) to compare them on one machine, as `CERTIPOSE_SIMD=baseline` does
+    /// for the instruction set.
+    pub fn chosen_for(isa: Isa) -> PointLoop {
+        static CHOSEN: std::sync::OnceLock<Option<PointLoop>> = std::sync::OnceLock::new();
+        let asked =
+            *CHOSEN.get_or_init(|| match std::env::var("CERTIPOSE_POINT_LOOP").as_deref() {
+                Ok("scalar") => Some(PointLoop::Scalar),
+                Ok("blocks4") => Some(PointLoop::Blocks),
+                _ => None,
+            });
+        match asked {
+            Some(how) => how,
+            None if isa == Isa::Avx512 => PointLoop::Blocks16,
+            None => PointLoop::Blocks,
+        }
+    }
+
+    /// [`Self::chosen_for`] this CPU's instruction set ([`crate::math::isa::detected`]).
     pub fn chosen() -> PointLoop {
-        static CHOSEN: std::sync::OnceLock<PointLoop> = std::sync::OnceLock::new();
-        *CHOSEN.get_or_init(|| {
-            if std::env::var("CERTIPOSE_POINT_LOOP").is_ok_and(|v| v == "scalar") {
-                PointLoop::Scalar
-            } else {
-                PointLoop::Blocks
-            }
-        })
+        Self::chosen_for(crate::math::isa::detected())
     }
 }
 
@@ -138,12 +154,12 @@ pub fn evaluate(
     };
     let mut lanes = match samples.grid {
         Some(grid)
-            if how == PointLoop::Blocks
+            if how != PointLoop::Scalar
                 && truncate
                 && max_dist <= grid.radius
                 && grid.is_packed() =>
         {
-            point_lanes_blocked(grid, samples, points, &term, pairs)
+            point_lanes_blocked(how, grid, samples, points, &term, pairs)
         }
         _ => point_lanes(samples, points, &term, pairs),
     };
@@ -254,6 +270,7 @@ fn add_point(p: &mut Partial, samples: SampleIndex<'_>, x: Vec3, term: &Term, pa
 /// [`point_lanes`].
 #[inline(always)]
 fn point_lanes_blocked(
+    how: PointLoop,
     grid: &crate::nn::CandidateGrid,
     index: SampleIndex<'_>,
     points: &[Vec3],
@@ -262,14 +279,20 @@ fn point_lanes_blocked(
 ) -> [Partial; REDUCTION_LANES] {
     let Term { r, rt, t, c2, .. } = *term;
     let mut sums = LaneSums::zero();
-    let blocks = points.chunks_exact(point_block::W);
+    let done = match how {
+        PointLoop::Blocks16 => {
+            point_block16::add_blocks(&mut sums, grid, points, rt, t, r, c2, pairs)
+        }
+        _ => 0,
+    };
+    let blocks = points[done..].chunks_exact(point_block::W);
     let tail = blocks.remainder();
     // Two passes: every block located (its header loads issued), then searched and summed.
     let located: Vec<point_block::Located> = blocks
         .map(|x| point_block::locate(x.try_into().expect("chunks_exact"), grid, rt, t))
         .collect();
     for (b, at) in located.iter().enumerate() {
-        let base = (b * point_block::W) % REDUCTION_LANES;
+        let base = (done + b * point_block::W) % REDUCTION_LANES;
         *pairs += point_block::add_block(&mut sums, base, at, grid, index.samples, r, c2);
     }
     let first_tail = points.len() - tail.len();
@@ -286,6 +309,72 @@ fn point_lanes_blocked(
 mod tests {
     use super::*;
     use crate::math::Rng;
+
+    /// Equidistant candidates: samples on a dyadic lattice and queries at the centres of its
+    /// cubes and edges, so that distances are exact and every query has 2–8 candidates at its
+    /// minimum, across the chunks of its cell's list. Every blocked loop must take the first
+    /// of them (the lowest sample index) as the reference loop does: the sums differ otherwise.
+    #[test]
+    fn the_blocked_loops_break_ties_as_the_reference_does() {
+        let h = 1.0 / 16.0;
+        let samples: Vec<Vec3> = (0..1000)
+            .map(|i| Vec3::new((i % 10) as f32, ((i / 10) % 10) as f32, (i / 100) as f32) * h)
+            .collect();
+        let grid = crate::nn::CandidateGrid::build(&samples, 0.1)
+            .expect("grid")
+            .packed(&samples);
+        let index = SampleIndex {
+            samples: &samples,
+            grid: Some(&grid),
+        };
+        let mut rng = Rng::new(5);
+        let points: Vec<Vec3> = (0..1000)
+            .map(|i| {
+                let c = Vec3::new(
+                    rng.below(9) as f32,
+                    rng.below(9) as f32,
+                    rng.below(9) as f32,
+                );
+                let half = if i % 2 == 0 {
+                    Vec3::splat(0.5)
+                } else {
+                    Vec3::new(0.5, 0.0, 0.0)
+                };
+                (c + half) * h
+            })
+            .collect();
+        let term = Term {
+            r: Mat3::IDENTITY,
+            rt: Mat3::IDENTITY,
+            t: Vec3::ZERO,
+            robust: true,
+            max_dist: 0.1,
+            c2: 0.01,
+        };
+        let bits = |lanes: &[Partial; REDUCTION_LANES]| -> Vec<u32> {
+            lanes
+                .iter()
+                .flat_map(|p| {
+                    let mut v = vec![p.point_sum.to_bits(), p.inliers];
+                    v.extend(p.g_t.to_array().map(f32::to_bits));
+                    v.extend(p.g_r.to_cols_array().map(f32::to_bits));
+                    v
+                })
+                .collect()
+        };
+        let mut pairs = 0;
+        let reference = bits(&point_lanes(index, &points, &term, &mut pairs));
+        for how in [PointLoop::Blocks, PointLoop::Blocks16] {
+            let mut p = 0;
+            let got = bits(&point_lanes_blocked(
+                how, &grid, index, &points, &term, &mut p,
+            ));
+            assert_eq!(got, reference, "{how:?}");
+            assert_eq!(p, pairs, "{how:?}: distance evaluations");
+        }
+        // The lists hold several candidates at the minimum, in more than one chunk.
+        assert!(grid.max_list_len() > 4 && pairs > 4 * points.len() as u64);
+    }
 
     /// The blocked point loop returns the reference loop's objective, gradient, inlier count
     /// and distance evaluations bit for bit: on every bundled model, for point counts around
@@ -307,7 +396,7 @@ mod tests {
                 .grid
                 .is_some_and(|g| g.radius >= params.c_bar && g.is_packed()));
             let b = &m.keypoints_normalized;
-            for n in [0, 1, 3, 4, 5, 127, 128, 129, 1001] {
+            for n in [0, 1, 3, 4, 5, 15, 16, 17, 20, 127, 128, 129, 144, 1001] {
                 let rot = rng.rotation();
                 let t = rng.in_cube(0.3);
                 let points: Vec<Vec3> = (0..n)
@@ -328,24 +417,31 @@ mod tests {
                 let mut nan = noisy.clone();
                 nan[0].x = f32::NAN;
                 for y in [&posed, &noisy, &far, &same, &nan] {
-                    let (mut pa, mut pb) = (0u64, 0u64);
-                    let a = evaluate(PointLoop::Blocks, b, index, &points, y, &params, &mut pa);
+                    let mut pb = 0u64;
                     let s = evaluate(PointLoop::Scalar, b, index, &points, y, &params, &mut pb);
-                    let bits = |e: &Evaluation| {
-                        let mut v = vec![e.objective.to_bits(), e.inliers];
-                        v.extend(
-                            e.gradient
-                                .iter()
-                                .flat_map(|g| g.to_array().map(f32::to_bits)),
+                    for how in [PointLoop::Blocks, PointLoop::Blocks16] {
+                        let mut pa = 0u64;
+                        let a = evaluate(how, b, index, &points, y, &params, &mut pa);
+                        let bits = |e: &Evaluation| {
+                            let mut v = vec![e.objective.to_bits(), e.inliers];
+                            v.extend(
+                                e.gradient
+                                    .iter()
+                                    .flat_map(|g| g.to_array().map(f32::to_bits)),
+                            );
+                            v
+                        };
+                        assert_eq!(bits(&a), bits(&s), "{how:?}, obj_id {}, n {n}", m.id);
+                        assert_eq!(
+                            pa, pb,
+                            "{how:?}, obj_id {}, n {n}: distance evaluations",
+                            m.id
                         );
-                        v
-                    };
-                    assert_eq!(bits(&a), bits(&s), "obj_id {}, n {n}", m.id);
-                    assert_eq!(pa, pb, "obj_id {}, n {n}: distance evaluations", m.id);
-                    compared += 1;
+                        compared += 1;
+                    }
                 }
             }
         }
-        assert!(compared >= 4 * 9 * 5);
+        assert!(compared >= 2 * 4 * 14 * 5);
     }
 }

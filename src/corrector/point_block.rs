@@ -30,15 +30,15 @@ use crate::nn::CandidateGrid;
 /// and `math::isa` compiles the descent for AVX2 where the CPU has it).
 pub const W: usize = 4;
 
-const _: () = assert!(REDUCTION_LANES % W == 0);
+const _: () = assert!(REDUCTION_LANES.is_multiple_of(W));
 
 /// The reduction lanes by component (struct of arrays), the blocks' target.
 pub struct LaneSums {
-    point_sum: [f32; REDUCTION_LANES],
-    g_t: [[f32; REDUCTION_LANES]; 3],
+    pub(super) point_sum: [f32; REDUCTION_LANES],
+    pub(super) g_t: [[f32; REDUCTION_LANES]; 3],
     /// `g_r` column-major: entry `3·col + row`.
-    g_r: [[f32; REDUCTION_LANES]; 9],
-    inliers: [u32; REDUCTION_LANES],
+    pub(super) g_r: [[f32; REDUCTION_LANES]; 9],
+    pub(super) inliers: [u32; REDUCTION_LANES],
 }
 
 impl LaneSums {

@@ -115,7 +115,7 @@ pub fn correct_on(
     Ok(isa::with_isa(
         isa,
         #[inline(always)]
-        || descend(model, points, y_tilde, params),
+        || descend(model, points, y_tilde, params, PointLoop::chosen_for(isa)),
     ))
 }
 
@@ -126,6 +126,7 @@ fn descend(
     points: &[Vec3],
     y_tilde: &[Vec3],
     params: &CorrectorParams,
+    how: PointLoop,
 ) -> Correction {
     let inv_d = 1.0 / model.diameter;
     let x: Vec<Vec3> = points.iter().map(|p| *p * inv_d).collect();
@@ -142,7 +143,7 @@ fn descend(
     let mut iterations = 0u32;
     let mut initial = f32::NAN;
     let (eval, converged) = loop {
-        let eval = evaluate(PointLoop::chosen(), b, samples, &x, &y, params, &mut pairs);
+        let eval = evaluate(how, b, samples, &x, &y, params, &mut pairs);
         if iterations == 0 {
             initial = eval.objective;
         }

@@ -10,7 +10,8 @@
 //! reassociates, so both paths compute the same operations in the same order and return the
 //! same bits (tested in `tests/corrector_accuracy.rs`).
 //!
-//! This is the crate's one module with `unsafe`: calling a `#[target_feature]` function is
+//! This and `corrector::point_block16` (AVX-512 intrinsics) are the crate's only modules with
+//! `unsafe`. Here: calling a `#[target_feature]` function is
 //! unsafe because it is undefined on a CPU without those features, which is what the runtime
 //! check rules out.
 #![allow(unsafe_code)]
@@ -91,8 +92,9 @@ unsafe fn avx2_fma<R>(f: impl FnOnce() -> R) -> R {
     f()
 }
 
+/// Whether this CPU runs [`Isa::Avx512`]'s features (AVX-512 F, VL, BW, DQ, AVX2, FMA).
 #[cfg(target_arch = "x86_64")]
-fn has_avx512() -> bool {
+pub(crate) fn has_avx512() -> bool {
     std::is_x86_feature_detected!("avx512f")
         && std::is_x86_feature_detected!("avx512vl")
         && std::is_x86_feature_detected!("avx512bw")

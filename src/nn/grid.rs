@@ -57,7 +57,7 @@ pub const CHUNK: usize = 4;
 /// [`CHUNK`] candidates of one cell list: their coordinates by axis and their sample indices.
 /// Lanes past the end of the list hold a sample at +∞ (distance +∞ from every finite query,
 /// after every real candidate) with index `u32::MAX`.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 #[repr(C, align(64))]
 pub struct Chunk {
     pub x: Vec4,
