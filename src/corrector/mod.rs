@@ -6,6 +6,7 @@ pub mod objective;
 pub mod params;
 pub mod point_block;
 pub mod point_block16;
+pub mod point_block8;
 pub mod refine;
 pub mod solve;
 

@@ -19,7 +19,7 @@ use glam::{Mat3, Vec3};
 
 use super::params::CorrectorParams;
 use super::point_block::{self, LaneSums};
-use super::point_block16;
+use super::{point_block16, point_block8};
 use crate::math::isa::Isa;
 use crate::math::kabsch::outer;
 use crate::math::{kabsch, Kabsch};
@@ -86,16 +86,19 @@ pub enum PointLoop {
     /// [`point_block::W`] queries at a time where the search is the truncated packed grid
     /// ([`point_block`]; the models' corrector grids are packed), else as `Scalar`.
     Blocks,
+    /// [`point_block8::W8`] queries at a time with AVX2 ([`point_block8`]) where `Blocks`
+    /// would block and the CPU has AVX2 + FMA, then as `Blocks`.
+    Blocks8,
     /// [`point_block16::W16`] queries at a time with AVX-512 ([`point_block16`]) where `Blocks`
     /// would block and the CPU has AVX-512, then as `Blocks`.
     Blocks16,
 }
 
 impl PointLoop {
-    /// The loop for code compiled for `isa`: `Blocks16` with AVX-512, else `Blocks`, unless
-    /// `CERTIPOSE_POINT_LOOP` asks for `scalar` (the reference loop) or `blocks4` (the
-    /// four-query blocks) to compare them on one machine, as `CERTIPOSE_SIMD=baseline` does
-    /// for the instruction set.
+    /// The loop for code compiled for `isa`: `Blocks16` with AVX-512, `Blocks8` with AVX2 +
+    /// FMA, else `Blocks`, unless `CERTIPOSE_POINT_LOOP` asks for `scalar` (the reference
+    /// loop) or `blocks4` (the four-query blocks) to compare them on one machine, as
+    /// `CERTIPOSE_SIMD=baseline` does for the instruction set.
     pub fn chosen_for(isa: Isa) -> PointLoop {
         static CHOSEN: std::sync::OnceLock<Option<PointLoop>> = std::sync::OnceLock::new();
         let asked =
@@ -106,8 +109,11 @@ impl PointLoop {
             });
         match asked {
             Some(how) => how,
-            None if isa == Isa::Avx512 => PointLoop::Blocks16,
-            None => PointLoop::Blocks,
+            None => match isa {
+                Isa::Avx512 => PointLoop::Blocks16,
+                Isa::Avx2Fma => PointLoop::Blocks8,
+                Isa::Baseline => PointLoop::Blocks,
+            },
         }
     }
 
@@ -283,6 +289,9 @@ fn point_lanes_blocked(
         PointLoop::Blocks16 => {
             point_block16::add_blocks(&mut sums, grid, points, rt, t, r, c2, pairs)
         }
+        PointLoop::Blocks8 => {
+            point_block8::add_blocks(&mut sums, grid, points, rt, t, r, c2, pairs)
+        }
         _ => 0,
     };
     let blocks = points[done..].chunks_exact(point_block::W);
@@ -364,7 +373,7 @@ mod tests {
         };
         let mut pairs = 0;
         let reference = bits(&point_lanes(index, &points, &term, &mut pairs));
-        for how in [PointLoop::Blocks, PointLoop::Blocks16] {
+        for how in [PointLoop::Blocks, PointLoop::Blocks8, PointLoop::Blocks16] {
             let mut p = 0;
             let got = bits(&point_lanes_blocked(
                 how, &grid, index, &points, &term, &mut p,
@@ -419,7 +428,7 @@ mod tests {
                 for y in [&posed, &noisy, &far, &same, &nan] {
                     let mut pb = 0u64;
                     let s = evaluate(PointLoop::Scalar, b, index, &points, y, &params, &mut pb);
-                    for how in [PointLoop::Blocks, PointLoop::Blocks16] {
+                    for how in [PointLoop::Blocks, PointLoop::Blocks8, PointLoop::Blocks16] {
                         let mut pa = 0u64;
                         let a = evaluate(how, b, index, &points, y, &params, &mut pa);
                         let bits = |e: &Evaluation| {
@@ -442,6 +451,6 @@ mod tests {
                 }
             }
         }
-        assert!(compared >= 2 * 4 * 14 * 5);
+        assert!(compared >= 3 * 4 * 14 * 5);
     }
 }
