@@ -158,29 +158,31 @@ pub fn evaluate(
         max_dist,
         c2: params.c_bar * params.c_bar,
     };
-    let mut lanes = match samples.grid {
+    let Partial {
+        point_sum,
+        mut g_t,
+        mut g_r,
+        inliers,
+    } = match samples.grid {
         Some(grid)
             if how != PointLoop::Scalar
                 && truncate
                 && max_dist <= grid.radius
                 && grid.is_packed() =>
         {
-            point_lanes_blocked(how, grid, samples, points, &term, pairs)
+            point_lanes_blocked(how, grid, samples, points, &term, pairs).reduce()
         }
-        _ => point_lanes(samples, points, &term, pairs),
+        _ => {
+            let mut lanes = point_lanes(samples, points, &term, pairs);
+            tree_reduce(&mut lanes, |p, o| {
+                p.point_sum += o.point_sum;
+                p.g_t += o.g_t;
+                p.g_r += o.g_r;
+                p.inliers += o.inliers;
+            });
+            lanes[0]
+        }
     };
-    tree_reduce(&mut lanes, |p, o| {
-        p.point_sum += o.point_sum;
-        p.g_t += o.g_t;
-        p.g_r += o.g_r;
-        p.inliers += o.inliers;
-    });
-    let Partial {
-        point_sum,
-        mut g_t,
-        mut g_r,
-        inliers,
-    } = lanes[0];
     let n = points.len().max(1) as f32;
     let big_n = b.len() as f32;
     let mut kp_sum = 0.0f32;
@@ -282,7 +284,7 @@ fn point_lanes_blocked(
     points: &[Vec3],
     term: &Term,
     pairs: &mut u64,
-) -> [Partial; REDUCTION_LANES] {
+) -> Box<LaneSums> {
     let Term { r, rt, t, c2, .. } = *term;
     let mut sums = LaneSums::zero();
     let done = match how {
@@ -311,7 +313,7 @@ fn point_lanes_blocked(
         add_point(&mut p, index, *x, term, pairs);
         sums.set(l, p);
     }
-    sums.to_partials()
+    sums
 }
 
 #[cfg(test)]
@@ -375,9 +377,8 @@ mod tests {
         let reference = bits(&point_lanes(index, &points, &term, &mut pairs));
         for how in [PointLoop::Blocks, PointLoop::Blocks8, PointLoop::Blocks16] {
             let mut p = 0;
-            let got = bits(&point_lanes_blocked(
-                how, &grid, index, &points, &term, &mut p,
-            ));
+            let got =
+                bits(&point_lanes_blocked(how, &grid, index, &points, &term, &mut p).to_partials());
             assert_eq!(got, reference, "{how:?}");
             assert_eq!(p, pairs, "{how:?}: distance evaluations");
         }

@@ -84,6 +84,20 @@ impl LaneSums {
     pub fn to_partials(&self) -> [Partial; REDUCTION_LANES] {
         std::array::from_fn(|l| self.get(l))
     }
+
+    /// The lanes' total in `objective::tree_reduce`'s order, component by component where
+    /// they lie (each component's tree is the one the array of partial sums would take, so
+    /// the same bits, without building that array).
+    pub fn reduce(&mut self) -> Partial {
+        fn tree<T: Copy + std::ops::AddAssign>(a: &mut [T; REDUCTION_LANES]) {
+            super::objective::tree_reduce(a, |p, o| *p += o);
+        }
+        tree(&mut self.point_sum);
+        self.g_t.iter_mut().for_each(tree);
+        self.g_r.iter_mut().for_each(tree);
+        tree(&mut self.inliers);
+        self.get(0)
+    }
 }
 
 /// A block's queries in the model frame and their cells' entries of the grid's `cell_chunks`:
