@@ -29,7 +29,8 @@ pub struct BenchArgs {
     /// Seed of the synthetic instances.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Observations per training step (× 2 estimators), comma separated; empty for none.
+    /// Observations per training step (× 2 estimators), comma separated; 0 for none (only the
+    /// corrector and certificate rows).
     #[arg(long, value_delimiter = ',', default_value = "20,1024")]
     pub training_batches: Vec<usize>,
 }
@@ -42,7 +43,7 @@ pub fn run(a: BenchArgs) -> certipose::Result<()> {
         quick: a.quick,
         models: a.models,
         seed: a.seed,
-        training_batches: a.training_batches,
+        training_batches: a.training_batches.into_iter().filter(|&b| b > 0).collect(),
     };
     let (rows, machine) = run_bench(&opts)?;
     print_table(&rows);
