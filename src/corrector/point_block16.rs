@@ -31,7 +31,9 @@
 //! **Where it runs.** [`super::objective::PointLoop::Blocks16`]: the truncated search of a
 //! packed grid (as [`super::point_block`]) on a CPU with AVX-512 F/VL/BW/DQ
 //! ([`crate::math::isa::Isa::Avx512`]); elsewhere, and for the points after the last block of
-//! sixteen, the four-query blocks and then the scalar loop.
+//! sixteen, the four-query blocks and then the scalar loop. The GPU kernel
+//! (`shaders/corrector.wgsl`) already runs one invocation per point over the CSR lists; this
+//! is a CPU register layout, with nothing in it for the kernel to take.
 //!
 //! This module and `math::isa` are the crate's only ones with `unsafe`: the loads and stores of
 //! `std::arch` take raw pointers (here always from fixed-size arrays of sixteen), and a
