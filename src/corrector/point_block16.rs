@@ -35,10 +35,10 @@
 //! (`shaders/corrector.wgsl`) already runs one invocation per point over the CSR lists; this
 //! is a CPU register layout, with nothing in it for the kernel to take.
 //!
-//! This module and `math::isa` are the crate's only ones with `unsafe`: the loads and stores of
-//! `std::arch` take raw pointers (here always from fixed-size arrays of sixteen), and a
-//! `#[target_feature]` function may only be called where the CPU has the features. Each block
-//! says why it is sound. Chunks and headers are read through bounds-checked indexing (an index
+//! This module, `point_block8` and `math::isa` are the crate's only ones with `unsafe`. Here:
+//! the loads and stores of `std::arch` take raw pointers (always from fixed-size arrays of
+//! sixteen), and a `#[target_feature]` function may only be called where the CPU has the
+//! features. Each block says why it is sound. Chunks and headers are read through bounds-checked indexing (an index
 //! past the end reads the padding chunk or the empty list), so no grid, however built, is read
 //! out of bounds.
 #![allow(unsafe_code)]
