@@ -10,6 +10,10 @@
 //! which is all a truncated loss needs.
 //!
 //! Lists are built in sample order, so ties resolve to the lowest index, as in brute force.
+//! They are then pruned ([`CandidateGrid::pruned`]): a sample goes from a cell's list when
+//! another sample of the list is nearer to every point of the cell by a margin far above a
+//! float distance's rounding, so no query's answer changes and the lists keep a quarter to a
+//! half of their candidates.
 //!
 //! A grid may also hold a second copy of its lists packed for SIMD ([`CandidateGrid::packed`],
 //! the corrector's grid): each cell's candidates in chunks of [`CHUNK`] with their coordinates
@@ -131,8 +135,16 @@ fn from_order_key(key: u64) -> Nearest {
 
 impl CandidateGrid {
     /// Builds the grid for `samples` and radius `r`, or `None` when the candidate lists would be
-    /// too long to beat brute force (then callers use brute force).
+    /// too long to beat brute force (then callers use brute force). The lists are those of
+    /// [`Self::build_unpruned`] less every candidate another one of the same list is nearer to
+    /// than it everywhere in the cell ([`Self::pruned`]): the same nearest sample for every query.
     pub fn build(samples: &[Vec3], radius: f32) -> Option<Self> {
+        Self::build_unpruned(samples, radius).map(|g| g.pruned(samples))
+    }
+
+    /// The lists without [`Self::pruned`]: each cell's samples within `min(u(c), r)` of the cell
+    /// (`u(c)`: the least farthest distance from the cell to a sample).
+    pub fn build_unpruned(samples: &[Vec3], radius: f32) -> Option<Self> {
         if samples.is_empty() || radius.is_nan() || radius <= 0.0 {
             return None;
         }
@@ -253,6 +265,75 @@ impl CandidateGrid {
             cell_chunks: Vec::new(),
             chunks: Vec::new(),
         })
+    }
+
+    /// The grid without the candidates that can never be a query's nearest: in each cell's
+    /// list, a sample `s` goes when another sample `s'` of the list is nearer than `s` to every
+    /// point of the cell, by a margin, squared, of 1e-6 of the grid's extent squared (far above
+    /// the rounding of a float distance, so that no query's computed nearest, tie rule
+    /// included, can change). Nearer everywhere is a half-space test: `|p − s|² − |p − s'|²` is
+    /// linear in `p`, least at one corner of the cell (grown by the same slack as the lists).
+    /// The dominance is transitive, so every query's nearest sample, which nothing dominates,
+    /// stays. The lists shrink to a quarter to a half on the bundled models.
+    pub fn pruned(mut self, samples: &[Vec3]) -> Self {
+        let extent = (self.dims.as_vec3() * self.cell_size).max_element() as f64;
+        let margin = 1e-6 * extent * extent;
+        let slack = 1e-4 * self.cell_size as f64;
+        let (cs, dims) = (self.cell_size as f64, self.dims);
+        let origin = self.origin.as_dvec3();
+        let mut cell_start = Vec::with_capacity(self.cell_start.len());
+        let mut kept = Vec::with_capacity(self.candidates.len());
+        let mut left: Vec<(u32, glam::DVec3)> = Vec::new();
+        for (cell, w) in self.cell_start.windows(2).enumerate() {
+            cell_start.push(kept.len() as u32);
+            let list = &self.candidates[w[0] as usize..w[1] as usize];
+            let c = glam::UVec3::new(
+                cell as u32 % dims.x,
+                (cell as u32 / dims.x) % dims.y,
+                cell as u32 / (dims.x * dims.y),
+            );
+            let lo = origin + c.as_dvec3() * cs - glam::DVec3::splat(slack);
+            let hi = lo + glam::DVec3::splat(cs + 2.0 * slack);
+            // `t` nearer than `s` to every point of the cell, by the margin.
+            let dominates = |t: glam::DVec3, s: glam::DVec3| {
+                let w = s - t;
+                // The corner farthest along w, where |p − s|² − |p − t|² is least.
+                let p = glam::DVec3::select(w.cmpgt(glam::DVec3::ZERO), hi, lo);
+                s.length_squared() - t.length_squared() - 2.0 * p.dot(w) > margin
+            };
+            let at = |j: u32| samples[j as usize].as_dvec3();
+            // First against the candidate whose farthest point of the cell is nearest (it
+            // dominates most), then the rest among those it leaves: a dominated candidate is
+            // dominated by one that nothing dominates (follow the chain; the margins add up),
+            // and that one is left by the first pass.
+            let farthest = |j: u32| {
+                let q = at(j);
+                (q - lo).abs().max((q - hi).abs()).length_squared()
+            };
+            let Some(&best) = list
+                .iter()
+                .min_by(|&&a, &&b| farthest(a).total_cmp(&farthest(b)))
+            else {
+                continue;
+            };
+            let tb = at(best);
+            left.clear();
+            left.extend(
+                list.iter()
+                    .map(|&j| (j, at(j)))
+                    .filter(|&(j, q)| j == best || !dominates(tb, q)),
+            );
+            for &(j, sj) in &left {
+                if !left.iter().any(|&(k, t)| k != j && dominates(t, sj)) {
+                    kept.push(j);
+                }
+            }
+        }
+        cell_start.push(kept.len() as u32);
+        kept.shrink_to_fit();
+        self.cell_start = cell_start;
+        self.candidates = kept;
+        self
     }
 
     /// The grid with the packed copy of its lists over `samples` (the samples it was built
@@ -630,7 +711,7 @@ mod tests {
             0.1,
         ));
         for (k, (samples, r)) in sets.iter().enumerate() {
-            let g = CandidateGrid::build(samples, *r).expect("grid");
+            let g = CandidateGrid::build_unpruned(samples, *r).expect("grid");
             let (cell_start, candidates) = reference_lists(samples, &g);
             assert_eq!(g.cell_start, cell_start, "set {k}");
             assert_eq!(g.candidates, candidates, "set {k}");
@@ -697,6 +778,60 @@ mod tests {
             g.origin - Vec3::splat(1e-7),
         ]);
         qs
+    }
+
+    /// Pruning drops only candidates that can never be the answer: every query gets the same
+    /// nearest sample (distance bits and index, ties included) from the pruned lists as from the
+    /// full ones, on the bundled models' samples at the grids' radii and on a shell with
+    /// repeated samples, a dense clump and a flat sheet on cell faces; and the bundled models'
+    /// lists lose at least a third of their candidates.
+    #[test]
+    fn pruning_keeps_every_answer_of_the_full_lists() {
+        let library = crate::model::load_models_dir(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models"),
+            &Default::default(),
+        )
+        .expect("bundled models");
+        let mut rng = Rng::new(31);
+        let mut sets: Vec<(Vec<Vec3>, f32, bool)> = Vec::new();
+        for m in &library.models {
+            sets.push((m.samples_normalized.clone(), 0.1, true));
+            sets.push((m.certificate_samples_normalized.clone(), 0.05, true));
+        }
+        let mut shell: Vec<Vec3> = (0..600).map(|_| rng.unit_vector() * 0.5).collect();
+        shell.extend_from_within(0..50);
+        shell.extend((0..300).map(|_| Vec3::new(0.5, 0.0, 0.0) + rng.in_cube(0.02)));
+        sets.push((shell, 0.1, false));
+        sets.push((
+            (0..400)
+                .map(|k| Vec3::new((k % 20) as f32 * 0.05, (k / 20) as f32 * 0.05, 0.0))
+                .collect(),
+            0.1,
+            false,
+        ));
+        for (k, (samples, r, bundled)) in sets.iter().enumerate() {
+            let full = CandidateGrid::build_unpruned(samples, *r).expect("grid");
+            let pruned = CandidateGrid::build(samples, *r).expect("grid");
+            assert_eq!(pruned.cell_start.len(), full.cell_start.len());
+            let mut queries = hard_queries(&mut rng, samples, &full);
+            queries.extend(samples.iter().step_by(3).map(|p| *p + rng.in_cube(*r)));
+            let bits = |n: Nearest| (n.distance_sq.to_bits(), n.item);
+            for q in &queries {
+                let (a, b) = (
+                    pruned.nearest_one_scalar(samples, *q, &mut 0),
+                    full.nearest_one_scalar(samples, *q, &mut 0),
+                );
+                assert_eq!(bits(a), bits(b), "set {k}, q {q}");
+            }
+            if *bundled {
+                assert!(
+                    3 * pruned.candidates.len() < 2 * full.candidates.len(),
+                    "set {k}: {} of {} candidates kept",
+                    pruned.candidates.len(),
+                    full.candidates.len()
+                );
+            }
+        }
     }
 
     #[test]
