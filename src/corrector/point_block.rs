@@ -80,7 +80,8 @@ impl LaneSums {
         self.inliers[l] = p.inliers;
     }
 
-    /// The lanes as the scalar loop's array of partial sums.
+    /// The lanes as the scalar loop's array of partial sums (the tests compare them).
+    #[cfg(test)]
     pub fn to_partials(&self) -> [Partial; REDUCTION_LANES] {
         std::array::from_fn(|l| self.get(l))
     }

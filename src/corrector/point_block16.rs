@@ -190,6 +190,8 @@ mod x86 {
         let c2v = splat(c2);
         let one = _mm512_set1_epi32(1);
         let blocks = points.len() / W16;
+        // Hoisted here: a `CandidateGrid` method with the same fallback read the chunk count
+        // per lane and ran S1 13% slower.
         let pad = grid.chunks.len() as u32 - 1;
         // Blocks in windows of WINDOW: all located first (their header loads independent of
         // one another), then searched and summed.
