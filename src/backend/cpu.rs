@@ -42,12 +42,23 @@ pub fn nearest_cpu(
         #[inline(always)]
         || {
             let points = batch.points_of(i);
-            let mut out = Vec::with_capacity(points.len());
+            let mut queries = Vec::with_capacity(points.len());
             for x in points {
-                let mut pairs = 0;
-                let q = rt * (*x * inv_d - t);
-                let nn = index.nearest_one_with_max_dist(q, batch.max_dist[i], &mut pairs);
-                out.push((nn, pairs));
+                queries.push(rt * (*x * inv_d - t));
+            }
+            let max_dist = batch.max_dist[i];
+            let mut nearest = Vec::new();
+            index.nearest_many_with_max_dist(&queries, max_dist, &mut nearest, &mut 0);
+            // Each query's evaluations: its cell's list on the grid path, all samples by brute
+            // force (what `nearest_one_with_max_dist` counts).
+            let grid = index.grid.filter(|g| max_dist <= g.radius);
+            let mut out = Vec::with_capacity(points.len());
+            for (q, nn) in queries.iter().zip(nearest) {
+                let pairs = match grid {
+                    Some(g) => g.candidates_of(*q).len(),
+                    None => index.samples.len(),
+                };
+                out.push((nn, pairs as u64));
             }
             out
         },

@@ -46,12 +46,16 @@ pub fn explained_points_in(
     let rt = pose.rotation.transpose();
     let t = pose.translation * inv_d;
     let e2 = eps_3d * eps_3d;
-    // A plain loop, not `filter(..).count()`: the adapter's `count` is a generic function of
+    // Plain loops, not `filter(..).count()`: the adapter's `count` is a generic function of
     // its own, compiled at the baseline outside [`explained_points`]'s AVX2 copy.
-    let mut explained = 0u32;
+    let mut queries = Vec::with_capacity(points.len());
     for x in points {
-        let q = rt * (*x * inv_d - t);
-        let nn = index.nearest_one_with_max_dist(q, eps_3d, pairs);
+        queries.push(rt * (*x * inv_d - t));
+    }
+    let mut nearest = Vec::new();
+    index.nearest_many_with_max_dist(&queries, eps_3d, &mut nearest, pairs);
+    let mut explained = 0u32;
+    for nn in &nearest {
         explained += u32::from(nn.distance_sq <= e2);
     }
     explained

@@ -95,19 +95,30 @@ fn pair(
     points: &[Vec3],
     pose: &Pose,
     r: f32,
+    queries: &mut Vec<Vec3>,
     out: &mut Vec<Nearest>,
     pairs: &mut u64,
 ) {
     let inv_d = 1.0 / model.diameter;
+    queries.clear();
+    queries.extend(
+        points
+            .iter()
+            .map(|x| pose.inverse_transform_point(*x) * inv_d),
+    );
     out.clear();
+    out.resize(points.len(), Nearest::NONE);
     let index = model.certificate_index_within(r);
-    let grid = index.grid.filter(|g| r <= g.radius);
-    for x in points {
-        let q = pose.inverse_transform_point(*x) * inv_d;
-        out.push(match grid {
-            Some(g) => g.nearest_one(index.samples, q, pairs),
-            None => model.certificate_tree.nearest_one(q),
-        });
+    let Some(grid) = index.grid.filter(|g| r <= g.radius) else {
+        for (q, o) in queries.iter().zip(out.iter_mut()) {
+            *o = model.certificate_tree.nearest_one(*q);
+        }
+        return;
+    };
+    // Sixteen at a time where the CPU has AVX-512 (the same answers), then one at a time.
+    let taken = crate::nn::block16::nearest_blocks(grid, queries, out, pairs);
+    for (q, o) in queries[taken..].iter().zip(&mut out[taken..]) {
+        *o = grid.nearest_one(index.samples, *q, pairs);
     }
 }
 
@@ -128,6 +139,7 @@ fn refine(model: &CadModel, points: &[Vec3], init: Pose, params: &IcpParams) -> 
     let mut pose = init;
     let mut pairs = 0u64;
     let mut nearest = Vec::with_capacity(points.len());
+    let mut queries = Vec::with_capacity(points.len());
     // Fitness (paired fraction) and inlier RMSE, in one pass without allocating.
     let fit = |nearest: &[Nearest]| {
         let (n, sum) = nearest
@@ -139,7 +151,15 @@ fn refine(model: &CadModel, points: &[Vec3], init: Pose, params: &IcpParams) -> 
         let rmse = if n == 0 { 0.0 } else { (sum / n as f64).sqrt() };
         (n as f64 / points.len().max(1) as f64, rmse)
     };
-    pair(model, points, &pose, r, &mut nearest, &mut pairs);
+    pair(
+        model,
+        points,
+        &pose,
+        r,
+        &mut queries,
+        &mut nearest,
+        &mut pairs,
+    );
     let mut last = fit(&nearest);
     for _ in 0..params.iterations {
         let (next, _) = match params.estimation {
@@ -150,7 +170,15 @@ fn refine(model: &CadModel, points: &[Vec3], init: Pose, params: &IcpParams) -> 
             break;
         };
         pose = next;
-        pair(model, points, &pose, r, &mut nearest, &mut pairs);
+        pair(
+            model,
+            points,
+            &pose,
+            r,
+            &mut queries,
+            &mut nearest,
+            &mut pairs,
+        );
         let now = fit(&nearest);
         let converged = (now.0 - last.0).abs() < 1e-6 && (now.1 - last.1).abs() < 1e-6;
         last = now;
@@ -190,7 +218,15 @@ mod tests {
                 .collect();
             for r in [0.3f32, 0.05] {
                 let mut out = Vec::new();
-                pair(model, &points, &Pose::default(), r, &mut out, &mut 0);
+                pair(
+                    model,
+                    &points,
+                    &Pose::default(),
+                    r,
+                    &mut Vec::new(),
+                    &mut out,
+                    &mut 0,
+                );
                 let mut checked = 0;
                 for (x, nn) in points.iter().zip(&out) {
                     let truth = nearest_one_brute(samples, *x / d, &mut 0);

@@ -3,19 +3,11 @@
 //! register of sixteen lanes: the points' move into the model frame, their cells and the cells'
 //! headers, the candidate scan, the residual, its outer product and the sums.
 //!
-//! **The scan.** The sixteen queries go in four groups of four. A group's register holds one
-//! whole chunk of each of its four queries' lists side by side (query `j`'s in lanes
-//! `4j … 4j + 3`: four 64-byte loads and seven shuffles for x, y and z), so one step computes
-//! sixteen distances, each query's minimum over its four candidates and the first candidate at
-//! it. Steps go on while any of the group's lists has chunks left (the padding chunk past a
-//! list's last, +∞ everywhere). A later chunk replaces a query's best only when strictly
-//! nearer, so among equal distances the first in the list wins, the lowest sample index (lists
-//! are in sample order): the rule of the scalar scan. The blocks go in windows of eight: all
-//! eight located first (moved, their cells found and the cells' headers read, loads that do
-//! not wait on one another), then searched and summed. No gathers: on the AMD EPYC (Zen 5) this
-//! was measured on, a first version that gathered one candidate's x, y and z per query and
-//! step ran S1 at about three quarters of this one's speed, and gathering the headers (two
-//! 64-bit gathers per block) was slower than reading them one by one.
+//! **The scan** is [`crate::nn::block16`]'s, which ICP's pairing shares: the sixteen queries in
+//! four groups of four, one whole packed chunk of each query's list per register quarter and
+//! step, a later chunk taking over only when strictly nearer (the scalar scan's tie rule). The
+//! blocks go in windows of eight: all eight located first (moved, their cells found and the
+//! cells' headers read, loads that do not wait on one another), then searched and summed.
 //!
 //! **The same bits.** Every lane computes its point's term with the scalar loop's operations in
 //! its order (no FMA: `(a·x + b·y) + c·z`, as glam's `Mat3 * Vec3`; the cell by division and
@@ -35,12 +27,10 @@
 //! (`shaders/corrector.wgsl`) already runs one invocation per point over the CSR lists; this
 //! is a CPU register layout, with nothing in it for the kernel to take.
 //!
-//! This module, `point_block8` and `math::isa` are the crate's only ones with `unsafe`. Here:
-//! the loads and stores of `std::arch` take raw pointers (always from fixed-size arrays of
-//! sixteen), and a `#[target_feature]` function may only be called where the CPU has the
-//! features. Each block says why it is sound. Chunks and headers are read through bounds-checked indexing (an index
-//! past the end reads the padding chunk or the empty list), so no grid, however built, is read
-//! out of bounds.
+//! This module, `nn::block16`, `point_block8` and `math::isa` are the crate's only ones with
+//! `unsafe`. Here: the one checked call into the `#[target_feature]` function (the loads and
+//! stores are `nn::block16`'s, through fixed-size arrays of sixteen). Chunks and headers are
+//! read through bounds-checked indexing, so no grid, however built, is read out of bounds.
 #![allow(unsafe_code)]
 
 use glam::{Mat3, Vec3};
@@ -86,19 +76,10 @@ mod x86 {
     use super::W16;
     use crate::corrector::objective::REDUCTION_LANES;
     use crate::corrector::point_block::LaneSums;
-    use crate::nn::grid::{Chunk, CHUNK};
+    use crate::nn::block16::x86::{
+        by_axis, headers, load, load_u32, scan, splat, store, store_u32,
+    };
     use crate::nn::CandidateGrid;
-
-    /// f32 words per [`Chunk`]: x, y, z (one `Vec4` each), then the sample indices.
-    const CHUNK_WORDS: u32 = (std::mem::size_of::<Chunk>() / 4) as u32;
-    const _: () = assert!(CHUNK_WORDS == 16 && CHUNK == 4);
-
-    /// Sixteen lanes of `v`.
-    #[inline]
-    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
-    fn splat(v: f32) -> __m512 {
-        _mm512_set1_ps(v)
-    }
 
     /// `m v` per lane, as glam's `Mat3 * Vec3`: `(c₀ vx + c₁ vy) + c₂ vz` per row, no FMA.
     #[inline]
@@ -117,22 +98,6 @@ mod x86 {
         ]
     }
 
-    /// Sixteen f32 from `a` (exactly sixteen long).
-    #[inline]
-    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
-    fn load(a: &[f32; W16]) -> __m512 {
-        // SAFETY: `a` holds sixteen f32; `loadu` has no alignment requirement.
-        unsafe { _mm512_loadu_ps(a.as_ptr()) }
-    }
-
-    /// Stores `v` into `a` (exactly sixteen long).
-    #[inline]
-    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
-    fn store(a: &mut [f32; W16], v: __m512) {
-        // SAFETY: `a` holds sixteen f32; `storeu` has no alignment requirement.
-        unsafe { _mm512_storeu_ps(a.as_mut_ptr(), v) }
-    }
-
     /// Lanes `base … base + 15` of a reduction array.
     #[inline(always)]
     fn part(a: &mut [f32; REDUCTION_LANES], base: usize) -> &mut [f32; W16] {
@@ -140,19 +105,6 @@ mod x86 {
             .try_into()
             .expect("a block inside the lanes")
     }
-
-    /// The deinterleaving of sixteen `Vec3` (48 f32 in three registers) into x, y and z: the
-    /// first permutation takes what registers 0 and 1 hold, the second the rest from register 2.
-    const PICK_01: [[i32; 16]; 3] = [
-        [0, 3, 6, 9, 12, 15, 18, 21, 24, 27, 30, 0, 0, 0, 0, 0],
-        [1, 4, 7, 10, 13, 16, 19, 22, 25, 28, 31, 0, 0, 0, 0, 0],
-        [2, 5, 8, 11, 14, 17, 20, 23, 26, 29, 0, 0, 0, 0, 0, 0],
-    ];
-    const PICK_2: [[i32; 16]; 3] = [
-        [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 17, 20, 23, 26, 29],
-        [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 18, 21, 24, 27, 30],
-        [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 19, 22, 25, 28, 31],
-    ];
 
     /// Blocks located ahead of their search.
     const WINDOW: usize = 8;
@@ -177,16 +129,6 @@ mod x86 {
         c2: f32,
         pairs: &mut u64,
     ) -> usize {
-        let (o, cs, dims) = (grid.origin, grid.cell_size, grid.dims);
-        let size = splat(cs);
-        let dim = |d: u32| splat(d as f32);
-        let (dim_x, dim_y) = (
-            _mm512_set1_epi32(dims.x as i32),
-            _mm512_set1_epi32(dims.y as i32),
-        );
-        let outside_cell = _mm512_set1_epi32(grid.outside() as i32);
-        let pick01 = PICK_01.map(|p| load_i32(p));
-        let pick2 = PICK_2.map(|p| load_i32(p));
         let c2v = splat(c2);
         let one = _mm512_set1_epi32(1);
         let blocks = points.len() / W16;
@@ -200,53 +142,14 @@ mod x86 {
             let window = (blocks - first_block).min(WINDOW);
             for (w, at) in located[..window].iter_mut().enumerate() {
                 let blk = first_block + w;
-                let flat: &[f32] = bytemuck::cast_slice(&points[blk * W16..(blk + 1) * W16]);
-                let v: [__m512; 3] = std::array::from_fn(|k| {
-                    load(flat[16 * k..16 * k + 16].try_into().expect("48 f32"))
-                });
-                let [x, y, z]: [__m512; 3] = std::array::from_fn(|a| {
-                    let lo = _mm512_permutex2var_ps(v[0], pick01[a], v[1]);
-                    _mm512_permutex2var_ps(lo, pick2[a], v[2])
-                });
+                let [x, y, z] = by_axis(&points[blk * W16..(blk + 1) * W16]);
                 let q = mat_vec(
                     rt,
                     _mm512_sub_ps(x, splat(t.x)),
                     _mm512_sub_ps(y, splat(t.y)),
                     _mm512_sub_ps(z, splat(t.z)),
                 );
-                let [qx, qy, qz] = q;
-
-                // The cell, as CandidateGrid::cell_of: below 0 or at `dims` and above on any
-                // axis is outside (the empty cell); NaN is inside and truncates to slab 0.
-                let fx = _mm512_div_ps(_mm512_sub_ps(qx, splat(o.x)), size);
-                let fy = _mm512_div_ps(_mm512_sub_ps(qy, splat(o.y)), size);
-                let fz = _mm512_div_ps(_mm512_sub_ps(qz, splat(o.z)), size);
-                let zero = _mm512_setzero_ps();
-                let below = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(fx, zero)
-                    | _mm512_cmp_ps_mask::<_CMP_LT_OQ>(fy, zero)
-                    | _mm512_cmp_ps_mask::<_CMP_LT_OQ>(fz, zero);
-                let above = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(fx, dim(dims.x))
-                    | _mm512_cmp_ps_mask::<_CMP_GE_OQ>(fy, dim(dims.y))
-                    | _mm512_cmp_ps_mask::<_CMP_GE_OQ>(fz, dim(dims.z));
-                let trunc = |f: __m512| {
-                    _mm512_maskz_cvttps_epu32(_mm512_cmp_ps_mask::<_CMP_ORD_Q>(f, f), f)
-                };
-                let (cx, cy, cz) = (trunc(fx), trunc(fy), trunc(fz));
-                let c = _mm512_add_epi32(
-                    cx,
-                    _mm512_mullo_epi32(dim_x, _mm512_add_epi32(cy, _mm512_mullo_epi32(dim_y, cz))),
-                );
-                let c = _mm512_mask_blend_epi32(below | above, c, outside_cell);
-                let mut cells = [0u32; W16];
-                store_u32(&mut cells, c);
-                // The cells' headers: first chunk and list length (an index past the cells,
-                // which `outside` never is, reads as the empty list).
-                at.head = std::array::from_fn(|l| {
-                    grid.cell_chunks
-                        .get(cells[l] as usize)
-                        .copied()
-                        .unwrap_or([pad, 0])
-                });
+                at.head = headers(grid, q, pad);
                 for (a, v) in at.q.iter_mut().zip(q) {
                     store(a, v);
                 }
@@ -256,7 +159,8 @@ mod x86 {
                 *pairs += at.head.iter().map(|h| h[1] as u64).sum::<u64>();
                 let q = at.q.map(|a| load(&a));
                 let [qx, qy, qz] = q;
-                let (best_d, [bx, by, bz]) = scan(grid, &at.head, q);
+                let found = scan(grid, &at.head, q);
+                let (best_d, [bx, by, bz]) = (found.distance_sq, found.at);
                 // The point term: inliers add d and the gradient sums, outliers the truncation c̄².
                 let inlier = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(best_d, c2v);
                 let res = mat_vec(
@@ -290,137 +194,5 @@ mod x86 {
             }
         }
         blocks * W16
-    }
-
-    /// Lane `4j + p` of every register of a group: its query `j`'s candidate `p` of the
-    /// current chunk step, or the query's coordinate.
-    const GROUP_OF: [[i32; 16]; 4] = [
-        [0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3],
-        [4, 4, 4, 4, 5, 5, 5, 5, 6, 6, 6, 6, 7, 7, 7, 7],
-        [8, 8, 8, 8, 9, 9, 9, 9, 10, 10, 10, 10, 11, 11, 11, 11],
-        [
-            12, 12, 12, 12, 13, 13, 13, 13, 14, 14, 14, 14, 15, 15, 15, 15,
-        ],
-    ];
-
-    /// The minimum of each group of four lanes, in all four.
-    #[inline]
-    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
-    fn min_of_four(v: __m512) -> __m512 {
-        let t = _mm512_min_ps(v, _mm512_permute_ps::<0b10_11_00_01>(v));
-        _mm512_min_ps(t, _mm512_permute_ps::<0b01_00_11_10>(t))
-    }
-
-    /// Each query's nearest candidate: the block's sixteen queries `q` (by axis) in four groups
-    /// of four, each group's register holding its four queries' current chunks side by side
-    /// (query `j` in lanes `4j … 4j + 3`), one whole chunk per query and step, while any of the
-    /// group's lists has chunks left (the padding chunk past a list's last). Returns the
-    /// squared distance (+∞: none) and the candidate's coordinates per query.
-    #[inline]
-    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
-    fn scan(grid: &CandidateGrid, head: &[[u32; 2]; W16], q: [__m512; 3]) -> (__m512, [__m512; 3]) {
-        let pad = grid.chunks.len() - 1;
-        let chunk = |c: usize| load(bytemuck::cast_ref(&grid.chunks[c.min(pad)]));
-        let inf = splat(f32::INFINITY);
-        let lane_pos = _mm512_setr_ps(
-            0.0, 1.0, 2.0, 3.0, 0.0, 1.0, 2.0, 3.0, 0.0, 1.0, 2.0, 3.0, 0.0, 1.0, 2.0, 3.0,
-        );
-        let group_base = _mm512_setr_epi32(0, 0, 0, 0, 4, 4, 4, 4, 8, 8, 8, 8, 12, 12, 12, 12);
-        let mut best = [inf; 4];
-        let mut best_c = [[inf; 4]; 3];
-        for g in 0..4 {
-            let spread = load_i32(GROUP_OF[g]);
-            let [qx, qy, qz] = q.map(|v| _mm512_permutexvar_ps(spread, v));
-            let n: [usize; 4] =
-                std::array::from_fn(|j| (head[4 * g + j][1] as usize).div_ceil(CHUNK));
-            let steps = n.iter().copied().max().unwrap_or(0);
-            let (mut b, mut bp) = (inf, inf);
-            // Per query, its best candidate's coordinates in the lane of its chunk that held it.
-            let mut bc = [inf; 3];
-            for k in 0..steps {
-                let c: [__m512; 4] = std::array::from_fn(|j| {
-                    chunk(if k < n[j] {
-                        head[4 * g + j][0] as usize + k
-                    } else {
-                        pad
-                    })
-                });
-                // Chunk j's x, y and z as lanes 4j … 4j + 3.
-                let t01 = _mm512_shuffle_f32x4::<0b01_00_01_00>(c[0], c[1]);
-                let t23 = _mm512_shuffle_f32x4::<0b01_00_01_00>(c[2], c[3]);
-                let u01 = _mm512_shuffle_f32x4::<0b11_10_11_10>(c[0], c[1]);
-                let u23 = _mm512_shuffle_f32x4::<0b11_10_11_10>(c[2], c[3]);
-                let x = _mm512_shuffle_f32x4::<0b10_00_10_00>(t01, t23);
-                let y = _mm512_shuffle_f32x4::<0b11_01_11_01>(t01, t23);
-                let z = _mm512_shuffle_f32x4::<0b10_00_10_00>(u01, u23);
-                let (ex, ey, ez) = (
-                    _mm512_sub_ps(x, qx),
-                    _mm512_sub_ps(y, qy),
-                    _mm512_sub_ps(z, qz),
-                );
-                let d = _mm512_add_ps(
-                    _mm512_add_ps(_mm512_mul_ps(ex, ex), _mm512_mul_ps(ey, ey)),
-                    _mm512_mul_ps(ez, ez),
-                );
-                // Each query's minimum over its four candidates, and the first of them at it
-                // (+∞ where none: a NaN query).
-                let m = min_of_four(d);
-                let pos = _mm512_add_ps(lane_pos, splat((k * CHUNK) as f32));
-                let at_min = _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_EQ_OQ>(d, m), inf, pos);
-                let first_at = min_of_four(at_min);
-                // A later chunk only replaces a strictly nearer best: ties keep the earlier.
-                let better = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(m, b);
-                b = _mm512_mask_blend_ps(better, b, m);
-                bp = _mm512_mask_blend_ps(better, bp, first_at);
-                let held = better & _mm512_cmp_ps_mask::<_CMP_EQ_OQ>(pos, first_at);
-                bc = [
-                    _mm512_mask_blend_ps(held, bc[0], x),
-                    _mm512_mask_blend_ps(held, bc[1], y),
-                    _mm512_mask_blend_ps(held, bc[2], z),
-                ];
-            }
-            // Each query's coordinates from the lane `4j + p mod 4` that held its best.
-            let found = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(bp, inf);
-            let lane = _mm512_add_epi32(
-                group_base,
-                _mm512_and_si512(_mm512_maskz_cvttps_epu32(found, bp), _mm512_set1_epi32(3)),
-            );
-            for a in 0..3 {
-                best_c[a][g] = _mm512_permutexvar_ps(lane, bc[a]);
-            }
-            best[g] = b;
-        }
-        // Lane 4j of group g is query 4g + j.
-        let by_query = |v: [__m512; 4]| {
-            let pick = _mm512_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28, 0, 0, 0, 0, 0, 0, 0, 0);
-            let lo = _mm512_permutex2var_ps(v[0], pick, v[1]);
-            let hi = _mm512_permutex2var_ps(v[2], pick, v[3]);
-            _mm512_shuffle_f32x4::<0b01_00_01_00>(lo, hi)
-        };
-        (by_query(best), best_c.map(by_query))
-    }
-
-    /// Stores `v` into `a`.
-    #[inline]
-    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
-    fn store_u32(a: &mut [u32; W16], v: __m512i) {
-        // SAFETY: `a` holds sixteen u32; `storeu` needs no alignment.
-        unsafe { _mm512_storeu_epi32(a.as_mut_ptr().cast(), v) }
-    }
-
-    /// Sixteen u32 from `a`.
-    #[inline]
-    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
-    fn load_u32(a: &[u32; W16]) -> __m512i {
-        // SAFETY: `a` holds sixteen u32; `loadu` needs no alignment.
-        unsafe { _mm512_loadu_epi32(a.as_ptr().cast()) }
-    }
-
-    /// Sixteen i32 as a register.
-    #[inline]
-    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
-    fn load_i32(a: [i32; 16]) -> __m512i {
-        // SAFETY: `a` holds sixteen i32; `loadu` needs no alignment.
-        unsafe { _mm512_loadu_epi32(a.as_ptr()) }
     }
 }

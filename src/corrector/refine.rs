@@ -5,7 +5,7 @@
 
 use glam::{Mat3, Vec3};
 
-use crate::math::{kabsch, Pose};
+use crate::math::{kabsch_of_pairs, Pose};
 use crate::model::CadModel;
 use crate::nn::Nearest;
 
@@ -20,18 +20,17 @@ pub fn tls_step(
     c: f32,
 ) -> (Option<Pose>, usize) {
     let d = model.diameter;
-    let (mut src, mut dst) = (Vec::new(), Vec::new());
-    for (x, nn) in points.iter().zip(nearest) {
-        if nn.distance_sq < c * c && nn.item != u32::MAX {
-            src.push(model.certificate_samples_normalized[nn.item as usize] * d);
-            dst.push(*x);
-        }
-    }
-    if src.len() < 3 {
-        return (None, src.len());
-    }
-    let k = kabsch(&src, &dst);
-    (Some(Pose::new(k.rotation, k.translation)), src.len())
+    let samples = &model.certificate_samples_normalized;
+    // The pairs in point order, registered without collecting them (the same bits).
+    let pairs = || {
+        points
+            .iter()
+            .zip(nearest)
+            .filter(move |(_, nn)| nn.distance_sq < c * c && nn.item != u32::MAX)
+            .map(move |(x, nn)| (samples[nn.item as usize] * d, *x))
+    };
+    let (k, count) = kabsch_of_pairs(3, pairs);
+    (k.map(|k| Pose::new(k.rotation, k.translation)), count)
 }
 
 /// One TLS point-to-plane step (Gauss–Newton on Σ ((T⁻¹x − q)·n)², linearized about `pose`):

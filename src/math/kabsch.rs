@@ -26,22 +26,47 @@ pub struct Kabsch {
 /// Registers `b` (model frame) onto `y`. Both slices must have the same, non-zero length.
 pub fn kabsch(b: &[Vec3], y: &[Vec3]) -> Kabsch {
     debug_assert_eq!(b.len(), y.len());
-    let n = b.len().max(1) as f32;
-    let b_mean = b.iter().copied().sum::<Vec3>() / n;
-    let y_mean = y.iter().copied().sum::<Vec3>() / n;
+    let pairs = || b.iter().copied().zip(y.iter().copied());
+    kabsch_of_pairs(0, pairs)
+        .0
+        .expect("no minimum number of pairs")
+}
+
+/// [`kabsch`] of the pairs `(b_k, y_k)` that `pairs()` yields (called twice; the same pairs
+/// each time) without collecting them, and their number; `None` with fewer than `min_pairs`
+/// (then no SVD is run). The same operations in the same order as [`kabsch`] of the collected
+/// slices, so the same bits (each mean's sum is its own chain in pair order, as `Sum` folds
+/// it). ICP's and the TLS refinement's steps register a filter of every observed point this
+/// way.
+#[inline]
+pub fn kabsch_of_pairs<I: Iterator<Item = (Vec3, Vec3)>>(
+    min_pairs: usize,
+    pairs: impl Fn() -> I,
+) -> (Option<Kabsch>, usize) {
+    let (count, b_sum, y_sum) = pairs().fold(
+        (0usize, Vec3::ZERO, Vec3::ZERO),
+        |(count, b_sum, y_sum), (b, y)| (count + 1, b_sum + b, y_sum + y),
+    );
+    if count < min_pairs {
+        return (None, count);
+    }
+    let n = count.max(1) as f32;
+    let b_mean = b_sum / n;
+    let y_mean = y_sum / n;
     let mut m = Mat3::ZERO;
-    for (bk, yk) in b.iter().zip(y) {
-        m += outer(*yk - y_mean, *bk - b_mean);
+    for (bk, yk) in pairs() {
+        m += outer(yk - y_mean, bk - b_mean);
     }
     let f = svd3(m);
     let rotation = f.u * f.v.transpose();
-    Kabsch {
+    let k = Kabsch {
         rotation,
         translation: y_mean - rotation * b_mean,
         v: f.v,
         s_signed: f.s,
         b_mean,
-    }
+    };
+    (Some(k), count)
 }
 
 /// Below this `|S'_a + S'_b|` (in units of D²) the rotation is not differentiable about that

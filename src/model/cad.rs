@@ -142,7 +142,8 @@ impl CadModel {
         let inv = 1.0 / diameter;
         let samples_normalized: Vec<Vec3> = dense_samples.iter().map(|p| *p * inv).collect();
         let keypoints_normalized = keypoints.iter().map(|p| *p * inv).collect();
-        // Packed for the corrector's SIMD search (nn::grid); the certificate grids stay CSR.
+        // Packed for the corrector's SIMD search (nn::grid); the coarse certificate grid stays
+        // CSR only.
         let grid = CandidateGrid::build(&samples_normalized, options.grid_radius)
             .map(|g| g.packed(&samples_normalized));
         let certificate_faces = mesh.sample_surface_faces(
@@ -157,9 +158,11 @@ impl CadModel {
             .collect();
         let certificate_grid =
             CandidateGrid::build(&certificate_samples_normalized, options.grid_radius);
+        // Packed too: ICP pairs every observed point through it each iteration.
         let certificate_grid_fine = (FINE_GRID_RADIUS < options.grid_radius)
             .then(|| CandidateGrid::build(&certificate_samples_normalized, FINE_GRID_RADIUS))
-            .flatten();
+            .flatten()
+            .map(|g| g.packed(&certificate_samples_normalized));
         let certificate_tree = KdTree::new(&certificate_samples_normalized);
         let bvh = MeshBvh::new(&mesh);
         let vertex_tree = KdTree::new(&mesh.vertices);

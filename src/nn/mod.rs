@@ -5,6 +5,7 @@
 //! increased by the number of distance evaluations, the machine-independent cost figure the
 //! benchmarks report.
 
+pub mod block16;
 pub mod brute;
 pub mod grid;
 pub mod kdtree;
@@ -60,6 +61,28 @@ impl SampleIndex<'_> {
         match self.grid {
             Some(g) if max_dist <= g.radius => g.nearest_one(self.samples, q, pairs),
             _ => nearest_one_brute(self.samples, q, pairs),
+        }
+    }
+
+    /// [`Self::nearest_one_with_max_dist`] of every query into `out` (resized to one answer
+    /// per query), the same answers and count: sixteen at a time in a packed grid where the CPU
+    /// has AVX-512 ([`block16::nearest_blocks`]), the rest one at a time.
+    #[inline(always)]
+    pub fn nearest_many_with_max_dist(
+        &self,
+        queries: &[glam::Vec3],
+        max_dist: f32,
+        out: &mut Vec<Nearest>,
+        pairs: &mut u64,
+    ) {
+        out.clear();
+        out.resize(queries.len(), Nearest::NONE);
+        let taken = match self.grid {
+            Some(g) if max_dist <= g.radius => block16::nearest_blocks(g, queries, out, pairs),
+            _ => 0,
+        };
+        for (q, o) in queries[taken..].iter().zip(&mut out[taken..]) {
+            *o = self.nearest_one_with_max_dist(*q, max_dist, pairs);
         }
     }
 

@@ -1,0 +1,431 @@
+//! Nearest samples sixteen queries at a time with AVX-512, in a packed grid
+//! ([`CandidateGrid::packed`]; docs/ARCHITECTURE.md §4–§5): the cells of sixteen queries in one
+//! 512-bit register, their headers, and the candidate scan that the corrector's point loop
+//! (`corrector::point_block16`) and ICP's pairing ([`nearest_blocks`]) share.
+//!
+//! **The scan.** The sixteen queries go in four groups of four. A group's register holds one
+//! whole chunk of each of its four queries' lists side by side (query `j`'s in lanes
+//! `4j … 4j + 3`: four 64-byte loads and seven shuffles for x, y and z), so one step computes
+//! sixteen distances, each query's minimum over its four candidates and the first candidate at
+//! it. Steps go on while any of the group's lists has chunks left (the padding chunk past a
+//! list's last, +∞ everywhere). A later chunk replaces a query's best only when strictly
+//! nearer, so among equal distances the first in the list wins, the lowest sample index (lists
+//! are in sample order): the rule of [`CandidateGrid::nearest_one`]. No gathers: on the AMD
+//! EPYC (Zen 5) this was measured on, a first version that gathered one candidate's x, y and z
+//! per query and step ran S1 at about three quarters of this one's speed, and gathering the
+//! headers (two 64-bit gathers per block) was slower than reading them one by one.
+//!
+//! **The same bits.** Distances are `(x² + y²) + z²` of the differences, as
+//! `Vec3::distance_squared` and the packed scalar scan (no FMA); the cell is found by division
+//! and truncation, as [`CandidateGrid::cell_of`]. So every query gets the distance, the index
+//! and the count of distance evaluations of [`CandidateGrid::nearest_one`]
+//! (`tests::sixteen_at_a_time_gives_the_one_query_answers`). The one difference does not
+//! matter: a candidate at distance +∞ is never taken (the one-query scan takes the first), and
+//! no finite query inside a grid is infinitely far from a sample.
+//!
+//! **Where it runs.** On a CPU with AVX-512 F/VL/BW/DQ ([`crate::math::isa::Isa::Avx512`]);
+//! elsewhere [`nearest_blocks`] takes no query and the caller's loop takes them all. The GPU
+//! kernels search the CSR lists one invocation per query (`shaders/shared/nn.wgsl`); this is a
+//! CPU register layout, with nothing in it for them to take.
+//!
+//! This module, `corrector::point_block16`, `corrector::point_block8` and `math::isa` are the
+//! crate's only ones with `unsafe`. Here: the loads and stores of `std::arch` take raw pointers
+//! (always from fixed-size arrays of sixteen), and a `#[target_feature]` function may only be
+//! called where the CPU has the features. Each block says why it is sound. Chunks and headers
+//! are read through bounds-checked indexing (an index past the end reads the padding chunk or
+//! the empty list), so no grid, however built, is read out of bounds.
+#![allow(unsafe_code)]
+
+use glam::Vec3;
+
+use super::{CandidateGrid, Nearest};
+
+/// Queries per block: one 512-bit register of f32.
+pub const W16: usize = 16;
+
+/// The nearest sample of each query of `queries[..16·⌊n/16⌋]` (model frame, the grid's units)
+/// into `out` (as long as `queries`), the same as [`CandidateGrid::nearest_one`] for each, with
+/// the same count added to `pairs`. Returns how many queries it took: 0 where the CPU lacks
+/// AVX-512, `CERTIPOSE_SIMD` asks for less, or the grid has no packed copy (then the caller's
+/// loop takes them all).
+pub fn nearest_blocks(
+    grid: &CandidateGrid,
+    queries: &[Vec3],
+    out: &mut [Nearest],
+    pairs: &mut u64,
+) -> usize {
+    assert_eq!(queries.len(), out.len(), "one answer per query");
+    #[cfg(target_arch = "x86_64")]
+    if crate::math::isa::detected() == crate::math::isa::Isa::Avx512 && grid.is_packed() {
+        // SAFETY: `x86::nearest_blocks` is compiled for AVX-512 F/VL/BW/DQ, AVX2 and FMA, and
+        // `detected` returns `Avx512` only where this CPU executes them all.
+        return unsafe { x86::nearest_blocks(grid, queries, out, pairs) };
+    }
+    let _ = (grid, queries, out, pairs);
+    0
+}
+
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod x86 {
+    use std::arch::x86_64::*;
+
+    use glam::Vec3;
+
+    use super::W16;
+    use crate::nn::grid::{Chunk, CHUNK};
+    use crate::nn::{CandidateGrid, Nearest};
+
+    /// f32 words per [`Chunk`]: x, y, z (one `Vec4` each), then the sample indices.
+    const CHUNK_WORDS: u32 = (std::mem::size_of::<Chunk>() / 4) as u32;
+    const _: () = assert!(CHUNK_WORDS == 16 && CHUNK == 4);
+
+    /// Sixteen lanes of `v`.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+    pub(crate) fn splat(v: f32) -> __m512 {
+        _mm512_set1_ps(v)
+    }
+
+    /// Sixteen f32 from `a` (exactly sixteen long).
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+    pub(crate) fn load(a: &[f32; W16]) -> __m512 {
+        // SAFETY: `a` holds sixteen f32; `loadu` has no alignment requirement.
+        unsafe { _mm512_loadu_ps(a.as_ptr()) }
+    }
+
+    /// Stores `v` into `a` (exactly sixteen long).
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+    pub(crate) fn store(a: &mut [f32; W16], v: __m512) {
+        // SAFETY: `a` holds sixteen f32; `storeu` has no alignment requirement.
+        unsafe { _mm512_storeu_ps(a.as_mut_ptr(), v) }
+    }
+
+    /// Stores `v` into `a`.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+    pub(crate) fn store_u32(a: &mut [u32; W16], v: __m512i) {
+        // SAFETY: `a` holds sixteen u32; `storeu` needs no alignment.
+        unsafe { _mm512_storeu_epi32(a.as_mut_ptr().cast(), v) }
+    }
+
+    /// Sixteen u32 from `a`.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+    pub(crate) fn load_u32(a: &[u32; W16]) -> __m512i {
+        // SAFETY: `a` holds sixteen u32; `loadu` needs no alignment.
+        unsafe { _mm512_loadu_epi32(a.as_ptr().cast()) }
+    }
+
+    /// Sixteen i32 as a register.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+    fn load_i32(a: [i32; 16]) -> __m512i {
+        // SAFETY: `a` holds sixteen i32; `loadu` needs no alignment.
+        unsafe { _mm512_loadu_epi32(a.as_ptr()) }
+    }
+
+    /// The deinterleaving of sixteen `Vec3` (48 f32 in three registers) into x, y and z: the
+    /// first permutation takes what registers 0 and 1 hold, the second the rest from register 2.
+    const PICK_01: [[i32; 16]; 3] = [
+        [0, 3, 6, 9, 12, 15, 18, 21, 24, 27, 30, 0, 0, 0, 0, 0],
+        [1, 4, 7, 10, 13, 16, 19, 22, 25, 28, 31, 0, 0, 0, 0, 0],
+        [2, 5, 8, 11, 14, 17, 20, 23, 26, 29, 0, 0, 0, 0, 0, 0],
+    ];
+    const PICK_2: [[i32; 16]; 3] = [
+        [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 17, 20, 23, 26, 29],
+        [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 18, 21, 24, 27, 30],
+        [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 19, 22, 25, 28, 31],
+    ];
+
+    /// Sixteen points (exactly sixteen long) by axis.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+    pub(crate) fn by_axis(points: &[Vec3]) -> [__m512; 3] {
+        let flat: &[f32] = bytemuck::cast_slice(points);
+        let v: [__m512; 3] =
+            std::array::from_fn(|k| load(flat[16 * k..16 * k + 16].try_into().expect("48 f32")));
+        std::array::from_fn(|a| {
+            let lo = _mm512_permutex2var_ps(v[0], load_i32(PICK_01[a]), v[1]);
+            _mm512_permutex2var_ps(lo, load_i32(PICK_2[a]), v[2])
+        })
+    }
+
+    /// The headers (first chunk, list length) of the cells of the sixteen queries `q` (by
+    /// axis), as [`CandidateGrid::cell_of`] finds them: below 0 or at `dims` and above on any
+    /// axis is outside (the empty list); NaN is inside and truncates to slab 0. `pad` is the
+    /// padding chunk's index (an index past the cells, which `outside` never is, reads as the
+    /// empty list).
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+    pub(crate) fn headers(grid: &CandidateGrid, q: [__m512; 3], pad: u32) -> [[u32; 2]; W16] {
+        let (o, dims) = (grid.origin, grid.dims);
+        let size = splat(grid.cell_size);
+        let dim = |d: u32| splat(d as f32);
+        let [qx, qy, qz] = q;
+        let fx = _mm512_div_ps(_mm512_sub_ps(qx, splat(o.x)), size);
+        let fy = _mm512_div_ps(_mm512_sub_ps(qy, splat(o.y)), size);
+        let fz = _mm512_div_ps(_mm512_sub_ps(qz, splat(o.z)), size);
+        let zero = _mm512_setzero_ps();
+        let below = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(fx, zero)
+            | _mm512_cmp_ps_mask::<_CMP_LT_OQ>(fy, zero)
+            | _mm512_cmp_ps_mask::<_CMP_LT_OQ>(fz, zero);
+        let above = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(fx, dim(dims.x))
+            | _mm512_cmp_ps_mask::<_CMP_GE_OQ>(fy, dim(dims.y))
+            | _mm512_cmp_ps_mask::<_CMP_GE_OQ>(fz, dim(dims.z));
+        let trunc =
+            |f: __m512| _mm512_maskz_cvttps_epu32(_mm512_cmp_ps_mask::<_CMP_ORD_Q>(f, f), f);
+        let (cx, cy, cz) = (trunc(fx), trunc(fy), trunc(fz));
+        let (dim_x, dim_y) = (
+            _mm512_set1_epi32(dims.x as i32),
+            _mm512_set1_epi32(dims.y as i32),
+        );
+        let c = _mm512_add_epi32(
+            cx,
+            _mm512_mullo_epi32(dim_x, _mm512_add_epi32(cy, _mm512_mullo_epi32(dim_y, cz))),
+        );
+        let c = _mm512_mask_blend_epi32(below | above, c, _mm512_set1_epi32(grid.outside() as i32));
+        let mut cells = [0u32; W16];
+        store_u32(&mut cells, c);
+        std::array::from_fn(|l| {
+            grid.cell_chunks
+                .get(cells[l] as usize)
+                .copied()
+                .unwrap_or([pad, 0])
+        })
+    }
+
+    /// Lane `4j + p` of every register of a group: its query `j`'s candidate `p` of the
+    /// current chunk step, or the query's coordinate.
+    const GROUP_OF: [[i32; 16]; 4] = [
+        [0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3],
+        [4, 4, 4, 4, 5, 5, 5, 5, 6, 6, 6, 6, 7, 7, 7, 7],
+        [8, 8, 8, 8, 9, 9, 9, 9, 10, 10, 10, 10, 11, 11, 11, 11],
+        [
+            12, 12, 12, 12, 13, 13, 13, 13, 14, 14, 14, 14, 15, 15, 15, 15,
+        ],
+    ];
+
+    /// The minimum of each group of four lanes, in all four.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+    fn min_of_four(v: __m512) -> __m512 {
+        let t = _mm512_min_ps(v, _mm512_permute_ps::<0b10_11_00_01>(v));
+        _mm512_min_ps(t, _mm512_permute_ps::<0b01_00_11_10>(t))
+    }
+
+    /// A block's nearest candidates ([`scan`]), per query: the squared distance (+∞: none),
+    /// the candidate's coordinates, and its position in the query's list (+∞: none).
+    pub(crate) struct Found {
+        pub distance_sq: __m512,
+        pub at: [__m512; 3],
+        pub position: __m512,
+    }
+
+    /// Each query's nearest candidate: the block's sixteen queries `q` (by axis) in four groups
+    /// of four, each group's register holding its four queries' current chunks side by side
+    /// (query `j` in lanes `4j … 4j + 3`), one whole chunk per query and step, while any of the
+    /// group's lists has chunks left (the padding chunk past a list's last).
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+    pub(crate) fn scan(grid: &CandidateGrid, head: &[[u32; 2]; W16], q: [__m512; 3]) -> Found {
+        let pad = grid.chunks.len() - 1;
+        let chunk = |c: usize| load(bytemuck::cast_ref(&grid.chunks[c.min(pad)]));
+        let inf = splat(f32::INFINITY);
+        let lane_pos = _mm512_setr_ps(
+            0.0, 1.0, 2.0, 3.0, 0.0, 1.0, 2.0, 3.0, 0.0, 1.0, 2.0, 3.0, 0.0, 1.0, 2.0, 3.0,
+        );
+        let group_base = _mm512_setr_epi32(0, 0, 0, 0, 4, 4, 4, 4, 8, 8, 8, 8, 12, 12, 12, 12);
+        let mut best = [inf; 4];
+        let mut best_pos = [inf; 4];
+        let mut best_c = [[inf; 4]; 3];
+        for g in 0..4 {
+            let spread = load_i32(GROUP_OF[g]);
+            let [qx, qy, qz] = q.map(|v| _mm512_permutexvar_ps(spread, v));
+            let n: [usize; 4] =
+                std::array::from_fn(|j| (head[4 * g + j][1] as usize).div_ceil(CHUNK));
+            let steps = n.iter().copied().max().unwrap_or(0);
+            let (mut b, mut bp) = (inf, inf);
+            // Per query, its best candidate's coordinates in the lane of its chunk that held it.
+            let mut bc = [inf; 3];
+            for k in 0..steps {
+                let c: [__m512; 4] = std::array::from_fn(|j| {
+                    chunk(if k < n[j] {
+                        head[4 * g + j][0] as usize + k
+                    } else {
+                        pad
+                    })
+                });
+                // Chunk j's x, y and z as lanes 4j … 4j + 3.
+                let t01 = _mm512_shuffle_f32x4::<0b01_00_01_00>(c[0], c[1]);
+                let t23 = _mm512_shuffle_f32x4::<0b01_00_01_00>(c[2], c[3]);
+                let u01 = _mm512_shuffle_f32x4::<0b11_10_11_10>(c[0], c[1]);
+                let u23 = _mm512_shuffle_f32x4::<0b11_10_11_10>(c[2], c[3]);
+                let x = _mm512_shuffle_f32x4::<0b10_00_10_00>(t01, t23);
+                let y = _mm512_shuffle_f32x4::<0b11_01_11_01>(t01, t23);
+                let z = _mm512_shuffle_f32x4::<0b10_00_10_00>(u01, u23);
+                let (ex, ey, ez) = (
+                    _mm512_sub_ps(x, qx),
+                    _mm512_sub_ps(y, qy),
+                    _mm512_sub_ps(z, qz),
+                );
+                let d = _mm512_add_ps(
+                    _mm512_add_ps(_mm512_mul_ps(ex, ex), _mm512_mul_ps(ey, ey)),
+                    _mm512_mul_ps(ez, ez),
+                );
+                // Each query's minimum over its four candidates, and the first of them at it
+                // (+∞ where none: a NaN query).
+                let m = min_of_four(d);
+                let pos = _mm512_add_ps(lane_pos, splat((k * CHUNK) as f32));
+                let at_min = _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_EQ_OQ>(d, m), inf, pos);
+                let first_at = min_of_four(at_min);
+                // A later chunk only replaces a strictly nearer best: ties keep the earlier.
+                let better = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(m, b);
+                b = _mm512_mask_blend_ps(better, b, m);
+                bp = _mm512_mask_blend_ps(better, bp, first_at);
+                let held = better & _mm512_cmp_ps_mask::<_CMP_EQ_OQ>(pos, first_at);
+                bc = [
+                    _mm512_mask_blend_ps(held, bc[0], x),
+                    _mm512_mask_blend_ps(held, bc[1], y),
+                    _mm512_mask_blend_ps(held, bc[2], z),
+                ];
+            }
+            // Each query's coordinates from the lane `4j + p mod 4` that held its best.
+            let found = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(bp, inf);
+            let lane = _mm512_add_epi32(
+                group_base,
+                _mm512_and_si512(_mm512_maskz_cvttps_epu32(found, bp), _mm512_set1_epi32(3)),
+            );
+            for a in 0..3 {
+                best_c[a][g] = _mm512_permutexvar_ps(lane, bc[a]);
+            }
+            best[g] = b;
+            best_pos[g] = bp;
+        }
+        // Lane 4j of group g is query 4g + j.
+        let by_query = |v: [__m512; 4]| {
+            let pick = _mm512_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28, 0, 0, 0, 0, 0, 0, 0, 0);
+            let lo = _mm512_permutex2var_ps(v[0], pick, v[1]);
+            let hi = _mm512_permutex2var_ps(v[2], pick, v[3]);
+            _mm512_shuffle_f32x4::<0b01_00_01_00>(lo, hi)
+        };
+        Found {
+            distance_sq: by_query(best),
+            at: best_c.map(by_query),
+            position: by_query(best_pos),
+        }
+    }
+
+    /// Blocks located ahead of their search.
+    const WINDOW: usize = 8;
+
+    /// The body of [`super::nearest_blocks`]: blocks in windows of [`WINDOW`], all located
+    /// first (their header loads independent of one another), then searched.
+    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+    pub(super) fn nearest_blocks(
+        grid: &CandidateGrid,
+        queries: &[Vec3],
+        out: &mut [Nearest],
+        pairs: &mut u64,
+    ) -> usize {
+        let blocks = queries.len() / W16;
+        let pad = grid.chunks.len() as u32 - 1;
+        let mut heads = [[[0u32; 2]; W16]; WINDOW];
+        for first_block in (0..blocks).step_by(WINDOW) {
+            let window = (blocks - first_block).min(WINDOW);
+            let block = |w: usize| (first_block + w) * W16..(first_block + w + 1) * W16;
+            for (w, head) in heads[..window].iter_mut().enumerate() {
+                *head = headers(grid, by_axis(&queries[block(w)]), pad);
+            }
+            for (w, head) in heads[..window].iter().enumerate() {
+                *pairs += head.iter().map(|h| h[1] as u64).sum::<u64>();
+                let found = scan(grid, head, by_axis(&queries[block(w)]));
+                let (mut d, mut p) = ([0f32; W16], [0f32; W16]);
+                store(&mut d, found.distance_sq);
+                store(&mut p, found.position);
+                for (l, o) in out[block(w)].iter_mut().enumerate() {
+                    *o = if p[l] < f32::INFINITY {
+                        let p = p[l] as usize;
+                        let at = (head[l][0] as usize + p / CHUNK).min(grid.chunks.len() - 1);
+                        Nearest {
+                            distance_sq: d[l],
+                            item: grid.chunks[at].item[p % CHUNK],
+                        }
+                    } else {
+                        Nearest::NONE
+                    };
+                }
+            }
+        }
+        blocks * W16
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::Rng;
+    use crate::model::{load_models_dir, CadModelOptions};
+
+    /// On every bundled model's packed grids, random, near-surface, boundary, outside and
+    /// non-finite queries get from the blocks the distance bits, index and evaluation count of
+    /// one query at a time. (On a CPU without AVX-512 the blocks take none and this checks
+    /// only that.)
+    #[test]
+    fn sixteen_at_a_time_gives_the_one_query_answers() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models");
+        let lib = load_models_dir(&dir, &CadModelOptions::default()).unwrap();
+        let mut rng = Rng::new(11);
+        let simd = crate::math::isa::detected() == crate::math::isa::Isa::Avx512;
+        for model in &lib.models {
+            let grids = [
+                (model.grid.as_ref().unwrap(), &model.samples_normalized),
+                (
+                    model.certificate_grid_fine.as_ref().unwrap(),
+                    &model.certificate_samples_normalized,
+                ),
+            ];
+            for (grid, samples) in grids {
+                assert!(grid.is_packed());
+                let lo = grid.origin;
+                let hi = grid.origin + grid.dims.as_vec3() * grid.cell_size;
+                let mut queries: Vec<Vec3> = (0..700)
+                    .map(|k| match k % 5 {
+                        0 => lo + (hi - lo) * Vec3::new(rng.f32(), rng.f32(), rng.f32()),
+                        1 | 2 => {
+                            samples[rng.below(samples.len())]
+                                + rng.unit_vector() * rng.range(0.0, 0.08)
+                        }
+                        3 => samples[rng.below(samples.len())],
+                        _ => {
+                            lo - Vec3::splat(0.01)
+                                + (hi - lo + Vec3::splat(0.02))
+                                    * Vec3::new(rng.f32(), rng.f32(), rng.f32())
+                        }
+                    })
+                    .collect();
+                queries.extend([
+                    lo,
+                    hi,
+                    Vec3::NAN,
+                    Vec3::INFINITY,
+                    Vec3::NEG_INFINITY,
+                    Vec3::new(f32::NAN, 0.0, 0.0),
+                ]);
+                queries.extend((0..10).map(|_| hi + Vec3::splat(1e30)));
+                let n = queries.len();
+                let mut out = vec![Nearest::NONE; n];
+                let (mut block_pairs, mut one_pairs) = (0u64, 0u64);
+                let taken = nearest_blocks(grid, &queries, &mut out, &mut block_pairs);
+                assert_eq!(taken, if simd { n / W16 * W16 } else { 0 });
+                for (q, got) in queries[..taken].iter().zip(&out) {
+                    let want = grid.nearest_one(samples, *q, &mut one_pairs);
+                    assert_eq!(got.distance_sq.to_bits(), want.distance_sq.to_bits(), "{q}");
+                    assert_eq!(got.item, want.item, "{q}");
+                }
+                assert_eq!(block_pairs, one_pairs);
+            }
+        }
+    }
+}
