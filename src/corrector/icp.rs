@@ -100,12 +100,12 @@ fn pair(
     pairs: &mut u64,
 ) {
     let inv_d = 1.0 / model.diameter;
+    // A plain loop: `extend` of a `map` is a generic function of its own, compiled at the
+    // baseline outside `icp`'s wide copy.
     queries.clear();
-    queries.extend(
-        points
-            .iter()
-            .map(|x| pose.inverse_transform_point(*x) * inv_d),
-    );
+    for x in points {
+        queries.push(pose.inverse_transform_point(*x) * inv_d);
+    }
     out.clear();
     out.resize(points.len(), Nearest::NONE);
     let index = model.certificate_index_within(r);
@@ -141,13 +141,15 @@ fn refine(model: &CadModel, points: &[Vec3], init: Pose, params: &IcpParams) -> 
     let mut nearest = Vec::with_capacity(points.len());
     let mut queries = Vec::with_capacity(points.len());
     // Fitness (paired fraction) and inlier RMSE, in one pass without allocating.
+    // (A plain loop, as in `pair`.)
     let fit = |nearest: &[Nearest]| {
-        let (n, sum) = nearest
-            .iter()
-            .filter(|x| x.distance_sq < r * r)
-            .fold((0usize, 0.0f64), |(n, s), x| {
-                (n + 1, s + x.distance_sq as f64)
-            });
+        let (mut n, mut sum) = (0usize, 0.0f64);
+        for x in nearest {
+            if x.distance_sq < r * r {
+                n += 1;
+                sum += x.distance_sq as f64;
+            }
+        }
         let rmse = if n == 0 { 0.0 } else { (sum / n as f64).sqrt() };
         (n as f64 / points.len().max(1) as f64, rmse)
     };

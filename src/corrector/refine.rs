@@ -12,7 +12,8 @@ use crate::nn::Nearest;
 /// One TLS refinement step: the Kabsch fit of the pairs (nearest certificate sample, observed
 /// point) closer than `c`·D, given `nearest[j]` of each observed point `points[j]` posed by
 /// the current pose into the model frame (in units of D). `None` with fewer than 3 pairs. Also
-/// returns the number of pairs.
+/// returns the number of pairs. Inlined into its callers' wide copies (`math::isa`).
+#[inline(always)]
 pub fn tls_step(
     model: &CadModel,
     points: &[Vec3],

@@ -38,15 +38,19 @@ pub fn kabsch(b: &[Vec3], y: &[Vec3]) -> Kabsch {
 /// slices, so the same bits (each mean's sum is its own chain in pair order, as `Sum` folds
 /// it). ICP's and the TLS refinement's steps register a filter of every observed point this
 /// way.
-#[inline]
+#[inline(always)]
 pub fn kabsch_of_pairs<I: Iterator<Item = (Vec3, Vec3)>>(
     min_pairs: usize,
     pairs: impl Fn() -> I,
 ) -> (Option<Kabsch>, usize) {
-    let (count, b_sum, y_sum) = pairs().fold(
-        (0usize, Vec3::ZERO, Vec3::ZERO),
-        |(count, b_sum, y_sum), (b, y)| (count + 1, b_sum + b, y_sum + y),
-    );
+    // Plain loops: an adapter's `fold` is a generic function of its own, compiled outside a
+    // caller's wide copy (`math::isa`).
+    let (mut count, mut b_sum, mut y_sum) = (0usize, Vec3::ZERO, Vec3::ZERO);
+    for (b, y) in pairs() {
+        count += 1;
+        b_sum += b;
+        y_sum += y;
+    }
     if count < min_pairs {
         return (None, count);
     }
