@@ -592,3 +592,33 @@ def test_a_teacher_refreshed_every_r_iterations_labels_the_certified_observation
             self_train(engine, copy.deepcopy(base), real, SelfTrainConfig(**{**config.__dict__, **bad}), progress=False)
     with pytest.raises(ValueError, match="self_train_batches: refresh_every > 0 needs the whole unlabeled set"):
         self_train_batches(engine, copy.deepcopy(base), iter([]), config, progress=False)
+
+
+def test_sim_replay_adds_the_supervised_loss_of_a_seeded_labelled_batch(selftrain_data):
+    """With ``sim_replay`` μ > 0, an iteration's loss is the plain loop's plus μ times every
+    estimator's supervised loss on the labelled batch seeded by (seed, iteration, 2); it needs
+    the labelled set, with poses, and runs only in the online loop."""
+    from certipose.selftrain.data import gt_keypoints
+    from certipose.selftrain.loop import _supervised_loss
+
+    _, engine, sim, real, _ = selftrain_data
+    torch.manual_seed(0)
+    base = default_estimators(sim)
+    pretrain(base, sim, epochs=1, progress=False)
+    plain = SelfTrainConfig(iterations=1, batch_size=6, lr=1e-3, checkpoint_every=0, certificate=CERT, method="robust", seed=5)
+    replay = SelfTrainConfig(**{**plain.__dict__, "sim_replay": 0.5})
+    loss_plain = self_train(engine, copy.deepcopy(base), real, plain, progress=False)[0]["loss"]
+    loss_replay = self_train(engine, copy.deepcopy(base), real, replay, progress=False, labelled=sim)[0]["loss"]
+    index = np.random.default_rng([5, 0, 2]).choice(len(sim), 6, replace=False)
+    gt = gt_keypoints(sim)
+    with torch.no_grad():
+        ests = copy.deepcopy(base)
+        for e in ests:
+            e.train()
+        term = sum(float(_supervised_loss(e, sim, torch.from_numpy(index), gt)) for e in ests)
+    assert term > 0
+    assert loss_replay - loss_plain == pytest.approx(0.5 * term, rel=1e-4)
+    with pytest.raises(ValueError, match="needs the labelled set"):
+        self_train(engine, copy.deepcopy(base), real, replay, progress=False)
+    with pytest.raises(ValueError, match="online loop in one process"):
+        self_train(engine, copy.deepcopy(base), real, SelfTrainConfig(**{**replay.__dict__, "refresh_every": 2}), progress=False, labelled=sim)

@@ -173,11 +173,11 @@ def run(args, command: str = "") -> Dict:
                                      certificate=cert, checkpoint_every=0, eval_every=args.eval_every, seed=args.seed,
                                      augment=args.augment, weight=args.weight, pseudo_label=args.pseudo_label,
                                      refresh_every=args.refresh_every, pseudo_label_pick=args.pseudo_label_pick,
-                                     turns=args.turns)
+                                     turns=args.turns, sim_replay=args.sim_replay)
             ev = lambda: evaluate(engine, est, td, config=pair, device=args.device).summary()
             t0 = time.monotonic()
             log = self_train(engine, est, rd, config, out=out / "runs" / f"obj_{obj:06d}" / name.replace(", ", "_").replace(" ", "_"),
-                             evaluator=ev, progress=not args.quiet, device=args.device)
+                             evaluator=ev, progress=not args.quiet, device=args.device, labelled=sd)
             runs[name] = {"seconds": time.monotonic() - t0}
             curves[name] = log
             evals[name] = evaluate(engine, est, td, config=pair, device=args.device)
@@ -464,6 +464,8 @@ def main(argv=None) -> int:
                    help="ν of the pseudo-label term in self-training (SelfTrainConfig.pseudo_label; default 1; "
                         "--weight 1 --pseudo-label 0 is the authors' loss)")
     add_label_args(p)
+    p.add_argument("--sim-replay", type=weight_arg, default=0.0,
+                   help="μ of self-training's replay of the synthetic (pre-training) set (SelfTrainConfig.sim_replay; default 0: off)")
     p.add_argument("--supervised-augment", action="store_true",
                    help="also run supervised-on-real with the same augmented-input term (condition 'supervised on real, augmented')")
     p.add_argument("--backend", choices=["auto", "gpu", "cpu"], default="auto")

@@ -285,6 +285,13 @@ class SelfTrainConfig:
     from 78.3 to 83.7 on seed 0 (its gap to supervision −5.1 → −1.4; docs/SELF_TRAINING.md,
     "Near-symmetric turns"). The engine's
     own multistart leaves them off (they cost several corrections per result).
+
+    ``sim_replay`` (μ, default 0: off): every iteration also trains each estimator on a batch
+    of the *labelled* set passed to :func:`self_train` as ``labelled`` (the synthetic set it was
+    pre-trained on), μ times :func:`supervise`'s loss (the mean squared keypoint error over D²,
+    the scale of the pseudo-label term), so that self-training on the real set keeps what the
+    synthetic labels taught. The batch is seeded by (seed, iteration, 2), so a resumed run
+    draws the same. :func:`self_train`'s online loop only, in one process.
     """
 
     iterations: int = 300
@@ -303,6 +310,7 @@ class SelfTrainConfig:
     refresh_every: int = 0
     pseudo_label_pick: str = "scored"
     turns: float = 0.03
+    sim_replay: float = 0.0
 
 
 def _number_arg(text: str, ok: Callable[[float], bool], allowed: str) -> float:
@@ -372,6 +380,7 @@ def self_train(
     callback: Optional[Callable[[dict], None]] = None,
     device=None,
     distributed: Optional[Distributed] = None,
+    labelled: Optional[Prepared] = None,
 ) -> List[dict]:
     """Self-trains ``estimators`` on the unlabeled ``data`` with the engine's loss.
 
@@ -398,9 +407,15 @@ def self_train(
     outputs' dtype). Rank 0 alone writes ``out`` (checkpoint, log), reads the checkpoint to
     resume (then broadcasts it), calls ``evaluator`` and shows progress; every rank returns the
     log and calls ``callback``. Every rank starts from rank 0's weights.
+
+    ``labelled``: the labelled (synthetic) set that ``config.sim_replay`` > 0 trains on beside
+    the unlabeled one (required then, and it must carry its poses).
     """
     dist = distributed if distributed is not None and distributed.enabled else None
     _check_teacher(config, "self_train")
+    if config.sim_replay and (config.refresh_every or dist is not None):
+        raise ValueError("self_train: sim_replay > 0 runs in the online loop in one process (not with refresh_every or distributed)")
+    replay = _replay_setup(config, labelled, estimators, device)
     if config.refresh_every:
         if dist is not None:
             raise ValueError("self_train: refresh_every > 0 runs in one process (its teacher pass is not sharded)")
@@ -429,6 +444,8 @@ def self_train(
             )
             if config.augment is not None:
                 loss = loss + _distill(estimators, data, index, loss_fn.last, dev, config, it) / len(index)
+            if replay is not None:
+                loss = loss + _replay(estimators, replay, config, it)
             row = _step(loss, opts, loss_fn, it)
             _record(row, it, config, evaluator, log, callback, logf, ckpt, estimators, opts)
             cert = "/".join(f"{c:.0%}" for c in row["certified"])
@@ -576,6 +593,30 @@ def _self_train_teacher(engine, estimators, data, config, out, resume, evaluator
         if logf:
             logf.close()
     return log
+
+
+def _replay_setup(config: SelfTrainConfig, labelled: Optional[Prepared], estimators, device) -> Optional[tuple]:
+    """``config.sim_replay``'s labelled set and its labels on the estimators' device (None when
+    off); refused without a labelled set with poses."""
+    if not config.sim_replay:
+        return None
+    if labelled is None:
+        raise ValueError("self_train: sim_replay > 0 needs the labelled set (labelled=)")
+    gt = gt_keypoints(labelled)
+    if gt is None:
+        raise ValueError("self_train: sim_replay > 0 needs labelled observations with poses (load with with_gt=True)")
+    dev = place(estimators, device, "self_train")
+    return labelled.to(dev), gt.to(dev)
+
+
+def _replay(estimators, replay: tuple, config: SelfTrainConfig, it: int) -> torch.Tensor:
+    """``config.sim_replay`` times the supervised loss of every estimator on a labelled batch
+    seeded by (seed, iteration, 2)."""
+    data, gt = replay
+    rng = np.random.default_rng([config.seed, it, 2])
+    index = rng.choice(len(data), min(config.batch_size, len(data)), replace=False)
+    idx = torch.from_numpy(index).to(gt.device)
+    return config.sim_replay * sum(_supervised_loss(e, data, idx, gt) for e in estimators)
 
 
 def _step(loss: torch.Tensor, opts: List[torch.optim.Optimizer], loss_fn: SelfTrainingLoss, it: int) -> dict:
@@ -830,7 +871,7 @@ _RESUMABLE = ("iterations", "checkpoint_every", "eval_every")
 
 
 # Settings added after checkpoints were written, and what a checkpoint without one ran with.
-_ADDED = {"pseudo_label": 0.0, "refresh_every": 0, "pseudo_label_pick": "first", "turns": 0.0}
+_ADDED = {"pseudo_label": 0.0, "refresh_every": 0, "pseudo_label_pick": "first", "turns": 0.0, "sim_replay": 0.0}
 
 
 def _changed_settings(saved: Optional[dict], now: dict) -> str:
