@@ -291,7 +291,9 @@ class SelfTrainConfig:
     pre-trained on), μ times :func:`supervise`'s loss (the mean squared keypoint error over D²,
     the scale of the pseudo-label term), so that self-training on the real set keeps what the
     synthetic labels taught. The batch is seeded by (seed, iteration, 2), so a resumed run
-    draws the same. :func:`self_train`'s online loop only, in one process.
+    draws the same. :func:`self_train`'s online loop only, in one process. On the L bracket
+    (μ = 1, three seeds, two settings) it lowered the self-trained AUC on five of six runs
+    (docs/SELF_TRAINING.md, "Replaying the synthetic set"), hence off.
     """
 
     iterations: int = 300
