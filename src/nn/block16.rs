@@ -216,11 +216,11 @@ pub(crate) mod x86 {
     }
 
     /// A block's nearest candidates ([`scan`]), per query: the squared distance (+∞: none),
-    /// the candidate's coordinates, and its position in the query's list (+∞: none).
+    /// the candidate's coordinates, and its sample index (`u32::MAX`: none).
     pub(crate) struct Found {
         pub distance_sq: __m512,
         pub at: [__m512; 3],
-        pub position: __m512,
+        pub item: __m512i,
     }
 
     /// Each query's nearest candidate: the block's sixteen queries `q` (by axis) in four groups
@@ -237,8 +237,10 @@ pub(crate) mod x86 {
             0.0, 1.0, 2.0, 3.0, 0.0, 1.0, 2.0, 3.0, 0.0, 1.0, 2.0, 3.0, 0.0, 1.0, 2.0, 3.0,
         );
         let group_base = _mm512_setr_epi32(0, 0, 0, 0, 4, 4, 4, 4, 8, 8, 8, 8, 12, 12, 12, 12);
+        // Sample indices ride in f32 registers as their bits (blends and permutes only).
+        let none = _mm512_castsi512_ps(_mm512_set1_epi32(-1));
         let mut best = [inf; 4];
-        let mut best_pos = [inf; 4];
+        let mut best_item = [none; 4];
         let mut best_c = [[inf; 4]; 3];
         for g in 0..4 {
             let spread = load_i32(GROUP_OF[g]);
@@ -247,8 +249,10 @@ pub(crate) mod x86 {
                 std::array::from_fn(|j| (head[4 * g + j][1] as usize).div_ceil(CHUNK));
             let steps = n.iter().copied().max().unwrap_or(0);
             let (mut b, mut bp) = (inf, inf);
-            // Per query, its best candidate's coordinates in the lane of its chunk that held it.
+            // Per query, its best candidate's coordinates and index in the lane of its chunk
+            // that held it.
             let mut bc = [inf; 3];
+            let mut bi = none;
             for k in 0..steps {
                 let c: [__m512; 4] = std::array::from_fn(|j| {
                     chunk(if k < n[j] {
@@ -265,6 +269,7 @@ pub(crate) mod x86 {
                 let x = _mm512_shuffle_f32x4::<0b10_00_10_00>(t01, t23);
                 let y = _mm512_shuffle_f32x4::<0b11_01_11_01>(t01, t23);
                 let z = _mm512_shuffle_f32x4::<0b10_00_10_00>(u01, u23);
+                let item = _mm512_shuffle_f32x4::<0b11_01_11_01>(u01, u23);
                 let (ex, ey, ez) = (
                     _mm512_sub_ps(x, qx),
                     _mm512_sub_ps(y, qy),
@@ -290,8 +295,10 @@ pub(crate) mod x86 {
                     _mm512_mask_blend_ps(held, bc[1], y),
                     _mm512_mask_blend_ps(held, bc[2], z),
                 ];
+                bi = _mm512_mask_blend_ps(held, bi, item);
             }
-            // Each query's coordinates from the lane `4j + p mod 4` that held its best.
+            // Each query's coordinates and index from the lane `4j + p mod 4` that held its
+            // best.
             let found = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(bp, inf);
             let lane = _mm512_add_epi32(
                 group_base,
@@ -300,8 +307,8 @@ pub(crate) mod x86 {
             for a in 0..3 {
                 best_c[a][g] = _mm512_permutexvar_ps(lane, bc[a]);
             }
+            best_item[g] = _mm512_permutexvar_ps(lane, bi);
             best[g] = b;
-            best_pos[g] = bp;
         }
         // Lane 4j of group g is query 4g + j.
         let by_query = |v: [__m512; 4]| {
@@ -313,7 +320,7 @@ pub(crate) mod x86 {
         Found {
             distance_sq: by_query(best),
             at: best_c.map(by_query),
-            position: by_query(best_pos),
+            item: _mm512_castps_si512(by_query(best_item)),
         }
     }
 
@@ -341,19 +348,13 @@ pub(crate) mod x86 {
             for (w, head) in heads[..window].iter().enumerate() {
                 *pairs += head.iter().map(|h| h[1] as u64).sum::<u64>();
                 let found = scan(grid, head, by_axis(&queries[block(w)]));
-                let (mut d, mut p) = ([0f32; W16], [0f32; W16]);
+                let (mut d, mut item) = ([0f32; W16], [0u32; W16]);
                 store(&mut d, found.distance_sq);
-                store(&mut p, found.position);
-                for (l, o) in out[block(w)].iter_mut().enumerate() {
-                    *o = if p[l] < f32::INFINITY {
-                        let p = p[l] as usize;
-                        let at = (head[l][0] as usize + p / CHUNK).min(grid.chunks.len() - 1);
-                        Nearest {
-                            distance_sq: d[l],
-                            item: grid.chunks[at].item[p % CHUNK],
-                        }
-                    } else {
-                        Nearest::NONE
+                store_u32(&mut item, found.item);
+                for ((o, d), item) in out[block(w)].iter_mut().zip(d).zip(item) {
+                    *o = Nearest {
+                        distance_sq: d,
+                        item,
                     };
                 }
             }

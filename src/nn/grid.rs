@@ -24,8 +24,9 @@
 //! by side. Both give the same answer, bit for bit (`nearest_one_scalar` is the reference,
 //! compared in the tests); the CSR lists stay the layout the GPU kernels search
 //! (`shaders/shared/nn.wgsl`). The packed copy costs about four times the CSR lists' memory
-//! (16 bytes per candidate instead of 4), so only the corrector's grid has one; the
-//! certificate grids, over four times the samples, keep the CSR lists alone.
+//! (16 bytes per candidate instead of 4), so only the corrector's grid and the fine
+//! certificate grid (ICP's pairing) have one; [`super::block16`] searches it sixteen queries
+//! at a time with AVX-512.
 
 use glam::{Mat4, UVec3, Vec3, Vec4};
 
