@@ -100,25 +100,26 @@ fn pair(
     pairs: &mut u64,
 ) {
     let inv_d = 1.0 / model.diameter;
-    // A plain loop: `extend` of a `map` is a generic function of its own, compiled at the
-    // baseline outside `icp`'s wide copy.
-    queries.clear();
-    for x in points {
-        queries.push(pose.inverse_transform_point(*x) * inv_d);
-    }
     out.clear();
     out.resize(points.len(), Nearest::NONE);
     let index = model.certificate_index_within(r);
-    let Some(grid) = index.grid.filter(|g| r <= g.radius) else {
-        for (q, o) in queries.iter().zip(out.iter_mut()) {
-            *o = model.certificate_tree.nearest_one(*q);
-        }
-        return;
-    };
-    // Sixteen at a time where the CPU has AVX-512 (the same answers), then one at a time.
-    let taken = crate::nn::block16::nearest_blocks(grid, queries, out, pairs);
-    for (q, o) in queries[taken..].iter().zip(&mut out[taken..]) {
-        *o = grid.nearest_one(index.samples, *q, pairs);
+    let grid = index.grid.filter(|g| r <= g.radius);
+    // Sixteen at a time, moved and searched in registers, where the CPU has AVX-512 (the same
+    // answers as one at a time).
+    let taken = grid.map_or(0, |g| {
+        crate::nn::block16::nearest_blocks_posed(g, points, pose, inv_d, out, pairs)
+    });
+    // Plain loops: `extend` of a `map` is a generic function of its own, compiled at the
+    // baseline outside `icp`'s wide copy.
+    queries.clear();
+    for x in &points[taken..] {
+        queries.push(pose.inverse_transform_point(*x) * inv_d);
+    }
+    for (q, o) in queries.iter().zip(&mut out[taken..]) {
+        *o = match grid {
+            Some(g) => g.nearest_one(index.samples, *q, pairs),
+            None => model.certificate_tree.nearest_one(*q),
+        };
     }
 }
 

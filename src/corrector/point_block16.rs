@@ -77,26 +77,9 @@ mod x86 {
     use crate::corrector::objective::REDUCTION_LANES;
     use crate::corrector::point_block::LaneSums;
     use crate::nn::block16::x86::{
-        by_axis, headers, load, load_u32, scan, splat, store, store_u32,
+        by_axis, headers, load, load_u32, mat_vec, scan, splat, store, store_u32,
     };
     use crate::nn::CandidateGrid;
-
-    /// `m v` per lane, as glam's `Mat3 * Vec3`: `(c₀ vx + c₁ vy) + c₂ vz` per row, no FMA.
-    #[inline]
-    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
-    fn mat_vec(m: Mat3, vx: __m512, vy: __m512, vz: __m512) -> [__m512; 3] {
-        let row = |a: f32, b: f32, c: f32| {
-            _mm512_add_ps(
-                _mm512_add_ps(_mm512_mul_ps(splat(a), vx), _mm512_mul_ps(splat(b), vy)),
-                _mm512_mul_ps(splat(c), vz),
-            )
-        };
-        [
-            row(m.x_axis.x, m.y_axis.x, m.z_axis.x),
-            row(m.x_axis.y, m.y_axis.y, m.z_axis.y),
-            row(m.x_axis.z, m.y_axis.z, m.z_axis.z),
-        ]
-    }
 
     /// Lanes `base … base + 15` of a reduction array.
     #[inline(always)]

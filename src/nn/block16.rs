@@ -36,9 +36,10 @@
 //! the empty list), so no grid, however built, is read out of bounds.
 #![allow(unsafe_code)]
 
-use glam::Vec3;
+use glam::{Mat3, Vec3};
 
 use super::{CandidateGrid, Nearest};
+use crate::math::Pose;
 
 /// Queries per block: one 512-bit register of f32.
 pub const W16: usize = 16;
@@ -54,14 +55,52 @@ pub fn nearest_blocks(
     out: &mut [Nearest],
     pairs: &mut u64,
 ) -> usize {
-    assert_eq!(queries.len(), out.len(), "one answer per query");
+    blocks_in(grid, queries, Frame::Model, out, pairs)
+}
+
+/// [`nearest_blocks`] of `points` moved into the model frame as
+/// `pose.inverse_transform_point(x) * scale` computes it (`(Rᵀ(x − t))·scale`, the same
+/// operations in the same order), which the caller need not store: ICP's pairing.
+pub fn nearest_blocks_posed(
+    grid: &CandidateGrid,
+    points: &[Vec3],
+    pose: &Pose,
+    scale: f32,
+    out: &mut [Nearest],
+    pairs: &mut u64,
+) -> usize {
+    let frame = Frame::Camera {
+        rt: pose.rotation.transpose(),
+        t: pose.translation,
+        scale,
+    };
+    blocks_in(grid, points, frame, out, pairs)
+}
+
+/// Where the blocks' points are: already in the model frame, or in the camera frame with the
+/// move into it.
+#[derive(Clone, Copy)]
+enum Frame {
+    Model,
+    Camera { rt: Mat3, t: Vec3, scale: f32 },
+}
+
+/// The dispatch of [`nearest_blocks`] and [`nearest_blocks_posed`].
+fn blocks_in(
+    grid: &CandidateGrid,
+    points: &[Vec3],
+    frame: Frame,
+    out: &mut [Nearest],
+    pairs: &mut u64,
+) -> usize {
+    assert_eq!(points.len(), out.len(), "one answer per query");
     #[cfg(target_arch = "x86_64")]
     if crate::math::isa::detected() == crate::math::isa::Isa::Avx512 && grid.is_packed() {
         // SAFETY: `x86::nearest_blocks` is compiled for AVX-512 F/VL/BW/DQ, AVX2 and FMA, and
         // `detected` returns `Avx512` only where this CPU executes them all.
-        return unsafe { x86::nearest_blocks(grid, queries, out, pairs) };
+        return unsafe { x86::nearest_blocks(grid, points, frame, out, pairs) };
     }
-    let _ = (grid, queries, out, pairs);
+    let _ = (grid, points, frame, out, pairs);
     0
 }
 
@@ -69,9 +108,9 @@ pub fn nearest_blocks(
 pub(crate) mod x86 {
     use std::arch::x86_64::*;
 
-    use glam::Vec3;
+    use glam::{Mat3, Vec3};
 
-    use super::W16;
+    use super::{Frame, W16};
     use crate::nn::grid::{Chunk, CHUNK};
     use crate::nn::{CandidateGrid, Nearest};
 
@@ -124,6 +163,23 @@ pub(crate) mod x86 {
     fn load_i32(a: [i32; 16]) -> __m512i {
         // SAFETY: `a` holds sixteen i32; `loadu` needs no alignment.
         unsafe { _mm512_loadu_epi32(a.as_ptr()) }
+    }
+
+    /// `m v` per lane, as glam's `Mat3 * Vec3`: `(c₀ vx + c₁ vy) + c₂ vz` per row, no FMA.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+    pub(crate) fn mat_vec(m: Mat3, vx: __m512, vy: __m512, vz: __m512) -> [__m512; 3] {
+        let row = |a: f32, b: f32, c: f32| {
+            _mm512_add_ps(
+                _mm512_add_ps(_mm512_mul_ps(splat(a), vx), _mm512_mul_ps(splat(b), vy)),
+                _mm512_mul_ps(splat(c), vz),
+            )
+        };
+        [
+            row(m.x_axis.x, m.y_axis.x, m.z_axis.x),
+            row(m.x_axis.y, m.y_axis.y, m.z_axis.y),
+            row(m.x_axis.z, m.y_axis.z, m.z_axis.z),
+        ]
     }
 
     /// The deinterleaving of sixteen `Vec3` (48 f32 in three registers) into x, y and z: the
@@ -332,22 +388,37 @@ pub(crate) mod x86 {
     #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
     pub(super) fn nearest_blocks(
         grid: &CandidateGrid,
-        queries: &[Vec3],
+        points: &[Vec3],
+        frame: Frame,
         out: &mut [Nearest],
         pairs: &mut u64,
     ) -> usize {
-        let blocks = queries.len() / W16;
+        // The block's queries in the model frame.
+        let queries = |range: std::ops::Range<usize>| {
+            let [x, y, z] = by_axis(&points[range]);
+            match frame {
+                Frame::Model => [x, y, z],
+                Frame::Camera { rt, t, scale } => mat_vec(
+                    rt,
+                    _mm512_sub_ps(x, splat(t.x)),
+                    _mm512_sub_ps(y, splat(t.y)),
+                    _mm512_sub_ps(z, splat(t.z)),
+                )
+                .map(|v| _mm512_mul_ps(v, splat(scale))),
+            }
+        };
+        let blocks = points.len() / W16;
         let pad = grid.chunks.len() as u32 - 1;
         let mut heads = [[[0u32; 2]; W16]; WINDOW];
         for first_block in (0..blocks).step_by(WINDOW) {
             let window = (blocks - first_block).min(WINDOW);
             let block = |w: usize| (first_block + w) * W16..(first_block + w + 1) * W16;
             for (w, head) in heads[..window].iter_mut().enumerate() {
-                *head = headers(grid, by_axis(&queries[block(w)]), pad);
+                *head = headers(grid, queries(block(w)), pad);
             }
             for (w, head) in heads[..window].iter().enumerate() {
                 *pairs += head.iter().map(|h| h[1] as u64).sum::<u64>();
-                let found = scan(grid, head, by_axis(&queries[block(w)]));
+                let found = scan(grid, head, queries(block(w)));
                 let (mut d, mut item) = ([0f32; W16], [0u32; W16]);
                 store(&mut d, found.distance_sq);
                 store_u32(&mut item, found.item);
@@ -366,7 +437,7 @@ pub(crate) mod x86 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::math::Rng;
+    use crate::math::{Pose, Rng};
     use crate::model::{load_models_dir, CadModelOptions};
 
     /// On every bundled model's packed grids, random, near-surface, boundary, outside and
@@ -427,6 +498,44 @@ mod tests {
                 }
                 assert_eq!(block_pairs, one_pairs);
             }
+        }
+    }
+
+    /// Points in the camera frame moved in registers get the answers of the scalar move
+    /// (`pose.inverse_transform_point(x) * scale`) and one query at a time: ICP's pairing.
+    #[test]
+    fn posed_blocks_move_the_points_as_the_pose_does() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models");
+        let lib = load_models_dir(&dir, &CadModelOptions::default()).unwrap();
+        let mut rng = Rng::new(12);
+        let simd = crate::math::isa::detected() == crate::math::isa::Isa::Avx512;
+        for model in &lib.models {
+            let grid = model.certificate_grid_fine.as_ref().unwrap();
+            let samples = &model.certificate_samples_normalized;
+            let d = model.diameter;
+            let pose = Pose::new(rng.rotation(), Vec3::new(30.0, -20.0, 800.0));
+            let mut points: Vec<Vec3> = (0..500)
+                .map(|_| {
+                    let s = samples[rng.below(samples.len())] * d;
+                    pose.transform_point(s + rng.unit_vector() * rng.range(0.0, 0.1) * d)
+                })
+                .collect();
+            points.extend([Vec3::NAN, Vec3::splat(1e30), pose.translation]);
+            let mut out = vec![Nearest::NONE; points.len()];
+            let (mut block_pairs, mut one_pairs) = (0u64, 0u64);
+            let taken =
+                nearest_blocks_posed(grid, &points, &pose, 1.0 / d, &mut out, &mut block_pairs);
+            assert_eq!(taken, if simd { points.len() / W16 * W16 } else { 0 });
+            let mut near = 0;
+            for (x, got) in points[..taken].iter().zip(&out) {
+                let q = pose.inverse_transform_point(*x) * (1.0 / d);
+                let want = grid.nearest_one(samples, q, &mut one_pairs);
+                assert_eq!(got.distance_sq.to_bits(), want.distance_sq.to_bits(), "{x}");
+                assert_eq!(got.item, want.item, "{x}");
+                near += usize::from(want.distance_sq < 0.05 * 0.05);
+            }
+            assert_eq!(block_pairs, one_pairs);
+            assert!(!simd || near > 200, "only {near} points paired");
         }
     }
 }
