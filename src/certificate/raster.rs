@@ -70,9 +70,11 @@ pub fn rasterize_silhouette(mesh: &Mesh, pose: &Pose, camera: &Camera, region: &
         if u0 > u1 || v0 > v1 {
             continue;
         }
+        // A pixel an earlier triangle covered is not tested again (the region is their
+        // union; most pixels lie under a front and a back face).
         for v in v0 as u32..=v1 as u32 {
             for u in u0 as u32..=u1 as u32 {
-                if covers(&t, Vec2::new(u as f32, v as f32)) {
+                if !region.get(u, v) && covers(&t, Vec2::new(u as f32, v as f32)) {
                     region.set(u, v);
                 }
             }
