@@ -210,7 +210,7 @@ mod tests {
         let mut rng = Rng::new(3);
         for model in &lib.models {
             let d = model.diameter;
-            let grid_radius = model.certificate_grid.as_ref().unwrap().radius;
+            let grid_radius = model.certificate_grid().unwrap().radius;
             assert!((0.05..0.3).contains(&grid_radius));
             let samples = &model.certificate_samples_normalized;
             let points: Vec<Vec3> = (0..300)

@@ -75,7 +75,10 @@ pub struct CadModel {
     pub certificate_samples_normalized: Vec<Vec3>,
     /// Unit normal of the triangle each certificate sample lies on (model frame).
     pub certificate_normals: Vec<Vec3>,
-    pub certificate_grid: Option<CandidateGrid>,
+    /// The certificate samples' grid at the model's grid radius, built on first use
+    /// ([`CadModel::certificate_grid`]): the default runs search only the fine one below.
+    certificate_grid: OnceLock<Option<CandidateGrid>>,
+    grid_radius: f32,
     /// The certificate samples' grid at [`FINE_GRID_RADIUS`], for the queries truncated there
     /// ([`CadModel::certificate_index_within`]: the 3D certificate and the TLS refinement's
     /// nearest neighbours, on both backends).
@@ -156,8 +159,6 @@ impl CadModel {
             .iter()
             .map(|(_, f)| mesh.triangle_normal(*f))
             .collect();
-        let certificate_grid =
-            CandidateGrid::build(&certificate_samples_normalized, options.grid_radius);
         // Packed too: ICP pairs every observed point through it each iteration.
         let certificate_grid_fine = (FINE_GRID_RADIUS < options.grid_radius)
             .then(|| CandidateGrid::build(&certificate_samples_normalized, FINE_GRID_RADIUS))
@@ -177,7 +178,8 @@ impl CadModel {
             grid,
             certificate_samples_normalized,
             certificate_normals,
-            certificate_grid,
+            certificate_grid: OnceLock::new(),
+            grid_radius: options.grid_radius,
             certificate_grid_fine,
             certificate_tree,
             bvh,
@@ -198,11 +200,23 @@ impl CadModel {
         crate::metrics::add_s_with_tree(&self.mesh.vertices, &self.vertex_tree, estimate, truth)
     }
 
+    /// The certificate samples' grid exact within the model's grid radius (0.1·D by default),
+    /// built on first use: ICP, the 3D certificate and the TLS refinement at their default
+    /// truncations search the fine grid alone, so a default run never builds it (a fifth of
+    /// the library's load time).
+    pub fn certificate_grid(&self) -> Option<&CandidateGrid> {
+        self.certificate_grid
+            .get_or_init(|| {
+                CandidateGrid::build(&self.certificate_samples_normalized, self.grid_radius)
+            })
+            .as_ref()
+    }
+
     /// The 3D certificate's normalized samples with their grid.
     pub fn certificate_index(&self) -> SampleIndex<'_> {
         SampleIndex {
             samples: &self.certificate_samples_normalized,
-            grid: self.certificate_grid.as_ref(),
+            grid: self.certificate_grid(),
         }
     }
 
@@ -215,7 +229,7 @@ impl CadModel {
             .filter(|g| r <= g.radius);
         SampleIndex {
             samples: &self.certificate_samples_normalized,
-            grid: fine.or(self.certificate_grid.as_ref()),
+            grid: fine.or_else(|| self.certificate_grid()),
         }
     }
 
