@@ -23,7 +23,8 @@
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
 
-use super::refine::{tls_step, tls_step_plane};
+use super::refine::{tls_pair, tls_step_from, tls_step_plane};
+use crate::math::PairSums;
 use crate::math::Pose;
 use crate::model::CadModel;
 use crate::nn::Nearest;
@@ -141,18 +142,24 @@ fn refine(model: &CadModel, points: &[Vec3], init: Pose, params: &IcpParams) -> 
     let mut pairs = 0u64;
     let mut nearest = Vec::with_capacity(points.len());
     let mut queries = Vec::with_capacity(points.len());
-    // Fitness (paired fraction) and inlier RMSE, in one pass without allocating.
-    // (A plain loop, as in `pair`.)
+    // Fitness (paired fraction) and inlier RMSE, and with point-to-point the first pass of
+    // the next step's registration (the same pairs: `tls_step_from`), in one pass without
+    // allocating. (A plain loop, as in `pair`.)
+    let plane = params.estimation == IcpEstimation::PointToPlane;
     let fit = |nearest: &[Nearest]| {
         let (mut n, mut sum) = (0usize, 0.0f64);
-        for x in nearest {
-            if x.distance_sq < r * r {
+        let mut sums = PairSums::default();
+        for (x, nn) in points.iter().zip(nearest) {
+            if nn.distance_sq < r * r {
                 n += 1;
-                sum += x.distance_sq as f64;
+                sum += nn.distance_sq as f64;
+                if let Some(s) = tls_pair(model, nn, r).filter(|_| !plane) {
+                    sums.add(s, *x);
+                }
             }
         }
         let rmse = if n == 0 { 0.0 } else { (sum / n as f64).sqrt() };
-        (n as f64 / points.len().max(1) as f64, rmse)
+        ((n as f64 / points.len().max(1) as f64, rmse), sums)
     };
     pair(
         model,
@@ -163,10 +170,10 @@ fn refine(model: &CadModel, points: &[Vec3], init: Pose, params: &IcpParams) -> 
         &mut nearest,
         &mut pairs,
     );
-    let mut last = fit(&nearest);
+    let (mut last, mut sums) = fit(&nearest);
     for _ in 0..params.iterations {
         let (next, _) = match params.estimation {
-            IcpEstimation::PointToPoint => tls_step(model, points, &nearest, r),
+            IcpEstimation::PointToPoint => tls_step_from(model, points, &nearest, r, sums),
             IcpEstimation::PointToPlane => tls_step_plane(model, points, &nearest, r, &pose),
         };
         let Some(next) = next.filter(Pose::is_finite) else {
@@ -182,7 +189,8 @@ fn refine(model: &CadModel, points: &[Vec3], init: Pose, params: &IcpParams) -> 
             &mut nearest,
             &mut pairs,
         );
-        let now = fit(&nearest);
+        let now;
+        (now, sums) = fit(&nearest);
         let converged = (now.0 - last.0).abs() < 1e-6 && (now.1 - last.1).abs() < 1e-6;
         last = now;
         if converged {

@@ -5,7 +5,7 @@
 
 use glam::{Mat3, Vec3};
 
-use crate::math::{kabsch_of_pairs, Pose};
+use crate::math::{kabsch_of_sums, PairSums, Pose};
 use crate::model::CadModel;
 use crate::nn::Nearest;
 
@@ -20,17 +20,41 @@ pub fn tls_step(
     nearest: &[Nearest],
     c: f32,
 ) -> (Option<Pose>, usize) {
-    let d = model.diameter;
-    let samples = &model.certificate_samples_normalized;
+    let mut sums = PairSums::default();
+    for (x, nn) in points.iter().zip(nearest) {
+        if let Some(s) = tls_pair(model, nn, c) {
+            sums.add(s, *x);
+        }
+    }
+    tls_step_from(model, points, nearest, c, sums)
+}
+
+/// The model side of point `x`'s pair in [`tls_step`] given its nearest sample `nn` (mm,
+/// model frame), or `None` where it is not paired (farther than `c`·D, or no sample).
+#[inline(always)]
+pub fn tls_pair(model: &CadModel, nn: &Nearest, c: f32) -> Option<Vec3> {
+    (nn.distance_sq < c * c && nn.item != u32::MAX)
+        .then(|| model.certificate_samples_normalized[nn.item as usize] * model.diameter)
+}
+
+/// [`tls_step`] from the first pass's `sums` (each pair's [`tls_pair`] and point, added in
+/// point order), for a caller that walked the pairs already: the same pose, bit for bit.
+#[inline(always)]
+pub fn tls_step_from(
+    model: &CadModel,
+    points: &[Vec3],
+    nearest: &[Nearest],
+    c: f32,
+    sums: PairSums,
+) -> (Option<Pose>, usize) {
     // The pairs in point order, registered without collecting them (the same bits).
     let pairs = || {
         points
             .iter()
             .zip(nearest)
-            .filter(move |(_, nn)| nn.distance_sq < c * c && nn.item != u32::MAX)
-            .map(move |(x, nn)| (samples[nn.item as usize] * d, *x))
+            .filter_map(move |(x, nn)| tls_pair(model, nn, c).map(|s| (s, *x)))
     };
-    let (k, count) = kabsch_of_pairs(3, pairs);
+    let (k, count) = kabsch_of_sums(sums, 3, pairs);
     (k.map(|k| Pose::new(k.rotation, k.translation)), count)
 }
 

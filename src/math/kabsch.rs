@@ -45,12 +45,45 @@ pub fn kabsch_of_pairs<I: Iterator<Item = (Vec3, Vec3)>>(
 ) -> (Option<Kabsch>, usize) {
     // Plain loops: an adapter's `fold` is a generic function of its own, compiled outside a
     // caller's wide copy (`math::isa`).
-    let (mut count, mut b_sum, mut y_sum) = (0usize, Vec3::ZERO, Vec3::ZERO);
+    let mut sums = PairSums::default();
     for (b, y) in pairs() {
-        count += 1;
-        b_sum += b;
-        y_sum += y;
+        sums.add(b, y);
     }
+    kabsch_of_sums(sums, min_pairs, pairs)
+}
+
+/// The first pass of [`kabsch_of_pairs`]: the number of pairs and the sums of each side, each
+/// in pair order. A caller that walks the pairs anyway (ICP's fitness) adds them there and
+/// hands them to [`kabsch_of_sums`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PairSums {
+    pub count: usize,
+    pub b_sum: Vec3,
+    pub y_sum: Vec3,
+}
+
+impl PairSums {
+    /// Adds the pair `(b, y)` (after every earlier pair: the order is the sums' bits).
+    #[inline(always)]
+    pub fn add(&mut self, b: Vec3, y: Vec3) {
+        self.count += 1;
+        self.b_sum += b;
+        self.y_sum += y;
+    }
+}
+
+/// [`kabsch_of_pairs`] from its first pass's `sums` over the same `pairs`.
+#[inline(always)]
+pub fn kabsch_of_sums<I: Iterator<Item = (Vec3, Vec3)>>(
+    sums: PairSums,
+    min_pairs: usize,
+    pairs: impl Fn() -> I,
+) -> (Option<Kabsch>, usize) {
+    let PairSums {
+        count,
+        b_sum,
+        y_sum,
+    } = sums;
     if count < min_pairs {
         return (None, count);
     }

@@ -8,7 +8,7 @@ pub mod pose;
 pub mod rng;
 pub mod svd3;
 
-pub use kabsch::{kabsch, kabsch_of_pairs, Kabsch};
+pub use kabsch::{kabsch, kabsch_of_pairs, kabsch_of_sums, Kabsch, PairSums};
 pub use pose::Pose;
 pub use rng::Rng;
 pub use svd3::{svd3, Svd3};
