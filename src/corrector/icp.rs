@@ -161,15 +161,10 @@ fn refine(model: &CadModel, points: &[Vec3], init: Pose, params: &IcpParams) -> 
         let rmse = if n == 0 { 0.0 } else { (sum / n as f64).sqrt() };
         ((n as f64 / points.len().max(1) as f64, rmse), sums)
     };
-    pair(
-        model,
-        points,
-        &pose,
-        r,
-        &mut queries,
-        &mut nearest,
-        &mut pairs,
-    );
+    let mut pair_at = |pose: &Pose, nearest: &mut Vec<Nearest>| {
+        pair(model, points, pose, r, &mut queries, nearest, &mut pairs);
+    };
+    pair_at(&pose, &mut nearest);
     let (mut last, mut sums) = fit(&nearest);
     for _ in 0..params.iterations {
         let (next, _) = match params.estimation {
@@ -180,15 +175,7 @@ fn refine(model: &CadModel, points: &[Vec3], init: Pose, params: &IcpParams) -> 
             break;
         };
         pose = next;
-        pair(
-            model,
-            points,
-            &pose,
-            r,
-            &mut queries,
-            &mut nearest,
-            &mut pairs,
-        );
+        pair_at(&pose, &mut nearest);
         let now;
         (now, sums) = fit(&nearest);
         let converged = (now.0 - last.0).abs() < 1e-6 && (now.1 - last.1).abs() < 1e-6;

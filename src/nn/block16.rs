@@ -449,7 +449,17 @@ pub(crate) mod x86 {
 mod tests {
     use super::*;
     use crate::math::{Pose, Rng};
-    use crate::model::{load_models_dir, CadModelOptions};
+    use crate::model::{load_models_dir, CadModelOptions, ModelLibrary};
+
+    /// The bundled models, and whether this CPU takes the sixteen-query path.
+    fn bundled() -> (ModelLibrary, bool) {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models");
+        let lib = load_models_dir(&dir, &CadModelOptions::default()).unwrap();
+        (
+            lib,
+            crate::math::isa::detected() == crate::math::isa::Isa::Avx512,
+        )
+    }
 
     /// On every bundled model's packed grids, random, near-surface, boundary, outside and
     /// non-finite queries get from the blocks the distance bits, index and evaluation count of
@@ -457,10 +467,8 @@ mod tests {
     /// only that.)
     #[test]
     fn sixteen_at_a_time_gives_the_one_query_answers() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models");
-        let lib = load_models_dir(&dir, &CadModelOptions::default()).unwrap();
+        let (lib, simd) = bundled();
         let mut rng = Rng::new(11);
-        let simd = crate::math::isa::detected() == crate::math::isa::Isa::Avx512;
         for model in &lib.models {
             let grids = [
                 (model.grid.as_ref().unwrap(), &model.samples_normalized),
@@ -516,10 +524,8 @@ mod tests {
     /// (`pose.inverse_transform_point(x) * scale`) and one query at a time: ICP's pairing.
     #[test]
     fn posed_blocks_move_the_points_as_the_pose_does() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models");
-        let lib = load_models_dir(&dir, &CadModelOptions::default()).unwrap();
+        let (lib, simd) = bundled();
         let mut rng = Rng::new(12);
-        let simd = crate::math::isa::detected() == crate::math::isa::Isa::Avx512;
         for model in &lib.models {
             let grid = model.certificate_grid_fine.as_ref().unwrap();
             let samples = &model.certificate_samples_normalized;
