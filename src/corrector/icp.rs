@@ -105,10 +105,11 @@ fn pair(
     out.resize(points.len(), Nearest::NONE);
     let index = model.certificate_index_within(r);
     let grid = index.grid.filter(|g| r <= g.radius);
-    // Sixteen at a time, moved and searched in registers, where the CPU has AVX-512 (the same
+    // Sixteen (AVX-512) or eight (AVX2) at a time, moved and searched in registers (the same
     // answers as one at a time).
+    let frame = crate::nn::blocks::Frame::posed(pose, inv_d);
     let taken = grid.map_or(0, |g| {
-        crate::nn::block16::nearest_blocks_posed(g, points, pose, inv_d, out, pairs)
+        crate::nn::blocks::nearest_blocks(g, points, frame, out, pairs)
     });
     // Plain loops: `extend` of a `map` is a generic function of its own, compiled at the
     // baseline outside `icp`'s wide copy.

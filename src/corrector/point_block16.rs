@@ -27,8 +27,8 @@
 //! (`shaders/corrector.wgsl`) already runs one invocation per point over the CSR lists; this
 //! is a CPU register layout, with nothing in it for the kernel to take.
 //!
-//! This module, `nn::block16`, `point_block8` and `math::isa` are the crate's only ones with
-//! `unsafe`. Here: the one checked call into the `#[target_feature]` function (the loads and
+//! This module, `nn::block16`, `nn::block8`, `point_block8` and `math::isa` are the crate's
+//! only ones with `unsafe`. Here: the one checked call into the `#[target_feature]` function (the loads and
 //! stores are `nn::block16`'s, through fixed-size arrays of sixteen). Chunks and headers are
 //! read through bounds-checked indexing, so no grid, however built, is read out of bounds.
 #![allow(unsafe_code)]

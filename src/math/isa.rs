@@ -10,8 +10,9 @@
 //! reassociates, so both paths compute the same operations in the same order and return the
 //! same bits (tested in `tests/corrector_accuracy.rs`).
 //!
-//! This, `nn::block16` (the sixteen-query scan), `corrector::point_block16` and
-//! `corrector::point_block8` (the SIMD point loops) are the crate's only modules with `unsafe`. Here: calling a `#[target_feature]` function is
+//! This, `nn::block16` and `nn::block8` (the sixteen- and eight-query scans),
+//! `corrector::point_block16` and `corrector::point_block8` (the SIMD point loops) are the
+//! crate's only modules with `unsafe`. Here: calling a `#[target_feature]` function is
 //! unsafe because it is undefined on a CPU without those features, which is what the runtime
 //! check rules out.
 #![allow(unsafe_code)]

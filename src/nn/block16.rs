@@ -1,7 +1,7 @@
 //! Nearest samples sixteen queries at a time with AVX-512, in a packed grid
 //! ([`CandidateGrid::packed`]; docs/ARCHITECTURE.md §4–§5): the cells of sixteen queries in one
 //! 512-bit register, their headers, and the candidate scan that the corrector's point loop
-//! (`corrector::point_block16`) and ICP's pairing ([`nearest_blocks`]) share.
+//! (`corrector::point_block16`) and ICP's pairing ([`super::blocks`]) share.
 //!
 //! **The scan.** The sixteen queries go in four groups of four. A group's register holds one
 //! whole chunk of each of its four queries' lists side by side (query `j`'s in lanes
@@ -19,74 +19,38 @@
 //! `Vec3::distance_squared` and the packed scalar scan (no FMA); the cell is found by division
 //! and truncation, as [`CandidateGrid::cell_of`]. So every query gets the distance, the index
 //! and the count of distance evaluations of [`CandidateGrid::nearest_one`]
-//! (`tests::sixteen_at_a_time_gives_the_one_query_answers`). The one difference does not
+//! (`blocks::tests::the_blocks_give_the_one_query_answers`). The one difference does not
 //! matter: a candidate at distance +∞ is never taken (the one-query scan takes the first), and
 //! no finite query inside a grid is infinitely far from a sample.
 //!
 //! **Where it runs.** On a CPU with AVX-512 F/VL/BW/DQ ([`crate::math::isa::Isa::Avx512`]);
-//! elsewhere [`nearest_blocks`] takes no query and the caller's loop takes them all. The GPU
+//! with AVX2 alone the same algorithm runs eight queries per register ([`super::block8`]);
+//! elsewhere [`blocks_in`] takes no query and the caller's loop takes them all. The GPU
 //! kernels search the CSR lists one invocation per query (`shaders/shared/nn.wgsl`); this is a
 //! CPU register layout, with nothing in it for them to take.
 //!
-//! This module, `corrector::point_block16`, `corrector::point_block8` and `math::isa` are the
-//! crate's only ones with `unsafe`. Here: the loads and stores of `std::arch` take raw pointers
+//! This module, `nn::block8`, `corrector::point_block16`, `corrector::point_block8` and
+//! `math::isa` are the crate's only ones with `unsafe`. Here: the loads and stores of `std::arch` take raw pointers
 //! (always from fixed-size arrays of sixteen), and a `#[target_feature]` function may only be
 //! called where the CPU has the features. Each block says why it is sound. Chunks and headers
 //! are read through bounds-checked indexing (an index past the end reads the padding chunk or
 //! the empty list), so no grid, however built, is read out of bounds.
 #![allow(unsafe_code)]
 
-use glam::{Mat3, Vec3};
+use glam::Vec3;
 
+use super::blocks::Frame;
 use super::{CandidateGrid, Nearest};
-use crate::math::Pose;
 
 /// Queries per block: one 512-bit register of f32.
 pub const W16: usize = 16;
 
-/// The nearest sample of each query of `queries[..16·⌊n/16⌋]` (model frame, the grid's units)
-/// into `out` (as long as `queries`), the same as [`CandidateGrid::nearest_one`] for each, with
-/// the same count added to `pairs`. Returns how many queries it took: 0 where the CPU lacks
-/// AVX-512, `CERTIPOSE_SIMD` asks for less, or the grid has no packed copy (then the caller's
-/// loop takes them all).
-pub fn nearest_blocks(
-    grid: &CandidateGrid,
-    queries: &[Vec3],
-    out: &mut [Nearest],
-    pairs: &mut u64,
-) -> usize {
-    blocks_in(grid, queries, Frame::Model, out, pairs)
-}
-
-/// [`nearest_blocks`] of `points` moved into the model frame as
-/// `pose.inverse_transform_point(x) * scale` computes it (`(Rᵀ(x − t))·scale`, the same
-/// operations in the same order), which the caller need not store: ICP's pairing.
-pub fn nearest_blocks_posed(
-    grid: &CandidateGrid,
-    points: &[Vec3],
-    pose: &Pose,
-    scale: f32,
-    out: &mut [Nearest],
-    pairs: &mut u64,
-) -> usize {
-    let frame = Frame::Camera {
-        rt: pose.rotation.transpose(),
-        t: pose.translation,
-        scale,
-    };
-    blocks_in(grid, points, frame, out, pairs)
-}
-
-/// Where the blocks' points are: already in the model frame, or in the camera frame with the
-/// move into it.
-#[derive(Clone, Copy)]
-enum Frame {
-    Model,
-    Camera { rt: Mat3, t: Vec3, scale: f32 },
-}
-
-/// The dispatch of [`nearest_blocks`] and [`nearest_blocks_posed`].
-fn blocks_in(
+/// The nearest sample of each point of `points[..16·⌊n/16⌋]` (in `frame`, see
+/// [`Frame`]) into `out` (as long as `points`), the same as [`CandidateGrid::nearest_one`] of
+/// its model-frame query, with the same count added to `pairs`. Returns how many it took: 0
+/// where the CPU lacks AVX-512 or the grid has no packed copy (then the caller's loop takes
+/// them all). [`super::blocks`] chooses between this and the eight-lane scan.
+pub fn blocks_in(
     grid: &CandidateGrid,
     points: &[Vec3],
     frame: Frame,
@@ -95,9 +59,9 @@ fn blocks_in(
 ) -> usize {
     assert_eq!(points.len(), out.len(), "one answer per query");
     #[cfg(target_arch = "x86_64")]
-    if crate::math::isa::detected() == crate::math::isa::Isa::Avx512 && grid.is_packed() {
+    if crate::math::isa::has_avx512() && grid.is_packed() {
         // SAFETY: `x86::nearest_blocks` is compiled for AVX-512 F/VL/BW/DQ, AVX2 and FMA, and
-        // `detected` returns `Avx512` only where this CPU executes them all.
+        // this CPU executes them all (checked just above).
         return unsafe { x86::nearest_blocks(grid, points, frame, out, pairs) };
     }
     let _ = (grid, points, frame, out, pairs);
@@ -110,7 +74,8 @@ pub(crate) mod x86 {
 
     use glam::{Mat3, Vec3};
 
-    use super::{Frame, W16};
+    use super::W16;
+    use crate::nn::blocks::Frame;
     use crate::nn::grid::{Chunk, CHUNK};
     use crate::nn::{CandidateGrid, Nearest};
 
@@ -383,7 +348,7 @@ pub(crate) mod x86 {
     /// Blocks located ahead of their search.
     const WINDOW: usize = 8;
 
-    /// The body of [`super::nearest_blocks`]: blocks in windows of [`WINDOW`], all located
+    /// The body of [`super::blocks_in`]: blocks in windows of [`WINDOW`], all located
     /// first (their header loads independent of one another), then searched.
     #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
     pub(super) fn nearest_blocks(
@@ -442,117 +407,5 @@ pub(crate) mod x86 {
             }
         }
         blocks * W16
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::math::{Pose, Rng};
-    use crate::model::{load_models_dir, CadModelOptions, ModelLibrary};
-
-    /// The bundled models, and whether this CPU takes the sixteen-query path.
-    fn bundled() -> (ModelLibrary, bool) {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models");
-        let lib = load_models_dir(&dir, &CadModelOptions::default()).unwrap();
-        (
-            lib,
-            crate::math::isa::detected() == crate::math::isa::Isa::Avx512,
-        )
-    }
-
-    /// On every bundled model's packed grids, random, near-surface, boundary, outside and
-    /// non-finite queries get from the blocks the distance bits, index and evaluation count of
-    /// one query at a time. (On a CPU without AVX-512 the blocks take none and this checks
-    /// only that.)
-    #[test]
-    fn sixteen_at_a_time_gives_the_one_query_answers() {
-        let (lib, simd) = bundled();
-        let mut rng = Rng::new(11);
-        for model in &lib.models {
-            let grids = [
-                (model.grid.as_ref().unwrap(), &model.samples_normalized),
-                (
-                    model.certificate_grid_fine.as_ref().unwrap(),
-                    &model.certificate_samples_normalized,
-                ),
-            ];
-            for (grid, samples) in grids {
-                assert!(grid.is_packed());
-                let lo = grid.origin;
-                let hi = grid.origin + grid.dims.as_vec3() * grid.cell_size;
-                let mut queries: Vec<Vec3> = (0..700)
-                    .map(|k| match k % 5 {
-                        0 => lo + (hi - lo) * Vec3::new(rng.f32(), rng.f32(), rng.f32()),
-                        1 | 2 => {
-                            samples[rng.below(samples.len())]
-                                + rng.unit_vector() * rng.range(0.0, 0.08)
-                        }
-                        3 => samples[rng.below(samples.len())],
-                        _ => {
-                            lo - Vec3::splat(0.01)
-                                + (hi - lo + Vec3::splat(0.02))
-                                    * Vec3::new(rng.f32(), rng.f32(), rng.f32())
-                        }
-                    })
-                    .collect();
-                queries.extend([
-                    lo,
-                    hi,
-                    Vec3::NAN,
-                    Vec3::INFINITY,
-                    Vec3::NEG_INFINITY,
-                    Vec3::new(f32::NAN, 0.0, 0.0),
-                ]);
-                queries.extend((0..10).map(|_| hi + Vec3::splat(1e30)));
-                let n = queries.len();
-                let mut out = vec![Nearest::NONE; n];
-                let (mut block_pairs, mut one_pairs) = (0u64, 0u64);
-                let taken = nearest_blocks(grid, &queries, &mut out, &mut block_pairs);
-                assert_eq!(taken, if simd { n / W16 * W16 } else { 0 });
-                for (q, got) in queries[..taken].iter().zip(&out) {
-                    let want = grid.nearest_one(samples, *q, &mut one_pairs);
-                    assert_eq!(got.distance_sq.to_bits(), want.distance_sq.to_bits(), "{q}");
-                    assert_eq!(got.item, want.item, "{q}");
-                }
-                assert_eq!(block_pairs, one_pairs);
-            }
-        }
-    }
-
-    /// Points in the camera frame moved in registers get the answers of the scalar move
-    /// (`pose.inverse_transform_point(x) * scale`) and one query at a time: ICP's pairing.
-    #[test]
-    fn posed_blocks_move_the_points_as_the_pose_does() {
-        let (lib, simd) = bundled();
-        let mut rng = Rng::new(12);
-        for model in &lib.models {
-            let grid = model.certificate_grid_fine.as_ref().unwrap();
-            let samples = &model.certificate_samples_normalized;
-            let d = model.diameter;
-            let pose = Pose::new(rng.rotation(), Vec3::new(30.0, -20.0, 800.0));
-            let mut points: Vec<Vec3> = (0..500)
-                .map(|_| {
-                    let s = samples[rng.below(samples.len())] * d;
-                    pose.transform_point(s + rng.unit_vector() * rng.range(0.0, 0.1) * d)
-                })
-                .collect();
-            points.extend([Vec3::NAN, Vec3::splat(1e30), pose.translation]);
-            let mut out = vec![Nearest::NONE; points.len()];
-            let (mut block_pairs, mut one_pairs) = (0u64, 0u64);
-            let taken =
-                nearest_blocks_posed(grid, &points, &pose, 1.0 / d, &mut out, &mut block_pairs);
-            assert_eq!(taken, if simd { points.len() / W16 * W16 } else { 0 });
-            let mut near = 0;
-            for (x, got) in points[..taken].iter().zip(&out) {
-                let q = pose.inverse_transform_point(*x) * (1.0 / d);
-                let want = grid.nearest_one(samples, q, &mut one_pairs);
-                assert_eq!(got.distance_sq.to_bits(), want.distance_sq.to_bits(), "{x}");
-                assert_eq!(got.item, want.item, "{x}");
-                near += usize::from(want.distance_sq < 0.05 * 0.05);
-            }
-            assert_eq!(block_pairs, one_pairs);
-            assert!(!simd || near > 200, "only {near} points paired");
-        }
     }
 }

@@ -6,6 +6,8 @@
 //! benchmarks report.
 
 pub mod block16;
+pub mod block8;
+pub mod blocks;
 pub mod brute;
 pub mod grid;
 pub mod kdtree;
@@ -65,8 +67,8 @@ impl SampleIndex<'_> {
     }
 
     /// [`Self::nearest_one_with_max_dist`] of every query into `out` (resized to one answer
-    /// per query), the same answers and count: sixteen at a time in a packed grid where the CPU
-    /// has AVX-512 ([`block16::nearest_blocks`]), the rest one at a time.
+    /// per query), the same answers and count: sixteen (AVX-512) or eight (AVX2) at a time in
+    /// a packed grid ([`blocks::nearest_blocks`]), the rest one at a time.
     #[inline(always)]
     pub fn nearest_many_with_max_dist(
         &self,
@@ -78,7 +80,9 @@ impl SampleIndex<'_> {
         out.clear();
         out.resize(queries.len(), Nearest::NONE);
         let taken = match self.grid {
-            Some(g) if max_dist <= g.radius => block16::nearest_blocks(g, queries, out, pairs),
+            Some(g) if max_dist <= g.radius => {
+                blocks::nearest_blocks(g, queries, blocks::Frame::Model, out, pairs)
+            }
             _ => 0,
         };
         for (q, o) in queries[taken..].iter().zip(&mut out[taken..]) {
