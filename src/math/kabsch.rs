@@ -6,7 +6,7 @@
 //! SVD of [`super::svd3`], `U diag(1,1,d)` is already the rotation factor, so `R = U Vᵀ` and the
 //! signed singular values are the `S' = diag(s1, s2, d·s3)` of the corrector's gradient.
 
-use glam::{Mat3, Vec3};
+use glam::{Mat3, Vec3, Vec3A};
 
 use super::svd3::svd3;
 
@@ -58,8 +58,9 @@ pub fn kabsch_of_pairs<I: Iterator<Item = (Vec3, Vec3)>>(
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PairSums {
     pub count: usize,
-    pub b_sum: Vec3,
-    pub y_sum: Vec3,
+    /// The sums as `Vec3A` (one SIMD add each; every lane the scalar sum's bits).
+    pub b_sum: Vec3A,
+    pub y_sum: Vec3A,
 }
 
 impl PairSums {
@@ -67,8 +68,8 @@ impl PairSums {
     #[inline(always)]
     pub fn add(&mut self, b: Vec3, y: Vec3) {
         self.count += 1;
-        self.b_sum += b;
-        self.y_sum += y;
+        self.b_sum += Vec3A::from(b);
+        self.y_sum += Vec3A::from(y);
     }
 }
 
@@ -88,12 +89,19 @@ pub fn kabsch_of_sums<I: Iterator<Item = (Vec3, Vec3)>>(
         return (None, count);
     }
     let n = count.max(1) as f32;
-    let b_mean = b_sum / n;
-    let y_mean = y_sum / n;
-    let mut m = Mat3::ZERO;
+    let b_mean = Vec3::from(b_sum) / n;
+    let y_mean = Vec3::from(y_sum) / n;
+    // Σ outer(y − ȳ, b − b̄), each column a `Vec3A` (one SIMD add where `Mat3 +=` makes
+    // three scalar ones): every element is the same product added in the same order.
+    let (ya, ba) = (Vec3A::from(y_mean), Vec3A::from(b_mean));
+    let mut cols = [Vec3A::ZERO; 3];
     for (bk, yk) in pairs() {
-        m += outer(yk - y_mean, bk - b_mean);
+        let (a, b) = (Vec3A::from(yk) - ya, Vec3A::from(bk) - ba);
+        cols[0] += a * b.x;
+        cols[1] += a * b.y;
+        cols[2] += a * b.z;
     }
+    let m = Mat3::from_cols(cols[0].into(), cols[1].into(), cols[2].into());
     let f = svd3(m);
     let rotation = f.u * f.v.transpose();
     let k = Kabsch {
