@@ -30,11 +30,12 @@
 //! CPU register layout, with nothing in it for them to take.
 //!
 //! This module, `nn::block8`, `corrector::point_block16`, `corrector::point_block8` and
-//! `math::isa` are the crate's only ones with `unsafe`. Here: the loads and stores of `std::arch` take raw pointers
-//! (always from fixed-size arrays of sixteen), and a `#[target_feature]` function may only be
-//! called where the CPU has the features. Each block says why it is sound. Chunks and headers
-//! are read through bounds-checked indexing (an index past the end reads the padding chunk or
-//! the empty list), so no grid, however built, is read out of bounds.
+//! `math::isa` are the crate's only ones with `unsafe`. Here: the loads and stores of
+//! `std::arch` take raw pointers (always from fixed-size arrays of sixteen), and a
+//! `#[target_feature]` function may only be called where the CPU has the features. Each block
+//! says why it is sound. Chunks and headers are read through bounds-checked indexing (an
+//! index past the end reads the padding chunk or the empty list), so no grid, however built,
+//! is read out of bounds.
 #![allow(unsafe_code)]
 
 use glam::Vec3;
