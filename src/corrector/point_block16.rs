@@ -38,8 +38,8 @@ use glam::{Mat3, Vec3};
 use super::point_block::LaneSums;
 use crate::nn::CandidateGrid;
 
-/// Queries per block: one 512-bit register of f32.
-pub const W16: usize = 16;
+/// Queries per block: one 512-bit register of f32 (the scan's).
+pub use crate::nn::block16::W16;
 
 const _: () = assert!(super::objective::REDUCTION_LANES.is_multiple_of(W16));
 

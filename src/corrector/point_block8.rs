@@ -20,8 +20,8 @@ use glam::{Mat3, Vec3};
 use super::point_block::LaneSums;
 use crate::nn::CandidateGrid;
 
-/// Queries per block: one 256-bit register of f32.
-pub const W8: usize = 8;
+/// Queries per block: one 256-bit register of f32 (the scan's).
+pub use crate::nn::block8::W8;
 
 const _: () = assert!(super::objective::REDUCTION_LANES.is_multiple_of(W8));
 

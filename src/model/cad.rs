@@ -202,7 +202,7 @@ impl CadModel {
 
     /// The certificate samples' grid exact within the model's grid radius (0.1·D by default),
     /// built on first use: ICP, the 3D certificate and the TLS refinement at their default
-    /// truncations search the fine grid alone, so a default run never builds it (a fifth of
+    /// truncations search the fine grid alone, so a default run never builds it (half of
     /// the library's load time).
     pub fn certificate_grid(&self) -> Option<&CandidateGrid> {
         self.certificate_grid

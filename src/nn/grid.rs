@@ -16,7 +16,7 @@
 //! half of their candidates.
 //!
 //! A grid may also hold a second copy of its lists packed for SIMD ([`CandidateGrid::packed`],
-//! the corrector's grid): each cell's candidates in chunks of [`CHUNK`] with their coordinates
+//! the corrector's grid and the fine certificate grid): each cell's candidates in chunks of [`CHUNK`] with their coordinates
 //! side by side ([`Chunk`], one cache line), the last chunk padded with samples at infinity. A
 //! query then loads its cell's chunks (one or two for most cells) and takes the minimum over
 //! four distances at a time, where the one-candidate-at-a-time scan made a dependent load per
@@ -25,8 +25,8 @@
 //! compared in the tests); the CSR lists stay the layout the GPU kernels search
 //! (`shaders/shared/nn.wgsl`). The packed copy costs about four times the CSR lists' memory
 //! (16 bytes per candidate instead of 4), so only the corrector's grid and the fine
-//! certificate grid (ICP's pairing) have one; [`super::block16`] searches it sixteen queries
-//! at a time with AVX-512.
+//! certificate grid (ICP's pairing) have one; [`super::blocks`] searches it sixteen (AVX-512)
+//! or eight (AVX2) queries at a time.
 
 use glam::{Mat4, UVec3, Vec3, Vec4};
 
