@@ -39,7 +39,10 @@
 
 use glam::Vec2;
 
-use super::raster::{covers, edge, NEAR_PLANE_MM};
+use super::raster::{
+    covered_spans, covers, edge, project_vertices, spans_apply, triangle_of, NEAR_PLANE_MM,
+    SPAN_MIN_WIDTH,
+};
 use crate::math::Pose;
 use crate::model::CadModel;
 use crate::scene::{Camera, DepthMap, MaskRegion};
@@ -88,22 +91,30 @@ pub fn render_depth(
     if w == 0 || h == 0 {
         return z;
     }
+    crate::math::isa::with_wide_simd(
+        #[inline(always)]
+        || z_buffer(model, pose, camera, (u0, v0, w, h), &mut z),
+    );
+    z
+}
+
+/// The body of [`render_depth`], inlined into each instruction set's copy.
+#[inline(always)]
+fn z_buffer(
+    model: &CadModel,
+    pose: &Pose,
+    camera: &Camera,
+    (u0, v0, w, h): (u32, u32, u32, u32),
+    z: &mut [f32],
+) {
     let mesh = &model.mesh;
+    let mut projected = Vec::new();
+    project_vertices(mesh, pose, camera, &mut projected);
     for i in 0..mesh.triangles.len() {
-        let [a, b, c] = mesh.triangle(i);
-        let p = [
-            pose.transform_point(a),
-            pose.transform_point(b),
-            pose.transform_point(c),
-        ];
-        if p.iter().any(|q| q.z <= NEAR_PLANE_MM) {
+        let Some(p) = triangle_of(mesh, i, &projected) else {
             continue;
-        }
-        let t = [
-            camera.project(p[0]),
-            camera.project(p[1]),
-            camera.project(p[2]),
-        ];
+        };
+        let t = p.map(|p| p.truncate());
         let area = edge(t[0], t[1], t[2]);
         if area == 0.0 {
             continue;
@@ -118,24 +129,35 @@ pub fn render_depth(
             continue;
         }
         let inv = [1.0 / p[0].z, 1.0 / p[1].z, 1.0 / p[2].z];
+        let mut shade = |u: u32, v: u32| {
+            let q = Vec2::new(u as f32, v as f32);
+            let l0 = edge(t[1], t[2], q) / area;
+            let l1 = edge(t[2], t[0], q) / area;
+            let l2 = 1.0 - l0 - l1;
+            let zr = 1.0 / (l0 * inv[0] + l1 * inv[1] + l2 * inv[2]);
+            let cell = &mut z[((v - v0) * w + (u - u0)) as usize];
+            if *cell == 0.0 || zr < *cell {
+                *cell = zr;
+            }
+        };
+        let (ua, ub) = (ua as u32, ub as u32);
+        // Wide boxes row by row as spans (the same pixels as `covers`; a pixel in both spans
+        // is shaded twice to the same depth).
+        let spans = ub - ua >= SPAN_MIN_WIDTH && spans_apply(&t);
         for v in va as u32..=vb as u32 {
-            for u in ua as u32..=ub as u32 {
-                let q = Vec2::new(u as f32, v as f32);
-                if !covers(&t, q) {
-                    continue;
+            if spans {
+                for (l, r) in covered_spans(&t, v, ua, ub).into_iter().flatten() {
+                    (l..=r).for_each(|u| shade(u, v));
                 }
-                let l0 = edge(t[1], t[2], q) / area;
-                let l1 = edge(t[2], t[0], q) / area;
-                let l2 = 1.0 - l0 - l1;
-                let zr = 1.0 / (l0 * inv[0] + l1 * inv[1] + l2 * inv[2]);
-                let cell = &mut z[((v - v0) * w + (u - u0)) as usize];
-                if *cell == 0.0 || zr < *cell {
-                    *cell = zr;
+            } else {
+                for u in ua..=ub {
+                    if covers(&t, Vec2::new(u as f32, v as f32)) {
+                        shade(u, v);
+                    }
                 }
             }
         }
     }
-    z
 }
 
 /// The image rectangle `(u0, v0, w, h)` the posed model can cover: the bounding box of its

@@ -6,7 +6,7 @@
 //! skipped (not clipped): for the silhouette of an object in front of the camera this only
 //! matters when the object touches the camera, where no certificate is meaningful anyway.
 
-use glam::Vec2;
+use glam::{Vec2, Vec3};
 
 use crate::math::Pose;
 use crate::model::Mesh;
@@ -21,17 +21,29 @@ pub fn edge(a: Vec2, b: Vec2, p: Vec2) -> f32 {
     (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x)
 }
 
-/// Projects a triangle: `None` when it crosses the near plane.
+/// Each vertex of `mesh` at `pose`, projected: pixel coordinates and camera-frame depth (mm),
+/// into `out` (a triangle with a vertex at `z ≤ NEAR_PLANE_MM` is skipped: [`triangle_of`]).
+/// Shared vertices are moved and projected once instead of once per triangle.
+pub fn project_vertices(mesh: &Mesh, pose: &Pose, camera: &Camera, out: &mut Vec<Vec3>) {
+    out.clear();
+    out.extend(mesh.vertices.iter().map(|&a| {
+        let p = pose.transform_point(a);
+        if p.z <= NEAR_PLANE_MM {
+            Vec3::new(0.0, 0.0, p.z)
+        } else {
+            camera.project(p).extend(p.z)
+        }
+    }));
+}
+
+/// Triangle `i` of `mesh` from its [`project_vertices`]: `None` when it crosses the near plane.
 #[inline]
-pub fn project_triangle(mesh: &Mesh, i: usize, pose: &Pose, camera: &Camera) -> Option<[Vec2; 3]> {
-    let [a, b, c] = mesh.triangle(i);
-    let pa = pose.transform_point(a);
-    let pb = pose.transform_point(b);
-    let pc = pose.transform_point(c);
-    if pa.z <= NEAR_PLANE_MM || pb.z <= NEAR_PLANE_MM || pc.z <= NEAR_PLANE_MM {
+pub fn triangle_of(mesh: &Mesh, i: usize, projected: &[Vec3]) -> Option<[Vec3; 3]> {
+    let [a, b, c] = mesh.triangles[i].map(|k| projected[k as usize]);
+    if a.z <= NEAR_PLANE_MM || b.z <= NEAR_PLANE_MM || c.z <= NEAR_PLANE_MM {
         return None;
     }
-    Some([camera.project(pa), camera.project(pb), camera.project(pc)])
+    Some([a, b, c])
 }
 
 /// Whether pixel centre `p` is covered by the projected triangle `t`.
@@ -47,20 +59,32 @@ pub fn covers(t: &[Vec2; 3], p: Vec2) -> bool {
     (w0 >= 0.0 && w1 >= 0.0 && w2 >= 0.0) || (w0 <= 0.0 && w1 <= 0.0 && w2 <= 0.0)
 }
 
-/// ORs the silhouette of `mesh` at `pose` into `region`.
+/// ORs the silhouette of `mesh` at `pose` into `region`, compiled for the widest instruction
+/// set this CPU runs (`math::isa`; the same pixels on each).
 pub fn rasterize_silhouette(mesh: &Mesh, pose: &Pose, camera: &Camera, region: &mut MaskRegion) {
     if region.width == 0 || region.height == 0 {
         return;
     }
+    crate::math::isa::with_wide_simd(
+        #[inline(always)]
+        || silhouette(mesh, pose, camera, region),
+    )
+}
+
+#[inline(always)]
+fn silhouette(mesh: &Mesh, pose: &Pose, camera: &Camera, region: &mut MaskRegion) {
     let (u_lo, v_lo) = (region.u0 as f32, region.v0 as f32);
     let (u_hi, v_hi) = (
         (region.u0 + region.width - 1) as f32,
         (region.v0 + region.height - 1) as f32,
     );
+    let mut projected = Vec::new();
+    project_vertices(mesh, pose, camera, &mut projected);
     for i in 0..mesh.triangles.len() {
-        let Some(t) = project_triangle(mesh, i, pose, camera) else {
+        let Some(t) = triangle_of(mesh, i, &projected) else {
             continue;
         };
+        let t = t.map(|p| p.truncate());
         let min = t[0].min(t[1]).min(t[2]);
         let max = t[0].max(t[1]).max(t[2]);
         let u0 = min.x.ceil().max(u_lo);
@@ -70,22 +94,150 @@ pub fn rasterize_silhouette(mesh: &Mesh, pose: &Pose, camera: &Camera, region: &
         if u0 > u1 || v0 > v1 {
             continue;
         }
-        // A pixel an earlier triangle covered is not tested again (the region is their
-        // union; most pixels lie under a front and a back face).
-        for v in v0 as u32..=v1 as u32 {
-            for u in u0 as u32..=u1 as u32 {
-                if !region.get(u, v) && covers(&t, Vec2::new(u as f32, v as f32)) {
-                    region.set(u, v);
+        let (u0, u1) = (u0 as u32, u1 as u32);
+        if u1 - u0 < SPAN_MIN_WIDTH || !spans_apply(&t) {
+            cover_pixels(&t, u0, u1, v0 as u32, v1 as u32, region);
+        } else if edge(t[0], t[1], t[2]) != 0.0 {
+            for v in v0 as u32..=v1 as u32 {
+                for (l, h) in covered_spans(&t, v, u0, u1).into_iter().flatten() {
+                    region.set_span(l, h, v);
                 }
             }
         }
     }
 }
 
+/// Bounding boxes narrower than this many pixels are tested pixel by pixel (the spans' search
+/// costs a few edge evaluations per edge and row).
+pub const SPAN_MIN_WIDTH: u32 = 8;
+
+/// Whether the row spans of [`covered_spans`] are exact for `t`: every coordinate finite and small
+/// enough that no edge function overflows (|x| < 2²⁴ px, beyond which the pixel-by-pixel test
+/// is used).
+pub fn spans_apply(t: &[Vec2; 3]) -> bool {
+    t.iter()
+        .all(|p| p.x.abs() < 16_777_216.0 && p.y.abs() < 16_777_216.0)
+}
+
+/// The pixel-by-pixel test of the box `[u0, u1] × [v0, v1]` (the reference the spans of
+/// [`covered_spans`] reproduce). A pixel an earlier triangle covered is not tested again (the
+/// region is their union; most pixels lie under a front and a back face).
+fn cover_pixels(t: &[Vec2; 3], u0: u32, u1: u32, v0: u32, v1: u32, region: &mut MaskRegion) {
+    for v in v0..=v1 {
+        for u in u0..=u1 {
+            if !region.get(u, v) && covers(t, Vec2::new(u as f32, v as f32)) {
+                region.set(u, v);
+            }
+        }
+    }
+}
+
+/// The pixels of `u0..=u1` on row `v` that [`covers`] accepts, as at most two spans, with a few edge evaluations
+/// per edge instead of one test per pixel (`t`'s area nonzero, [`spans_apply`]).
+///
+/// On a row, an edge function `(b.x − a.x)(v − a.y) − (b.y − a.y)(u − a.x)` is a constant minus
+/// `(b.y − a.y)` times `u − a.x`; each of those float operations is monotone in `u` (rounding
+/// is), so the function as `covers` evaluates it is monotone along the row, and the pixels
+/// where it is ≥ 0 (or ≤ 0) form a prefix or a suffix of the row. The pixels `covers` accepts
+/// are the union of the two intersections (all three ≥ 0, or all three ≤ 0); each end is found
+/// by evaluating the same [`edge`] at the same pixel centres, searched outward from where the
+/// line crosses the row, so the pixels are those of [`cover_pixels`], bit for bit. (Both spans hold the
+/// pixels, if any, where all three round to 0.)
+pub fn covered_spans(t: &[Vec2; 3], v: u32, u0: u32, u1: u32) -> [Option<(u32, u32)>; 2] {
+    let (lo, hi) = (u0 as i64, u1 as i64);
+    // Pixels where all three are ≥ 0, and where all three are ≤ 0: [l, h] with l > h empty.
+    let (mut pos, mut neg) = ((lo, hi), (lo, hi));
+    for (a, b) in [(t[1], t[2]), (t[2], t[0]), (t[0], t[1])] {
+        let f = |u: i64| edge(a, b, Vec2::new(u as f32, v as f32));
+        let slope = b.y - a.y;
+        let (p, n) = if slope == 0.0 {
+            // Constant along the row.
+            let c = f(lo);
+            (
+                if c >= 0.0 { (lo, hi) } else { (lo, lo - 1) },
+                if c <= 0.0 { (lo, hi) } else { (lo, lo - 1) },
+            )
+        } else {
+            let cross = a.x as f64 + (b.x - a.x) as f64 * (v as f64 - a.y as f64) / slope as f64;
+            // (A saturating cast; a NaN, which finite inputs cannot give, would start at 0.)
+            let guess = (cross.floor() as i64).clamp(lo, hi);
+            if slope > 0.0 {
+                // Non-increasing: ≥ 0 on a prefix, ≤ 0 on a suffix.
+                (
+                    (lo, last_true(lo, hi, guess, |u| f(u) >= 0.0)),
+                    (first_true(lo, hi, guess, |u| f(u) <= 0.0), hi),
+                )
+            } else {
+                (
+                    (first_true(lo, hi, guess, |u| f(u) >= 0.0), hi),
+                    (lo, last_true(lo, hi, guess, |u| f(u) <= 0.0)),
+                )
+            }
+        };
+        pos = (pos.0.max(p.0), pos.1.min(p.1));
+        neg = (neg.0.max(n.0), neg.1.min(n.1));
+    }
+    [pos, neg].map(|(l, h)| (l <= h).then_some((l as u32, h as u32)))
+}
+
+/// The last `u` of `[lo, hi]` where `pred` holds, for a `pred` that holds on a prefix of it
+/// (`lo − 1` when it holds nowhere): galloping outward from `guess`, then bisecting.
+fn last_true(lo: i64, hi: i64, guess: i64, pred: impl Fn(i64) -> bool) -> i64 {
+    // `good` holds (or is lo − 1), `bad` does not (or is hi + 1).
+    let (mut good, mut bad);
+    if pred(guess) {
+        good = guess;
+        let mut step = 1;
+        loop {
+            let probe = good + step;
+            if probe > hi {
+                bad = hi + 1;
+                break;
+            }
+            if !pred(probe) {
+                bad = probe;
+                break;
+            }
+            good = probe;
+            step *= 2;
+        }
+    } else {
+        bad = guess;
+        let mut step = 1;
+        loop {
+            let probe = bad - step;
+            if probe < lo {
+                good = lo - 1;
+                break;
+            }
+            if pred(probe) {
+                good = probe;
+                break;
+            }
+            bad = probe;
+            step *= 2;
+        }
+    }
+    while bad - good > 1 {
+        let mid = good + (bad - good) / 2;
+        if pred(mid) {
+            good = mid;
+        } else {
+            bad = mid;
+        }
+    }
+    good
+}
+
+/// The first `u` of `[lo, hi]` where `pred` holds, for a `pred` that holds on a suffix of it
+/// (`hi + 1` when it holds nowhere).
+fn first_true(lo: i64, hi: i64, guess: i64, pred: impl Fn(i64) -> bool) -> i64 {
+    -last_true(-hi, -lo, -guess, |u| pred(-u))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use glam::Vec3;
 
     /// f = 1000 px, principal point at the origin: at z = 1000 mm a point (x, y) mm lands on
     /// pixel (x, y).
@@ -158,5 +310,70 @@ mod tests {
         for (w, h) in [(0, 0), (0, 6), (10, 0)] {
             assert_eq!(render(&big, MaskRegion::empty(0, 0, w, h)).count(), 0);
         }
+    }
+
+    /// Rows as spans set the same pixels as the test of every pixel, on random triangles and
+    /// adversarial ones: vertices on pixel centres (edges through them, where the edge
+    /// functions are exactly 0), axis-aligned edges, slivers, collinear (zero-area) and
+    /// clockwise and counter-clockwise triangles, boxes clipped by the region on every side.
+    #[test]
+    fn row_spans_set_exactly_the_pixels_the_per_pixel_test_sets() {
+        let mut rng = crate::math::Rng::new(18);
+        let (mut spans, mut covered) = (0, 0);
+        for case in 0..4000 {
+            let scale = [3.0, 20.0, 90.0][case % 3];
+            let snap = case % 4 == 0;
+            let mut p = || {
+                let q = Vec2::new(
+                    rng.f32() * scale * 1.4 - 0.2 * scale,
+                    rng.f32() * scale * 1.4 - 0.2 * scale,
+                );
+                if snap {
+                    q.round()
+                } else {
+                    q
+                }
+            };
+            let mut t = [p(), p(), p()];
+            match case % 7 {
+                1 => t[1].y = t[0].y,
+                2 => t[2].x = t[1].x,
+                3 => t[2] = t[0] + (t[1] - t[0]) * 0.37,
+                4 => t[2] = t[0] + (t[1] - t[0]).perp() * 0.01,
+                _ => {}
+            }
+            let region = MaskRegion::empty(
+                (scale * 0.1) as u32,
+                (scale * 0.15) as u32,
+                (scale * 0.9) as u32 + 1,
+                (scale * 0.8) as u32 + 1,
+            );
+            let (u_lo, v_lo) = (region.u0, region.v0);
+            let (u_hi, v_hi) = (u_lo + region.width - 1, v_lo + region.height - 1);
+            let min = t[0].min(t[1]).min(t[2]);
+            let max = t[0].max(t[1]).max(t[2]);
+            let u0 = min.x.ceil().max(u_lo as f32);
+            let v0 = min.y.ceil().max(v_lo as f32);
+            let u1 = max.x.floor().min(u_hi as f32);
+            let v1 = max.y.floor().min(v_hi as f32);
+            if u0 > u1 || v0 > v1 {
+                continue;
+            }
+            let (u0, u1, v0, v1) = (u0 as u32, u1 as u32, v0 as u32, v1 as u32);
+            let mut want = region.clone();
+            cover_pixels(&t, u0, u1, v0, v1, &mut want);
+            let mut got = region.clone();
+            if edge(t[0], t[1], t[2]) != 0.0 {
+                for v in v0..=v1 {
+                    for (l, h) in covered_spans(&t, v, u0, u1).into_iter().flatten() {
+                        got.set_span(l, h, v);
+                    }
+                }
+            }
+            assert_eq!(got, want, "case {case}: triangle {t:?}");
+            spans += 1;
+            covered += want.count();
+        }
+        assert!(spans > 2500 && covered > 100_000, "{spans} {covered}");
     }
 }

@@ -123,6 +123,25 @@ impl MaskRegion {
         }
     }
 
+    /// Sets the pixels `u_lo..=u_hi` of row `v`, a word at a time (the span must lie in the
+    /// region).
+    pub fn set_span(&mut self, u_lo: u32, u_hi: u32, v: u32) {
+        let (Some(first), Some(last)) = (self.bit_index(u_lo, v), self.bit_index(u_hi, v)) else {
+            debug_assert!(false, "span ({u_lo}..={u_hi}, {v}) outside the region");
+            return;
+        };
+        let (w0, w1) = (first / 32, last / 32);
+        let head = u32::MAX << (first % 32);
+        let tail = u32::MAX >> (31 - last % 32);
+        if w0 == w1 {
+            self.bits[w0] |= head & tail;
+        } else {
+            self.bits[w0] |= head;
+            self.bits[w0 + 1..w1].fill(u32::MAX);
+            self.bits[w1] |= tail;
+        }
+    }
+
     /// Number of set pixels.
     pub fn count(&self) -> u32 {
         self.bits.iter().map(|w| w.count_ones()).sum()
