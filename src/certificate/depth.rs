@@ -40,8 +40,8 @@
 use glam::Vec2;
 
 use super::raster::{
-    covered_spans, covers, edge, project_vertices, spans_apply, triangle_of, NEAR_PLANE_MM,
-    SPAN_MIN_WIDTH,
+    covered_spans, covers, edge, project_vertices, reaches, spans_apply, triangle_of,
+    NEAR_PLANE_MM, SPAN_MIN_WIDTH,
 };
 use crate::math::Pose;
 use crate::model::CadModel;
@@ -110,6 +110,13 @@ fn z_buffer(
     let mesh = &model.mesh;
     let mut projected = Vec::new();
     project_vertices(mesh, pose, camera, &mut projected);
+    let (lo, hi) = (
+        (u0 as f32, v0 as f32),
+        ((u0 + w - 1) as f32, (v0 + h - 1) as f32),
+    );
+    if !reaches(&projected, lo, hi) {
+        return;
+    }
     for i in 0..mesh.triangles.len() {
         let Some(p) = triangle_of(mesh, i, &projected) else {
             continue;

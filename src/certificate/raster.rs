@@ -36,6 +36,25 @@ pub fn project_vertices(mesh: &Mesh, pose: &Pose, camera: &Camera, out: &mut Vec
     }));
 }
 
+/// Whether some triangle drawn from `projected` ([`project_vertices`]) can reach a pixel of
+/// `[u_lo, u_hi] × [v_lo, v_hi]`: the box of the vertices in front of the near plane holds
+/// every drawn triangle's box (most masks a duplicate's estimate is matched against lie
+/// elsewhere in the image, and the triangles are then not visited).
+pub fn reaches(projected: &[Vec3], (u_lo, v_lo): (f32, f32), (u_hi, v_hi): (f32, f32)) -> bool {
+    let (mut lo, mut hi) = (Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY));
+    for p in projected.iter().filter(|p| p.z > NEAR_PLANE_MM) {
+        lo = lo.min(p.truncate());
+        hi = hi.max(p.truncate());
+    }
+    // The triangles' own test (`ceil`/`floor` of their box clipped to the region, not empty),
+    // on the union of their boxes.
+    let (a, b) = (
+        lo.ceil().max(Vec2::new(u_lo, v_lo)),
+        hi.floor().min(Vec2::new(u_hi, v_hi)),
+    );
+    a.x <= b.x && a.y <= b.y
+}
+
 /// Triangle `i` of `mesh` from its [`project_vertices`]: `None` when it crosses the near plane.
 #[inline]
 pub fn triangle_of(mesh: &Mesh, i: usize, projected: &[Vec3]) -> Option<[Vec3; 3]> {
@@ -80,6 +99,9 @@ fn silhouette(mesh: &Mesh, pose: &Pose, camera: &Camera, region: &mut MaskRegion
     );
     let mut projected = Vec::new();
     project_vertices(mesh, pose, camera, &mut projected);
+    if !reaches(&projected, (u_lo, v_lo), (u_hi, v_hi)) {
+        return;
+    }
     for i in 0..mesh.triangles.len() {
         let Some(t) = triangle_of(mesh, i, &projected) else {
             continue;
@@ -356,6 +378,14 @@ mod tests {
             let v0 = min.y.ceil().max(v_lo as f32);
             let u1 = max.x.floor().min(u_hi as f32);
             let v1 = max.y.floor().min(v_hi as f32);
+            // The vertices' box reaches the region exactly when this triangle's box does.
+            let projected = t.map(|p| p.extend(1000.0));
+            let reach = reaches(
+                &projected,
+                (u_lo as f32, v_lo as f32),
+                (u_hi as f32, v_hi as f32),
+            );
+            assert_eq!(reach, u0 <= u1 && v0 <= v1, "case {case}: {t:?}");
             if u0 > u1 || v0 > v1 {
                 continue;
             }
