@@ -151,7 +151,7 @@ fn candidate_grid_gives_the_brute_force_correction() {
     };
     let (mut pairs_grid, mut pairs_brute, mut n) = (0u64, 0u64, 0u64);
     for (mi, model) in lib.models.iter().enumerate() {
-        assert!(model.grid.is_some(), "model {} has no grid", model.id);
+        assert!(model.grid().is_some(), "model {} has no grid", model.id);
         for s in 0..3 {
             let inst = simulate_instance(model, mi, &sim, 77 + s);
             let a = correct(model, &inst.observation.points, &inst.keypoints, &grid).unwrap();

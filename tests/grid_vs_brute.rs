@@ -12,7 +12,7 @@ fn grid_equals_brute_force_within_radius_on_bundled_models() {
     let lib = common::bundled_models();
     for model in &lib.models {
         let samples = &model.samples_normalized;
-        let grid = model.grid.as_ref().expect("grid built");
+        let grid = model.grid().expect("grid built");
         let r2 = grid.radius * grid.radius;
         let mut rng = Rng::new(model.id as u64);
         let (mut pg, mut pb, mut within) = (0u64, 0u64, 0);

@@ -30,8 +30,7 @@ fn key(library: &ModelLibrary) -> LibraryKey {
             p.to_array().map(f32::to_bits).hash(&mut h);
         }
         (m.mesh.vertices.len(), m.mesh.triangles.len()).hash(&mut h);
-        m.grid
-            .as_ref()
+        m.grid()
             .map(|g| (g.candidates.len(), g.radius.to_bits()))
             .hash(&mut h);
     }

@@ -77,7 +77,7 @@ fn instance(
 ) -> CorrectorInstance {
     let m = &library.models[model as usize];
     let truncate = params.robust && params.nn == NnMethod::Auto;
-    let grid = truncate && m.grid.as_ref().is_some_and(|g| params.c_bar <= g.radius);
+    let grid = truncate && m.grid().is_some_and(|g| params.c_bar <= g.radius);
     let mut flags = 0;
     if params.robust {
         flags |= FLAG_ROBUST;
@@ -141,7 +141,7 @@ pub fn correct(
         .models
         .iter()
         .map(|m| {
-            let grid = m.grid.as_ref().map_or(0, |g| g.max_list_len() as u64);
+            let grid = m.grid().map_or(0, |g| g.max_list_len() as u64);
             (grid, m.samples_normalized.len() as u64)
         })
         .collect();

@@ -120,7 +120,7 @@ mod tests {
         let mut rng = Rng::new(11);
         for model in &lib.models {
             let grids = [
-                (model.grid.as_ref().unwrap(), &model.samples_normalized),
+                (model.grid().unwrap(), &model.samples_normalized),
                 (
                     model.certificate_grid_fine.as_ref().unwrap(),
                     &model.certificate_samples_normalized,
