@@ -57,6 +57,32 @@ var<workgroup> wg_counts: array<atomic<u32>, 9>;
 var<workgroup> wg_residual: atomic<i32>;
 
 
+// z-buffers the pixels span.x..=span.y of row v (none when span.x > span.y) of the triangle
+// `s` (vertex depths' reciprocals `inv`), each tested by the coverage rule first when `test`;
+// 1 when the loop was cut short.
+fn shade_span(inst: DepthInstance, s: ScreenTriangle, inv: vec3<f32>, v: u32, span: vec2<i32>,
+              test: bool) -> u32 {
+    var u = span.x;
+    loop {
+        if u > span.y {
+            break;
+        }
+        let w = edge_weights(s, vec2<f32>(f32(u), f32(v)));
+        if !test || covered(w) {
+            let l0 = w.x / s.area;
+            let l1 = w.y / s.area;
+            let l2 = 1.0 - l0 - l1;
+            let z = 1.0 / (l0 * inv.x + l1 * inv.y + l2 * inv.z);
+            let cell = inst.pixel_offset + (v - inst.view.v0) * inst.view.width + (u32(u) - inst.view.u0);
+            atomicMin(&zbuf[cell], bitcast<u32>(z));
+        }
+        continuing {
+            u += 1;
+        }
+    }
+    return select(0u, 1u, u <= span.y);
+}
+
 @compute @workgroup_size(256)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
         @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -116,31 +142,20 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         let v0 = s.box.y;
         let u1 = s.box.z;
         let v1 = s.box.w;
+        // Wide boxes row by row as spans (the same pixels; a pixel in both spans is shaded
+        // twice to the same depth).
+        let spans = u32(u1) - u32(u0) >= SPAN_MIN_WIDTH && spans_apply(s);
         var v = u32(v0);
         loop {
             if v > u32(v1) {
                 break;
             }
-            var u = u32(u0);
-            loop {
-                if u > u32(u1) {
-                    break;
-                }
-                let w = edge_weights(s, vec2<f32>(f32(u), f32(v)));
-                if covered(w) {
-                    let l0 = w.x / s.area;
-                    let l1 = w.y / s.area;
-                    let l2 = 1.0 - l0 - l1;
-                    let z = 1.0 / (l0 * inv.x + l1 * inv.y + l2 * inv.z);
-                    let cell = inst.pixel_offset + (v - inst.view.v0) * inst.view.width + (u - inst.view.u0);
-                    atomicMin(&zbuf[cell], bitcast<u32>(z));
-                }
-                continuing {
-                    u += 1u;
-                }
-            }
-            if u <= u32(u1) {
-                cut = 1u;
+            if spans {
+                let sp = covered_spans(s, v, u32(u0), u32(u1));
+                cut |= shade_span(inst, s, inv, v, sp.xy, false);
+                cut |= shade_span(inst, s, inv, v, sp.zw, false);
+            } else {
+                cut |= shade_span(inst, s, inv, v, vec2<i32>(i32(u0), i32(u1)), true);
             }
             continuing {
                 v += 1u;

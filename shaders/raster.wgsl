@@ -28,6 +28,31 @@ var<workgroup> wg_cut: atomic<u32>;
 const RASTER_CUT: u32 = 0xffffffffu;
 
 
+// ORs the pixels span.x..=span.y of row v (none when span.x > span.y) into the instance's
+// silhouette bits, one atomicOr per word; 1 when the loop was cut short.
+fn or_span(view: ImageRegion, v: u32, span: vec2<i32>) -> u32 {
+    if span.x > span.y {
+        return 0u;
+    }
+    let row = (v - view.v0) * view.width;
+    let first = row + u32(span.x) - view.u0;
+    let last = row + u32(span.y) - view.u0;
+    var w = first / 32u;
+    loop {
+        if w > last / 32u {
+            break;
+        }
+        let lo_bit = max(first, w * 32u) - w * 32u;
+        let hi_bit = min(last, w * 32u + 31u) - w * 32u;
+        let bits = (0xffffffffu << lo_bit) & (0xffffffffu >> (31u - hi_bit));
+        atomicOr(&silhouette_bits[view.word_offset + w], bits);
+        continuing {
+            w += 1u;
+        }
+    }
+    return select(0u, 1u, w <= last / 32u);
+}
+
 @compute @workgroup_size(256)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
         @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -69,26 +94,35 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         let v0 = s.box.y;
         let u1 = s.box.z;
         let v1 = s.box.w;
+        // Wide boxes row by row as spans, a word at a time (the same pixels).
+        let spans = u32(u1) - u32(u0) >= SPAN_MIN_WIDTH && spans_apply(s);
         var v = u32(v0);
         loop {
             if v > u32(v1) {
                 break;
             }
-            var u = u32(u0);
-            loop {
-                if u > u32(u1) {
-                    break;
+            if spans {
+                let sp = covered_spans(s, v, u32(u0), u32(u1));
+                cut |= or_span(inst.view, v, sp.xy);
+                cut |= or_span(inst.view, v, sp.zw);
+            } else {
+                var u = u32(u0);
+                loop {
+                    if u > u32(u1) {
+                        break;
+                    }
+                    if covered(edge_weights(s, vec2<f32>(f32(u), f32(v)))) {
+                        let bit = (v - inst.view.v0) * inst.view.width + (u - inst.view.u0);
+                        atomicOr(&silhouette_bits[inst.view.word_offset + bit / 32u],
+                                 1u << (bit % 32u));
+                    }
+                    continuing {
+                        u += 1u;
+                    }
                 }
-                if covered(edge_weights(s, vec2<f32>(f32(u), f32(v)))) {
-                    let bit = (v - inst.view.v0) * inst.view.width + (u - inst.view.u0);
-                    atomicOr(&silhouette_bits[inst.view.word_offset + bit / 32u], 1u << (bit % 32u));
+                if u <= u32(u1) {
+                    cut = 1u;
                 }
-                continuing {
-                    u += 1u;
-                }
-            }
-            if u <= u32(u1) {
-                cut = 1u;
             }
             continuing {
                 v += 1u;

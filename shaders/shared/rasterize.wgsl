@@ -61,3 +61,126 @@ fn edge_weights(s: ScreenTriangle, p: vec2<f32>) -> vec3<f32> {
 fn covered(w: vec3<f32>) -> bool {
     return (w.x >= 0.0 && w.y >= 0.0 && w.z >= 0.0) || (w.x <= 0.0 && w.y <= 0.0 && w.z <= 0.0);
 }
+
+// Boxes narrower than this are tested pixel by pixel; wider ones row by row as spans. Keep in
+// sync with SPAN_MIN_WIDTH (src/certificate/raster.rs).
+const SPAN_MIN_WIDTH: u32 = 8u;
+
+// Whether the spans of `covered_spans` are exact for `s` (every coordinate below 2^24 px, as
+// `spans_apply` in src/certificate/raster.rs).
+fn spans_apply(s: ScreenTriangle) -> bool {
+    let m = max(max(abs(s.t0), abs(s.t1)), abs(s.t2));
+    return max(m.x, m.y) < 16777216.0;
+}
+
+// Whether the edge function of (a, b) at pixel (u, v) is ≥ 0 (`sign` > 0) or ≤ 0.
+fn edge_has_sign(a: vec2<f32>, b: vec2<f32>, u: i32, v: f32, sign: f32) -> bool {
+    let f = edge(a, b, vec2<f32>(f32(u), v));
+    return select(f <= 0.0, f >= 0.0, sign > 0.0);
+}
+
+// For `edge_has_sign` holding on a prefix of [lo, hi] (`dir` = 1), the last u where it holds
+// (lo − 1 if none); holding on a suffix (`dir` = −1), the first (hi + 1 if none). Galloping
+// outward from `guess`, then bisecting, in x = dir·u (where it is a prefix): `last_true` and
+// `first_true` of src/certificate/raster.rs. Every loop ends within 2·32 steps.
+fn span_end(a: vec2<f32>, b: vec2<f32>, v: f32, sign: f32, lo: i32, hi: i32, guess: i32,
+            dir: i32) -> i32 {
+    let x_lo = select(-hi, lo, dir > 0);
+    let x_hi = select(-lo, hi, dir > 0);
+    let g = dir * guess;
+    var good: i32;
+    var bad: i32;
+    var step = 1;
+    if edge_has_sign(a, b, dir * g, v, sign) {
+        good = g;
+        loop {
+            let probe = good + step;
+            if probe > x_hi {
+                bad = x_hi + 1;
+                break;
+            }
+            if !edge_has_sign(a, b, dir * probe, v, sign) {
+                bad = probe;
+                break;
+            }
+            good = probe;
+            step *= 2;
+        }
+    } else {
+        bad = g;
+        loop {
+            let probe = bad - step;
+            if probe < x_lo {
+                good = x_lo - 1;
+                break;
+            }
+            if edge_has_sign(a, b, dir * probe, v, sign) {
+                good = probe;
+                break;
+            }
+            bad = probe;
+            step *= 2;
+        }
+    }
+    loop {
+        if bad - good <= 1 {
+            break;
+        }
+        let mid = good + (bad - good) / 2;
+        if edge_has_sign(a, b, dir * mid, v, sign) {
+            good = mid;
+        } else {
+            bad = mid;
+        }
+    }
+    return dir * good;
+}
+
+// The pixels u0..=u1 of row v that `covered` accepts, as two spans (x, y) and (z, w), each
+// empty when its start is past its end: where all three edge functions are ≥ 0, and where all
+// three are ≤ 0. Along a row each edge function is monotone in u (every rounded operation
+// is), so each sign holds on a prefix or a suffix of the row, whose end `span_end` finds by
+// evaluating the same `edge` at the same pixel centres: the pixels of the per-pixel test
+// (`covered_spans` in src/certificate/raster.rs).
+fn covered_spans(s: ScreenTriangle, v: u32, u0: u32, u1: u32) -> vec4<i32> {
+    let lo = i32(u0);
+    let hi = i32(u1);
+    let vf = f32(v);
+    var pos = vec2<i32>(lo, hi);
+    var neg = vec2<i32>(lo, hi);
+    for (var e = 0u; e < 3u; e++) {
+        var a = s.t1;
+        var b = s.t2;
+        if e == 1u {
+            a = s.t2;
+            b = s.t0;
+        } else if e == 2u {
+            a = s.t0;
+            b = s.t1;
+        }
+        let slope = b.y - a.y;
+        var p: vec2<i32>;
+        var n: vec2<i32>;
+        if slope == 0.0 {
+            // Constant along the row.
+            let c = edge(a, b, vec2<f32>(f32(lo), vf));
+            p = select(vec2<i32>(lo, lo - 1), vec2<i32>(lo, hi), c >= 0.0);
+            n = select(vec2<i32>(lo, lo - 1), vec2<i32>(lo, hi), c <= 0.0);
+        } else {
+            let cross = a.x + (b.x - a.x) * (vf - a.y) / slope;
+            let fl = floor(select(f32(lo), cross, cross == cross));
+            let guess = i32(clamp(fl, f32(lo), f32(hi)));
+            if slope > 0.0 {
+                // Non-increasing: ≥ 0 on a prefix, ≤ 0 on a suffix.
+                p = vec2<i32>(lo, span_end(a, b, vf, 1.0, lo, hi, guess, 1));
+                n = vec2<i32>(span_end(a, b, vf, -1.0, lo, hi, guess, -1), hi);
+            } else {
+                p = vec2<i32>(span_end(a, b, vf, 1.0, lo, hi, guess, -1), hi);
+                n = vec2<i32>(lo, span_end(a, b, vf, -1.0, lo, hi, guess, 1));
+            }
+        }
+        pos = vec2<i32>(max(pos.x, p.x), min(pos.y, p.y));
+        neg = vec2<i32>(max(neg.x, n.x), min(neg.y, n.y));
+    }
+    return vec4<i32>(pos, neg);
+}
