@@ -302,28 +302,24 @@ impl CandidateGrid {
                 let p = glam::DVec3::select(w.cmpgt(glam::DVec3::ZERO), hi, lo);
                 s.length_squared() - t.length_squared() - 2.0 * p.dot(w) > margin
             };
-            let at = |j: u32| samples[j as usize].as_dvec3();
             // First against the candidate whose farthest point of the cell is nearest (it
-            // dominates most), then the rest among those it leaves: a dominated candidate is
-            // dominated by one that nothing dominates (follow the chain; the margins add up),
-            // and that one is left by the first pass.
-            let farthest = |j: u32| {
-                let q = at(j);
-                (q - lo).abs().max((q - hi).abs()).length_squared()
-            };
-            let Some(&best) = list
-                .iter()
-                .min_by(|&&a, &&b| farthest(a).total_cmp(&farthest(b)))
-            else {
+            // dominates most; the first of equals), then the rest among those it leaves: a
+            // dominated candidate is dominated by one that nothing dominates (follow the
+            // chain; the margins add up), and that one is left by the first pass.
+            let farthest = |q: glam::DVec3| (q - lo).abs().max((q - hi).abs()).length_squared();
+            left.clear();
+            left.extend(list.iter().map(|&j| (j, samples[j as usize].as_dvec3())));
+            let mut best: Option<(f64, u32, glam::DVec3)> = None;
+            for &(j, q) in &left {
+                let f = farthest(q);
+                if best.is_none_or(|(b, _, _)| f.total_cmp(&b).is_lt()) {
+                    best = Some((f, j, q));
+                }
+            }
+            let Some((_, best, tb)) = best else {
                 continue;
             };
-            let tb = at(best);
-            left.clear();
-            left.extend(
-                list.iter()
-                    .map(|&j| (j, at(j)))
-                    .filter(|&(j, q)| j == best || !dominates(tb, q)),
-            );
+            left.retain(|&(j, q)| j == best || !dominates(tb, q));
             for &(j, sj) in &left {
                 if !left.iter().any(|&(k, t)| k != j && dominates(t, sj)) {
                     kept.push(j);
