@@ -70,6 +70,35 @@ pub fn mask_coverage(model: &CadModel, pose: &Pose, camera: &Camera, mask: &Mask
     mask.intersection_count(&rendered) as f32 / m as f32
 }
 
+/// [`mask_coverage`] of each candidate mask by `model` at `pose`, from one render over the
+/// box of every candidate (the pixels of each mask's box are those a render into that box
+/// sets) instead of one per candidate.
+fn coverages(
+    model: &CadModel,
+    pose: &Pose,
+    camera: &Camera,
+    candidates: &[(usize, &MaskRegion)],
+) -> Vec<f32> {
+    let (mut lo, mut hi) = ((u32::MAX, u32::MAX), (0, 0));
+    for (_, m) in candidates
+        .iter()
+        .filter(|(_, m)| m.width > 0 && m.height > 0)
+    {
+        lo = (lo.0.min(m.u0), lo.1.min(m.v0));
+        hi = (hi.0.max(m.u0 + m.width), hi.1.max(m.v0 + m.height));
+    }
+    let (w, h) = (hi.0.saturating_sub(lo.0), hi.1.saturating_sub(lo.1));
+    let mut rendered = MaskRegion::empty(lo.0.min(hi.0), lo.1.min(hi.1), w, h);
+    rasterize_silhouette(&model.mesh, pose, camera, &mut rendered);
+    candidates
+        .iter()
+        .map(|(_, m)| match m.count() {
+            0 => 0.0,
+            n => m.overlap_count(&rendered) as f32 / n as f32,
+        })
+        .collect()
+}
+
 /// For each estimate (`poses` of one object, one estimator, one image), the index into
 /// `candidates` of its mask. One candidate: that one. Several: every (estimate, mask) pair is
 /// scored by the mask's coverage by the estimate's silhouette (higher first), then by the
@@ -92,8 +121,8 @@ pub fn assign_masks(
     let mut pairs: Vec<(f32, f32, usize, usize)> = Vec::new();
     for (e, pose) in poses.iter().enumerate() {
         let p = projection(camera, pose.translation);
-        for (c, (_, m)) in candidates.iter().enumerate() {
-            let coverage = mask_coverage(model, pose, camera, m);
+        let coverage = coverages(model, pose, camera, candidates);
+        for (c, ((_, m), coverage)) in candidates.iter().zip(coverage).enumerate() {
             pairs.push((-coverage, distance_to_mask(m, p), e, c));
         }
     }
@@ -141,5 +170,55 @@ mod tests {
         assert_eq!(match_mask(&cam, t, &c), Some(2));
         assert_eq!(match_mask(&cam, t, &[(0, &empty), (1, &a)]), Some(1));
         assert_eq!(match_mask(&cam, t, &[]), None);
+    }
+
+    /// One render over every candidate's box gives each mask the coverage of its own render:
+    /// bundled models at random poses against masks of other poses (overlapping, apart, at
+    /// the image border, empty).
+    #[test]
+    fn one_render_gives_every_candidate_its_own_coverage() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models");
+        let lib = crate::model::load_models_dir(&dir, &Default::default()).unwrap();
+        let cam = Camera::from_k(
+            [600.0, 0.0, 320.0, 0.0, 600.0, 240.0, 0.0, 0.0, 1.0],
+            640,
+            480,
+        );
+        let mut rng = crate::math::Rng::new(5);
+        let mut pose = |rng: &mut crate::math::Rng| {
+            let t = Vec3::new(
+                rng.f32() * 500.0 - 250.0,
+                rng.f32() * 400.0 - 200.0,
+                500.0 + rng.f32() * 500.0,
+            );
+            Pose::new(rng.rotation(), t)
+        };
+        let (mut compared, mut partial) = (0, 0);
+        for model in &lib.models {
+            for _ in 0..12 {
+                let masks: Vec<MaskRegion> = (0..3)
+                    .map(|_| {
+                        let mut full = MaskRegion::empty(0, 0, 640, 480);
+                        rasterize_silhouette(&model.mesh, &pose(&mut rng), &cam, &mut full);
+                        let on: Vec<bool> = (0..480)
+                            .flat_map(|v| (0..640).map(move |u| (u, v)))
+                            .map(|(u, v)| full.get(u, v))
+                            .collect();
+                        MaskRegion::from_full(&on, 640, 480)
+                    })
+                    .chain([MaskRegion::empty(0, 0, 0, 0)])
+                    .collect();
+                let candidates: Vec<(usize, &MaskRegion)> = masks.iter().enumerate().collect();
+                let p = pose(&mut rng);
+                let got = coverages(model, &p, &cam, &candidates);
+                for ((_, m), got) in candidates.iter().zip(got) {
+                    let want = mask_coverage(model, &p, &cam, m);
+                    assert_eq!(got.to_bits(), want.to_bits(), "model {}", model.id);
+                    compared += 1;
+                    partial += (got > 0.0 && got < 1.0) as u32;
+                }
+            }
+        }
+        assert!(compared >= 150 && partial > 0, "{compared} {partial}");
     }
 }

@@ -160,6 +160,41 @@ impl MaskRegion {
             .sum()
     }
 
+    /// The `n` (1–32) pixels from bit `i` on (row-major within the region), as the low bits of
+    /// a word.
+    #[inline]
+    fn bits_at(&self, i: usize, n: u32) -> u32 {
+        let (w, shift) = (i / 32, (i % 32) as u32);
+        let lo = self.bits[w] >> shift;
+        let hi = if shift > 0 && shift + n > 32 {
+            self.bits[w + 1] << (32 - shift)
+        } else {
+            0
+        };
+        (lo | hi) & (u32::MAX >> (32 - n))
+    }
+
+    /// Number of pixels set in both, for regions placed anywhere (the pixels outside one of
+    /// them are clear in it).
+    pub fn overlap_count(&self, other: &MaskRegion) -> u32 {
+        let u_lo = self.u0.max(other.u0);
+        let u_hi = (self.u0 + self.width).min(other.u0 + other.width);
+        let v_lo = self.v0.max(other.v0);
+        let v_hi = (self.v0 + self.height).min(other.v0 + other.height);
+        let mut count = 0;
+        for v in v_lo..v_hi {
+            let mut u = u_lo;
+            while u < u_hi {
+                let n = (u_hi - u).min(32);
+                let index = |r: &MaskRegion| ((v - r.v0) * r.width + (u - r.u0)) as usize;
+                count +=
+                    (self.bits_at(index(self), n) & other.bits_at(index(other), n)).count_ones();
+                u += n;
+            }
+        }
+        count
+    }
+
     /// Pixels set in the region, row-major.
     pub fn pixels(&self) -> impl Iterator<Item = (u32, u32)> + '_ {
         (self.v0..self.v0 + self.height)
@@ -208,6 +243,39 @@ impl Observation {
 mod tests {
     use super::*;
     use crate::math::Rng;
+
+    /// Against a pixel-by-pixel count, on random regions placed apart, overlapping, nested,
+    /// at word boundaries and empty.
+    #[test]
+    fn overlap_counts_the_pixels_set_in_both_wherever_they_lie() {
+        let mut rng = Rng::new(9);
+        let mut region = |rng: &mut Rng| {
+            let (u0, v0) = (rng.below(40) as u32, rng.below(30) as u32);
+            let (w, h) = (rng.below(70) as u32, rng.below(20) as u32);
+            let density = [0.0, 0.1, 0.5, 1.0][rng.below(4)];
+            let mut r = MaskRegion::empty(u0, v0, w, h);
+            for v in v0..v0 + h {
+                for u in u0..u0 + w {
+                    if rng.f32() < density {
+                        r.set(u, v);
+                    }
+                }
+            }
+            r
+        };
+        let mut nonzero = 0;
+        for _ in 0..2000 {
+            let (a, b) = (region(&mut rng), region(&mut rng));
+            let want = a.pixels().filter(|&(u, v)| b.get(u, v)).count() as u32;
+            assert_eq!(a.overlap_count(&b), want, "{a:?} {b:?}");
+            assert_eq!(b.overlap_count(&a), want);
+            if a.u0 == b.u0 && a.v0 == b.v0 && a.width == b.width && a.height == b.height {
+                assert_eq!(a.intersection_count(&b), want);
+            }
+            nonzero += (want > 0) as u32;
+        }
+        assert!(nonzero > 300, "{nonzero}");
+    }
 
     #[test]
     fn from_full_crops_to_the_bounding_box_and_keeps_every_pixel() {
