@@ -185,7 +185,7 @@ mod tests {
             480,
         );
         let mut rng = crate::math::Rng::new(5);
-        let mut pose = |rng: &mut crate::math::Rng| {
+        let pose = |rng: &mut crate::math::Rng| {
             let t = Vec3::new(
                 rng.f32() * 500.0 - 250.0,
                 rng.f32() * 400.0 - 200.0,

@@ -249,7 +249,7 @@ mod tests {
     #[test]
     fn overlap_counts_the_pixels_set_in_both_wherever_they_lie() {
         let mut rng = Rng::new(9);
-        let mut region = |rng: &mut Rng| {
+        let region = |rng: &mut Rng| {
             let (u0, v0) = (rng.below(40) as u32, rng.below(30) as u32);
             let (w, h) = (rng.below(70) as u32, rng.below(20) as u32);
             let density = [0.0, 0.1, 0.5, 1.0][rng.below(4)];
