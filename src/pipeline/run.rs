@@ -367,6 +367,18 @@ pub fn run(
     } else {
         None
     };
+    // The corrector's grids (built on first use: ICP and certify never search them) built
+    // here, every model side by side, when the method corrects, instead of inside the first
+    // batch where a thread would wait on another's build.
+    if matches!(
+        opts.mode,
+        Mode::Correct(Method::Robust | Method::Nonrobust | Method::Multistart)
+    ) {
+        use rayon::prelude::*;
+        library.models.par_iter().for_each(|m| {
+            m.grid();
+        });
+    }
     let icp_params = opts.config.icp()?;
     let settings = Settings {
         method: Method::Robust,
