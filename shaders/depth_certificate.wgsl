@@ -144,7 +144,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         let v1 = s.box.w;
         // Wide boxes row by row as spans (the same pixels; a pixel in both spans is shaded
         // twice to the same depth).
-        let spans = u32(u1) - u32(u0) >= SPAN_MIN_WIDTH && spans_apply(s);
+        let spans = u32(u1) - u32(u0) + 1u >= SPAN_MIN_WIDTH && spans_apply(s);
         var v = u32(v0);
         loop {
             if v > u32(v1) {

@@ -95,7 +95,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         let u1 = s.box.z;
         let v1 = s.box.w;
         // Wide boxes row by row as spans, a word at a time (the same pixels).
-        let spans = u32(u1) - u32(u0) >= SPAN_MIN_WIDTH && spans_apply(s);
+        let spans = u32(u1) - u32(u0) + 1u >= SPAN_MIN_WIDTH && spans_apply(s);
         var v = u32(v0);
         loop {
             if v > u32(v1) {

@@ -150,7 +150,7 @@ fn z_buffer(
         let (ua, ub) = (ua as u32, ub as u32);
         // Wide boxes row by row as spans (the same pixels as `covers`; a pixel in both spans
         // is shaded twice to the same depth).
-        let spans = ub - ua >= SPAN_MIN_WIDTH && spans_apply(&t);
+        let spans = ub - ua + 1 >= SPAN_MIN_WIDTH && spans_apply(&t);
         for v in va as u32..=vb as u32 {
             if spans {
                 for (l, r) in covered_spans(&t, v, ua, ub).into_iter().flatten() {

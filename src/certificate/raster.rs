@@ -117,7 +117,7 @@ fn silhouette(mesh: &Mesh, pose: &Pose, camera: &Camera, region: &mut MaskRegion
             continue;
         }
         let (u0, u1) = (u0 as u32, u1 as u32);
-        if u1 - u0 < SPAN_MIN_WIDTH || !spans_apply(&t) {
+        if u1 - u0 + 1 < SPAN_MIN_WIDTH || !spans_apply(&t) {
             cover_pixels(&t, u0, u1, v0 as u32, v1 as u32, region);
         } else if edge(t[0], t[1], t[2]) != 0.0 {
             for v in v0 as u32..=v1 as u32 {
@@ -129,13 +129,13 @@ fn silhouette(mesh: &Mesh, pose: &Pose, camera: &Camera, region: &mut MaskRegion
     }
 }
 
-/// Bounding boxes narrower than this many pixels are tested pixel by pixel (the spans' search
-/// costs a few edge evaluations per edge and row).
+/// Boxes narrower than this many pixels are tested pixel by pixel, wider ones row by row as
+/// spans (whose search costs a few edge evaluations per edge and row).
 pub const SPAN_MIN_WIDTH: u32 = 8;
 
-/// Whether the row spans of [`covered_spans`] are exact for `t`: every coordinate finite and small
-/// enough that no edge function overflows (|x| < 2²⁴ px, beyond which the pixel-by-pixel test
-/// is used).
+/// Whether the row spans of [`covered_spans`] are exact for `t`: every coordinate finite and
+/// small enough that no edge function overflows (|x| < 2²⁴ px, beyond which the
+/// pixel-by-pixel test is used).
 pub fn spans_apply(t: &[Vec2; 3]) -> bool {
     t.iter()
         .all(|p| p.x.abs() < 16_777_216.0 && p.y.abs() < 16_777_216.0)

@@ -199,7 +199,7 @@ impl CadModel {
 
     /// The corrector's candidate grid over `samples_normalized` (packed for its SIMD search,
     /// `nn::grid`), built on first use: ICP and certificate-only runs never search it (on set
-    /// A's four models the library loads in 0.073 s instead of 0.115 s without it).
+    /// A's four models the library loads in 0.073 s, against 0.115 s building it there).
     pub fn grid(&self) -> Option<&CandidateGrid> {
         self.grid
             .get_or_init(|| {
