@@ -153,8 +153,12 @@ fn z_buffer(
         let spans = ub - ua + 1 >= SPAN_MIN_WIDTH && spans_apply(&t);
         for v in va as u32..=vb as u32 {
             if spans {
+                // Plain loops: a `for_each` is a generic function of its own, compiled at the
+                // baseline outside the wide copy.
                 for (l, r) in covered_spans(&t, v, ua, ub).into_iter().flatten() {
-                    (l..=r).for_each(|u| shade(u, v));
+                    for u in l..=r {
+                        shade(u, v);
+                    }
                 }
             } else {
                 for u in ua..=ub {

@@ -144,6 +144,7 @@ pub fn spans_apply(t: &[Vec2; 3]) -> bool {
 /// The pixel-by-pixel test of the box `[u0, u1] × [v0, v1]` (the reference the spans of
 /// [`covered_spans`] reproduce). A pixel an earlier triangle covered is not tested again (the
 /// region is their union; most pixels lie under a front and a back face).
+#[inline(always)]
 fn cover_pixels(t: &[Vec2; 3], u0: u32, u1: u32, v0: u32, v1: u32, region: &mut MaskRegion) {
     for v in v0..=v1 {
         for u in u0..=u1 {
@@ -154,8 +155,9 @@ fn cover_pixels(t: &[Vec2; 3], u0: u32, u1: u32, v0: u32, v1: u32, region: &mut 
     }
 }
 
-/// The pixels of `u0..=u1` on row `v` that [`covers`] accepts, as at most two spans, with a few edge evaluations
-/// per edge instead of one test per pixel (`t`'s area nonzero, [`spans_apply`]).
+/// The pixels of `u0..=u1` on row `v` that [`covers`] accepts, as at most two spans, with a
+/// few edge evaluations per edge instead of one test per pixel (`t`'s area nonzero,
+/// [`spans_apply`]).
 ///
 /// On a row, an edge function `(b.x − a.x)(v − a.y) − (b.y − a.y)(u − a.x)` is a constant minus
 /// `(b.y − a.y)` times `u − a.x`; each of those float operations is monotone in `u` (rounding
@@ -163,8 +165,10 @@ fn cover_pixels(t: &[Vec2; 3], u0: u32, u1: u32, v0: u32, v1: u32, region: &mut 
 /// where it is ≥ 0 (or ≤ 0) form a prefix or a suffix of the row. The pixels `covers` accepts
 /// are the union of the two intersections (all three ≥ 0, or all three ≤ 0); each end is found
 /// by evaluating the same [`edge`] at the same pixel centres, searched outward from where the
-/// line crosses the row, so the pixels are those of [`cover_pixels`], bit for bit. (Both spans hold the
-/// pixels, if any, where all three round to 0.)
+/// line crosses the row, so the pixels are those of [`cover_pixels`], bit for bit. (Both
+/// spans hold the pixels, if any, where all three round to 0.) Inlined, as the rest of the
+/// rasters, into `math::isa`'s wide copies.
+#[inline(always)]
 pub fn covered_spans(t: &[Vec2; 3], v: u32, u0: u32, u1: u32) -> [Option<(u32, u32)>; 2] {
     let (lo, hi) = (u0 as i64, u1 as i64);
     // Pixels where all three are ≥ 0, and where all three are ≤ 0: [l, h] with l > h empty.
@@ -204,6 +208,7 @@ pub fn covered_spans(t: &[Vec2; 3], v: u32, u0: u32, u1: u32) -> [Option<(u32, u
 
 /// The last `u` of `[lo, hi]` where `pred` holds, for a `pred` that holds on a prefix of it
 /// (`lo − 1` when it holds nowhere): galloping outward from `guess`, then bisecting.
+#[inline(always)]
 fn last_true(lo: i64, hi: i64, guess: i64, pred: impl Fn(i64) -> bool) -> i64 {
     // `good` holds (or is lo − 1), `bad` does not (or is hi + 1).
     let (mut good, mut bad);
@@ -253,6 +258,7 @@ fn last_true(lo: i64, hi: i64, guess: i64, pred: impl Fn(i64) -> bool) -> i64 {
 
 /// The first `u` of `[lo, hi]` where `pred` holds, for a `pred` that holds on a suffix of it
 /// (`hi + 1` when it holds nowhere).
+#[inline(always)]
 fn first_true(lo: i64, hi: i64, guess: i64, pred: impl Fn(i64) -> bool) -> i64 {
     -last_true(-hi, -lo, -guess, |u| pred(-u))
 }
