@@ -70,15 +70,9 @@ pub fn mask_coverage(model: &CadModel, pose: &Pose, camera: &Camera, mask: &Mask
     mask.intersection_count(&rendered) as f32 / m as f32
 }
 
-/// [`mask_coverage`] of each candidate mask by `model` at `pose`, from one render over the
-/// box of every candidate (the pixels of each mask's box are those a render into that box
-/// sets) instead of one per candidate.
-fn coverages(
-    model: &CadModel,
-    pose: &Pose,
-    camera: &Camera,
-    candidates: &[(usize, &MaskRegion)],
-) -> Vec<f32> {
+/// An empty region over the box of every candidate mask: one render there gives each mask its
+/// coverage ([`coverages`]).
+fn candidates_box(candidates: &[(usize, &MaskRegion)]) -> MaskRegion {
     let (mut lo, mut hi) = ((u32::MAX, u32::MAX), (0, 0));
     for (_, m) in candidates
         .iter()
@@ -88,7 +82,20 @@ fn coverages(
         hi = (hi.0.max(m.u0 + m.width), hi.1.max(m.v0 + m.height));
     }
     let (w, h) = (hi.0.saturating_sub(lo.0), hi.1.saturating_sub(lo.1));
-    let mut rendered = MaskRegion::empty(lo.0.min(hi.0), lo.1.min(hi.1), w, h);
+    MaskRegion::empty(lo.0.min(hi.0), lo.1.min(hi.1), w, h)
+}
+
+/// [`mask_coverage`] of each candidate mask by `model` at `pose`, from one render over their
+/// [`candidates_box`] `all` (the pixels of each mask's box are those a render into that box
+/// sets) instead of one per candidate.
+fn coverages(
+    model: &CadModel,
+    pose: &Pose,
+    camera: &Camera,
+    candidates: &[(usize, &MaskRegion)],
+    all: &MaskRegion,
+) -> Vec<f32> {
+    let mut rendered = all.clone();
     rasterize_silhouette(&model.mesh, pose, camera, &mut rendered);
     candidates
         .iter()
@@ -118,10 +125,11 @@ pub fn assign_masks(
     if candidates.len() <= 1 {
         return vec![(!candidates.is_empty()).then_some(0); poses.len()];
     }
+    let all = candidates_box(candidates);
     let mut pairs: Vec<(f32, f32, usize, usize)> = Vec::new();
     for (e, pose) in poses.iter().enumerate() {
         let p = projection(camera, pose.translation);
-        let coverage = coverages(model, pose, camera, candidates);
+        let coverage = coverages(model, pose, camera, candidates, &all);
         for (c, ((_, m), coverage)) in candidates.iter().zip(coverage).enumerate() {
             pairs.push((-coverage, distance_to_mask(m, p), e, c));
         }
@@ -210,7 +218,7 @@ mod tests {
                     .collect();
                 let candidates: Vec<(usize, &MaskRegion)> = masks.iter().enumerate().collect();
                 let p = pose(&mut rng);
-                let got = coverages(model, &p, &cam, &candidates);
+                let got = coverages(model, &p, &cam, &candidates, &candidates_box(&candidates));
                 for ((_, m), got) in candidates.iter().zip(got) {
                     let want = mask_coverage(model, &p, &cam, m);
                     assert_eq!(got.to_bits(), want.to_bits(), "model {}", model.id);

@@ -39,10 +39,7 @@
 
 use glam::Vec2;
 
-use super::raster::{
-    covered_spans, covers, edge, project_vertices, reaches, spans_apply, triangle_of,
-    NEAR_PLANE_MM, SPAN_MIN_WIDTH,
-};
+use super::raster::{covered_spans, covers, edge, spans_apply, ProjectedMesh, SPAN_MIN_WIDTH};
 use crate::math::Pose;
 use crate::model::CadModel;
 use crate::scene::{Camera, DepthMap, MaskRegion};
@@ -79,46 +76,43 @@ pub fn quantize_residual(r: f32) -> i64 {
 }
 
 /// The z-buffer of `model` at `pose` over `[u0, u0+w) × [v0, v0+h)`, row-major, mm (0 where
-/// nothing is rendered). Triangles with a vertex at z ≤ [`NEAR_PLANE_MM`] are skipped, as in
+/// nothing is rendered). Triangles with a vertex at z ≤ [`NEAR_PLANE_MM`](super::NEAR_PLANE_MM) are skipped, as in
 /// the silhouette raster; a pixel is covered by the same rule.
 pub fn render_depth(
     model: &CadModel,
     pose: &Pose,
     camera: &Camera,
-    (u0, v0, w, h): (u32, u32, u32, u32),
+    region: (u32, u32, u32, u32),
 ) -> Vec<f32> {
+    z_buffer_of(&ProjectedMesh::new(&model.mesh, pose, camera), region)
+}
+
+/// [`render_depth`] of a mesh already projected (the certificate's region comes from the
+/// same projection), compiled for the widest instruction set this CPU runs.
+fn z_buffer_of(projected: &ProjectedMesh, (u0, v0, w, h): (u32, u32, u32, u32)) -> Vec<f32> {
     let mut z = vec![0.0f32; w as usize * h as usize];
     if w == 0 || h == 0 {
         return z;
     }
     crate::math::isa::with_wide_simd(
         #[inline(always)]
-        || z_buffer(model, pose, camera, (u0, v0, w, h), &mut z),
+        || z_buffer(projected, (u0, v0, w, h), &mut z),
     );
     z
 }
 
-/// The body of [`render_depth`], inlined into each instruction set's copy.
+/// The body of [`z_buffer_of`], inlined into each instruction set's copy.
 #[inline(always)]
-fn z_buffer(
-    model: &CadModel,
-    pose: &Pose,
-    camera: &Camera,
-    (u0, v0, w, h): (u32, u32, u32, u32),
-    z: &mut [f32],
-) {
-    let mesh = &model.mesh;
-    let mut projected = Vec::new();
-    project_vertices(mesh, pose, camera, &mut projected);
+fn z_buffer(projected: &ProjectedMesh, (u0, v0, w, h): (u32, u32, u32, u32), z: &mut [f32]) {
     let (lo, hi) = (
         (u0 as f32, v0 as f32),
         ((u0 + w - 1) as f32, (v0 + h - 1) as f32),
     );
-    if !reaches(&projected, lo, hi) {
+    if !projected.reaches(lo, hi) {
         return;
     }
-    for i in 0..mesh.triangles.len() {
-        let Some(p) = triangle_of(mesh, i, &projected) else {
+    for i in 0..projected.triangles() {
+        let Some(p) = projected.triangle(i) else {
             continue;
         };
         let t = p.map(|p| p.truncate());
@@ -174,29 +168,7 @@ fn z_buffer(
 /// The image rectangle `(u0, v0, w, h)` the posed model can cover: the bounding box of its
 /// projected vertices in front of the near plane, clipped to the image (empty when none).
 pub fn render_region(model: &CadModel, pose: &Pose, camera: &Camera) -> (u32, u32, u32, u32) {
-    let (mut lo, mut hi) = (Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY));
-    for v in &model.mesh.vertices {
-        let p = pose.transform_point(*v);
-        if p.z > NEAR_PLANE_MM {
-            let q = camera.project(p);
-            lo = lo.min(q);
-            hi = hi.max(q);
-        }
-    }
-    let (w, h) = (camera.width as f32, camera.height as f32);
-    let u0 = lo.x.ceil().max(0.0);
-    let v0 = lo.y.ceil().max(0.0);
-    let u1 = hi.x.floor().min(w - 1.0);
-    let v1 = hi.y.floor().min(h - 1.0);
-    if !(u0 <= u1 && v0 <= v1) {
-        return (0, 0, 0, 0);
-    }
-    (
-        u0 as u32,
-        v0 as u32,
-        (u1 - u0) as u32 + 1,
-        (v1 - v0) as u32 + 1,
-    )
+    ProjectedMesh::new(&model.mesh, pose, camera).image_region(camera)
 }
 
 /// The rectangle the certificate classifies: [`render_region`] grown by `band` pixels on
@@ -208,7 +180,11 @@ pub fn certificate_region(
     camera: &Camera,
     band: u32,
 ) -> (u32, u32, u32, u32) {
-    let (u0, v0, w, h) = render_region(model, pose, camera);
+    grown(render_region(model, pose, camera), band, camera)
+}
+
+/// `region` grown by `band` pixels on every side, clipped to the image (empty stays empty).
+fn grown((u0, v0, w, h): (u32, u32, u32, u32), band: u32, camera: &Camera) -> (u32, u32, u32, u32) {
     if w == 0 || h == 0 || band == 0 {
         return (u0, v0, w, h);
     }
@@ -272,8 +248,11 @@ pub fn depth_counts(
     params: &super::CertificateParams,
 ) -> DepthCounts {
     let band = params.mask_band_px;
-    let region = certificate_region(model, pose, camera, band);
-    let zr = render_depth(model, pose, camera, region);
+    // One projection for the region and the z-buffer ([`certificate_region`],
+    // [`render_depth`]).
+    let projected = ProjectedMesh::new(&model.mesh, pose, camera);
+    let region = grown(projected.image_region(camera), band, camera);
+    let zr = z_buffer_of(&projected, region);
     let (u0, v0, w, _) = region;
     let terms = tolerance(model, params);
     let tol = |z: f32| tolerance_at(&terms, z);

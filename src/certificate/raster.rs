@@ -21,48 +21,88 @@ pub fn edge(a: Vec2, b: Vec2, p: Vec2) -> f32 {
     (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x)
 }
 
-/// Each vertex of `mesh` at `pose`, projected: pixel coordinates and camera-frame depth (mm),
-/// into `out` (a triangle with a vertex at `z ≤ NEAR_PLANE_MM` is skipped: [`triangle_of`]).
-/// Shared vertices are moved and projected once instead of once per triangle.
-pub fn project_vertices(mesh: &Mesh, pose: &Pose, camera: &Camera, out: &mut Vec<Vec3>) {
-    out.clear();
-    out.extend(mesh.vertices.iter().map(|&a| {
-        let p = pose.transform_point(a);
-        if p.z <= NEAR_PLANE_MM {
-            Vec3::new(0.0, 0.0, p.z)
-        } else {
-            camera.project(p).extend(p.z)
+/// A mesh at a pose, each vertex moved and projected once per render (not once per triangle):
+/// pixel coordinates and camera-frame depth (mm), and the box of the vertices in front of the
+/// near plane, which holds every drawn triangle's box (a triangle with a vertex at
+/// `z ≤ NEAR_PLANE_MM` is skipped).
+pub struct ProjectedMesh<'a> {
+    mesh: &'a Mesh,
+    vertices: Vec<Vec3>,
+    /// The box of the vertices in front of the near plane (`lo > hi` when none is).
+    pub lo: Vec2,
+    pub hi: Vec2,
+}
+
+impl<'a> ProjectedMesh<'a> {
+    pub fn new(mesh: &'a Mesh, pose: &Pose, camera: &Camera) -> Self {
+        let (mut lo, mut hi) = (Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY));
+        let vertices = mesh
+            .vertices
+            .iter()
+            .map(|&a| {
+                let p = pose.transform_point(a);
+                if p.z <= NEAR_PLANE_MM {
+                    return Vec3::new(0.0, 0.0, p.z);
+                }
+                let q = camera.project(p);
+                lo = lo.min(q);
+                hi = hi.max(q);
+                q.extend(p.z)
+            })
+            .collect();
+        ProjectedMesh {
+            mesh,
+            vertices,
+            lo,
+            hi,
         }
-    }));
-}
-
-/// Whether some triangle drawn from `projected` ([`project_vertices`]) can reach a pixel of
-/// `[u_lo, u_hi] × [v_lo, v_hi]`: the box of the vertices in front of the near plane holds
-/// every drawn triangle's box (most masks a duplicate's estimate is matched against lie
-/// elsewhere in the image, and the triangles are then not visited).
-pub fn reaches(projected: &[Vec3], (u_lo, v_lo): (f32, f32), (u_hi, v_hi): (f32, f32)) -> bool {
-    let (mut lo, mut hi) = (Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY));
-    for p in projected.iter().filter(|p| p.z > NEAR_PLANE_MM) {
-        lo = lo.min(p.truncate());
-        hi = hi.max(p.truncate());
     }
-    // The triangles' own test (`ceil`/`floor` of their box clipped to the region, not empty),
-    // on the union of their boxes.
-    let (a, b) = (
-        lo.ceil().max(Vec2::new(u_lo, v_lo)),
-        hi.floor().min(Vec2::new(u_hi, v_hi)),
-    );
-    a.x <= b.x && a.y <= b.y
-}
 
-/// Triangle `i` of `mesh` from its [`project_vertices`]: `None` when it crosses the near plane.
-#[inline]
-pub fn triangle_of(mesh: &Mesh, i: usize, projected: &[Vec3]) -> Option<[Vec3; 3]> {
-    let [a, b, c] = mesh.triangles[i].map(|k| projected[k as usize]);
-    if a.z <= NEAR_PLANE_MM || b.z <= NEAR_PLANE_MM || c.z <= NEAR_PLANE_MM {
-        return None;
+    /// Number of triangles.
+    pub fn triangles(&self) -> usize {
+        self.mesh.triangles.len()
     }
-    Some([a, b, c])
+
+    /// Triangle `i`'s projected vertices: `None` when it crosses the near plane.
+    #[inline]
+    pub fn triangle(&self, i: usize) -> Option<[Vec3; 3]> {
+        let [a, b, c] = self.mesh.triangles[i].map(|k| self.vertices[k as usize]);
+        if a.z <= NEAR_PLANE_MM || b.z <= NEAR_PLANE_MM || c.z <= NEAR_PLANE_MM {
+            return None;
+        }
+        Some([a, b, c])
+    }
+
+    /// Whether some drawn triangle can reach a pixel of `[u_lo, u_hi] × [v_lo, v_hi]`: the
+    /// triangles' own test (`ceil`/`floor` of their box clipped to the region, not empty) on
+    /// the union of their boxes (most masks a duplicate's estimate is matched against lie
+    /// elsewhere in the image, and the triangles are then not visited).
+    pub fn reaches(&self, (u_lo, v_lo): (f32, f32), (u_hi, v_hi): (f32, f32)) -> bool {
+        let (a, b) = (
+            self.lo.ceil().max(Vec2::new(u_lo, v_lo)),
+            self.hi.floor().min(Vec2::new(u_hi, v_hi)),
+        );
+        a.x <= b.x && a.y <= b.y
+    }
+
+    /// The image rectangle `(u0, v0, w, h)` the posed mesh can cover: the box of its vertices
+    /// in front of the near plane, clipped to the image (empty when none).
+    pub fn image_region(&self, camera: &Camera) -> (u32, u32, u32, u32) {
+        let (w, h) = (camera.width as f32, camera.height as f32);
+        let u0 = self.lo.x.ceil().max(0.0);
+        let v0 = self.lo.y.ceil().max(0.0);
+        let u1 = self.hi.x.floor().min(w - 1.0);
+        let v1 = self.hi.y.floor().min(h - 1.0);
+        if !(u0 <= u1 && v0 <= v1) {
+            return (0, 0, 0, 0);
+        }
+        (
+            u0 as u32,
+            v0 as u32,
+            (u1 - u0) as u32 + 1,
+            (v1 - v0) as u32 + 1,
+        )
+    }
 }
 
 /// Whether pixel centre `p` is covered by the projected triangle `t`.
@@ -97,13 +137,12 @@ fn silhouette(mesh: &Mesh, pose: &Pose, camera: &Camera, region: &mut MaskRegion
         (region.u0 + region.width - 1) as f32,
         (region.v0 + region.height - 1) as f32,
     );
-    let mut projected = Vec::new();
-    project_vertices(mesh, pose, camera, &mut projected);
-    if !reaches(&projected, (u_lo, v_lo), (u_hi, v_hi)) {
+    let projected = ProjectedMesh::new(mesh, pose, camera);
+    if !projected.reaches((u_lo, v_lo), (u_hi, v_hi)) {
         return;
     }
-    for i in 0..mesh.triangles.len() {
-        let Some(t) = triangle_of(mesh, i, &projected) else {
+    for i in 0..projected.triangles() {
+        let Some(t) = projected.triangle(i) else {
             continue;
         };
         let t = t.map(|p| p.truncate());
@@ -384,14 +423,19 @@ mod tests {
             let v0 = min.y.ceil().max(v_lo as f32);
             let u1 = max.x.floor().min(u_hi as f32);
             let v1 = max.y.floor().min(v_hi as f32);
-            // The vertices' box reaches the region exactly when this triangle's box does.
-            let projected = t.map(|p| p.extend(1000.0));
-            let reach = reaches(
-                &projected,
-                (u_lo as f32, v_lo as f32),
-                (u_hi as f32, v_hi as f32),
-            );
-            assert_eq!(reach, u0 <= u1 && v0 <= v1, "case {case}: {t:?}");
+            // The vertices' box reaches the region exactly when this triangle's box does (the
+            // triangle as a mesh at 1000 mm, projected by the f = 1000 px camera).
+            let one = Mesh {
+                vertices: t.map(|p| p.extend(1000.0)).to_vec(),
+                triangles: vec![[0, 1, 2]],
+            };
+            let projected = ProjectedMesh::new(&one, &Pose::IDENTITY, &camera());
+            let [a, b, c] = projected.triangle(0).unwrap().map(|p| p.truncate());
+            let (pmin, pmax) = (a.min(b).min(c), a.max(b).max(c));
+            let lo = pmin.ceil().max(Vec2::new(u_lo as f32, v_lo as f32));
+            let hi = pmax.floor().min(Vec2::new(u_hi as f32, v_hi as f32));
+            let reach = projected.reaches((u_lo as f32, v_lo as f32), (u_hi as f32, v_hi as f32));
+            assert_eq!(reach, lo.x <= hi.x && lo.y <= hi.y, "case {case}: {t:?}");
             if u0 > u1 || v0 > v1 {
                 continue;
             }
