@@ -46,18 +46,12 @@ pub fn nearest_cpu(
             for x in points {
                 queries.push(rt * (*x * inv_d - t));
             }
-            let max_dist = batch.max_dist[i];
-            let mut nearest = Vec::new();
-            index.nearest_many_with_max_dist(&queries, max_dist, &mut nearest, &mut 0);
-            // Each query's evaluations: its cell's list on the grid path, all samples by brute
-            // force (what `nearest_one_with_max_dist` counts).
-            let grid = index.grid.filter(|g| max_dist <= g.radius);
+            // Each query's evaluations (its cell's list on the grid path, all samples by brute
+            // force: what `nearest_one_with_max_dist` counts) come from the search itself.
+            let (mut nearest, mut each) = (Vec::new(), Vec::new());
+            index.nearest_many_counted(&queries, batch.max_dist[i], &mut nearest, &mut each);
             let mut out = Vec::with_capacity(points.len());
-            for (q, nn) in queries.iter().zip(nearest) {
-                let pairs = match grid {
-                    Some(g) => g.candidates_of(*q).len(),
-                    None => index.samples.len(),
-                };
+            for (nn, pairs) in nearest.into_iter().zip(each) {
                 out.push((nn, pairs as u64));
             }
             out

@@ -109,7 +109,7 @@ fn pair(
     // answers as one at a time).
     let frame = crate::nn::blocks::Frame::posed(pose, inv_d);
     let taken = grid.map_or(0, |g| {
-        crate::nn::blocks::nearest_blocks(g, points, frame, out, pairs)
+        crate::nn::blocks::nearest_blocks(g, points, frame, out, pairs, None)
     });
     // Plain loops: `extend` of a `map` is a generic function of its own, compiled at the
     // baseline outside `icp`'s wide copy.

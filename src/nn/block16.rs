@@ -48,7 +48,8 @@ pub const W16: usize = 16;
 
 /// The nearest sample of each point of `points[..16·⌊n/16⌋]` (in `frame`, see
 /// [`Frame`]) into `out` (as long as `points`), the same as [`CandidateGrid::nearest_one`] of
-/// its model-frame query, with the same count added to `pairs`. Returns how many it took: 0
+/// its model-frame query, with the same count added to `pairs` (and each query's written to
+/// `each`, when given, as long as `points`). Returns how many it took: 0
 /// where the CPU lacks AVX-512 or the grid has no packed copy (then the caller's loop takes
 /// them all). [`super::blocks`] chooses between this and the eight-lane scan.
 pub fn blocks_in(
@@ -57,15 +58,20 @@ pub fn blocks_in(
     frame: Frame,
     out: &mut [Nearest],
     pairs: &mut u64,
+    each: Option<&mut [u32]>,
 ) -> usize {
     assert_eq!(points.len(), out.len(), "one answer per query");
+    assert!(
+        each.as_ref().is_none_or(|e| e.len() == points.len()),
+        "one count per query"
+    );
     #[cfg(target_arch = "x86_64")]
     if crate::math::isa::has_avx512() && grid.is_packed() {
         // SAFETY: `x86::nearest_blocks` is compiled for AVX-512 F/VL/BW/DQ, AVX2 and FMA, and
         // this CPU executes them all (checked just above).
-        return unsafe { x86::nearest_blocks(grid, points, frame, out, pairs) };
+        return unsafe { x86::nearest_blocks(grid, points, frame, out, pairs, each) };
     }
-    let _ = (grid, points, frame, out, pairs);
+    let _ = (grid, points, frame, out, pairs, each);
     0
 }
 
@@ -358,6 +364,7 @@ pub(crate) mod x86 {
         frame: Frame,
         out: &mut [Nearest],
         pairs: &mut u64,
+        mut each: Option<&mut [u32]>,
     ) -> usize {
         // The block's queries in the model frame.
         let queries = |range: std::ops::Range<usize>| {
@@ -395,6 +402,11 @@ pub(crate) mod x86 {
             }
             for (w, head) in heads[..window].iter().enumerate() {
                 *pairs += head.iter().map(|h| h[1] as u64).sum::<u64>();
+                if let Some(each) = each.as_deref_mut() {
+                    for (e, h) in each[block(w)].iter_mut().zip(head) {
+                        *e = h[1];
+                    }
+                }
                 let found = scan(grid, head, queries(block(w)));
                 let (mut d, mut item) = ([0f32; W16], [0u32; W16]);
                 store(&mut d, found.distance_sq);

@@ -31,8 +31,13 @@ pub fn blocks_in(
     frame: Frame,
     out: &mut [Nearest],
     pairs: &mut u64,
+    each: Option<&mut [u32]>,
 ) -> usize {
     assert_eq!(points.len(), out.len(), "one answer per query");
+    assert!(
+        each.as_ref().is_none_or(|e| e.len() == points.len()),
+        "one count per query"
+    );
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2")
         && std::is_x86_feature_detected!("fma")
@@ -40,9 +45,9 @@ pub fn blocks_in(
     {
         // SAFETY: `x86::nearest_blocks` is compiled for AVX2 and FMA, and this CPU executes
         // both (checked just above).
-        return unsafe { x86::nearest_blocks(grid, points, frame, out, pairs) };
+        return unsafe { x86::nearest_blocks(grid, points, frame, out, pairs, each) };
     }
-    let _ = (grid, points, frame, out, pairs);
+    let _ = (grid, points, frame, out, pairs, each);
     0
 }
 
@@ -205,6 +210,7 @@ pub(crate) mod x86 {
         frame: Frame,
         out: &mut [Nearest],
         pairs: &mut u64,
+        mut each: Option<&mut [u32]>,
     ) -> usize {
         let queries = |range: std::ops::Range<usize>| {
             let [x, y, z] = by_axis(&points[range]);
@@ -238,6 +244,11 @@ pub(crate) mod x86 {
             }
             for (w, head) in heads[..window].iter().enumerate() {
                 *pairs += head.iter().map(|h| h[1] as u64).sum::<u64>();
+                if let Some(each) = each.as_deref_mut() {
+                    for (e, h) in each[block(w)].iter_mut().zip(head) {
+                        *e = h[1];
+                    }
+                }
                 let found = scan(grid, head, queries(block(w)));
                 let d = unload(found.distance_sq);
                 let item: [u32; W8] = bytemuck::cast(found.item);

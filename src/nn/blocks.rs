@@ -33,17 +33,19 @@ impl Frame {
 }
 
 /// The nearest sample of each whole block of `points` (in `frame`) into `out` (as long as
-/// `points`), the count added to `pairs`; returns how many points it answered.
+/// `points`), the count added to `pairs` and, with `each` (as long as `points`), each answered
+/// query's own count (its cell's list length); returns how many points it answered.
 pub fn nearest_blocks(
     grid: &CandidateGrid,
     points: &[Vec3],
     frame: Frame,
     out: &mut [Nearest],
     pairs: &mut u64,
+    each: Option<&mut [u32]>,
 ) -> usize {
     match detected() {
-        Isa::Avx512 => super::block16::blocks_in(grid, points, frame, out, pairs),
-        Isa::Avx2Fma => super::block8::blocks_in(grid, points, frame, out, pairs),
+        Isa::Avx512 => super::block16::blocks_in(grid, points, frame, out, pairs, each),
+        Isa::Avx2Fma => super::block8::blocks_in(grid, points, frame, out, pairs, each),
         Isa::Baseline => 0,
     }
 }
@@ -54,7 +56,8 @@ mod tests {
     use crate::math::Rng;
     use crate::model::{load_models_dir, CadModelOptions, ModelLibrary};
 
-    type BlocksIn = fn(&CandidateGrid, &[Vec3], Frame, &mut [Nearest], &mut u64) -> usize;
+    type BlocksIn =
+        fn(&CandidateGrid, &[Vec3], Frame, &mut [Nearest], &mut u64, Option<&mut [u32]>) -> usize;
 
     /// The bundled models.
     fn bundled() -> ModelLibrary {
@@ -79,7 +82,8 @@ mod tests {
 
     /// Runs `scan` on `points` and checks every answer it gives against one query at a time
     /// (`query` moves a point into the model frame as the scan's frame says): distance bits,
-    /// index, evaluation count. Returns how many answers were within 0.05.
+    /// index, evaluation count, in total and per query (a second run with `each`, which must
+    /// give the same answers). Returns how many answers were within 0.05.
     fn check(
         (scan, width, runs): (BlocksIn, usize, bool),
         grid: &CandidateGrid,
@@ -90,7 +94,27 @@ mod tests {
     ) -> usize {
         let mut out = vec![Nearest::NONE; points.len()];
         let (mut block_pairs, mut one_pairs) = (0u64, 0u64);
-        let taken = scan(grid, points, frame, &mut out, &mut block_pairs);
+        let taken = scan(grid, points, frame, &mut out, &mut block_pairs, None);
+        let mut counted = vec![Nearest::NONE; points.len()];
+        let mut each = vec![u32::MAX; points.len()];
+        let mut counted_pairs = 0u64;
+        let again = scan(
+            grid,
+            points,
+            frame,
+            &mut counted,
+            &mut counted_pairs,
+            Some(&mut each),
+        );
+        assert_eq!((again, counted_pairs), (taken, block_pairs));
+        assert_eq!(
+            (counted.iter().map(|n| (n.distance_sq.to_bits(), n.item))).collect::<Vec<_>>(),
+            (out.iter().map(|n| (n.distance_sq.to_bits(), n.item))).collect::<Vec<_>>()
+        );
+        assert!(
+            each[taken..].iter().all(|&e| e == u32::MAX),
+            "past the blocks"
+        );
         assert_eq!(
             taken,
             if runs {
@@ -100,10 +124,12 @@ mod tests {
             }
         );
         let mut near = 0;
-        for (x, got) in points[..taken].iter().zip(&out) {
+        for ((x, got), each) in points[..taken].iter().zip(&out).zip(&each) {
+            let before = one_pairs;
             let want = grid.nearest_one(samples, query(*x), &mut one_pairs);
             assert_eq!(got.distance_sq.to_bits(), want.distance_sq.to_bits(), "{x}");
             assert_eq!(got.item, want.item, "{x}");
+            assert_eq!(*each as u64, one_pairs - before, "{x}");
             near += usize::from(want.distance_sq < 0.05 * 0.05);
         }
         assert_eq!(block_pairs, one_pairs);

@@ -81,12 +81,45 @@ impl SampleIndex<'_> {
         out.resize(queries.len(), Nearest::NONE);
         let taken = match self.grid {
             Some(g) if max_dist <= g.radius => {
-                blocks::nearest_blocks(g, queries, blocks::Frame::Model, out, pairs)
+                blocks::nearest_blocks(g, queries, blocks::Frame::Model, out, pairs, None)
             }
             _ => 0,
         };
         for (q, o) in queries[taken..].iter().zip(&mut out[taken..]) {
             *o = self.nearest_one_with_max_dist(*q, max_dist, pairs);
+        }
+    }
+
+    /// [`Self::nearest_many_with_max_dist`] with each query's own count of distance
+    /// evaluations in `each` (resized to one per query; their sum is what the other adds to
+    /// its `pairs`), taken from the search itself: the block scans write their lists' lengths.
+    #[inline(always)]
+    pub fn nearest_many_counted(
+        &self,
+        queries: &[glam::Vec3],
+        max_dist: f32,
+        out: &mut Vec<Nearest>,
+        each: &mut Vec<u32>,
+    ) {
+        out.clear();
+        out.resize(queries.len(), Nearest::NONE);
+        each.clear();
+        each.resize(queries.len(), 0);
+        let taken = match self.grid {
+            Some(g) if max_dist <= g.radius => {
+                let (out, each) = (&mut out[..], Some(&mut each[..]));
+                blocks::nearest_blocks(g, queries, blocks::Frame::Model, out, &mut 0, each)
+            }
+            _ => 0,
+        };
+        for ((q, o), e) in queries[taken..]
+            .iter()
+            .zip(&mut out[taken..])
+            .zip(&mut each[taken..])
+        {
+            let mut pairs = 0u64;
+            *o = self.nearest_one_with_max_dist(*q, max_dist, &mut pairs);
+            *e = pairs as u32;
         }
     }
 
@@ -162,5 +195,44 @@ mod tests {
             }
         }
         assert!(near > 300 && far > 300, "{near} near, {far} far");
+    }
+
+    /// The many-query searches give each query the one-query answer, and the counted one its
+    /// own evaluation count (summing to the other's total): on a packed grid (the block scans
+    /// and the scalar tail: 1001 queries), an unpacked one and by brute force (truncated
+    /// beyond the grid's radius).
+    #[test]
+    fn many_queries_get_the_one_query_answers_and_counts() {
+        let mut rng = Rng::new(3);
+        let samples: Vec<Vec3> = (0..1000).map(|_| rng.unit_vector() * 0.5).collect();
+        let plain = CandidateGrid::build(&samples, 0.1).expect("grid");
+        let packed = plain.clone().packed(&samples);
+        let queries: Vec<Vec3> = (0..1001)
+            .map(|k| match k % 3 {
+                0 => rng.in_cube(0.7),
+                1 => rng.unit_vector() * rng.range(0.45, 0.55),
+                _ => rng.unit_vector() * rng.range(0.0, 3.0),
+            })
+            .collect();
+        for (grid, max_dist) in [(&packed, 0.1), (&plain, 0.1), (&packed, 0.2)] {
+            let index = SampleIndex {
+                samples: &samples,
+                grid: Some(grid),
+            };
+            let (mut out, mut each, mut many, mut total) = (vec![], vec![], vec![], 0u64);
+            index.nearest_many_counted(&queries, max_dist, &mut out, &mut each);
+            index.nearest_many_with_max_dist(&queries, max_dist, &mut many, &mut total);
+            assert_eq!(out, many);
+            assert_eq!(each.iter().map(|&e| e as u64).sum::<u64>(), total);
+            for ((q, got), e) in queries.iter().zip(&out).zip(&each) {
+                let mut pairs = 0;
+                let want = index.nearest_one_with_max_dist(*q, max_dist, &mut pairs);
+                assert_eq!(
+                    (got.distance_sq.to_bits(), got.item, *e as u64),
+                    (want.distance_sq.to_bits(), want.item, pairs),
+                    "{q} within {max_dist}"
+                );
+            }
+        }
     }
 }
