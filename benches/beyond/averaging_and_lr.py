@@ -24,9 +24,8 @@ from pathlib import Path
 
 import torch
 
-from certipose import Engine, bop
-from certipose.selftrain import (SelfTrainConfig, default_estimators, evaluate, prepare, pretrain, reproducible,
-                                 self_train, supervise)
+from certipose.selftrain import SelfTrainConfig, evaluate, reproducible, self_train, supervise
+from experiment_data import load_experiment
 
 ITERATIONS = 400
 
@@ -69,16 +68,7 @@ def main() -> None:
     a = p.parse_args()
     reproducible(a.seed, 1)
     obj, seed = a.object, a.seed
-    engine = Engine(a.data / "sim" / "models", backend="cpu")
-    load = lambda d, split, masks, gt: bop.load_observations(d, split, masks=masks, max_points=2000, seed=seed,
-                                                             obj_ids=[obj], with_gt=gt)
-    sim = prepare(load(a.data / "sim", "train", "mask_visib", True), engine, obj, seed=seed)
-    labelled = prepare(load(a.data / "real", "train", "mask_detected", True), engine, obj, seed=seed)
-    unlabelled = prepare(load(a.data / "real", "train", "mask_detected", False), engine, obj, seed=seed)
-    test = prepare(load(a.data / "real", "test", "mask_detected", True), engine, obj, seed=seed)
-    torch.manual_seed(seed)
-    base = default_estimators(sim)
-    pretrain(base, sim, epochs=40, seed=seed, progress=False)
+    engine, _, _, labelled, unlabelled, test, base = load_experiment(a.data, obj, seed)
     pair = SelfTrainConfig(method="multistart", certificate={"kind": "depth"})
     rows = {}
 

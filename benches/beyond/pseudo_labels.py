@@ -21,10 +21,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from certipose import Engine, bop
-from certipose.selftrain import (SelfTrainConfig, default_estimators, evaluate, keypoints_of, prepare, pretrain,
-                                 reproducible, self_train, supervise)
+from certipose.selftrain import SelfTrainConfig, evaluate, keypoints_of, prepare, reproducible, self_train, supervise
 from certipose.selftrain.loop import certified_pick, with_estimated_noise
+from experiment_data import load_experiment
 
 LOSSES = [
     ("authors' loss (λ = 1, ν = 0)", dict(weight=1.0, pseudo_label=0.0, augment=None)),
@@ -51,17 +50,7 @@ def main() -> None:
     args = p.parse_args()
     reproducible(args.seed, 1)
     obj, seed = args.object, args.seed
-    engine = Engine(args.data / "sim" / "models", backend="cpu")
-    load = lambda d, split, masks, gt: bop.load_observations(d, split, masks=masks, max_points=2000, seed=seed,
-                                                             obj_ids=[obj], with_gt=gt)
-    sim = prepare(load(args.data / "sim", "train", "mask_visib", True), engine, obj, seed=seed)
-    real_obs = load(args.data / "real", "train", "mask_detected", True)
-    labelled = prepare(real_obs, engine, obj, seed=seed)
-    unlabelled = prepare(load(args.data / "real", "train", "mask_detected", False), engine, obj, seed=seed)
-    test = prepare(load(args.data / "real", "test", "mask_detected", True), engine, obj, seed=seed)
-    torch.manual_seed(seed)
-    base = default_estimators(sim)
-    pretrain(base, sim, epochs=40, seed=seed, progress=False)
+    engine, _, real_obs, labelled, unlabelled, test, base = load_experiment(args.data, obj, seed)
     pair = SelfTrainConfig(method="multistart", certificate={"kind": "depth"})
 
     def row(name: str, est) -> None:

@@ -79,15 +79,7 @@ impl SampleIndex<'_> {
     ) {
         out.clear();
         out.resize(queries.len(), Nearest::NONE);
-        let taken = match self.grid {
-            Some(g) if max_dist <= g.radius => {
-                blocks::nearest_blocks(g, queries, blocks::Frame::Model, out, pairs, None)
-            }
-            _ => 0,
-        };
-        for (q, o) in queries[taken..].iter().zip(&mut out[taken..]) {
-            *o = self.nearest_one_with_max_dist(*q, max_dist, pairs);
-        }
+        self.nearest_many_into(queries, max_dist, out, pairs, None);
     }
 
     /// [`Self::nearest_many_with_max_dist`] with each query's own count of distance
@@ -105,21 +97,33 @@ impl SampleIndex<'_> {
         out.resize(queries.len(), Nearest::NONE);
         each.clear();
         each.resize(queries.len(), 0);
+        self.nearest_many_into(queries, max_dist, out, &mut 0, Some(each));
+    }
+
+    /// The body of both: the block scans where the grid covers `max_dist`, the rest one query
+    /// at a time, each count added to `pairs` and, with `each`, written per query.
+    #[inline(always)]
+    fn nearest_many_into(
+        &self,
+        queries: &[glam::Vec3],
+        max_dist: f32,
+        out: &mut [Nearest],
+        pairs: &mut u64,
+        mut each: Option<&mut [u32]>,
+    ) {
         let taken = match self.grid {
             Some(g) if max_dist <= g.radius => {
-                let (out, each) = (&mut out[..], Some(&mut each[..]));
-                blocks::nearest_blocks(g, queries, blocks::Frame::Model, out, &mut 0, each)
+                let frame = blocks::Frame::Model;
+                blocks::nearest_blocks(g, queries, frame, out, pairs, each.as_deref_mut())
             }
             _ => 0,
         };
-        for ((q, o), e) in queries[taken..]
-            .iter()
-            .zip(&mut out[taken..])
-            .zip(&mut each[taken..])
-        {
-            let mut pairs = 0u64;
-            *o = self.nearest_one_with_max_dist(*q, max_dist, &mut pairs);
-            *e = pairs as u32;
+        for (k, (q, o)) in queries.iter().zip(out.iter_mut()).enumerate().skip(taken) {
+            let before = *pairs;
+            *o = self.nearest_one_with_max_dist(*q, max_dist, pairs);
+            if let Some(each) = each.as_deref_mut() {
+                each[k] = (*pairs - before) as u32;
+            }
         }
     }
 
