@@ -103,6 +103,17 @@ mod x86 {
                     _mm256_sub_ps(z, splat(t.z)),
                 );
                 at.head = headers(grid, q, pad);
+                // Each list's first chunk fetched while the rest of the window is located:
+                // S1 9–10% faster on a Zen 3 EPYC (AVX2, 32 KB L1; the same poses). On Zen 5
+                // (48 KB L1) the sixteen-lane loop gained nothing from it.
+                for h in at.head.iter() {
+                    let p = grid
+                        .chunks
+                        .as_ptr()
+                        .wrapping_add(h[0] as usize)
+                        .cast::<i8>();
+                    _mm_prefetch::<_MM_HINT_T0>(p);
+                }
                 at.q = q.map(unload);
             }
             for (w, at) in located[..window].iter().enumerate() {
