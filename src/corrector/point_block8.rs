@@ -59,7 +59,9 @@ mod x86 {
     use super::W8;
     use crate::corrector::objective::REDUCTION_LANES;
     use crate::corrector::point_block::LaneSums;
-    use crate::nn::block8::x86::{by_axis, headers, load, mat_vec, scan, splat, unload};
+    use crate::nn::block8::x86::{
+        by_axis, fetch_first_chunks, headers, load, mat_vec, scan, splat, unload,
+    };
     use crate::nn::CandidateGrid;
 
     /// Blocks located ahead of their search.
@@ -105,15 +107,8 @@ mod x86 {
                 at.head = headers(grid, q, pad);
                 // Each list's first chunk fetched while the rest of the window is located:
                 // S1 9–10% faster on a Zen 3 EPYC (AVX2, 32 KB L1; the same poses). On Zen 5
-                // (48 KB L1) the sixteen-lane loop gained nothing from it.
-                for h in at.head.iter() {
-                    let p = grid
-                        .chunks
-                        .as_ptr()
-                        .wrapping_add(h[0] as usize)
-                        .cast::<i8>();
-                    _mm_prefetch::<_MM_HINT_T0>(p);
-                }
+                // (48 KB L1) the sixteen-lane loop was not faster with it.
+                fetch_first_chunks(grid, &at.head);
                 at.q = q.map(unload);
             }
             for (w, at) in located[..window].iter().enumerate() {

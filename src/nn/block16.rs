@@ -82,6 +82,7 @@ pub(crate) mod x86 {
     use glam::{Mat3, Vec3};
 
     use super::W16;
+    use crate::nn::block8::x86::fetch_first_chunks;
     use crate::nn::blocks::Frame;
     use crate::nn::grid::{Chunk, CHUNK};
     use crate::nn::{CandidateGrid, Nearest};
@@ -391,14 +392,7 @@ pub(crate) mod x86 {
                 // Each list's first chunk fetched while the rest of the window is located:
                 // ICP 9% faster on set A (a second chunk's fetch, and the same fetch in the
                 // corrector's point loop, measured slower).
-                for h in head.iter() {
-                    let p = grid
-                        .chunks
-                        .as_ptr()
-                        .wrapping_add(h[0] as usize)
-                        .cast::<i8>();
-                    _mm_prefetch::<_MM_HINT_T0>(p);
-                }
+                fetch_first_chunks(grid, head);
             }
             for (w, head) in heads[..window].iter().enumerate() {
                 *pairs += head.iter().map(|h| h[1] as u64).sum::<u64>();

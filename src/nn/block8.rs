@@ -188,6 +188,21 @@ pub(crate) mod x86 {
         })
     }
 
+    /// Fetches the first chunk of each list in `head` toward L1. A prefetch is a hint that
+    /// never faults, so any index would be safe (the headers give a chunk's or the padding's).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub(crate) fn fetch_first_chunks(grid: &CandidateGrid, head: &[[u32; 2]]) {
+        for h in head {
+            let p = grid
+                .chunks
+                .as_ptr()
+                .wrapping_add(h[0] as usize)
+                .cast::<i8>();
+            _mm_prefetch::<_MM_HINT_T0>(p);
+        }
+    }
+
     /// Eight points (exactly eight long) by axis.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
@@ -233,14 +248,7 @@ pub(crate) mod x86 {
             let block = |w: usize| (first_block + w) * W8..(first_block + w + 1) * W8;
             for (w, head) in heads[..window].iter_mut().enumerate() {
                 *head = headers(grid, queries(block(w)), pad);
-                for h in head.iter() {
-                    let p = grid
-                        .chunks
-                        .as_ptr()
-                        .wrapping_add(h[0] as usize)
-                        .cast::<i8>();
-                    _mm_prefetch::<_MM_HINT_T0>(p);
-                }
+                fetch_first_chunks(grid, head);
             }
             for (w, head) in heads[..window].iter().enumerate() {
                 *pairs += head.iter().map(|h| h[1] as u64).sum::<u64>();
