@@ -211,7 +211,14 @@ def test_self_training_raises_the_accuracy_and_the_certified_fraction(claims_dat
     benches/claims_margins.py --objects 1 --loss default`; avx2 and avx512 gave the same numbers):
     AUC +7.0 to +21.4 points, certified on test +5.2 to +10.4; after self-training the AUC
     differs by at most 0.2 points between levels at one seed (with the first certified estimate
-    as the label, `--loss first`: +8.3 to +21.8 and +7.3 to +10.4). The authors' loss:
+    as the label, `--loss first`: +8.3 to +21.8 and +7.3 to +10.4). On a 2-core AMD EPYC of
+    family 25 (Zen 3, AVX2, no AVX-512; 2026-12-24, 6 runs: seeds 0, 1, 2 × default / avx2;
+    `python benches/claims_margins.py --objects 1 --capabilities default,avx2 --loss default`):
+    AUC +7.5 to +20.5, certified on test +2.1 (seed 0, default level: 52.1 -> 54.2; avx2 51.0 ->
+    56.2) to +9.3. So the default loss's certified gain at this test's seed differs by 3.1
+    points between levels, more than its smallest value: only "it does not fall" is asserted for
+    it; its AUC gain (at least +7.0 on every run, at most 2.4 points between levels at one seed)
+    keeps the +4. The authors' loss:
 
     Margins from 9 runs of this body on the can (seeds 0, 1, 2 × ATEN_CPU_CAPABILITY default /
     avx2 / avx512, 2 threads, on the development machine; avx2 and avx512 gave the same numbers;
@@ -225,7 +232,8 @@ def test_self_training_raises_the_accuracy_and_the_certified_fraction(claims_dat
     On a 2-core AMD EPYC with AVX2 and no AVX-512 (2026-12-22): default 56.5 -> 67.9 and
     52.1 -> 57.3; avx2 54.6 -> 67.7 and 51.0 -> 58.3. On a 2-core AMD EPYC with AVX-512
     (2026-12-23): default 57.3 -> 66.7 and 51.0 -> 57.3; avx2 and avx512 both 51.5 -> 67.8 and
-    51.0 -> 57.3.
+    51.0 -> 57.3. On the Zen 3 EPYC (2026-12-24): default 56.5 -> 67.9 and 52.1 -> 57.3; avx2
+    54.6 -> 67.7 and 51.0 -> 58.3, the numbers of the AVX2 EPYC of 2026-12-22 to the digit.
     """
     engine, sim, real, test = claims_data
     reproducible(0)
@@ -240,7 +248,9 @@ def test_self_training_raises_the_accuracy_and_the_certified_fraction(claims_dat
     print(f"certified (training batches) {first:.2f} -> {last:.2f}; ensemble AUC {before['auc_ensemble']:.1f} -> "
           f"{after['auc_ensemble']:.1f}; certified on test {before['certified_ensemble']:.1f} -> {after['certified_ensemble']:.1f}")
     assert after["auc_ensemble"] >= before["auc_ensemble"] + 4.0
-    assert after["certified_ensemble"] >= before["certified_ensemble"] + 2.0
+    # The authors' loss: +2 (smallest gain seen +5.2); the default loss: no fall (see above).
+    certified_gain = 2.0 if loss["pseudo_label"] == 0.0 else 0.0
+    assert after["certified_ensemble"] >= before["certified_ensemble"] + certified_gain
 
 
 def test_the_estimator_contract_is_checked_up_front_everywhere(selftrain_data):
