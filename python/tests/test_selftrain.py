@@ -484,6 +484,25 @@ def test_augmented_inputs_change_only_what_the_estimators_see(selftrain_data, tm
     assert not torch.equal(runs[0], runs[1]) and torch.equal(runs[1], runs[2])
 
 
+def test_supervision_evaluated_along_the_way_trains_the_same_weights(selftrain_data):
+    """`supervise`'s curve (the experiment plots it beside self-training's): an evaluation every
+    two steps reports at steps 2 and 4 and leaves the weights those of the run without it,
+    although `evaluate` puts the estimators in eval mode."""
+    from certipose.selftrain import supervise
+
+    _, engine, sim, _, test = selftrain_data
+    torch.manual_seed(0)
+    base = default_estimators(sim)
+    weights, rows = [], []
+    for evaluator in [None, lambda: evaluate(engine, est, test, config=SelfTrainConfig(method="robust", certificate=CERT)).summary()]:
+        est = copy.deepcopy(base)
+        supervise(est, test, steps=4, batch_size=8, progress=False, evaluator=evaluator, eval_every=2, callback=rows.append)
+        weights.append(torch.cat([p.detach().flatten() for e in est for p in e.parameters()]))
+        assert all(e.training for e in est)
+    assert torch.equal(weights[0], weights[1])
+    assert [r["iteration"] for r in rows] == [2, 4] and all("auc_ensemble" in r["eval"] for r in rows)
+
+
 def test_the_augmented_term_pulls_each_estimator_toward_the_ensembles_certified_estimate(selftrain_data):
     from certipose.selftrain.loop import _distill
 

@@ -185,8 +185,11 @@ def run(args, command: str = "") -> Dict:
         for name, terms in supervised:
             est = copy.deepcopy(base)
             t0 = time.monotonic()
+            ev = lambda: evaluate(engine, est, td, config=pair, device=args.device).summary()
+            curves[name] = []
             supervise(est, rl, steps=args.iterations, batch_size=args.batch_size, lr=args.supervised_lr, seed=args.seed,
-                      progress=not args.quiet, label=name.replace(" on real", ""), device=args.device, augment=terms)
+                      progress=not args.quiet, label=name.replace(" on real", ""), device=args.device, augment=terms,
+                      evaluator=ev, eval_every=args.eval_every, callback=curves[name].append)
             runs[name] = {"seconds": time.monotonic() - t0}
             evals[name] = evaluate(engine, est, td, config=pair, device=args.device)
         have = [c for c in CONDITIONS if c in evals]
@@ -308,13 +311,17 @@ def write_report(results: Dict, report: Path, plots: Path, command: str) -> None
         p.write_text(line_plot(series, f"{name}: certified fraction while self-training", "iteration", "% certified (batch, smoothed)", ylim=(0, 100), dashed=dashed))
         # AUC over iterations.
         series, dashed = [], []
-        for cond, dash in [("self-trained", False)] + ablated:
+        # Supervision's curve (runs since 2026-12-25 record it) dashed beside self-training's.
+        supervised = [("supervised on real", True)] if r["curves"].get("supervised on real") else []
+        for cond, dash in [("self-trained", False)] + ablated + supervised:
             log = [row for row in r["curves"][cond] if "eval" in row]
             it = [0] + [row["iteration"] for row in log]
             s0 = r["summary"]["sim-only"]
-            tag = "" if not dash else " (no corrector)"
+            tag = "" if not dash else (" (supervised)" if cond == "supervised on real" else " (no corrector)")
             series.append((f"ensemble{tag}", it, [s0["auc_ensemble"]] + [row["eval"]["auc_ensemble"] for row in log]))
             dashed.append(dash)
+            if cond == "supervised on real":
+                continue
             for k, label in enumerate(r["labels"]):
                 series.append((f"{label}{tag}", it, [s0[f"auc_{k}"]] + [row["eval"][f"auc_{k}"] for row in log]))
                 dashed.append(dash)

@@ -167,13 +167,19 @@ def supervise(
     label: str = "supervised",
     device=None,
     augment: Optional[dict] = None,
+    evaluator: Optional[Callable[[], Dict[str, float]]] = None,
+    eval_every: int = 0,
+    callback: Optional[Callable[[dict], None]] = None,
 ) -> List[float]:
     """Trains every estimator on ``data``'s labels for ``steps`` SGD steps (Adam): the mean
     squared keypoint error over D² (a pose estimator's keypoints are R b + t). Returns the mean
     loss per pass over the data. ``device``: see :func:`place`. ``augment``: as
     :class:`SelfTrainConfig`'s, with the labels in place of the pseudo-labels (the same term
     added on changed copies of the batch, seeded by (seed, step)), to compare self-training with
-    supervision on equal inputs."""
+    supervision on equal inputs. Every ``eval_every`` steps (0: never) ``callback`` receives
+    ``{"iteration": step, "eval": evaluator()}``, as :func:`self_train`'s rows carry it, so the
+    two can be plotted on one axis; the evaluation changes no training state (the estimators
+    go back to train mode, the batch order is drawn from its own generator)."""
     check_estimators(estimators, label)
     gt = gt_keypoints(data)
     if gt is None:
@@ -207,6 +213,12 @@ def supervise(
             losses.append(total)
             step += 1
             bar.update(step, f"loss {total:.4f}")
+            if evaluator is not None and eval_every and step % eval_every == 0:
+                row = {"iteration": step, "eval": evaluator()}
+                for e in estimators:
+                    e.train()
+                if callback is not None:
+                    callback(row)
             if step >= steps:
                 break
         history.append(float(np.mean(losses)))
