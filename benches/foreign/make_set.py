@@ -18,7 +18,8 @@ made (numpy only; no certipose code or binary is used):
   the two depths), stored at ``depth_scale`` 0.1 (tenths of a millimetre);
 - a detector: each visible mask dilated by 0–3 px, a random disc of it removed, and a random
   band of its surroundings added (bleeding), written as COCO run-length JSON (column-major,
-  uncompressed counts) with a score;
+  uncompressed counts) with a score, and as BOP mask files (``mask_detected/``, beside the true
+  ``mask_visib/``; an instance under 200 visible pixels is not detected: an empty file);
 - estimates: the true pose turned about a random axis by 5–40° and moved by N(0, 0.08·D)
   per axis for 80% of the instances, a random rotation and N(0, 0.2·D) for the rest.
 
@@ -280,14 +281,17 @@ def rle(mask):
     return {"size": [H, W], "counts": runs}
 
 
-def write_png16(path, img):
-    # A minimal 16-bit greyscale PNG writer (zlib only), so the set needs no imaging library.
+def write_png(path, img):
+    """A minimal greyscale PNG writer (zlib only: the set needs no imaging library); uint16
+    images as 16-bit, anything else as 8-bit."""
     import struct
     import zlib
 
-    raw = b"".join(b"\x00" + row.astype(">u2").tobytes() for row in img)
+    bits = 16 if img.dtype == np.uint16 else 8
+    rows = img.astype(">u2") if bits == 16 else img.astype(np.uint8)
+    raw = b"".join(b"\x00" + row.tobytes() for row in rows)
     chunk = lambda t, d: struct.pack(">I", len(d)) + t + d + struct.pack(">I", zlib.crc32(t + d) & 0xFFFFFFFF)
-    ihdr = struct.pack(">IIBBBBB", img.shape[1], img.shape[0], 16, 0, 0, 0, 0)
+    ihdr = struct.pack(">IIBBBBB", img.shape[1], img.shape[0], bits, 0, 0, 0, 0)
     path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b""))
 
 
@@ -299,6 +303,7 @@ def main():
     ap.add_argument("--scenes", type=int, default=6)
     ap.add_argument("--images", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--split", default="test", help="split folder (default test); predictions, gt and detections get its name")
     ap.add_argument("--disparity-noise", type=float, default=SIGMA_DISP, help="σ of the disparity in px (default 0.06)")
     args = ap.parse_args()
     SIGMA_DISP = args.disparity_noise
@@ -317,8 +322,9 @@ def main():
     preds, gts, dets = [], [], []
     focal = []
     for scene in range(1, args.scenes + 1):
-        sdir = out / "test" / f"{scene:06d}"
-        (sdir / "depth").mkdir(parents=True, exist_ok=True)
+        sdir = out / args.split / f"{scene:06d}"
+        for sub in ("depth", "mask_visib", "mask_detected"):
+            (sdir / sub).mkdir(parents=True, exist_ok=True)
         f = rng.uniform(590.0, 640.0)
         K = np.array([[f, 0, W / 2 + rng.uniform(-12, 12)], [0, f, H / 2 + rng.uniform(-8, 8)], [0, 0, 1]])
         focal.append(f)
@@ -357,7 +363,7 @@ def main():
                 rasterize(vc, fcs, K, alone, lab, 1)
                 full.append(int((lab > 0).sum()))
             depth = stereo_depth(zbuf, f, rng)
-            write_png16(sdir / "depth" / f"{im:06d}.png", depth)
+            write_png(sdir / "depth" / f"{im:06d}.png", depth)
             cams[str(im)] = {"cam_K": K.reshape(-1).tolist(), "depth_scale": DEPTH_SCALE}
             gt_scene[str(im)], info_scene[str(im)] = [], []
             for k, (oid, Rc, tc) in enumerate(poses):
@@ -366,9 +372,13 @@ def main():
                 info_scene[str(im)].append({"px_count_all": full[k], "px_count_visib": int(vis.sum()),
                                             "visib_fract": float(vis.sum() / max(full[k], 1))})
                 gts.append((scene, im, oid, Rc, tc))
+                write_png(sdir / "mask_visib" / f"{im:06d}_{k:06d}.png", vis.astype(np.uint8) * 255)
                 if vis.sum() < 200:
-                    continue  # the detector misses what it barely sees
+                    # the detector misses what it barely sees (an empty mask_detected file)
+                    write_png(sdir / "mask_detected" / f"{im:06d}_{k:06d}.png", np.zeros((H, W), np.uint8))
+                    continue
                 m = detect(vis, rng)
+                write_png(sdir / "mask_detected" / f"{im:06d}_{k:06d}.png", m.astype(np.uint8) * 255)
                 ys, xs = np.nonzero(m)
                 dets.append({"scene_id": scene, "image_id": im, "category_id": oid, "score": float(rng.uniform(0.5, 1.0)),
                              "bbox": [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)],
@@ -391,12 +401,13 @@ def main():
             lines.append(f"{s},{i},{o},1.0,{' '.join(f'{x:.9f}' for x in R.reshape(-1))},{' '.join(f'{x:.6f}' for x in t)},-1")
         path.write_text("\n".join(lines) + "\n")
 
-    csv(preds, out / "predictions.csv")
-    csv(gts, out / "gt.csv")
-    (out / "detections.json").write_text(json.dumps(dets))
+    suffix = "" if args.split == "test" else f"_{args.split}"
+    csv(preds, out / f"predictions{suffix}.csv")
+    csv(gts, out / f"gt{suffix}.csv")
+    (out / f"detections{suffix}.json").write_text(json.dumps(dets))
     zs = [500, 700, 900, 1100, 1300]
     fm = float(np.mean(focal))
-    (out / "truth.json").write_text(json.dumps({
+    (out / f"truth{suffix}.json").write_text(json.dumps({
         "sensor": f"stereo: disparity noise {SIGMA_DISP} px, 1/{SUBPIXEL} px steps, baseline {BASELINE} mm, depth_scale {DEPTH_SCALE}",
         "sigma_z_mm": {str(z): sigma_z(z, fm)[0] for z in zs},
         "sigma_z_with_steps_mm": {str(z): sigma_z(z, fm)[1] for z in zs}, "focal_mean": fm,
