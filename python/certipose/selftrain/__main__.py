@@ -53,7 +53,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--objects", type=lambda s: [int(x) for x in s.split(",")], default=None, help="obj_ids, comma separated (default: every model)")
     p.add_argument("--max-points", type=int, default=2000, help="observed points kept per observation (seeded subsample)")
     p.add_argument("--pretrain-epochs", type=int, default=30)
-    p.add_argument("--iterations", type=int, default=300, help="self-training SGD iterations")
+    p.add_argument("--iterations", type=int, default=800,
+                   help="self-training SGD iterations (default 800: it keeps gaining after 300, docs/SELF_TRAINING.md)")
     p.add_argument("--batch-size", type=int, default=20, help="observations per self-training iteration")
     p.add_argument("--lr", type=float, default=1e-4, help="self-training learning rate (Adam)")
     p.add_argument("--rule", choices=["straight_through", "implicit"], default="straight_through")

@@ -306,9 +306,15 @@ class SelfTrainConfig:
     draws the same. :func:`self_train`'s online loop only, in one process. On the L bracket
     (μ = 1, three seeds, two settings) it lowered the self-trained AUC on five of six runs
     (docs/SELF_TRAINING.md, "Replaying the synthetic set"), hence off.
+
+    ``iterations`` (default 800): self-training keeps gaining after supervision has levelled
+    off, as observations certify only once the estimators have improved. On a set certipose did
+    not make (docs/SELF_TRAINING.md, "On a set certipose did not make"), at this learning rate,
+    300 iterations left the ensemble 0.2, 1.7 and 11.6 points of AUC below supervision with
+    the same steps; 800 put it 1.5 and 8.2 above and level.
     """
 
-    iterations: int = 300
+    iterations: int = 800
     batch_size: int = 20
     lr: float = 1e-4
     rule: str = "straight_through"
