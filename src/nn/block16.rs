@@ -390,8 +390,9 @@ pub(crate) mod x86 {
             for (w, head) in heads[..window].iter_mut().enumerate() {
                 *head = headers(grid, queries(block(w)), pad);
                 // Each list's first chunk fetched while the rest of the window is located:
-                // ICP 9% faster on set A (a second chunk's fetch, and the same fetch in the
-                // corrector's point loop, measured slower).
+                // ICP 9% faster on set A on Zen 5 (a second chunk's fetch, and the same fetch in
+                // the corrector's sixteen-lane point loop, measured slower there; the eight-lane
+                // loop of `corrector::point_block8` takes it, measured on Zen 3).
                 fetch_first_chunks(grid, head);
             }
             for (w, head) in heads[..window].iter().enumerate() {
