@@ -88,6 +88,7 @@ mod x86 {
         pairs: &mut u64,
     ) -> usize {
         let c2v = splat(c2);
+        let neg_zero = splat(-0.0);
         let blocks = points.len() / W8;
         // Hoisted here: a `CandidateGrid` method with the same fallback read the chunk count
         // per lane and ran S1 13% slower.
@@ -118,7 +119,7 @@ mod x86 {
                 let found = scan(grid, &at.head, q);
                 let (best_d, [bx, by, bz]) = (found.distance_sq, found.at);
                 // The point term: inliers add d and the gradient sums, outliers the
-                // truncation c̄² (a blend, never `+ 0.0`, which would turn −0.0 into +0.0).
+                // truncation c̄² (never `+ 0.0`, which would turn −0.0 into +0.0).
                 let inlier = _mm256_cmp_ps::<_CMP_LT_OQ>(best_d, c2v);
                 let res = mat_vec(
                     r,
@@ -126,12 +127,17 @@ mod x86 {
                     _mm256_sub_ps(by, q[1]),
                     _mm256_sub_ps(bz, q[2]),
                 );
+                // An outlier lane adds −0.0, the exact identity of `+` (x + −0.0 is x, bit
+                // for bit, −0.0 and NaN included), so every lane is stored plainly: the select
+                // `blend(g, g + v)` was compiled into a masked store (`vmaskmovps`) per sum,
+                // and S1 ran 1.55× faster without them on a Zen 3 EPYC (1019 → 1580
+                // instances/s, medians of five alternated `certipose bench` rounds).
                 let add = |a: &mut [f32; REDUCTION_LANES], v: __m256| {
                     let part: &mut [f32; W8] = (&mut a[base..base + W8])
                         .try_into()
                         .expect("a block inside the lanes");
                     let g = load(*part);
-                    *part = unload(_mm256_blendv_ps(g, _mm256_add_ps(g, v), inlier));
+                    *part = unload(_mm256_add_ps(g, _mm256_blendv_ps(neg_zero, v, inlier)));
                 };
                 {
                     let part: &mut [f32; W8] = (&mut sums.point_sum[base..base + W8])
