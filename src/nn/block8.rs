@@ -7,7 +7,7 @@
 //! scan's tie rule). The corrector's eight-lane point loop (`corrector::point_block8`) shares
 //! the scan; [`super::blocks`] calls [`blocks_in`] for ICP's pairing and the certificates.
 //! The same answers and counts as [`CandidateGrid::nearest_one`]
-//! (`tests::eight_at_a_time_gives_the_one_query_answers`).
+//! (`blocks::tests::the_blocks_give_the_one_query_answers`).
 //!
 //! No `unsafe` but the call into the `#[target_feature]` function, checked at run time: the
 //! registers are built from and written to arrays through `bytemuck` (`__m256` and `__m128`
@@ -284,7 +284,6 @@ pub(crate) mod x86 {
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub(crate) fn scan(grid: &CandidateGrid, head: &[[u32; 2]; W8], q: [__m256; 3]) -> Found {
-        let pad = grid.chunks.len() - 1;
         let inf = splat(f32::INFINITY);
         let lane_pos = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 0.0, 1.0, 2.0, 3.0);
         let second = _mm256_setr_epi32(0, 0, 0, 0, 4, 4, 4, 4);
@@ -305,21 +304,19 @@ pub(crate) mod x86 {
                 2 * g as i32 + 1,
             );
             let [qx, qy, qz] = q.map(|v| _mm256_permutevar8x32_ps(v, spread));
+            // Each query's chunks `first … last`: an empty list's one chunk is the padding
+            // (`CandidateGrid::packed` starts every empty list there). A query whose list is
+            // shorter than its partner's reads its last chunk again, which never replaces its
+            // best (a replacement must be strictly nearer), so the answer is the same as
+            // padding's.
+            let first: [usize; 2] = std::array::from_fn(|j| head[2 * g + j][0] as usize);
             let n: [usize; 2] =
                 std::array::from_fn(|j| (head[2 * g + j][1] as usize).div_ceil(CHUNK));
-            let steps = n[0].max(n[1]);
-            let (mut b, mut bp) = (inf, inf);
-            let mut bc = [inf; 3];
-            let mut bi = none;
-            for k in 0..steps {
-                let c = |j: usize| {
-                    let i = if k < n[j] {
-                        head[2 * g + j][0] as usize + k
-                    } else {
-                        pad
-                    };
-                    &grid.chunks[i.min(pad)]
-                };
+            let last: [usize; 2] = std::array::from_fn(|j| first[j] + n[j].max(1) - 1);
+            // One chunk of each list: its coordinates and indices as two queries' registers,
+            // their distances, each query's minimum `m` over its four and the first lane at it.
+            let chunk_step = |k: usize| {
+                let c = |j: usize| &grid.chunks[(first[j] + k).min(last[j])];
                 let (c0, c1) = (c(0), c(1));
                 let pair = |a: glam::Vec4, b: glam::Vec4| {
                     _mm256_set_m128(__m128::from(b), __m128::from(a))
@@ -338,7 +335,21 @@ pub(crate) mod x86 {
                 let m = min_of_four(d);
                 let pos = _mm256_add_ps(lane_pos, splat((k * CHUNK) as f32));
                 let at_min = _mm256_blendv_ps(inf, pos, _mm256_cmp_ps::<_CMP_EQ_OQ>(d, m));
-                let first_at = min_of_four(at_min);
+                ([x, y, z], item, m, pos, min_of_four(at_min))
+            };
+            // The first chunk is the best so far wherever its minimum is below +∞. Its four
+            // lanes are kept whole: the lane `first_at` picks below is the best candidate's,
+            // and a query without one (+∞ or NaN throughout) has its index `none` (its
+            // coordinates, those of lane 0, are read by nobody: its distance is +∞).
+            let (mut bc, item, m, _, mut bp) = chunk_step(0);
+            let found = _mm256_cmp_ps::<_CMP_LT_OQ>(m, inf);
+            let mut b = _mm256_blendv_ps(inf, m, found);
+            let mut bi = _mm256_blendv_ps(none, item, found);
+            // Then the rest: most pairs of lists take one chunk each, so this loop is mostly
+            // skipped, a branch that predicts well. A later chunk replaces a query's best
+            // only where strictly nearer, in the lane of its first candidate at the minimum.
+            for k in 1..n[0].max(n[1]) {
+                let ([x, y, z], item, m, pos, first_at) = chunk_step(k);
                 let better = _mm256_cmp_ps::<_CMP_LT_OQ>(m, b);
                 b = _mm256_blendv_ps(b, m, better);
                 bp = _mm256_blendv_ps(bp, first_at, better);
@@ -351,7 +362,8 @@ pub(crate) mod x86 {
                 bi = _mm256_blendv_ps(bi, item, held);
             }
             // Each query's coordinates from the lane `4j + p mod 4` that held its best (a
-            // query without one reads lane 4j, +∞: the truncation of +∞ is 0x8000_0000).
+            // query without one reads lane 4j: its `p` is 0 or +∞, whose truncation is
+            // 0x8000_0000).
             let lane = _mm256_add_epi32(
                 second,
                 _mm256_and_si256(_mm256_cvttps_epi32(bp), _mm256_set1_epi32(3)),

@@ -48,8 +48,9 @@ pub struct CandidateGrid {
     /// CSR offsets into `candidates`, one per cell plus one, cells in x-fastest order.
     pub cell_start: Vec<u32>,
     pub candidates: Vec<u32>,
-    /// Per cell: its first chunk in `chunks` and its list length; one more entry past the
-    /// last cell, [`Self::outside`], has an empty list. Empty without the packed copy.
+    /// Per cell: its first chunk in `chunks` and its list length (an empty list's first chunk
+    /// is the padding chunk); one more entry past the last cell, [`Self::outside`], has an
+    /// empty list. Empty without the packed copy.
     pub cell_chunks: Vec<[u32; 2]>,
     /// Every cell's list in packed chunks, then one chunk of padding only (see the module
     /// docs). Empty without the packed copy.
@@ -352,9 +353,14 @@ impl CandidateGrid {
             }
         }
         // Padding only, for lanes past their list and queries outside the grid (the extra
-        // cell, with an empty list).
+        // cell, with an empty list). Every empty list starts there too, so that a scan may
+        // read a list's first chunk, or its last one again, without a branch on its length.
         chunks.push(Chunk::PADDING);
-        cells.push([chunks.len() as u32 - 1, 0]);
+        let pad = chunks.len() as u32 - 1;
+        for cell in cells.iter_mut().filter(|c| c[1] == 0) {
+            cell[0] = pad;
+        }
+        cells.push([pad, 0]);
         self.cell_chunks = cells;
         self.chunks = chunks;
         self
