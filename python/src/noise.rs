@@ -14,7 +14,10 @@ use crate::errors::value_error;
 /// 0 = missing) with intrinsics `K` ((3, 3) or (B, 3, 3)); `depth_unit` is the quantisation
 /// step in mm (None: inferred from the values). Returns `{"c", "b", "a", "source", "reason",
 /// "images", "patches", "z_range", "bins"}`; `source` is "auto", or "fallback" (with a
-/// `reason`) when the images allow no estimate.
+/// `reason`) when the images allow no estimate. An image given more than once (as
+/// `Observations.depth` holds one per observation, so an image with several objects is there
+/// several times) counts once: equal depth with equal intrinsics is one image, and `images`
+/// is the count of distinct ones.
 #[pyfunction]
 #[pyo3(signature = (depth, K, depth_unit = None))]
 #[allow(non_snake_case)]
@@ -60,6 +63,7 @@ pub fn estimate_depth_noise<'py>(
             )))
         }
     };
+    let (maps, ks) = distinct(maps, ks);
     let cameras: Vec<Camera> = maps
         .iter()
         .zip(&ks)
@@ -105,4 +109,36 @@ pub fn estimate_depth_noise<'py>(
         d.set_item("bins", bins)?;
     }
     Ok(d)
+}
+
+/// The distinct (depth, K) pairs of `maps` and `ks`, in their first order: a pair equal bit for
+/// bit to an earlier one (the same image given once per observation) is left out. A hash of the
+/// bits finds candidates; equal hashes are compared in full.
+fn distinct<'k>(maps: Vec<DepthMap>, ks: Vec<&'k [f32]>) -> (Vec<DepthMap>, Vec<&'k [f32]>) {
+    let key = |m: &DepthMap, k: &[f32]| {
+        let mut h = std::hash::DefaultHasher::new();
+        std::hash::Hash::hash(&(m.width, m.height), &mut h);
+        for v in m.mm.iter().chain(k) {
+            std::hash::Hash::hash(&v.to_bits(), &mut h);
+        }
+        std::hash::Hasher::finish(&h)
+    };
+    let same = |a: &[f32], b: &[f32]| {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+    };
+    let mut kept: Vec<(u64, DepthMap, &'k [f32])> = Vec::with_capacity(maps.len());
+    for (m, k) in maps.into_iter().zip(ks) {
+        let h = key(&m, k);
+        let seen = kept.iter().any(|(hk, km, kk)| {
+            *hk == h
+                && km.width == m.width
+                && km.height == m.height
+                && same(&km.mm, &m.mm)
+                && same(kk, k)
+        });
+        if !seen {
+            kept.push((h, m, k));
+        }
+    }
+    kept.into_iter().map(|(_, m, k)| (m, k)).unzip()
 }

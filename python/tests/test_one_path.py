@@ -88,6 +88,13 @@ def test_estimate_depth_noise_recovers_the_default_sensor(dataset, obs):
         z = b["z_mm"]
         model = est["c"] + est["b"] * z + est["a"] * z * z
         assert abs(model / (0.5 + 0.001 * z) - 1) < 0.25, (z, model, est)
+    # One image per observation, as obs.depth holds them: an image given again (the same
+    # array, or a copy) counts once, and the estimate is that of the distinct images.
+    again = cp.estimate_depth_noise(obs.depth[:4] + [obs.depth[0], obs.depth[1].copy()], np.concatenate([obs.K[:4], obs.K[:2]]))
+    assert again["images"] == est["images"] == len({d.tobytes() for d in obs.depth[:4]})
+    assert (again["a"], again["b"], again["c"]) == (est["a"], est["b"], est["c"])
+    twice = cp.estimate_depth_noise([obs.depth[0], obs.depth[0]], obs.K[0])
+    assert twice["images"] == 1
     small = cp.estimate_depth_noise([obs.depth[0][:20, :20]], obs.K[0])
     assert small["source"] == "fallback" and "patches" in small["reason"]
     with pytest.raises(ValueError, match="depth_unit"):
