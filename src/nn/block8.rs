@@ -104,8 +104,10 @@ pub(crate) mod x86 {
     /// produce (a padded lane is +∞ away; a non-finite query's lanes are all NaN or all +∞,
     /// and the scan gives it +∞ and no index). It replaced the minimum of four, a mask of the
     /// lanes at it, the minimum of their positions and a permute to that lane: a longer chain
-    /// of dependent steps per group. S1 ran 7–11% faster at batch 64 on a Zen 3 EPYC (three
-    /// alternated `certipose bench` rounds), with the same bits.
+    /// of dependent steps per group. On a Zen 3 EPYC the point loop alone took 5% less time
+    /// per query (one thread, the median of six alternated rounds: 9.85 → 9.36 ns), with the
+    /// same bits; S1 in `certipose bench` moved by +2.5% (median of eleven alternated rounds,
+    /// each between −17% and +23%).
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     fn first_at_min(v: [__m256; 5]) -> [__m256; 5] {
