@@ -207,13 +207,15 @@ def estimate_depth_noise(
     certificate's ``auto`` noise uses.
 
     Args:
-        depth: (H, W) float arrays, mm (0 = missing), e.g. ``Observations.depth``.
+        depth: (H, W) float arrays, mm (0 = missing), e.g. ``Observations.depth``. An image given
+            more than once (``Observations.depth`` holds one per observation) counts once: equal
+            depth with equal K is one image.
         K: (3, 3) or (len(depth), 3, 3) camera matrices.
         depth_unit: the quantisation step of the stored depth, mm (None: inferred from the values).
 
     Returns:
         ``c``, ``b``, ``a``; ``source`` ("auto", or "fallback" with a one-line ``reason`` when the
-        images allow no estimate, the model then zero); ``images``; ``depth_unit``; with an
+        images allow no estimate, the model then zero); ``images`` (the distinct ones); ``depth_unit``; with an
         estimate ``patches``, ``z_range`` and ``bins`` (``z_mm``, ``patches``, ``sigma_mm`` each).
     """
 
