@@ -196,10 +196,13 @@ fn candidate_grid_gives_the_brute_force_correction() {
 /// The corrector compiled for each instruction set (`math::isa`) returns the baseline's bits:
 /// keypoints, pose, objective, iterations and pair counts, with the grid and with brute force,
 /// robust and not, at the baseline, AVX2 + FMA and AVX-512. A path this CPU lacks falls back to
-/// the baseline; on a CPU without AVX2 every run takes the baseline and the test says so.
+/// the baseline; on a CPU without AVX2 every run takes the baseline and the test says so. The
+/// pair counts are compared with the eight-lane loop's search memory off: with it, a query
+/// answered from memory counts one distance instead of its list (the next test compares the
+/// corrections with and without it).
 #[test]
 fn every_instruction_set_gives_the_same_correction_bits() {
-    use certipose::corrector::correct_on;
+    use certipose::corrector::{correct_on, correct_remembering};
     use certipose::math::isa::{detected, Isa};
     let lib = common::bundled_models();
     let sim = SimulationParams {
@@ -223,7 +226,7 @@ fn every_instruction_set_gives_the_same_correction_bits() {
             c.iterations,
             c.inlier_fraction.to_bits(),
         ]);
-        (v, c.pairs, c.converged, c.diverged)
+        (v, c.converged, c.diverged)
     };
     for params in [
         CorrectorParams::default(),
@@ -249,9 +252,138 @@ fn every_instruction_set_gives_the_same_correction_bits() {
                         "{isa:?}: model {} seed {s} {params:?}",
                         model.id
                     );
+                    let (c, _) = correct_remembering(isa, model, x, y, &params, false).unwrap();
+                    assert_eq!(
+                        (bits(&a), a.pairs),
+                        (bits(&c), c.pairs),
+                        "{isa:?}, no memory"
+                    );
                 }
             }
         }
+    }
+}
+
+/// The eight-lane loop's search memory (`corrector::search_memory`) changes no correction:
+/// keypoints, pose, objective, iterations, inlier fraction and flags are the bits of the same
+/// loop searching every query, on every bundled model, on the simulated views, on the bench's
+/// S1 clouds (whole-surface points, 20% outliers in a cube), and on adversarial ones: every
+/// point an outlier, every point outside the grid, all keypoints at one point, keypoints far
+/// off (long moves), clouds shorter than a block or not a whole number of blocks, points
+/// duplicated (ties between equal queries), points on the model's samples (distance 0). And
+/// it is used: on the simulated views and S1 most queries are answered from it. Runs the
+/// AVX2 path where the CPU has AVX2 + FMA (also on a CPU with AVX-512, whose own loop does not
+/// remember); elsewhere the two runs are the same code and the test says so.
+#[test]
+fn the_search_memory_changes_no_correction() {
+    use certipose::corrector::correct_remembering;
+    use certipose::math::isa::Isa;
+    use certipose::math::Rng;
+    use certipose::synth::instance::synth_instance;
+    use glam::Vec3;
+    let avx2 = std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");
+    if !avx2 {
+        println!("no AVX2 + FMA: the eight-lane loop does not run, both runs search");
+    }
+    let lib = common::bundled_models();
+    let bits = |c: &certipose::corrector::Correction| {
+        let mut v: Vec<u32> = c
+            .keypoints
+            .iter()
+            .flat_map(|k| k.to_array())
+            .map(f32::to_bits)
+            .collect();
+        v.extend(c.pose.rotation.to_cols_array().map(f32::to_bits));
+        v.extend(c.pose.translation.to_array().map(f32::to_bits));
+        v.extend([
+            c.objective.to_bits(),
+            c.iterations,
+            c.inlier_fraction.to_bits(),
+        ]);
+        (v, c.converged, c.diverged)
+    };
+    let mut rng = Rng::new(77);
+    let (mut answered, mut searched) = (0u64, 0u64);
+    for (mi, model) in lib.models.iter().enumerate() {
+        let d = model.diameter;
+        let view = simulate_instance(model, mi, &SimulationParams::default(), 40 + mi as u64);
+        let (pose, s1_points, s1_keypoints) = synth_instance(model, &mut rng, 1000, 0.2, 0.05);
+        let x = view.observation.points.clone();
+        let y = view.keypoints.clone();
+        let centre = pose.translation;
+        let mut cases: Vec<(&str, Vec<Vec3>, Vec<Vec3>, bool)> = vec![
+            ("view", x.clone(), y.clone(), true),
+            ("S1", s1_points.clone(), s1_keypoints.clone(), true),
+            (
+                "all outliers",
+                (0..500).map(|_| centre + rng.in_cube(3.0 * d)).collect(),
+                s1_keypoints.clone(),
+                false,
+            ),
+            (
+                "outside the grid",
+                (0..300)
+                    .map(|_| centre + Vec3::splat(5.0 * d) + rng.in_cube(d))
+                    .collect(),
+                s1_keypoints.clone(),
+                false,
+            ),
+            ("one keypoint", x.clone(), vec![y[0]; y.len()], false),
+            (
+                "keypoints far off",
+                x.clone(),
+                y.iter().map(|k| *k + rng.in_cube(2.0 * d)).collect(),
+                false,
+            ),
+            ("shorter than a block", x[..7].to_vec(), y.clone(), false),
+            ("blocks and a tail", x[..203].to_vec(), y.clone(), false),
+            (
+                "duplicated points",
+                x.iter().flat_map(|p| [*p, *p]).take(600).collect(),
+                y.clone(),
+                false,
+            ),
+            (
+                "on the samples",
+                model
+                    .dense_samples
+                    .iter()
+                    .map(|p| pose.transform_point(*p))
+                    .collect(),
+                s1_keypoints.clone(),
+                false,
+            ),
+        ];
+        cases.retain(|(_, p, _, _)| !p.is_empty());
+        for (what, points, keypoints, counted) in &cases {
+            for params in [CorrectorParams::default(), certipose::bench::s1_params()] {
+                let run = |remember| {
+                    correct_remembering(Isa::Avx2Fma, model, points, keypoints, &params, remember)
+                        .unwrap()
+                };
+                let ((searching, none), (remembering, counts)) = (run(false), run(true));
+                assert_eq!(none, [0, 0]);
+                assert_eq!(
+                    bits(&searching),
+                    bits(&remembering),
+                    "model {} {what} {params:?}",
+                    model.id
+                );
+                if *counted {
+                    answered += counts[0];
+                    searched += counts[1];
+                }
+            }
+        }
+    }
+    if avx2 {
+        let share = answered as f64 / (answered + searched) as f64;
+        println!(
+            "answered from memory: {:.1}% of {} queries",
+            100.0 * share,
+            answered + searched
+        );
+        assert!(share > 0.6, "{answered} answered, {searched} searched");
     }
 }
 

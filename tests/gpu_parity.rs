@@ -108,8 +108,25 @@ fn corrector_matches_cpu_and_is_deterministic() {
         assert!(g
             .iter()
             .all(|x| x.pose.rotation.is_finite() && x.pose.translation.is_finite()));
+        // The CPU's work without its search memory (which answers most queries with one
+        // distance and would make the counts differ): the same searches as the kernel's.
         let pairs_g: u64 = g.iter().map(|x| x.pairs).sum();
-        let pairs_c: u64 = c.iter().map(|x| x.pairs).sum();
+        let pairs_c: u64 = (0..batch.len())
+            .map(|i| {
+                let m = batch.model[i] as usize;
+                certipose::corrector::correct_remembering(
+                    certipose::math::isa::detected(),
+                    &lib.models[m],
+                    batch.points_of(i),
+                    batch.keypoints_of(i),
+                    &params[m],
+                    false,
+                )
+                .unwrap()
+                .0
+                .pairs
+            })
+            .sum();
         assert!(
             pairs_g.abs_diff(pairs_c) * 100 <= pairs_c,
             "{name}: distance evaluations gpu {pairs_g} vs cpu {pairs_c}"

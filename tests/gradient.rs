@@ -107,6 +107,7 @@ fn analytic_gradient_matches_finite_differences() {
             &y,
             &params,
             &mut pairs_count,
+            None,
         );
         let c2 = (params.c_bar * params.c_bar) as f64;
         let frozen: Vec<(V, V, bool)> = points

@@ -8,13 +8,14 @@ pub mod point_block;
 pub mod point_block16;
 pub mod point_block8;
 pub mod refine;
+pub mod search_memory;
 pub mod solve;
 
 pub use icp::{icp, IcpEstimation, IcpParams};
 pub use params::{CorrectorParams, StopRule};
 pub use solve::{
-    backward_delta, correct, correct_on, diverged, keypoints_from_pose, naive_pose, Correction,
-    DIVERGENCE_FACTOR,
+    backward_delta, correct, correct_on, correct_remembering, diverged, keypoints_from_pose,
+    naive_pose, Correction, DIVERGENCE_FACTOR,
 };
 
 use serde::{Deserialize, Serialize};

@@ -19,6 +19,7 @@ use glam::{Mat3, Vec3};
 
 use super::params::CorrectorParams;
 use super::point_block::{self, LaneSums};
+use super::search_memory::SearchMemory;
 use super::{point_block16, point_block8};
 use crate::math::isa::Isa;
 use crate::math::kabsch::outer;
@@ -126,7 +127,9 @@ impl PointLoop {
 /// Evaluates F and ∇F at `y = y_tilde + delta` (all normalized by D), walking the points as
 /// `how` says ([`PointLoop::chosen`] in the corrector). `points` are the observed points / D;
 /// `samples` the model's normalized dense samples (with their grid); `b` its normalized
-/// keypoints.
+/// keypoints. `memory`, kept by the caller across the evaluations of one descent over the same
+/// `points` and `samples`, lets the eight-lane loop skip searches whose answer it knows
+/// ([`super::search_memory`]; the same bits with or without it).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub fn evaluate(
@@ -137,6 +140,7 @@ pub fn evaluate(
     y: &[Vec3],
     params: &CorrectorParams,
     pairs: &mut u64,
+    memory: Option<&mut SearchMemory>,
 ) -> Evaluation {
     let reg = kabsch(b, y);
     let (r, t) = (reg.rotation, reg.translation);
@@ -170,7 +174,7 @@ pub fn evaluate(
                 && max_dist <= grid.radius
                 && grid.is_packed() =>
         {
-            point_lanes_blocked(how, grid, samples, points, &term, pairs).reduce()
+            point_lanes_blocked(how, grid, samples, points, &term, pairs, memory).reduce()
         }
         _ => {
             let mut lanes = point_lanes(samples, points, &term, pairs);
@@ -284,6 +288,7 @@ fn point_lanes_blocked(
     points: &[Vec3],
     term: &Term,
     pairs: &mut u64,
+    memory: Option<&mut SearchMemory>,
 ) -> Box<LaneSums> {
     let Term { r, rt, t, c2, .. } = *term;
     let mut sums = LaneSums::zero();
@@ -292,7 +297,7 @@ fn point_lanes_blocked(
             point_block16::add_blocks(&mut sums, grid, points, rt, t, r, c2, pairs)
         }
         PointLoop::Blocks8 => {
-            point_block8::add_blocks(&mut sums, grid, points, rt, t, r, c2, pairs)
+            point_block8::add_blocks(&mut sums, grid, points, rt, t, r, c2, pairs, memory)
         }
         _ => 0,
     };
@@ -377,8 +382,9 @@ mod tests {
         let reference = bits(&point_lanes(index, &points, &term, &mut pairs));
         for how in [PointLoop::Blocks, PointLoop::Blocks8, PointLoop::Blocks16] {
             let mut p = 0;
-            let got =
-                bits(&point_lanes_blocked(how, &grid, index, &points, &term, &mut p).to_partials());
+            let got = bits(
+                &point_lanes_blocked(how, &grid, index, &points, &term, &mut p, None).to_partials(),
+            );
             assert_eq!(got, reference, "{how:?}");
             assert_eq!(p, pairs, "{how:?}: distance evaluations");
         }
@@ -428,10 +434,19 @@ mod tests {
                 nan[0].x = f32::NAN;
                 for y in [&posed, &noisy, &far, &same, &nan] {
                     let mut pb = 0u64;
-                    let s = evaluate(PointLoop::Scalar, b, index, &points, y, &params, &mut pb);
+                    let s = evaluate(
+                        PointLoop::Scalar,
+                        b,
+                        index,
+                        &points,
+                        y,
+                        &params,
+                        &mut pb,
+                        None,
+                    );
                     for how in [PointLoop::Blocks, PointLoop::Blocks8, PointLoop::Blocks16] {
                         let mut pa = 0u64;
-                        let a = evaluate(how, b, index, &points, y, &params, &mut pa);
+                        let a = evaluate(how, b, index, &points, y, &params, &mut pa, None);
                         let bits = |e: &Evaluation| {
                             let mut v = vec![e.objective.to_bits(), e.inliers];
                             v.extend(

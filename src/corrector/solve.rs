@@ -111,11 +111,36 @@ pub fn correct_on(
     y_tilde: &[Vec3],
     params: &CorrectorParams,
 ) -> Result<Correction> {
+    let remember = super::search_memory::enabled();
+    correct_remembering(isa, model, points, y_tilde, params, remember).map(|(c, _)| c)
+}
+
+/// [`correct_on`] with the eight-lane point loop's search memory on or off (`remember`;
+/// [`super::search_memory`]: the same correction either way, but its pair count), and the
+/// memory's counts of queries answered from it and searched (zero where the loop is not the
+/// eight-lane one or `remember` is off).
+pub fn correct_remembering(
+    isa: Isa,
+    model: &CadModel,
+    points: &[Vec3],
+    y_tilde: &[Vec3],
+    params: &CorrectorParams,
+    remember: bool,
+) -> Result<(Correction, [u64; 2])> {
     check_problem(model, points, y_tilde)?;
     Ok(isa::with_isa(
         isa,
         #[inline(always)]
-        || descend(model, points, y_tilde, params, PointLoop::chosen_for(isa)),
+        || {
+            descend(
+                model,
+                points,
+                y_tilde,
+                params,
+                PointLoop::chosen_for(isa),
+                remember,
+            )
+        },
     ))
 }
 
@@ -127,7 +152,8 @@ fn descend(
     y_tilde: &[Vec3],
     params: &CorrectorParams,
     how: PointLoop,
-) -> Correction {
+    remember: bool,
+) -> (Correction, [u64; 2]) {
     let inv_d = 1.0 / model.diameter;
     let x: Vec<Vec3> = points.iter().map(|p| *p * inv_d).collect();
     let y0: Vec<Vec3> = y_tilde.iter().map(|p| *p * inv_d).collect();
@@ -142,8 +168,31 @@ fn descend(
     let mut pairs = 0u64;
     let mut iterations = 0u32;
     let mut initial = f32::NAN;
+    // The eight-lane loop's memory of each point's last search, across this descent's
+    // evaluations (the same points in the same grid), started once the keypoints' step falls
+    // below `START_STEP` (then most queries keep their answer) and dropped when it answers
+    // too few (`KEEP_SHARE`).
+    let remembering = remember && how == PointLoop::Blocks8;
+    let (mut memory, mut started, mut counts_dropped) = (None, false, [0, 0]);
+    let mut step = f32::INFINITY;
     let (eval, converged) = loop {
-        let eval = evaluate(how, b, samples, &x, &y, params, &mut pairs);
+        if remembering && !started && step < super::search_memory::START_STEP {
+            memory = Some(super::search_memory::SearchMemory::new(x.len()));
+            started = true;
+        }
+        let before = memory.as_ref().map_or([0, 0], |m| [m.skipped, m.searched]);
+        let eval = evaluate(how, b, samples, &x, &y, params, &mut pairs, memory.as_mut());
+        // After the evaluation that fills it, the memory is kept while it answers most
+        // queries: below `KEEP_SHARE` it costs more than it saves.
+        if before[0] + before[1] > 0 {
+            if let Some(m) = &memory {
+                let (known, searched) = (m.skipped - before[0], m.searched - before[1]);
+                if (known as f64) < super::search_memory::KEEP_SHARE * (known + searched) as f64 {
+                    counts_dropped = [m.skipped, m.searched];
+                    memory = None;
+                }
+            }
+        }
         if iterations == 0 {
             initial = eval.objective;
         }
@@ -153,11 +202,14 @@ fn descend(
         if iterations == params.max_iterations {
             break (eval, false);
         }
+        step = 0.0;
         for k in 0..big_n {
             let y_new = delta[k] - params.lr * eval.gradient[k];
             delta[k] = y_new + params.momentum * (y_new - y_prev[k]);
             y_prev[k] = y_new;
-            y[k] = y0[k] + delta[k];
+            let moved = y0[k] + delta[k];
+            step = step.max((moved - y[k]).length());
+            y[k] = moved;
         }
         f_prev = eval.objective;
         iterations += 1;
@@ -165,7 +217,8 @@ fn descend(
     let reg = eval.registration;
     let keypoints: Vec<Vec3> = y.iter().map(|p| *p * model.diameter).collect();
     let pose = Pose::new(reg.rotation, reg.translation * model.diameter);
-    Correction {
+    let counts = memory.map_or(counts_dropped, |m| [m.skipped, m.searched]);
+    let correction = Correction {
         diverged: diverged(initial, eval.objective, &pose, &keypoints),
         keypoints,
         pose,
@@ -174,7 +227,8 @@ fn descend(
         converged,
         inlier_fraction: eval.inliers as f32 / x.len() as f32,
         pairs,
-    }
+    };
+    (correction, counts)
 }
 
 /// The Naive baseline: `T = Kabsch(b → ỹ)` (mm).

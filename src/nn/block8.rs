@@ -170,6 +170,27 @@ pub(crate) mod x86 {
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub(crate) fn headers(grid: &CandidateGrid, q: [__m256; 3], pad: u32) -> [[u32; 2]; W8] {
+        headers_of(grid, cells(grid, q), pad)
+    }
+
+    /// The headers of the eight cells `c` ([`cells`]).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub(crate) fn headers_of(grid: &CandidateGrid, c: __m256i, pad: u32) -> [[u32; 2]; W8] {
+        let cells: [u32; W8] = bytemuck::cast(c);
+        std::array::from_fn(|l| {
+            grid.cell_chunks
+                .get(cells[l] as usize)
+                .copied()
+                .unwrap_or([pad, 0])
+        })
+    }
+
+    /// The cells of the eight queries `q` whose headers [`headers`] reads: the cell index,
+    /// or the grid's `outside()` index.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub(crate) fn cells(grid: &CandidateGrid, q: [__m256; 3]) -> __m256i {
         let (o, dims) = (grid.origin, grid.dims);
         let size = splat(grid.cell_size);
         let (dim_x, dim_y) = (
@@ -200,14 +221,7 @@ pub(crate) mod x86 {
             cx,
             _mm256_mullo_epi32(dim_x, _mm256_add_epi32(cy, _mm256_mullo_epi32(dim_y, cz))),
         );
-        let c = _mm256_blendv_epi8(c, outside_cell, _mm256_castps_si256(outside));
-        let cells: [u32; W8] = bytemuck::cast(c);
-        std::array::from_fn(|l| {
-            grid.cell_chunks
-                .get(cells[l] as usize)
-                .copied()
-                .unwrap_or([pad, 0])
-        })
+        _mm256_blendv_epi8(c, outside_cell, _mm256_castps_si256(outside))
     }
 
     /// Fetches the first chunk of each list in `head` toward L1. A prefetch is a hint that
@@ -279,7 +293,7 @@ pub(crate) mod x86 {
                         *e = h[1];
                     }
                 }
-                let found = scan(grid, head, queries(block(w)));
+                let found = scan::<false, 0>(grid, head, queries(block(w)));
                 let d = unload(found.distance_sq);
                 let item: [u32; W8] = bytemuck::cast(found.item);
                 for ((o, d), item) in out[block(w)].iter_mut().zip(d).zip(item) {
@@ -299,14 +313,28 @@ pub(crate) mod x86 {
         pub distance_sq: __m256,
         pub at: [__m256; 3],
         pub item: __m256i,
+        /// With `SECOND`, the second smallest squared distance over the list (+∞ for none;
+        /// the nearest's at a tie), else +∞.
+        pub second_sq: __m256,
     }
 
     /// Each query's nearest candidate, as `block16`'s scan for a block of eight in four
-    /// groups of two.
+    /// groups of two; with `SECOND` also the second smallest distance over its list
+    /// ([`Found::second_sq`]), for the corrector's search memory (`corrector::search_memory`).
+    ///
+    /// `CALLER` gives each calling loop its own copy: LLVM inlines a copy with one caller, but
+    /// declined to inline one shared by three (the point loop, ICP's pairing and the search
+    /// memory's loop; `-C remark=inline`: cost 3165 against a threshold of 919), and the call
+    /// cost S1 21% (one thread, 10.6 → 12.9 ns per query).
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    pub(crate) fn scan(grid: &CandidateGrid, head: &[[u32; 2]; W8], q: [__m256; 3]) -> Found {
+    pub(crate) fn scan<const SECOND: bool, const CALLER: u8>(
+        grid: &CandidateGrid,
+        head: &[[u32; 2]; W8],
+        q: [__m256; 3],
+    ) -> Found {
         let inf = splat(f32::INFINITY);
+        let mut second = [inf; 4];
         // Sample indices ride in f32 registers as their bits (blends and permutes only).
         let none = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
         let mut best = [inf; 4];
@@ -353,21 +381,47 @@ pub(crate) mod x86 {
                     _mm256_add_ps(_mm256_mul_ps(ex, ex), _mm256_mul_ps(ey, ey)),
                     _mm256_mul_ps(ez, ez),
                 );
-                first_at_min([d, x, y, z, item])
+                let at_min = first_at_min([d, x, y, z, item]);
+                // With `SECOND`, the chunk's second: its distances but the chosen candidate's
+                // (by index), at their minimum in each four lanes.
+                let others = if SECOND {
+                    let chosen = _mm256_cmpeq_epi32(
+                        _mm256_castps_si256(item),
+                        _mm256_castps_si256(at_min[4]),
+                    );
+                    let rest = _mm256_blendv_ps(d, inf, _mm256_castsi256_ps(chosen));
+                    let m = _mm256_min_ps(rest, _mm256_permute_ps::<0b10_11_00_01>(rest));
+                    _mm256_min_ps(m, _mm256_permute_ps::<0b01_00_11_10>(m))
+                } else {
+                    inf
+                };
+                (at_min, others)
             };
             // The first chunk is the best so far wherever its minimum is below +∞; a query
             // without one (+∞ or NaN throughout) has distance +∞ and index `none` (its
             // coordinates are read by nobody: its distance is +∞).
-            let [m, x, y, z, item] = chunk_step(0);
+            let ([m, x, y, z, item], others) = chunk_step(0);
             let found = _mm256_cmp_ps::<_CMP_LT_OQ>(m, inf);
             let mut b = _mm256_blendv_ps(inf, m, found);
+            let mut b2 = others;
             let mut bi = _mm256_blendv_ps(none, item, found);
             let mut bc = [x, y, z];
             // Then the rest: most pairs of lists take one chunk each, so this loop is mostly
             // skipped, a branch that predicts well. A later chunk replaces a query's best
             // only where strictly nearer.
             for k in 1..n[0].max(n[1]) {
-                let [m, x, y, z, item] = chunk_step(k);
+                let ([m, x, y, z, item], others) = chunk_step(k);
+                if SECOND {
+                    // The second of the union: the larger of the two minima, or either
+                    // second. A query reading its last chunk again (its list is the shorter)
+                    // keeps its own.
+                    let merged = _mm256_min_ps(_mm256_min_ps(_mm256_max_ps(b, m), b2), others);
+                    let again = |j: usize| -((k >= n[j]) as i32);
+                    let (a0, a1) = (again(0), again(1));
+                    let keep =
+                        _mm256_castsi256_ps(_mm256_setr_epi32(a0, a0, a0, a0, a1, a1, a1, a1));
+                    b2 = _mm256_blendv_ps(merged, b2, keep);
+                }
                 let better = _mm256_cmp_ps::<_CMP_LT_OQ>(m, b);
                 b = _mm256_blendv_ps(b, m, better);
                 bc = [
@@ -382,6 +436,7 @@ pub(crate) mod x86 {
                 best_c[a][g] = bc[a];
             }
             best_item[g] = bi;
+            second[g] = b2;
         }
         // Lanes 0 and 4 of group g are queries 2g and 2g + 1.
         let by_query = |v: [__m256; 4]| {
@@ -395,6 +450,7 @@ pub(crate) mod x86 {
             distance_sq: by_query(best),
             at: best_c.map(by_query),
             item: _mm256_castps_si256(by_query(best_item)),
+            second_sq: if SECOND { by_query(second) } else { inf },
         }
     }
 }
