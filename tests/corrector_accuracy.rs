@@ -193,6 +193,25 @@ fn candidate_grid_gives_the_brute_force_correction() {
     );
 }
 
+/// A correction's bits: keypoints, pose, objective, iterations, inlier fraction, and its
+/// flags.
+fn correction_bits(c: &certipose::corrector::Correction) -> (Vec<u32>, bool, bool) {
+    let mut v: Vec<u32> = c
+        .keypoints
+        .iter()
+        .flat_map(|k| k.to_array())
+        .map(f32::to_bits)
+        .collect();
+    v.extend(c.pose.rotation.to_cols_array().map(f32::to_bits));
+    v.extend(c.pose.translation.to_array().map(f32::to_bits));
+    v.extend([
+        c.objective.to_bits(),
+        c.iterations,
+        c.inlier_fraction.to_bits(),
+    ]);
+    (v, c.converged, c.diverged)
+}
+
 /// The corrector compiled for each instruction set (`math::isa`) returns the baseline's bits:
 /// keypoints, pose, objective, iterations and pair counts, with the grid and with brute force,
 /// robust and not, at the baseline, AVX2 + FMA and AVX-512. A path this CPU lacks falls back to
@@ -212,22 +231,7 @@ fn every_instruction_set_gives_the_same_correction_bits() {
     if detected() == Isa::Baseline {
         println!("this CPU (or CERTIPOSE_SIMD) runs the baseline only: every run is the same code");
     }
-    let bits = |c: &certipose::corrector::Correction| {
-        let mut v: Vec<u32> = c
-            .keypoints
-            .iter()
-            .flat_map(|k| k.to_array())
-            .map(f32::to_bits)
-            .collect();
-        v.extend(c.pose.rotation.to_cols_array().map(f32::to_bits));
-        v.extend(c.pose.translation.to_array().map(f32::to_bits));
-        v.extend([
-            c.objective.to_bits(),
-            c.iterations,
-            c.inlier_fraction.to_bits(),
-        ]);
-        (v, c.converged, c.diverged)
-    };
+    let bits = correction_bits;
     for params in [
         CorrectorParams::default(),
         CorrectorParams {
@@ -286,22 +290,7 @@ fn the_search_memory_changes_no_correction() {
         println!("no AVX2 + FMA: the eight-lane loop does not run, both runs search");
     }
     let lib = common::bundled_models();
-    let bits = |c: &certipose::corrector::Correction| {
-        let mut v: Vec<u32> = c
-            .keypoints
-            .iter()
-            .flat_map(|k| k.to_array())
-            .map(f32::to_bits)
-            .collect();
-        v.extend(c.pose.rotation.to_cols_array().map(f32::to_bits));
-        v.extend(c.pose.translation.to_array().map(f32::to_bits));
-        v.extend([
-            c.objective.to_bits(),
-            c.iterations,
-            c.inlier_fraction.to_bits(),
-        ]);
-        (v, c.converged, c.diverged)
-    };
+    let bits = correction_bits;
     let mut rng = Rng::new(77);
     let (mut answered, mut searched) = (0u64, 0u64);
     for (mi, model) in lib.models.iter().enumerate() {

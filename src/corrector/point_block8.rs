@@ -157,6 +157,19 @@ mod x86 {
         *counts = bytemuck::cast(_mm256_sub_epi32(n, _mm256_castps_si256(inlier)));
     }
 
+    /// Eight points (exactly eight) in the model frame, `Rᵀ(x − t)` by axis.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn to_model(points: &[Vec3], rt: Mat3, t: Vec3) -> [__m256; 3] {
+        let [x, y, z] = by_axis(points);
+        mat_vec(
+            rt,
+            _mm256_sub_ps(x, splat(t.x)),
+            _mm256_sub_ps(y, splat(t.y)),
+            _mm256_sub_ps(z, splat(t.z)),
+        )
+    }
+
     /// The body of [`super::add_blocks`].
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn add_blocks(
@@ -180,13 +193,7 @@ mod x86 {
             let window = (blocks - first_block).min(WINDOW);
             for (w, at) in located[..window].iter_mut().enumerate() {
                 let blk = first_block + w;
-                let [x, y, z] = by_axis(&points[blk * W8..(blk + 1) * W8]);
-                let q = mat_vec(
-                    rt,
-                    _mm256_sub_ps(x, splat(t.x)),
-                    _mm256_sub_ps(y, splat(t.y)),
-                    _mm256_sub_ps(z, splat(t.z)),
-                );
+                let q = to_model(&points[blk * W8..(blk + 1) * W8], rt, t);
                 at.head = headers(grid, q, pad);
                 // Each list's first chunk fetched while the rest of the window is located:
                 // S1 9–10% faster on a Zen 3 EPYC (AVX2, 32 KB L1; the same poses). On Zen 5
@@ -287,13 +294,7 @@ mod x86 {
             let mut n_whole = 0;
             for (w, at) in queries[..window].iter_mut().enumerate() {
                 let memo = &memory.blocks[first_block + w];
-                let [x, y, z] = by_axis(&points[(first_block + w) * W8..][..W8]);
-                let q = mat_vec(
-                    rt,
-                    _mm256_sub_ps(x, splat(t.x)),
-                    _mm256_sub_ps(y, splat(t.y)),
-                    _mm256_sub_ps(z, splat(t.z)),
-                );
+                let q = to_model(&points[(first_block + w) * W8..][..W8], rt, t);
                 // Moved by δ, now d₁' from the candidate: known while δ + d₁' ≤ the second's
                 // distance less the margin (an empty list: +∞ ≤ +∞), in the same cell. Before
                 // the memory is filled every query is searched.
