@@ -226,7 +226,7 @@ mod x86 {
     }
 
     /// The scan with each query's second nearest, out of line: inlined into the loop (twice)
-    /// it made the loop's own registers spill (S1 7.6 against 6.9 ns per query, one thread).
+    /// it made the loop slower (S1 7.6–7.9 against 7.2–7.5 ns per query, one thread).
     #[inline(never)]
     #[target_feature(enable = "avx2,fma")]
     fn scan_remembered(grid: &CandidateGrid, head: &[[u32; 2]; W8], q: [__m256; 3]) -> Found {
@@ -277,13 +277,14 @@ mod x86 {
         let blocks = points.len() / W8;
         let pad = grid.chunks.len() as u32 - 1;
         let mut queries = [[[0.0f32; W8]; 3]; WINDOW];
-        // The window's queries to search by axis, and their places (block in the window · 8
-        // + lane), packed; a group of eight past the end reads earlier entries or zeros.
+        // The window's queries to search by axis, their cells and their places (block in the
+        // window · 8 + lane), packed; a group of eight past the end reads earlier entries or
+        // zeros.
         const LIST: usize = WINDOW * W8 + W8;
         let mut listed = [[0.0f32; LIST]; 3];
+        let mut listed_cells = [0u32; LIST];
         let mut place = [0u32; LIST];
         let mut heads = [[[0u32; 2]; W8]; WINDOW];
-        let mut cells_of = [[0u32; W8]; WINDOW];
         let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
         let mut blocks_whole = [0usize; WINDOW];
         let mut whole_heads = [[[0u32; 2]; W8]; WINDOW];
@@ -330,8 +331,10 @@ mod x86 {
                     *end = unload(_mm256_permutevar8x32_ps(*v, pack));
                 }
                 let ids = _mm256_add_epi32(lanes, _mm256_set1_epi32((w * W8) as i32));
-                let end: &mut [u32; W8] = (&mut place[n..n + W8]).try_into().expect("8");
-                *end = bytemuck::cast(_mm256_permutevar8x32_epi32(ids, pack));
+                for (list, v) in [(&mut place, ids), (&mut listed_cells, cell)] {
+                    let end: &mut [u32; W8] = (&mut list[n..n + W8]).try_into().expect("8");
+                    *end = bytemuck::cast(_mm256_permutevar8x32_epi32(v, pack));
+                }
                 n += search.count_ones() as usize;
             }
             for &w in &blocks_whole[..n_whole] {
@@ -355,17 +358,17 @@ mod x86 {
             let group = |g: usize| -> [__m256; 3] {
                 listed.map(|axis| load(axis[g * W8..][..W8].try_into().expect("8")))
             };
-            for g in 0..groups {
-                let c = cells(grid, group(g));
-                cells_of[g] = bytemuck::cast(c);
-                heads[g] = headers_of(grid, c, pad);
-                fetch_first_chunks(grid, &heads[g]);
+            let cells_of =
+                |g: usize| -> [u32; W8] { listed_cells[g * W8..][..W8].try_into().expect("8") };
+            for (g, head) in heads[..groups].iter_mut().enumerate() {
+                *head = headers_of(grid, bytemuck::cast(cells_of(g)), pad);
+                fetch_first_chunks(grid, head);
             }
             for (g, head) in heads[..groups].iter().enumerate() {
                 let q = group(g);
                 let found = scan_remembered(grid, head, q);
                 let (d1, d2) = (unload(found.distance_sq), unload(found.second_sq));
-                let (q, s) = (q.map(unload), found.at.map(unload));
+                let (q, s, cell) = (q.map(unload), found.at.map(unload), cells_of(g));
                 for l in 0..W8.min(n - g * W8) {
                     *pairs += head[l][1] as u64;
                     let at = place[g * W8 + l] as usize;
@@ -376,7 +379,7 @@ mod x86 {
                         memo.at[a][k] = s[a][l];
                     }
                     memo.second[k] = SearchMemory::second(d1[l], d2[l]);
-                    memo.cell[k] = cells_of[g][l];
+                    memo.cell[k] = cell[l];
                 }
             }
             for (w, at) in queries[..window].iter().enumerate() {
