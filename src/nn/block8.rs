@@ -278,22 +278,26 @@ pub(crate) mod x86 {
         };
         let blocks = points.len() / W8;
         let pad = grid.chunks.len() as u32 - 1;
+        // Each block's queries are moved once, kept by axis while the window is located.
         let mut heads = [[[0u32; 2]; W8]; WINDOW];
+        let mut moved = [[[0.0f32; W8]; 3]; WINDOW];
         for first_block in (0..blocks).step_by(WINDOW) {
             let window = (blocks - first_block).min(WINDOW);
             let block = |w: usize| (first_block + w) * W8..(first_block + w + 1) * W8;
-            for (w, head) in heads[..window].iter_mut().enumerate() {
-                *head = headers(grid, queries(block(w)), pad);
+            for (w, (head, q)) in heads[..window].iter_mut().zip(&mut moved).enumerate() {
+                let v = queries(block(w));
+                *head = headers(grid, v, pad);
                 fetch_first_chunks(grid, head);
+                *q = v.map(unload);
             }
-            for (w, head) in heads[..window].iter().enumerate() {
+            for (w, (head, q)) in heads[..window].iter().zip(&moved).enumerate() {
                 *pairs += head.iter().map(|h| h[1] as u64).sum::<u64>();
                 if let Some(each) = each.as_deref_mut() {
                     for (e, h) in each[block(w)].iter_mut().zip(head) {
                         *e = h[1];
                     }
                 }
-                let found = scan::<false, 0>(grid, head, queries(block(w)));
+                let found = scan::<false, 0>(grid, head, q.map(load));
                 let d = unload(found.distance_sq);
                 let item: [u32; W8] = bytemuck::cast(found.item);
                 for ((o, d), item) in out[block(w)].iter_mut().zip(d).zip(item) {
