@@ -11,7 +11,8 @@
 //! - `multistart`: the multi-start corrector on the backend; where every instance carries its
 //!   [`View`] (camera, mask, depth image), its hypotheses are checked against the depth image
 //!   with the depth certificate ([`DepthCheck`]): the cascade and the depth-checked alternates.
-//!   Without views it runs unchecked.
+//!   Without views it runs unchecked. On the CPU backend the instances go one per rayon task,
+//!   each through its own stages (the same results as the batched stages the GPU runs).
 
 use std::sync::Arc;
 
@@ -83,6 +84,19 @@ pub fn correct(
         inlier_fraction: f32::NAN,
         pairs: 0,
     };
+    // The multi-start corrector's stages are batches with a barrier after each: on the CPU
+    // the instances go one per task instead, each through its own stages, so that a thread
+    // done with its share of a stage takes the next instance rather than wait (the same
+    // poses: every stage computes each item on its own).
+    if settings.method == Method::Multistart
+        && backend.kind() == crate::backend::BackendKind::Cpu
+        && instances.len() > 1
+    {
+        return instances
+            .par_iter()
+            .map(|p| Ok(correct(backend, library, settings, std::slice::from_ref(p))?.remove(0)))
+            .collect();
+    }
     let mut out = match settings.method {
         Method::Naive => instances
             .iter()

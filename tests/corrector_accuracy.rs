@@ -1278,3 +1278,118 @@ fn multistart_turns_let_the_check_choose_among_near_symmetric_poses() {
         }
     }
 }
+
+/// On the CPU, `correction::correct` runs the multi-start corrector one instance per task
+/// (each through its own stages) where the driver batches every instance's stages: the same
+/// poses, iterations and pair counts as the batched driver with one depth check over all the
+/// instances, its alternates and near-symmetric turns included, on rendered views of every
+/// bundled model with keypoints noisy enough (σ = 2.5) that some results fail the check.
+#[test]
+fn multistart_one_instance_per_task_gives_the_batched_results() {
+    use std::sync::Arc;
+
+    use certipose::backend::CpuBackend;
+    use certipose::batch::CorrectionBatch;
+    use certipose::certificate::CertificateKind;
+    use certipose::correction::{self, DepthCheck, Instance, Settings, View};
+    use certipose::corrector::{IcpParams, Method};
+    use certipose::multistart::{correct_multistart_checked, MultistartParams};
+    use certipose::scene::DepthMap;
+    use certipose::synth::instance::{corrupt_view, default_camera, render_depth, render_view};
+    let lib = common::bundled_models();
+    let sim = SimulationParams {
+        sigma: 2.5,
+        point_noise_mm: 1.0,
+        max_points: 300,
+        ..Default::default()
+    };
+    let camera = default_camera();
+    let mut cases = Vec::new();
+    for (mi, m) in lib.models.iter().enumerate() {
+        for s in 0..3 {
+            let view = render_view(m, mi, &sim, 7100 + 10 * mi as u64 + s);
+            let inst = corrupt_view(&view, m, &sim, 7200 + s);
+            let depth = DepthMap {
+                width: camera.width,
+                height: camera.height,
+                mm: render_depth(m, &view.truth, &camera),
+            };
+            let v = View {
+                camera,
+                mask: inst.observation.mask.clone(),
+                depth: Arc::new(depth),
+            };
+            cases.push((mi, inst.observation.points, inst.keypoints, v));
+        }
+    }
+    let instances: Vec<Instance> = cases
+        .iter()
+        .map(|(mi, points, keypoints, v)| Instance {
+            model: *mi,
+            points,
+            keypoints,
+            view: Some(v),
+        })
+        .collect();
+    let corrector = vec![CorrectorParams::default(); lib.models.len()];
+    let certificate = vec![
+        CertificateParams {
+            kind: CertificateKind::Depth,
+            ..Default::default()
+        };
+        lib.models.len()
+    ];
+    let multistart = MultistartParams {
+        turns: 0.03,
+        ..Default::default()
+    };
+    let settings = Settings {
+        method: Method::Multistart,
+        corrector: &corrector,
+        certificate: &certificate,
+        multistart: &multistart,
+        icp: &IcpParams::default(),
+    };
+    let per_task = correction::correct(&CpuBackend, &lib, &settings, &instances).unwrap();
+    let mut batch = CorrectionBatch::new();
+    for p in &instances {
+        batch.push(&lib, p.model, p.points, p.keypoints).unwrap();
+    }
+    let check = DepthCheck::new(&instances, &lib, &CpuBackend, &certificate).unwrap();
+    let batched = correct_multistart_checked(
+        &CpuBackend,
+        &lib,
+        &corrector,
+        &multistart,
+        &batch,
+        Some(&check),
+    )
+    .unwrap();
+    assert_eq!(per_task.len(), instances.len());
+    let passed = certipose::multistart::PoseCheck::check(
+        &check,
+        &batched
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (i, c.pose))
+            .collect::<Vec<_>>(),
+    )
+    .unwrap();
+    // Both kinds: results that pass, and winners that failed it and ran their alternates.
+    let n_passed = passed.iter().filter(|p| **p).count();
+    assert!(
+        n_passed > 0 && n_passed < passed.len(),
+        "{n_passed} of {} pass",
+        passed.len()
+    );
+    for (i, (a, b)) in per_task.iter().zip(&batched).enumerate() {
+        assert_eq!(a.pose, b.pose, "instance {i}");
+        assert_eq!(a.keypoints, b.keypoints, "instance {i}");
+        assert_eq!(
+            (a.iterations, a.pairs),
+            (b.iterations, b.pairs),
+            "instance {i}"
+        );
+        assert_eq!(a.objective.to_bits(), b.objective.to_bits(), "instance {i}");
+    }
+}

@@ -2,7 +2,9 @@
 //! winners on (a subsample of) their points, then one nearest-neighbour batch per TLS
 //! refinement step over the instances still moving; with a [`PoseCheck`], the winners that fail
 //! it are re-run from their next distinct starts and the first one that passes is kept. The same
-//! code drives the GPU and the CPU backend, so the two agree as far as their kernels do.
+//! code drives the GPU and the CPU backend, so the two agree as far as their kernels do. Each
+//! item of a stage is computed on its own, so an instance gets the same result in any batch:
+//! the CPU runs one instance per task (`crate::correction::correct`), the GPU all at once.
 
 use std::borrow::Cow;
 
