@@ -87,14 +87,22 @@ pub fn correct(
     // The multi-start corrector's stages are batches with a barrier after each: on the CPU
     // the instances go one per task instead, each through its own stages, so that a thread
     // done with its share of a stage takes the next instance rather than wait (the same
-    // poses: every stage computes each item on its own).
+    // poses: every stage computes each item on its own). A batch is checked only where every
+    // instance has its view ([`DepthCheck::new`]), alone as batched.
     if settings.method == Method::Multistart
         && backend.kind() == crate::backend::BackendKind::Cpu
         && instances.len() > 1
     {
+        let checked = instances.iter().all(|p| p.view.is_some());
         return instances
             .par_iter()
-            .map(|p| Ok(correct(backend, library, settings, std::slice::from_ref(p))?.remove(0)))
+            .map(|p| {
+                let alone = Instance {
+                    view: p.view.filter(|_| checked),
+                    ..*p
+                };
+                Ok(correct(backend, library, settings, &[alone])?.remove(0))
+            })
             .collect();
     }
     let mut out = match settings.method {

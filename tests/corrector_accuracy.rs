@@ -1392,4 +1392,27 @@ fn multistart_one_instance_per_task_gives_the_batched_results() {
         );
         assert_eq!(a.objective.to_bits(), b.objective.to_bits(), "instance {i}");
     }
+
+    // A batch where one instance has no view runs unchecked, one per task as batched.
+    let mut mixed = instances.clone();
+    mixed[0].view = None;
+    let per_task = correction::correct(&CpuBackend, &lib, &settings, &mixed).unwrap();
+    let unchecked =
+        correct_multistart_checked(&CpuBackend, &lib, &corrector, &multistart, &batch, None)
+            .unwrap();
+    assert!(
+        unchecked
+            .iter()
+            .zip(&batched)
+            .any(|(u, c)| u.pose != c.pose),
+        "the check changes no pose: the mixed case would not tell the two apart"
+    );
+    for (i, (a, b)) in per_task.iter().zip(&unchecked).enumerate() {
+        assert_eq!(a.pose, b.pose, "mixed, instance {i}");
+        assert_eq!(
+            (a.iterations, a.pairs),
+            (b.iterations, b.pairs),
+            "mixed, instance {i}"
+        );
+    }
 }
