@@ -17,10 +17,9 @@ pub struct MaskRegion {
     pub bits: Vec<u32>,
 }
 
-/// Index of the first `true` of `row`, eight bytes at a time (full-image masks from Python
-/// are mostly empty rows).
-fn first_set(row: &[bool]) -> Option<usize> {
-    let bytes: &[u8] = bytemuck::cast_slice(row);
+/// Index of the first nonzero byte of `row`, eight bytes at a time (full-image masks are
+/// mostly empty rows).
+fn first_set(bytes: &[u8]) -> Option<usize> {
     let mut chunks = bytes.chunks_exact(8);
     let mut base = 0;
     for c in &mut chunks {
@@ -36,9 +35,8 @@ fn first_set(row: &[bool]) -> Option<usize> {
         .map(|i| base + i)
 }
 
-/// Index of the last `true` of `row`.
-fn last_set(row: &[bool]) -> Option<usize> {
-    let bytes: &[u8] = bytemuck::cast_slice(row);
+/// Index of the last nonzero byte of `row`.
+fn last_set(bytes: &[u8]) -> Option<usize> {
     let mut chunks = bytes.rchunks_exact(8);
     let mut end = bytes.len();
     for c in &mut chunks {
@@ -66,6 +64,12 @@ impl MaskRegion {
     /// The region of a full-image boolean mask cropped to its bounding box (a 0×0 region when
     /// the mask is empty).
     pub fn from_full(mask: &[bool], image_width: u32, image_height: u32) -> Self {
+        Self::from_full_bytes(bytemuck::cast_slice(mask), image_width, image_height)
+    }
+
+    /// [`MaskRegion::from_full`] of a full-image mask of bytes, nonzero = in the mask (an
+    /// 8-bit mask PNG's rows as decoded, without a copy per pixel).
+    pub fn from_full_bytes(mask: &[u8], image_width: u32, image_height: u32) -> Self {
         let w = image_width as usize;
         let (mut u_lo, mut v_lo, mut u_hi, mut v_hi) = (usize::MAX, usize::MAX, 0, 0);
         for (v, row) in mask
@@ -90,11 +94,14 @@ impl MaskRegion {
             (u_hi - u_lo) as u32,
             (v_hi - v_lo) as u32,
         );
+        let rw = u_hi - u_lo;
         for v in v_lo..v_hi {
+            let base = (v - v_lo) * rw;
             for (u, &m) in mask[v * w + u_lo..v * w + u_hi].iter().enumerate() {
-                if m {
-                    r.set((u_lo + u) as u32, v as u32);
-                }
+                // Bit `base + u` of the region (`set` without its bounds test: the rows and
+                // columns are the region's own).
+                let i = base + u;
+                r.bits[i / 32] |= u32::from(m != 0) << (i % 32);
             }
         }
         r
